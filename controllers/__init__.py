@@ -1,0 +1,1 @@
+"""synergait.controllers"""

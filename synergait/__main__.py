@@ -1,0 +1,5 @@
+import sys
+
+from synergait.cli import main
+
+sys.exit(main())

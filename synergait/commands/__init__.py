@@ -1,0 +1,1 @@
+"""One module per ``synergait`` subcommand; each exposes ``register(subparsers)``."""
