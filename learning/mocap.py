@@ -165,19 +165,40 @@ def continuous_quaternions(quat_wxyz: np.ndarray) -> np.ndarray:
 
 
 def quat_to_axis_angle(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Continuous quaternions (T, 4) -> axis-angle vectors (T, 3) [rad] without sign flips.
+    """Quaternions (T, 4) w-first -> axis-angle vectors (T, 3) [rad] without sign flips.
 
-    With the quaternion signs made continuous first, ``angle = 2 atan2(|v|, w)`` runs past pi
-    instead of jumping to the opposite axis, which is exactly the 2 pi ambiguity of SEED-DIGEST
-    section 1 removed.
+    The first frame gets the canonical vector (angle in [0, pi]); later frames get, of the
+    vectors ``(theta + 2 pi k) n`` that describe their rotation, the one that continues the
+    previous frame's. So a rotation that turns past pi keeps its axis and runs on past pi (and
+    past 2 pi) instead of jumping to the opposite axis: the 2 pi ambiguity of SEED-DIGEST
+    section 1 removed. (Canonical angle and axis per frame; the axis orientation is flipped
+    wherever it reverses between frames, and the signed angle along it unwrapped.)
     """
-    q = continuous_quaternions(quat_wxyz)
-    v = q[:, 1:]
+    q = np.array(quat_wxyz, dtype=float, copy=True)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    v = q[:, 1:] * np.where(q[:, :1] < 0, -1.0, 1.0)
     s = np.linalg.norm(v, axis=1)
-    angle = 2.0 * np.arctan2(s, q[:, 0])
-    # angle / sin(angle/2) -> 2 as s -> 0 (w -> +1); w -> -1 would be angle 2 pi, kept continuous.
-    scale = np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 2.0)
-    return v * scale[:, None]
+    angle = 2.0 * np.arctan2(s, np.abs(q[:, 0]))  # canonical, [0, pi]
+    # angle / sin(angle/2) -> 2 as s -> 0
+    base = v * np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 2.0)[:, None]
+    if len(q) < 2:
+        return base
+    # unit axes; where the angle is ~0 the axis is free: carry the last defined one forward
+    defined = angle > 1e-9
+    axis = np.zeros_like(base)
+    axis[defined] = base[defined] / angle[defined, None]
+    if not defined.any():
+        return base
+    last = np.where(defined, np.arange(len(q)), 0)
+    np.maximum.accumulate(last, out=last)
+    first = int(np.argmax(defined))
+    last[:first] = first
+    axis = axis[last]
+    flips = np.r_[1.0, np.where(np.sum(axis[1:] * axis[:-1], axis=1) < 0, -1.0, 1.0)]
+    sigma = np.cumprod(flips)
+    signed = sigma * angle
+    shift = np.unwrap(signed) - signed  # multiples of 2 pi
+    return base + (shift * sigma)[:, None] * axis
 
 
 def axis_angle_to_quat(rotvec: np.ndarray) -> np.ndarray:
@@ -380,12 +401,39 @@ def tile(clip: Clip, n_cycles: int) -> Clip:
 # hinge targets for the MuJoCo humanoid
 
 
-def channels_to_hinges(angles: np.ndarray, joints=SKELETON) -> np.ndarray:
+def _continuous_euler(euler: np.ndarray) -> np.ndarray:
+    """Intrinsic y-x-z angles (T, 3) -> the same rotations with angles continuous in time.
+
+    Each rotation has two y-x-z solutions, ``(a, b, c)`` and ``(a + pi, pi - b, c + pi)``; scipy
+    returns the one with ``|b| <= pi/2``. When the roll ``b`` passes +-pi/2 (e.g. an arm raised
+    sideways past horizontal) that choice jumps to the other branch; here each frame takes the
+    solution (and the multiple of 2 pi per angle) nearest the previous frame's."""
+    two_pi = 2.0 * np.pi
+    out = np.array(euler, dtype=float, copy=True)
+    alt = out + np.array([np.pi, 0.0, np.pi])
+    alt[:, 1] = np.pi - out[:, 1]
+    for t in range(1, len(out)):
+        prev = out[t - 1]
+        best, best_d = None, np.inf
+        for cand in (out[t], alt[t]):
+            cand = cand + two_pi * np.round((prev - cand) / two_pi)
+            d = float(np.sum((cand - prev) ** 2))
+            if d < best_d:
+                best, best_d = cand, d
+        out[t] = best
+    return out
+
+
+def channels_to_hinges(angles: np.ndarray, joints=SKELETON, continuous: bool = True) -> np.ndarray:
     """Axis-angle channels (..., D) -> humanoid hinge angles (..., H) [rad] in :data:`HINGES` order.
 
     Each spherical joint's rotation is decomposed as intrinsic y-x-z Euler angles (the order of
-    the three hinges in the MuJoCo body); revolute channels pass through. For a time series
-    (T, D) the Euler angles are unwrapped along time so targets never jump by 2 pi.
+    the three hinges in the MuJoCo body); revolute channels pass through. A single pose (or
+    ``continuous=False``) gets the solution with roll in [-pi/2, pi/2] per frame; a time series
+    (T, D) is made continuous in time (no 2 pi jumps, and no jump between the two Euler
+    solutions when the roll passes +-pi/2, so the roll may then leave [-pi/2, pi/2]; see
+    :func:`_continuous_euler`). Exactly at roll +-pi/2 (gimbal lock) scipy warns and splits the
+    yaw arbitrarily. The shipped gait clips stay below 30 deg of roll; ``punch`` crosses 90.
     """
     angles = np.asarray(angles, dtype=float)
     lead = angles.shape[:-1]
@@ -395,8 +443,8 @@ def channels_to_hinges(angles: np.ndarray, joints=SKELETON) -> np.ndarray:
     for _, kind in joints:
         if kind == "spherical":
             euler = Rotation.from_rotvec(flat[:, col:col + 3]).as_euler("YXZ")  # intrinsic y, x, z
-            if angles.ndim == 2:
-                euler = np.unwrap(euler, axis=0)
+            if angles.ndim == 2 and continuous:
+                euler = _continuous_euler(euler)
             out.append(euler)
             col += 3
         else:

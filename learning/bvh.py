@@ -1,0 +1,651 @@
+"""BVH motion capture (CMU, Mixamo, Truebones, ...) -> :class:`~synergait.learning.mocap.Clip`.
+
+The parser is our own (no third-party BVH library). It reads ``HIERARCHY`` (``ROOT`` /
+``JOINT`` / ``End Site`` blocks with ``OFFSET`` and ``CHANNELS`` in any order, e.g. CMU's
+``Zrotation Yrotation Xrotation``) and ``MOTION`` (``Frames:``, ``Frame Time:``, then one
+frame per line).
+
+Conventions and the choices made here (read these before feeding your own files):
+
+* **Rotations.** A joint's rotation channels, in the order the ``CHANNELS`` line lists them,
+  are intrinsic Euler angles in degrees: ``Zrotation Xrotation Yrotation`` means
+  ``R = Rz(a) Rx(b) Ry(c)`` (scipy ``from_euler("ZXY", ...)``). A joint with fewer than three
+  rotation channels uses just those; one without any has no rotation. Position channels on
+  non-root joints are ignored (their rotation still counts).
+* **Frames.** The source's up axis (``up="y"``, the BVH default, or ``up="z"``) is turned into
+  our Z-up world exactly as :mod:`mocap` does for the shipped clips (:data:`mocap.YUP_TO_ZUP`,
+  rotations conjugated by it). ``forward`` says which source axis the character faces in the
+  rest pose, and a yaw about the up axis is added so that axis becomes our ``+x``:
+  ``forward="x"`` is :data:`mocap.YUP_TO_ZUP` unchanged; CMU and Mixamo characters face
+  ``+z`` (their left is ``+x``). ``forward="auto"`` (default) reads it from the rest pose when
+  the mapping names both hips (the lateral axis points from the right hip to the left hip,
+  snapped to the nearest horizontal axis), else takes ``"x"``.
+* **Lengths.** Root positions are ``(root OFFSET + position channels) * scale`` [m]. The default
+  ``scale=0.01`` is for centimetre files (Mixamo, Truebones); metre files want ``1.0``;
+  CMU's BVH conversions are in units of ``1/0.45`` inch: ``scale=CMU_SCALE`` (0.0564 m).
+* **Raw channels** (``mapping=None``): every non-root BVH joint becomes a spherical joint named
+  as in the file, its 3 channels the axis-angle vector of its local rotation (Z-up parent
+  frame, relative to the BVH rest pose). ``Clip.joints`` is that list in file order; the
+  root's rotation and position are ``root_quat`` / ``root_pos``.
+* **Mapped channels** (``mapping={our_joint: bvh_joint}``, presets :data:`CMU_MAPPING`,
+  :data:`MIXAMO_MAPPING`): the clip uses the shipped 12-joint layout (:data:`mocap.SKELETON`).
+  Our joint ``j`` is the rotation of the BVH frame ``mapping[j]`` relative to the BVH frame
+  mapped to ``j``'s parent (the root for chest and hips), so BVH joints in between (CMU's
+  ``LowerBack``/``Spine``, clavicles, ``LHipJoint``) are folded in. A mapping value ``None``
+  means "this rig has no such joint": its channels stay zero. The optional key ``"root"`` picks
+  the BVH joint used as the pelvis (default: the file's ROOT).
+* **Rest pose.** A BVH rest pose (all channels zero) is usually a T-pose; ours (all channels
+  zero) stands with arms hanging down. With ``align_rest=True`` (default, mapped mode only)
+  every segment's orientation is corrected by the smallest rotation that turns our rest bone
+  direction (chest, neck: up; thighs, shanks, upper arms, forearms: down) into the BVH rest
+  bone direction (towards the mapped child joint, else the BVH joint's first child / End
+  Site), so the BVH T-pose becomes shoulders rolled 90 deg up and a BVH arms-down frame
+  becomes our zero pose. Feet and the pelvis are not corrected (a BVH rest foot is taken as
+  flat). With ``align_rest=False`` local rotations relative to the BVH rest pose are used as
+  they are.
+* **Revolute joints** (knees, elbows) keep only the signed rotation angle about our lateral
+  hinge axis ``(0, -1, 0)`` (the twist of the local rotation about it; other components are
+  dropped), as in the shipped clips: a negative knee angle is flexion, a positive elbow angle
+  brings the forearm forward.
+* **Loops.** BVH has no loop flag: ``loops=None`` means a one-shot clip. ``loops=True`` treats
+  the file as one cycle whose last frame repeats the first pose (as DeepMimic ``"wrap"``
+  clips do); it closes the loop the same way (see :func:`mocap.load_deepmimic`).
+* Sign flips are removed as in :mod:`mocap` (continuous quaternions -> axis-angle).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from . import mocap
+from .errors import (
+    EmptyClipError,
+    FrameTimeError,
+    MalformedClipError,
+    NonFiniteValueError,
+    UnknownJointError,
+)
+
+CMU_SCALE = 0.0254 / 0.45  # CMU BVH length unit [m] (CMU mocap FAQ: 1/0.45 inch)
+
+CMU_MAPPING: dict[str, str] = {
+    "chest": "Spine1",
+    "neck": "Head",
+    "right_hip": "RightUpLeg",
+    "right_knee": "RightLeg",
+    "right_ankle": "RightFoot",
+    "right_shoulder": "RightArm",
+    "right_elbow": "RightForeArm",
+    "left_hip": "LeftUpLeg",
+    "left_knee": "LeftLeg",
+    "left_ankle": "LeftFoot",
+    "left_shoulder": "LeftArm",
+    "left_elbow": "LeftForeArm",
+}
+
+# Mixamo rigs prefix names with a namespace ("mixamorig:", sometimes "mixamorig1:"); a name not
+# found as given is also matched against the file's names with their namespace removed.
+MIXAMO_MAPPING: dict[str, str] = {
+    "chest": "mixamorig:Spine2",
+    "neck": "mixamorig:Head",
+    "right_hip": "mixamorig:RightUpLeg",
+    "right_knee": "mixamorig:RightLeg",
+    "right_ankle": "mixamorig:RightFoot",
+    "right_shoulder": "mixamorig:RightArm",
+    "right_elbow": "mixamorig:RightForeArm",
+    "left_hip": "mixamorig:LeftUpLeg",
+    "left_knee": "mixamorig:LeftLeg",
+    "left_ankle": "mixamorig:LeftFoot",
+    "left_shoulder": "mixamorig:LeftArm",
+    "left_elbow": "mixamorig:LeftForeArm",
+}
+
+MAPPING_PRESETS: dict[str, dict[str, str]] = {"cmu": CMU_MAPPING, "mixamo": MIXAMO_MAPPING}
+
+# our skeleton's tree (parent of each joint's segment; None = pelvis / root)
+PARENTS: dict[str, str | None] = {
+    "chest": None, "neck": "chest",
+    "right_hip": None, "right_knee": "right_hip", "right_ankle": "right_knee",
+    "right_shoulder": "chest", "right_elbow": "right_shoulder",
+    "left_hip": None, "left_knee": "left_hip", "left_ankle": "left_knee",
+    "left_shoulder": "chest", "left_elbow": "left_shoulder",
+}
+# our rest bone of each joint's segment: (joint at the bone's far end or None, direction, Z-up)
+_UP, _DOWN = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
+REST_BONES: dict[str, tuple[str | None, tuple[float, float, float]] | None] = {
+    "chest": ("neck", _UP), "neck": (None, _UP),
+    "right_hip": ("right_knee", _DOWN), "right_knee": ("right_ankle", _DOWN), "right_ankle": None,
+    "right_shoulder": ("right_elbow", _DOWN), "right_elbow": (None, _DOWN),
+    "left_hip": ("left_knee", _DOWN), "left_knee": ("left_ankle", _DOWN), "left_ankle": None,
+    "left_shoulder": ("left_elbow", _DOWN), "left_elbow": (None, _DOWN),
+}
+
+_FRAMES_RE = re.compile(r"^\s*frames\s*:\s*(\S+)\s*$", re.IGNORECASE)
+_FRAME_TIME_RE = re.compile(r"^\s*frame\s+time\s*:\s*(\S+)\s*$", re.IGNORECASE)
+_ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
+_POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
+
+
+@dataclass(frozen=True)
+class BvhJoint:
+    """One joint of a BVH hierarchy. offset: (3,) in file units and axes; channels as written;
+    parent: index into the joint list, -1 for the root; end_sites: offsets of its End Sites."""
+
+    name: str
+    parent: int
+    offset: np.ndarray
+    channels: tuple[str, ...]
+    end_sites: tuple[np.ndarray, ...] = ()
+
+
+@dataclass(frozen=True)
+class BvhData:
+    """A parsed BVH file. frames: array (T, C) of the raw channel values (degrees, file units);
+    joint k's channels are columns ``channel_start[k] : channel_start[k] + len(channels)``."""
+
+    path: str
+    joints: tuple[BvhJoint, ...]
+    frames: np.ndarray
+    frame_time: float
+    channel_start: tuple[int, ...]
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    def index(self, name: str) -> int:
+        """Index of a joint by name (exact, else ignoring a ``namespace:`` prefix)."""
+        names = self.joint_names
+        if name in names:
+            return names.index(name)
+        bare = name.rsplit(":", 1)[-1]
+        hits = [k for k, n in enumerate(names) if n.rsplit(":", 1)[-1] == bare]
+        if len(hits) == 1:
+            return hits[0]
+        raise UnknownJointError(f"{self.path}: no joint {name!r} in the BVH hierarchy "
+                                f"(joints: {', '.join(names)})")
+
+
+# ---------------------------------------------------------------------------------------------
+# parsing
+
+
+class _Tokens:
+    """Whitespace tokens of the HIERARCHY section with their line numbers."""
+
+    def __init__(self, path: str, lines: list[str]):
+        self.path = path
+        self.items: list[tuple[str, int]] = []
+        self.motion_line: int | None = None
+        for lineno, line in enumerate(lines, start=1):
+            parts = line.replace("{", " { ").replace("}", " } ").split()
+            if parts and parts[0].upper() == "MOTION":
+                self.motion_line = lineno
+                break
+            self.items.extend((p, lineno) for p in parts)
+        self.pos = 0
+
+    def error(self, message: str, lineno: int | None = None) -> MalformedClipError:
+        where = f" line {lineno}:" if lineno is not None else ""
+        return MalformedClipError(f"{self.path}:{where} {message}")
+
+    def next(self, what: str) -> tuple[str, int]:
+        if self.pos >= len(self.items):
+            last = self.items[-1][1] if self.items else 1
+            raise self.error(f"hierarchy ends early (truncated file?): expected {what}", last)
+        item = self.items[self.pos]
+        self.pos += 1
+        return item
+
+    def expect(self, word: str) -> int:
+        tok, lineno = self.next(repr(word))
+        if tok.upper() != word.upper():
+            raise self.error(f"expected {word!r}, found {tok!r}", lineno)
+        return lineno
+
+    def peek(self) -> str | None:
+        return self.items[self.pos][0] if self.pos < len(self.items) else None
+
+    def numbers(self, n: int, what: str) -> np.ndarray:
+        values = []
+        for _ in range(n):
+            tok, lineno = self.next(what)
+            try:
+                values.append(float(tok))
+            except ValueError:
+                raise self.error(f"{what}: {tok!r} is not a number", lineno) from None
+        out = np.asarray(values)
+        if not np.isfinite(out).all():
+            raise NonFiniteValueError(f"{self.path}: line {lineno}: {what} is not finite: {out.tolist()}")
+        return out
+
+
+def _parse_hierarchy(tok: _Tokens) -> list[BvhJoint]:
+    joints: list[BvhJoint] = []
+    tok.expect("HIERARCHY")
+    kind, lineno = tok.next("'ROOT'")
+    if kind.upper() != "ROOT":
+        raise tok.error(f"expected 'ROOT', found {kind!r}", lineno)
+
+    def block(parent: int, depth: int) -> None:
+        name, lineno = tok.next("a joint name")
+        if name in ("{", "}"):
+            raise tok.error(f"joint without a name (found {name!r})", lineno)
+        if any(j.name == name for j in joints):
+            raise tok.error(f"joint {name!r} appears twice in the hierarchy", lineno)
+        tok.expect("{")
+        tok.expect("OFFSET")
+        offset = tok.numbers(3, f"joint {name!r}: OFFSET")
+        channels: tuple[str, ...] = ()
+        if (tok.peek() or "").upper() == "CHANNELS":
+            tok.next("CHANNELS")
+            count_tok, lineno = tok.next(f"joint {name!r}: the channel count")
+            try:
+                count = int(count_tok)
+            except ValueError:
+                raise tok.error(f"joint {name!r}: channel count {count_tok!r} is not an integer", lineno) from None
+            if not 0 <= count <= 6:
+                raise tok.error(f"joint {name!r}: channel count {count} (expected 0 to 6)", lineno)
+            names = []
+            for _ in range(count):
+                ch, lineno = tok.next(f"joint {name!r}: a channel name")
+                low = ch.lower()
+                if low not in _ROTATION_CHANNELS and low not in _POSITION_CHANNELS:
+                    raise tok.error(f"joint {name!r}: unknown channel {ch!r} (CHANNELS says {count}; expected "
+                                    f"Xposition..Zposition, Xrotation..Zrotation)", lineno)
+                if low in names:
+                    raise tok.error(f"joint {name!r}: channel {ch!r} listed twice", lineno)
+                names.append(low)
+            channels = tuple(names)
+        index = len(joints)
+        joints.append(BvhJoint(name, parent, offset, channels))
+        end_sites: list[np.ndarray] = []
+        while True:
+            word, lineno = tok.next(f"'JOINT', 'End Site' or '}}' closing joint {name!r}")
+            up = word.upper()
+            if up == "}":
+                break
+            if up == "JOINT":
+                block(index, depth + 1)
+            elif up == "END":
+                tok.expect("Site")
+                tok.expect("{")
+                tok.expect("OFFSET")
+                end_sites.append(tok.numbers(3, f"End Site of joint {name!r}: OFFSET"))
+                tok.expect("}")
+            else:
+                raise tok.error(f"unexpected {word!r} inside joint {name!r}", lineno)
+        if end_sites:
+            j = joints[index]
+            joints[index] = BvhJoint(j.name, j.parent, j.offset, j.channels, tuple(end_sites))
+
+    block(-1, 0)
+    extra = tok.peek()
+    if tok.motion_line is None:
+        raise tok.error("no MOTION section after the hierarchy (truncated file?)")
+    if extra is not None:
+        raise tok.error(f"unexpected {extra!r} after the root joint's block (only one ROOT is supported)",
+                        tok.items[tok.pos][1])
+    return joints
+
+
+def parse_bvh(path: str | Path) -> BvhData:
+    """Read a BVH file into its hierarchy and raw frame values (see module notes)."""
+    path = str(path)
+    try:
+        text = Path(path).read_text()
+    except UnicodeDecodeError as exc:
+        raise MalformedClipError(f"{path}: not a text file ({exc})") from None
+    lines = text.splitlines()
+    tok = _Tokens(path, lines)
+    if not tok.items:
+        if text.strip():
+            raise MalformedClipError(f"{path}: no HIERARCHY section before MOTION (not a BVH file)")
+        raise EmptyClipError(f"{path}: the file is empty (no HIERARCHY, no frames)")
+    if tok.items[0][0].upper() != "HIERARCHY":
+        raise MalformedClipError(f"{path}: line {tok.items[0][1]}: expected 'HIERARCHY', found "
+                                 f"{tok.items[0][0]!r} (not a BVH file)")
+    joints = _parse_hierarchy(tok)
+    starts, total = [], 0
+    for j in joints:
+        starts.append(total)
+        total += len(j.channels)
+
+    # MOTION: "Frames: N", "Frame Time: dt", then N lines
+    rest = [(k + 1, line) for k, line in enumerate(lines) if k + 1 > tok.motion_line and line.strip()]
+    if not rest:
+        raise MalformedClipError(f"{path}: MOTION section ends before 'Frames:' (truncated file?)")
+    lineno, line = rest[0]
+    match = _FRAMES_RE.match(line)
+    if match is None:
+        raise MalformedClipError(f"{path}: line {lineno}: expected 'Frames: <count>', found {line.strip()!r}")
+    try:
+        n_frames = int(match.group(1))
+    except ValueError:
+        raise MalformedClipError(f"{path}: line {lineno}: frame count {match.group(1)!r} is not an integer") from None
+    if n_frames < 0:
+        raise MalformedClipError(f"{path}: line {lineno}: negative frame count {n_frames}")
+    if len(rest) < 2:
+        raise MalformedClipError(f"{path}: MOTION section ends before 'Frame Time:' (truncated file?)")
+    lineno, line = rest[1]
+    match = _FRAME_TIME_RE.match(line)
+    if match is None:
+        raise MalformedClipError(f"{path}: line {lineno}: expected 'Frame Time: <seconds>', found {line.strip()!r}")
+    try:
+        frame_time = float(match.group(1))
+    except ValueError:
+        raise MalformedClipError(f"{path}: line {lineno}: frame time {match.group(1)!r} is not a number") from None
+    if not (math.isfinite(frame_time) and frame_time > 0):
+        raise FrameTimeError(f"{path}: line {lineno}: frame time {frame_time} s is not a positive number")
+    body = rest[2:]
+    if n_frames == 0 or not body:
+        raise EmptyClipError(f"{path}: the clip has no frames (Frames: {n_frames}, {len(body)} frame lines)")
+    if len(body) < n_frames:
+        raise MalformedClipError(f"{path}: 'Frames: {n_frames}' but only {len(body)} frame lines "
+                                 f"(truncated file?); frame {len(body)} is missing")
+    if len(body) > n_frames:
+        raise MalformedClipError(f"{path}: line {body[n_frames][0]}: 'Frames: {n_frames}' but there are "
+                                 f"{len(body)} frame lines")
+    frames = np.empty((n_frames, total))
+    for t, (lineno, line) in enumerate(body):
+        parts = line.split()
+        if len(parts) != total:
+            raise MalformedClipError(f"{path}: frame {t} (line {lineno}): expected {total} values "
+                                     f"(the hierarchy's channels), got {len(parts)}")
+        try:
+            frames[t] = [float(p) for p in parts]
+        except ValueError:
+            bad = next(p for p in parts if not _is_float(p))
+            raise MalformedClipError(f"{path}: frame {t} (line {lineno}): value {bad!r} is not a number") from None
+    bad = ~np.isfinite(frames)
+    if bad.any():
+        t, col = np.argwhere(bad)[0]
+        k = int(np.searchsorted(starts, col, side="right") - 1)
+        raise NonFiniteValueError(f"{path}: frame {t}: value {col} (joint {joints[k].name!r}, channel "
+                                  f"{joints[k].channels[col - starts[k]]}) is {frames[t, col]} (NaN or infinity)")
+    return BvhData(path, tuple(joints), frames, frame_time, tuple(starts))
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+# ---------------------------------------------------------------------------------------------
+# kinematics
+
+
+def _axis_vector(axis: str, up: str) -> np.ndarray:
+    """A source axis name ("x", "-z", ...) as a vector in the source frame."""
+    sign = -1.0 if axis.startswith("-") else 1.0
+    letter = axis.lstrip("+-")
+    if letter not in ("x", "y", "z") or letter == up:
+        raise ValueError(f"forward axis {axis!r}: expected a horizontal axis (not the up axis {up!r}), "
+                         f"e.g. 'x', '-x', {'z' if up == 'y' else 'y'!r}")
+    v = np.zeros(3)
+    v["xyz".index(letter)] = sign
+    return v
+
+
+def source_to_zup(up: str = "y", forward: str = "x") -> np.ndarray:
+    """Rotation matrix (3, 3) taking source vectors to our Z-up frame (x forward, y left, z up).
+
+    ``up="y", forward="x"`` is :data:`mocap.YUP_TO_ZUP`; other forward axes add a yaw."""
+    if up not in ("y", "z"):
+        raise ValueError(f"up must be 'y' or 'z', got {up!r}")
+    base = mocap.YUP_TO_ZUP if up == "y" else np.eye(3)
+    f = base @ _axis_vector(forward, up)
+    yaw = -math.atan2(f[1], f[0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.round(turn, 15) @ base
+
+
+def local_rotations(data: BvhData, convert: np.ndarray | None = None) -> list[Rotation]:
+    """Each joint's local rotation over time (a Rotation of T), optionally written in another frame
+    (``convert``: rotation matrix source -> target; rotations are conjugated by it)."""
+    T = data.frames.shape[0]
+    conv = Rotation.from_matrix(convert) if convert is not None else None
+    out = []
+    for j, start in zip(data.joints, data.channel_start):
+        cols = [(start + k, _ROTATION_CHANNELS[c]) for k, c in enumerate(j.channels) if c in _ROTATION_CHANNELS]
+        if cols:
+            seq = "".join(a for _, a in cols)
+            rot = Rotation.from_euler(seq, data.frames[:, [c for c, _ in cols]], degrees=True)
+        else:
+            rot = Rotation.identity(T)
+        if conv is not None:
+            rot = conv * rot * conv.inv()
+        out.append(rot)
+    return out
+
+
+def forward_kinematics(data: BvhData, convert: np.ndarray | None = None, scale: float = 1.0,
+                       local: list[Rotation] | None = None) -> tuple[list[Rotation], np.ndarray]:
+    """Global joint rotations (list of Rotation of T) and positions (T, J, 3) [scale * file units],
+    in the ``convert`` frame. Position channels of the root add to its OFFSET; on other joints
+    they are ignored. ``local``: :func:`local_rotations` of the same frame, if already known."""
+    conv = np.eye(3) if convert is None else np.asarray(convert)
+    if local is None:
+        local = local_rotations(data, conv)
+    T = data.frames.shape[0]
+    glob: list[Rotation] = []
+    pos = np.zeros((T, len(data.joints), 3))
+    for k, (j, start) in enumerate(zip(data.joints, data.channel_start)):
+        offset = np.broadcast_to(j.offset, (T, 3)).copy()
+        if j.parent < 0:
+            for c, ch in enumerate(j.channels):
+                if ch in _POSITION_CHANNELS:
+                    offset[:, _POSITION_CHANNELS[ch]] += data.frames[:, start + c]
+            pos[:, k] = scale * offset @ conv.T
+            glob.append(local[k])
+        else:
+            p = j.parent
+            pos[:, k] = pos[:, p] + glob[p].apply(scale * offset @ conv.T)
+            glob.append(glob[p] * local[k])
+    return glob, pos
+
+
+def rest_positions(data: BvhData, convert: np.ndarray | None = None) -> np.ndarray:
+    """Joint positions (J, 3) in the rest pose (all channels zero), file units, ``convert`` frame."""
+    conv = np.eye(3) if convert is None else np.asarray(convert)
+    out = np.zeros((len(data.joints), 3))
+    for k, j in enumerate(data.joints):
+        out[k] = (out[j.parent] if j.parent >= 0 else 0.0) + conv @ j.offset
+    return out
+
+
+def _wxyz(rot: Rotation) -> np.ndarray:
+    xyzw = rot.as_quat()
+    return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+
+
+def twist_angle(quat_wxyz: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Signed rotation angle (T,) [rad] of quaternions (T, 4) about a unit ``axis`` (the twist of
+    a swing-twist split), continuous in time."""
+    q = mocap.continuous_quaternions(quat_wxyz)
+    angle = 2.0 * np.arctan2(q[:, 1:] @ np.asarray(axis, dtype=float), q[:, 0])
+    return np.unwrap(angle)
+
+
+def _min_rotation(a: np.ndarray, b: np.ndarray) -> Rotation:
+    """The smallest rotation taking direction ``a`` to direction ``b``."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    cross = np.cross(a, b)
+    s, c = np.linalg.norm(cross), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return Rotation.identity()
+        perp = np.cross(a, [1.0, 0.0, 0.0])
+        if np.linalg.norm(perp) < 1e-6:
+            perp = np.cross(a, [0.0, 1.0, 0.0])
+        return Rotation.from_rotvec(math.pi * perp / np.linalg.norm(perp))
+    return Rotation.from_rotvec(cross / s * math.atan2(s, c))
+
+
+# ---------------------------------------------------------------------------------------------
+# loading
+
+
+def _resolve_mapping(data: BvhData, mapping) -> tuple[int, dict[str, int | None]]:
+    if isinstance(mapping, str):
+        key = mapping.lower()
+        if key not in MAPPING_PRESETS:
+            raise UnknownJointError(f"{data.path}: unknown mapping preset {mapping!r} "
+                                    f"(presets: {', '.join(MAPPING_PRESETS)})")
+        mapping = MAPPING_PRESETS[key]
+    if not isinstance(mapping, dict):
+        raise TypeError(f"mapping must be a dict our_joint -> bvh_joint or a preset name, got {type(mapping).__name__}")
+    for ours in mapping:
+        if ours != "root" and ours not in mocap.JOINT_KINDS:
+            raise UnknownJointError(f"{data.path}: mapping names joint {ours!r}, which our skeleton does not have "
+                                    f"(joints: {', '.join(mocap.JOINTS)}, or 'root')")
+    missing = [j for j in mocap.JOINTS if j not in mapping]
+    if missing:
+        raise UnknownJointError(f"{data.path}: mapping has no entry for joint(s) {', '.join(missing)} "
+                                f"(map each to a BVH joint, or to None where the rig has none)")
+    root = data.index(mapping["root"]) if mapping.get("root") is not None else 0
+    resolved: dict[str, int | None] = {}
+    for ours in mocap.JOINTS:
+        bvh_name = mapping[ours]
+        if bvh_name is None:
+            resolved[ours] = None
+            continue
+        try:
+            resolved[ours] = data.index(bvh_name)
+        except UnknownJointError as exc:
+            raise UnknownJointError(f"{exc} (mapping for joint {ours!r})") from None
+    # each mapped joint must lie below the one mapped to its parent
+    for ours, b in resolved.items():
+        if b is None:
+            continue
+        parent = _mapped_parent(ours, resolved, root)
+        k = data.joints[b].parent
+        while k >= 0 and k != parent:
+            k = data.joints[k].parent
+        if k != parent:
+            raise UnknownJointError(f"{data.path}: mapping {ours!r} -> {data.joints[b].name!r}: that BVH joint is "
+                                    f"not below {data.joints[parent].name!r} (mapped to its parent) in the hierarchy")
+    return root, resolved
+
+
+def _mapped_parent(ours: str, resolved: dict[str, int | None], root: int) -> int:
+    p = PARENTS[ours]
+    while p is not None and resolved[p] is None:
+        p = PARENTS[p]
+    return root if p is None else resolved[p]  # type: ignore[return-value]
+
+
+def _auto_forward(data: BvhData, resolved: dict[str, int | None] | None, up: str) -> str:
+    if not resolved or resolved.get("left_hip") is None or resolved.get("right_hip") is None:
+        return "x"
+    rest = rest_positions(data)
+    lateral = rest[resolved["left_hip"]] - rest[resolved["right_hip"]]
+    horizontal = [a for a in "xyz" if a != up]
+    comps = [lateral["xyz".index(a)] for a in horizontal]
+    k = int(np.argmax(np.abs(comps)))
+    if abs(comps[k]) < 1e-9:
+        return "x"
+    left = np.zeros(3)
+    left["xyz".index(horizontal[k])] = math.copysign(1.0, comps[k])
+    up_vec = np.zeros(3)
+    up_vec["xyz".index(up)] = 1.0
+    fwd = np.cross(left, up_vec)  # x = y cross z in (forward, left, up)
+    a = int(np.argmax(np.abs(fwd)))
+    return ("-" if fwd[a] < 0 else "") + "xyz"[a]
+
+
+def load_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = None, name: str | None = None,
+             loops: bool | None = None, up: str = "y", scale: float = 0.01, forward: str = "auto",
+             align_rest: bool = True) -> mocap.Clip:
+    """Load a BVH file as a :class:`~synergait.learning.mocap.Clip` (see the module notes).
+
+    mapping: None (raw channels: every non-root BVH joint spherical), a dict
+        ``{our_joint: bvh_joint_or_None}`` covering all of :data:`mocap.JOINTS` (optional
+        ``"root"``), or a preset name ("cmu", "mixamo").
+    up: the source's up axis, "y" or "z".  forward: the source axis the character faces at rest,
+        or "auto".  scale: metres per file length unit (0.01 for cm; :data:`CMU_SCALE` for CMU).
+    loops: True if the frames are one cycle with the last frame repeating the first.
+    align_rest: mapped mode only, correct for the BVH rest pose (T-pose) vs ours.
+    Raises the :mod:`errors` classes with the file, line, frame or joint at fault.
+    """
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise ValueError(f"{path}: scale must be a positive number of metres per file unit, got {scale!r}")
+    if up not in ("y", "z"):
+        raise ValueError(f"{path}: up must be 'y' or 'z', got {up!r}")
+    data = parse_bvh(path)
+    path = data.path
+    loops = bool(loops) if loops is not None else False
+    T = data.frames.shape[0]
+    min_frames = 3 if loops else 2
+    if T < min_frames:
+        raise EmptyClipError(f"{path}: {T} frame(s); a {'looping' if loops else 'one-shot'} clip "
+                             f"needs at least {min_frames}")
+    root, resolved = (0, None) if mapping is None else _resolve_mapping(data, mapping)
+    fwd = _auto_forward(data, resolved, up) if forward == "auto" else forward
+    conv = source_to_zup(up, fwd)
+    local = local_rotations(data, conv)
+    glob, pos = forward_kinematics(data, conv, scale, local)
+    root_pos = pos[:, root]
+    root_quat = mocap.continuous_quaternions(_wxyz(glob[root]))
+    clip_name = name or Path(path).stem
+
+    if resolved is None:
+        joints = tuple((j.name, "spherical") for j in data.joints[1:])
+        if not joints:
+            raise EmptyClipError(f"{path}: the hierarchy has only its root joint {data.joints[0].name!r}; "
+                                 f"no joint channels to load")
+        angles = np.concatenate([mocap.quat_to_axis_angle(_wxyz(r)) for r in local[1:]], axis=1)
+        return mocap._finish_clip(clip_name, data.frame_time, joints, angles, root_pos, root_quat, loops, path)
+
+    rest = rest_positions(data, conv)
+    align: dict[str, Rotation] = {}
+    for ours in mocap.JOINTS:
+        b = resolved[ours]
+        bone = REST_BONES[ours]
+        align[ours] = Rotation.identity()
+        if not align_rest or b is None or bone is None:
+            continue
+        child, ours_dir = bone
+        if child is not None and resolved.get(child) is not None:
+            d = rest[resolved[child]] - rest[b]
+        else:
+            kids = [k for k, j in enumerate(data.joints) if j.parent == b]
+            if kids:
+                d = conv @ data.joints[kids[0]].offset
+            elif data.joints[b].end_sites:
+                d = conv @ data.joints[b].end_sites[0]
+            else:
+                continue
+        if np.linalg.norm(d) > 1e-9:
+            align[ours] = _min_rotation(np.asarray(ours_dir), d)
+
+    columns = []
+    for ours, kind in mocap.SKELETON:
+        b = resolved[ours]
+        if b is None:
+            columns.append(np.zeros((T, 3 if kind == "spherical" else 1)))
+            continue
+        parent = PARENTS[ours]
+        while parent is not None and resolved[parent] is None:
+            parent = PARENTS[parent]
+        p = root if parent is None else resolved[parent]
+        parent_align = Rotation.identity() if parent is None else align[parent]
+        rel = parent_align.inv() * glob[p].inv() * glob[b] * align[ours]
+        q = _wxyz(rel)
+        if kind == "spherical":
+            columns.append(mocap.quat_to_axis_angle(q))
+        else:
+            columns.append(twist_angle(q, mocap.REVOLUTE_AXIS_ZUP)[:, None])
+    angles = np.concatenate(columns, axis=1)
+    return mocap._finish_clip(clip_name, data.frame_time, mocap.SKELETON, angles, root_pos, root_quat, loops, path)
