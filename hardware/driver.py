@@ -1,0 +1,315 @@
+"""Servo bus driver on ``dynamixel_sdk`` (PortHandler, PacketHandler 2.0, GroupSyncWrite, GroupSyncRead).
+
+:class:`DynamixelDriver` is the real backend of the control loop's bus seam (:class:`BusBackend`): it
+speaks to a serial port -- a USB adapter, or the emulator's pty -- through the unmodified SDK.
+
+Per cycle: one sync read (or fast sync read) of present current, velocity and position
+(addresses 126..135, 10 bytes) and one sync write of goal position (116, 4 bytes). The SDK's
+``GroupSyncRead.rxPacket`` throws away each servo's error byte, so the driver sends the group's
+instruction and then collects the status packets itself with ``PacketHandler.readRx`` -- which keeps
+the error byte and with it the hardware alert bit (7). On an alert it reads Hardware Error Status (70).
+"""
+
+from __future__ import annotations
+
+import termios
+import time
+from typing import NamedTuple, Protocol
+
+import numpy as np
+import serial
+
+from synergait.hardware import control_table as ct
+from synergait.hardware.conversions import to_signed
+from synergait.hardware.errors import (
+    CommCorruptError, CommError, CommTimeoutError, PortError, ServoModelMismatchError, ServoStatusError,
+)
+from synergait.hardware.protocol import describe_error
+from synergait.hardware.robot_config import RobotConfig
+
+# SDK result codes (dynamixel_sdk.robotis_def)
+COMM_SUCCESS = 0
+COMM_PORT_BUSY = -1000
+COMM_TX_FAIL = -1001
+COMM_RX_TIMEOUT = -3001
+COMM_RX_CORRUPT = -3002
+RESULT_NAMES = {0: "COMM_SUCCESS", -1000: "COMM_PORT_BUSY", -1001: "COMM_TX_FAIL", -1002: "COMM_RX_FAIL",
+                -2000: "COMM_TX_ERROR", -3000: "COMM_RX_WAITING", -3001: "COMM_RX_TIMEOUT",
+                -3002: "COMM_RX_CORRUPT", -9000: "COMM_NOT_AVAILABLE"}
+
+
+class BusState(NamedTuple):
+    """One read of the bus, arrays in the config's joint order, shape (n_joints,)."""
+
+    position: np.ndarray  # present position [ticks], int64
+    velocity: np.ndarray  # present velocity [raw LSB, signed]
+    current: np.ndarray  # present current [raw LSB, signed]
+    errors: np.ndarray  # status error byte per servo (bit 7: hardware alert)
+
+
+class BusBackend(Protocol):
+    """The seam between the control loop and a servo bus (the driver, or a test's fake)."""
+
+    def read_state(self) -> BusState: ...
+    def write_goals(self, ticks: np.ndarray) -> None: ...
+    def set_torque(self, on: bool) -> None: ...
+    def set_watchdog(self, ms: int) -> None: ...
+    def hardware_error(self, servo_id: int) -> int: ...
+    def cycle_wire_time(self) -> float: ...
+
+
+def _result_error(config: RobotConfig, servo_id: int | None, result: int, what: str) -> CommError:
+    name = RESULT_NAMES.get(result, str(result))
+    who = config.describe_servo(servo_id)
+    if result == COMM_RX_TIMEOUT:
+        return CommTimeoutError(f"{who}: no status packet for {what} ({name})", servo_id, result)
+    if result == COMM_RX_CORRUPT:
+        return CommCorruptError(f"{who}: corrupt status packet for {what} ({name})", servo_id, result)
+    return CommError(f"{who}: {what} failed ({name})", servo_id, result)
+
+
+class DynamixelDriver:
+    """A Protocol 2.0 bus of the servos in ``config``, through ``dynamixel_sdk``.
+
+    ``read_mode``: ``"sync"`` (one status packet per servo) or ``"fast"`` (fast sync read, one frame).
+    ``read_block_s``: pyserial read timeout set on the SDK's port after opening. The SDK opens the
+    port with timeout 0 and busy-waits for status packets, burning a core; a short blocking read
+    lets it sleep in ``select`` until the bytes are there (a missing reply then times out up to
+    ``read_block_s`` later than the SDK's own packet timeout). 0 keeps the SDK's busy wait.
+    Counters ``bytes_tx`` / ``bytes_rx`` accumulate what crossed the wire.
+    """
+
+    def __init__(self, config: RobotConfig, port: str | None = None, *, read_mode: str = "sync",
+                 read_block_s: float = 0.002):
+        import dynamixel_sdk as sdk  # imported here so that the rest of the package does not need it
+
+        if read_mode not in ("sync", "fast"):
+            raise ValueError(f"read_mode must be 'sync' or 'fast', got {read_mode!r}")
+        self.sdk = sdk
+        self.config = config
+        self.port_name = port or config.port
+        self.read_mode = read_mode
+        self.read_block_s = read_block_s
+        self.ids = [j.servo_id for j in config.joints]
+        self.n = len(self.ids)
+        self.port = sdk.PortHandler(self.port_name)
+        self.ph = sdk.PacketHandler(2.0)
+        self.state_address, self.state_length = ct.STATE_BLOCK
+        self._sync_read = sdk.GroupSyncRead(self.port, self.ph, self.state_address, self.state_length)
+        for i in self.ids:
+            self._sync_read.addParam(i)
+        self._goal_write = sdk.GroupSyncWrite(self.port, self.ph, ct.ADDR_GOAL_POSITION, 4)
+        self._goal_params_added = False
+        self.bytes_tx = 0
+        self.bytes_rx = 0
+        self.is_open = False
+        self.return_delay_s = config.return_delay_us * 1e-6
+
+    # -- port -------------------------------------------------------------------------------------
+    def _port_call(self, fn, *args):
+        try:
+            return fn(*args)
+        except (serial.SerialException, OSError, termios.error) as exc:
+            self.port.is_using = False
+            raise PortError(f"port {self.port_name}: {exc}") from exc
+
+    def open(self) -> "DynamixelDriver":
+        try:
+            ok = self.port.openPort() and self.port.setBaudRate(self.config.baud_rate)
+        except (serial.SerialException, OSError) as exc:
+            raise PortError(f"port {self.port_name}: cannot open: {exc}") from exc
+        if not ok:
+            raise PortError(f"port {self.port_name}: cannot set baud rate {self.config.baud_rate}")
+        self.port.ser.timeout = self.read_block_s
+        self.is_open = True
+        return self
+
+    def close(self) -> None:
+        if self.is_open:
+            try:
+                self.port.closePort()
+            except (serial.SerialException, OSError):
+                pass
+            self.is_open = False
+
+    def __enter__(self) -> "DynamixelDriver":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- unicast helpers --------------------------------------------------------------------------
+    def _check(self, servo_id: int, result: int, error: int, what: str) -> None:
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, servo_id, result, what)
+        if error & 0x7F:
+            raise ServoStatusError(f"{self.config.describe_servo(servo_id)}: {what} answered "
+                                   f"{describe_error(error)}", servo_id, error)
+
+    def ping(self, servo_id: int) -> int:
+        """Model number of ``servo_id``."""
+        model, result, error = self._port_call(self.ph.ping, self.port, servo_id)
+        self.bytes_tx += 10
+        self.bytes_rx += 14 if result == COMM_SUCCESS else 0
+        self._check(servo_id, result, error, "ping")
+        return model
+
+    def ping_all(self) -> dict[int, int]:
+        """Ping every configured servo; the model number must match the config's model."""
+        found = {}
+        for j in self.config.joints:
+            model = self.ping(j.servo_id)
+            if model != j.model.model_number:
+                raise ServoModelMismatchError(
+                    f"{self.config.describe_servo(j.servo_id)}: model number {model}, config says "
+                    f"{j.model.name} ({j.model.model_number})")
+            found[j.servo_id] = model
+        return found
+
+    def write_byte(self, servo_id: int, address: int, value: int, what: str) -> int:
+        """Unicast 1-byte write with status; returns the status error byte (alert bit included)."""
+        result, error = self._port_call(self.ph.write1ByteTxRx, self.port, servo_id, address, value)
+        self.bytes_tx += 13
+        self.bytes_rx += 11 if result == COMM_SUCCESS else 0
+        self._check(servo_id, result, error, what)
+        return error
+
+    def read_byte(self, servo_id: int, address: int, what: str) -> tuple[int, int]:
+        value, result, error = self._port_call(self.ph.read1ByteTxRx, self.port, servo_id, address)
+        self.bytes_tx += 14
+        self.bytes_rx += 12 if result == COMM_SUCCESS else 0
+        self._check(servo_id, result, error, what)
+        return value, error
+
+    def hardware_error(self, servo_id: int) -> int:
+        """Hardware Error Status (70) of one servo."""
+        value, _ = self.read_byte(servo_id, ct.ADDR_HARDWARE_ERROR, "read of hardware error status")
+        return value
+
+    def reboot(self, servo_id: int) -> None:
+        result, error = self._port_call(self.ph.reboot, self.port, servo_id)
+        self.bytes_tx += 10
+        self._check(servo_id, result, error & 0x7F, "reboot")
+
+    def configure(self) -> None:
+        """Start-up settings with torque off: return delay time (EEPROM) and the watchdog cleared."""
+        self.set_torque(False)
+        delay = self.config.return_delay_us // 2
+        for j in self.config.joints:
+            value, _ = self.read_byte(j.servo_id, ct.ADDR_RETURN_DELAY, "read of return delay time")
+            if value != delay:
+                self.write_byte(j.servo_id, ct.ADDR_RETURN_DELAY, delay, "write of return delay time")
+        self.set_watchdog(0)
+
+    # -- group transfers (one instruction for all servos) ----------------------------------------
+    def _sync_write(self, address: int, size: int, values) -> None:
+        group = self.sdk.GroupSyncWrite(self.port, self.ph, address, size)
+        for sid, v in zip(self.ids, values):
+            group.addParam(sid, list(int(v & ((1 << (8 * size)) - 1)).to_bytes(size, "little")))
+        result = self._port_call(group.txPacket)
+        self.bytes_tx += 14 + self.n * (1 + size)
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, None, result, f"sync write of address {address}")
+
+    def set_torque(self, on: bool) -> None:
+        self._sync_write(ct.ADDR_TORQUE_ENABLE, 1, [1 if on else 0] * self.n)
+
+    def set_watchdog(self, ms: int) -> None:
+        """Bus watchdog (98) on every servo: ``ms`` rounded to 20 ms units, 0 clears it."""
+        self._sync_write(ct.ADDR_BUS_WATCHDOG, 1, [int(round(ms / 20))] * self.n)
+
+    def write_goals(self, ticks: np.ndarray) -> None:
+        """Sync write of goal position, ``ticks`` (n_joints,) in joint order."""
+        g = self._goal_write
+        for sid, v in zip(self.ids, ticks):
+            param = list(int(v & 0xFFFFFFFF).to_bytes(4, "little"))
+            if self._goal_params_added:
+                g.changeParam(sid, param)
+            else:
+                g.addParam(sid, param)
+        self._goal_params_added = True
+        result = self._port_call(g.txPacket)
+        self.bytes_tx += 14 + self.n * 5
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, None, result, "sync write of goal position")
+
+    def read_state(self) -> BusState:
+        """Present current, velocity and position of every servo (raises CommError naming the servo)."""
+        if self.read_mode == "fast":
+            return self._read_state_fast()
+        L = self.state_length
+        result = self._port_call(self._sync_read.txPacket)
+        self.bytes_tx += 14 + self.n
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, None, result, "sync read")
+        raw = np.zeros((self.n, L), dtype=np.uint8)
+        errors = np.zeros(self.n, dtype=np.int64)
+        for k, sid in enumerate(self.ids):
+            data, result, error = self._port_call(self.ph.readRx, self.port, sid, L)
+            if result != COMM_SUCCESS:
+                raise _result_error(self.config, sid, result, "sync read")
+            self.bytes_rx += 11 + L
+            raw[k] = data
+            errors[k] = error
+        return self._decode(raw, errors)
+
+    def _read_state_fast(self) -> BusState:
+        L = self.state_length
+        result = self._port_call(self._sync_read.fastSyncReadTxPacket)
+        self.bytes_tx += 14 + self.n
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, None, result, "fast sync read")
+        data, result, _ = self._port_call(self.ph.fastSyncReadRx, self.port, self.sdk.BROADCAST_ID,
+                                          (L + 4) * self.n)
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, None, result, "fast sync read")
+        self.bytes_rx += 8 + (L + 4) * self.n
+        raw = np.zeros((self.n, L), dtype=np.uint8)
+        errors = np.zeros(self.n, dtype=np.int64)
+        index = {sid: k for k, sid in enumerate(self.ids)}
+        seen = set()
+        for slot in range(self.n):
+            base = slot * (L + 4)
+            error, sid = data[base], data[base + 1]
+            if sid not in index or sid in seen:
+                raise CommCorruptError(f"fast sync read: slot {slot} names servo ID {sid}, not one asked for",
+                                       sid, COMM_RX_CORRUPT)
+            seen.add(sid)
+            raw[index[sid]] = data[base + 2: base + 2 + L]
+            errors[index[sid]] = error
+        return self._decode(raw, errors)
+
+    @staticmethod
+    def _decode(raw: np.ndarray, errors: np.ndarray) -> BusState:
+        # raw (n, 10): current(2) velocity(4) position(4), little endian
+        r = raw.astype(np.int64)
+        current = to_signed(r[:, 0] | (r[:, 1] << 8), 2)
+        velocity = to_signed(r[:, 2] | (r[:, 3] << 8) | (r[:, 4] << 16) | (r[:, 5] << 24), 4)
+        position = to_signed(r[:, 6] | (r[:, 7] << 8) | (r[:, 8] << 16) | (r[:, 9] << 24), 4)
+        return BusState(position, velocity, current, errors)
+
+    # -- wire time --------------------------------------------------------------------------------
+    def _rx_bytes(self) -> int:
+        L = self.state_length
+        return 8 + (L + 4) * self.n if self.read_mode == "fast" else self.n * (11 + L)
+
+    def cycle_wire_time(self) -> float:
+        """Wire-time minimum [s] of one cycle (sync read + sync write) at the bus baud rate."""
+        tx = (14 + self.n) + (14 + self.n * 5)
+        return (tx + self._rx_bytes()) * 10.0 / self.config.baud_rate + self.n * self.return_delay_s
+
+    def read_wire_time(self) -> float:
+        """Wire-time minimum [s] of the read alone: what the host must wait for (a sync write has
+        no reply, so writing returns as soon as the bytes are queued)."""
+        return (14 + self.n + self._rx_bytes()) * 10.0 / self.config.baud_rate + self.n * self.return_delay_s
+
+
+def wait_for_port(path: str, timeout_s: float = 5.0) -> None:
+    """Wait until a device path exists (an emulator started in another process)."""
+    import os
+
+    deadline = time.monotonic() + timeout_s
+    while not os.path.exists(path):
+        if time.monotonic() > deadline:
+            raise PortError(f"port {path}: does not exist after {timeout_s} s")
+        time.sleep(0.01)

@@ -1,0 +1,88 @@
+"""Target providers for the control loop: callables ``t [s] -> joint angles`` (dict name -> rad, or an
+array (n_joints,) in the robot config's joint order).
+
+:func:`op3_stepping_gait` is a stand-in for the synergy CPG retargeting: a smooth sinusoidal stepping
+pattern in the OP3 style (period 600 ms, bent-knee stance, alternating foot lift that keeps the
+foot parallel to the ground, lateral sway on hip and ankle roll, counter-swinging arms).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Callable, Mapping, Union
+
+import numpy as np
+
+from synergait.hardware.robot_config import RobotConfig
+
+Targets = Union[Mapping[str, float], np.ndarray]
+TargetProvider = Callable[[float], Targets]
+
+#: OP3 bent-knee stance [rad] (mujoco_menagerie keyframe; left / right mirrored).
+OP3_STANCE = MappingProxyType({
+    "l_hip_pitch": -0.597, "r_hip_pitch": 0.597,
+    "l_knee": 1.131, "r_knee": -1.131,
+    "l_ankle_pitch": 0.534, "r_ankle_pitch": -0.534,
+})
+
+
+@dataclass(frozen=True)
+class SteppingGait:
+    """Parameters of :func:`op3_stepping_gait` (angles [rad], times [s])."""
+
+    period: float = 0.6
+    knee_lift: float = 0.30  # extra knee flexion at the top of a step
+    sway: float = 0.05  # hip / ankle roll amplitude
+    arm_swing: float = 0.20  # shoulder pitch amplitude
+
+
+def op3_stepping_gait(config: RobotConfig, params: SteppingGait = SteppingGait()) -> TargetProvider:
+    """A provider of the stepping pattern for the joints of ``config`` (array in joint order).
+
+    Lift of the left leg ``(max(0, sin phi))^2`` and of the right leg ``(max(0, -sin phi))^2`` (C1,
+    one leg at a time); a lift ``a`` flexes the knee by ``a``, the hip by ``a/2`` and the ankle by
+    ``a/2`` so the sole stays parallel (hip - knee + ankle sums stay as in the stance).
+    """
+    names = config.names
+    n = len(names)
+    idx = {name: i for i, name in enumerate(names)}
+    stance = np.zeros(n)
+    for name, value in OP3_STANCE.items():
+        if name in idx:
+            stance[idx[name]] = value
+    # per-joint gains of the three signals (lift_l, lift_r, sin phi); shape (n, 3)
+    gains = np.zeros((n, 3))
+    a = params.knee_lift
+
+    def put(name, col, value):
+        if name in idx:
+            gains[idx[name], col] = value
+
+    put("l_knee", 0, a)
+    put("l_hip_pitch", 0, -a / 2)
+    put("l_ankle_pitch", 0, a / 2)
+    put("r_knee", 1, -a)
+    put("r_hip_pitch", 1, a / 2)
+    put("r_ankle_pitch", 1, -a / 2)
+    for side in ("l", "r"):
+        put(f"{side}_hip_roll", 2, params.sway)
+        put(f"{side}_ankle_roll", 2, -params.sway)
+    put("l_shoulder_pitch", 2, params.arm_swing)
+    put("r_shoulder_pitch", 2, params.arm_swing)
+    omega = 2 * math.pi / params.period
+
+    def provider(t: float) -> np.ndarray:
+        s = math.sin(omega * t)
+        signals = np.array([max(0.0, s) ** 2, max(0.0, -s) ** 2, s])  # (3,)
+        return stance + gains @ signals  # (n,)
+
+    provider.joint_names = names  # type: ignore[attr-defined]
+    return provider
+
+
+def hold_pose(config: RobotConfig, pose: Mapping[str, float] | None = None) -> TargetProvider:
+    """A constant pose (default: all joints 0 rad, clipped by the loop to the limits)."""
+    q = config.vector(dict(pose or {}), default=np.zeros(len(config.joints)))
+    return lambda t: q
