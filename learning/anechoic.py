@@ -1,0 +1,716 @@
+"""Anechoic demixing (SEED-DIGEST section 2, eq. 4.1): ``x_i(t) = m_i + sum_j w_ij s_j(t - tau_ij)``.
+
+Several clips are fitted at once: the sources ``s_j`` are shared by every clip, the means, weights
+and delays belong to the clip (one :class:`~synergait.learning.synergy_model.Style` per clip). The
+data matrix is :func:`synergait.learning.datasets.build_matrix` (rows = (clip, channel), columns =
+the common grid of N samples, rows centred), the same matrix the PCA/ICA/NMF baselines see.
+
+Algorithm (the "modern route" of SEED-DIGEST section 2), alternating until the relative change of
+the residual norm drops below ``tol``:
+
+(a) sources fixed: for every (row, source) the best delay and weight. Back-fitting over the
+    sources: for source j the residual without source j is cross-correlated with shifted copies of
+    ``s_j`` on a grid of ``oversample`` points per sample (a matrix product), the peak of
+    ``corr^2 / energy`` is refined by parabolic interpolation (continuous delays) and the weight is
+    the projection at that delay. After the sweeps all weights of a row are re-fitted jointly by
+    least squares with the delays fixed. Rows are independent in this step, so on the first
+    ``row_restarts`` iterations and every ``row_restarts``-th one after, a second pass starts every
+    row afresh (greedy, sources in a seeded random order) and each row keeps the better of the two
+    passes: this lets single rows escape local minima of their delays (e.g. a wrong half-period).
+(b) weights and delays fixed: the periodic sources by least squares per Fourier bin,
+    ``X_i(k) = sum_j w_ij exp(-2 pi i k tau_ij / N) S_j(k)``, keeping only harmonics 1..K
+    (band-limited, zero mean); the non-periodic sources by least squares in the time domain on a
+    smooth (DCT) basis of the window.
+
+Each source is then scaled to unit RMS (the scale goes into the weights), its sign fixed so its
+largest weight is positive and -- for periodic sources -- shifted so that its weighted circular
+mean delay over the rows (weights ``w^2``) is zero; periodic delays are wrapped to [-N/2, N/2).
+Restarts: harmonic initial sources (cos of harmonics 1..J), PCA time courses and seeded random
+band-limited sources; the restart with the smallest residual is kept.
+
+Periodic vs. one-shot clips (design, cf. thesis ch. 4.2.2 "3 periodic + 1 non-periodic"):
+
+* **Periodic sources** are one cycle on the N-sample grid, shifted circularly (a phase factor per
+  harmonic), and may be used by every row. On a one-shot row (its window resampled to the N columns)
+  they act as periodic components over that window.
+* **Non-periodic sources** live on the one-shot window (N samples, **zero outside**, the artifact's
+  convention) and are shifted non-circularly by cubic (Keys) interpolation with zero padding,
+  delays bounded by ``max_nonperiodic_delay`` samples (default N/8: the thesis notes a one-shot
+  source "does not allow shifts and leads to jumps", so the shifts are kept small). Only one-shot
+  rows use them; their weights are exactly zero on looping clips.
+* With one-shot clips in the data and J >= 4 sources, :func:`default_periodic_flags` makes the last
+  source non-periodic (J-1 periodic + 1 non-periodic, the thesis' 3 + 1 at J = 4); with fewer
+  sources or looping clips only, all are periodic. ``periodic=`` overrides it.
+
+Delay ambiguity (eq. 5.3, :func:`correct_delay_ambiguity`): a source whose circular
+autocorrelation has a local maximum of at least 0.7 (of the zero-lag value) at lag L has near-period
+N/n, n = round(N/L); its delays are moved by multiples of N/n into [-N/2n, N/2n], the weights are
+re-fitted, then sources and weights are re-fitted a few rounds with the delays fixed; the report
+gives Q before, after the weight re-fit and at the end (``synergies learn`` prints before/after).
+
+Refit (:func:`refit`): the sources fixed, only a new clip's means, weights and delays.
+
+Delays are in samples of the common grid (see :mod:`synergait.learning.synergy_model`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from .datasets import DEFAULT_N_SAMPLES, DataMatrix, build_matrix, clip_quality, quality
+from .errors import ModelArtifactError, ShapeError
+from .mocap import Clip
+from .synergy_model import Style, SynergyModel
+
+_TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class AnechoicSettings:
+    """Fit settings.
+
+    n_harmonics: K, harmonics kept in a periodic source (1..K; must be < N/2).
+    restarts: number of restarts (harmonic, PCA, then seeded random ones).
+    max_iter / tol: stop when ``|e_prev - e| / e_prev < tol`` (e = residual norm) or after max_iter.
+    sweeps: back-fitting sweeps over the sources in step (a).
+    oversample: delay-grid points per sample before the parabolic refinement.
+    max_nonperiodic_delay: bound on |tau| of a non-periodic source [samples]; None -> N/8.
+    ridge: relative Tikhonov term of the least-squares solves (keeps unused weights at 0).
+    n_basis_nonperiodic: DCT basis size of a non-periodic source (None -> 2K + 2).
+    row_restarts: period of the fresh per-row passes in step (a) (0: never).
+    """
+
+    n_harmonics: int = 10
+    restarts: int = 3
+    max_iter: int = 150
+    tol: float = 1e-4
+    sweeps: int = 1
+    oversample: int = 4
+    max_nonperiodic_delay: float | None = None
+    ridge: float = 1e-9
+    n_basis_nonperiodic: int | None = None
+    row_restarts: int = 3
+    row_restart_passes: int = 1
+
+    def np_delay(self, n: int) -> float:
+        return float(n / 8.0 if self.max_nonperiodic_delay is None else self.max_nonperiodic_delay)
+
+    def n_basis(self, n: int) -> int:
+        return int(min(n, 2 * self.n_harmonics + 2 if self.n_basis_nonperiodic is None else self.n_basis_nonperiodic))
+
+
+class AnechoicFit(NamedTuple):
+    model: SynergyModel
+    q: float
+    explained_variance: float
+    n_iter: int
+    converged: bool
+    history: np.ndarray  # residual norm per iteration of the kept restart
+    restart_q: tuple[float, ...]
+
+
+# ---------------------------------------------------------------------------------------------
+# shifting
+
+
+def _keys_weights(f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Cubic convolution (Keys, a = -0.5) weights of the taps n-1, n, n+1, n+2 for x = n + f."""
+    a = -0.5
+
+    def near(x):  # |x| <= 1
+        return (a + 2.0) * x ** 3 - (a + 3.0) * x ** 2 + 1.0
+
+    def far(x):  # 1 < |x| < 2
+        return a * x ** 3 - 5.0 * a * x ** 2 + 8.0 * a * x - 4.0 * a
+
+    return far(1.0 + f), near(f), near(1.0 - f), far(2.0 - f)
+
+
+def shift_nonperiodic(s: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """``s(t - tau)`` for a one-shot signal, zero outside its window, Keys cubic interpolation.
+
+    s: array (..., N); tau: array broadcastable to s.shape[:-1] [samples]. Returns (..., N).
+    Exact (identity) for integer tau inside the window.
+    """
+    s = np.asarray(s, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    N = s.shape[-1]
+    x = np.arange(N) - tau[..., None]
+    n = np.floor(x)
+    f = x - n
+    n = n.astype(np.int64)
+    shape = np.broadcast_shapes(s.shape, x.shape)
+    sb = np.broadcast_to(s, shape)
+    out = np.zeros(shape)
+    for off, w in zip((-1, 0, 1, 2), _keys_weights(f)):
+        idx = n + off
+        valid = (idx >= 0) & (idx < N)
+        vals = np.take_along_axis(sb, np.broadcast_to(np.clip(idx, 0, N - 1), shape), axis=-1)
+        out += np.where(valid, np.broadcast_to(w, shape) * vals, 0.0)
+    return out
+
+
+def shift_periodic(s: np.ndarray, tau: np.ndarray, n_bins: int | None = None) -> np.ndarray:
+    """``s(t - tau)`` for one cycle of a periodic signal (circular, band-limited Fourier shift).
+
+    s: array (..., N); tau broadcastable to s.shape[:-1] [samples]. Exact for integer tau; for
+    fractional tau the Nyquist bin (if any) is dropped. n_bins: use only Fourier bins 0..n_bins-1
+    (for sources known to be band-limited; faster).
+    """
+    s = np.asarray(s, dtype=float)
+    N = s.shape[-1]
+    F = np.fft.rfft(s, axis=-1)
+    if n_bins is not None:
+        F = F[..., :n_bins]
+    tau = np.asarray(tau, dtype=float)
+    z = np.exp(-1j * _TWO_PI * tau / N)[..., None]
+    phase = np.cumprod(np.broadcast_to(z, tau.shape + (F.shape[-1] - 1,)), axis=-1)
+    phase = np.concatenate([np.ones(tau.shape + (1,)), phase], axis=-1)
+    return np.fft.irfft(F * phase, n=N, axis=-1)
+
+
+def _periodic_grid(s: np.ndarray, oversample: int, n_bins: int) -> np.ndarray:
+    """``s(n - g / oversample)`` for every grid delay g = 0..oversample*N-1, array (G, N), from one
+    band-limited upsampling of s (periodic, bins < n_bins)."""
+    N = len(s)
+    M = N * oversample
+    F = np.fft.rfft(s)[:n_bins]
+    up = np.fft.irfft(F, n=M) * oversample
+    idx = (oversample * np.arange(N)[None, :] - np.arange(M)[:, None]) % M
+    return up[idx]
+
+
+def shift_sources(S: np.ndarray, periodic: np.ndarray, tau: np.ndarray, n_bins: int | None = None) -> np.ndarray:
+    """Every source shifted by every row's delay: S (J, N), periodic (J,), tau (R, J) -> (R, J, N).
+
+    n_bins: see :func:`shift_periodic` (periodic sources only)."""
+    S = np.asarray(S, dtype=float)
+    periodic = np.asarray(periodic, dtype=bool)
+    tau = np.asarray(tau, dtype=float)
+    out = np.empty(tau.shape + (S.shape[1],))
+    if periodic.any():
+        out[:, periodic] = shift_periodic(S[periodic][None], tau[:, periodic], n_bins)
+    if (~periodic).any():
+        out[:, ~periodic] = shift_nonperiodic(S[~periodic][None], tau[:, ~periodic])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the fit
+
+
+@dataclass
+class _State:
+    S: np.ndarray  # (J, N)
+    W: np.ndarray  # (R, J)
+    T: np.ndarray  # (R, J)
+
+
+def _wrap(tau: np.ndarray, period: float) -> np.ndarray:
+    return (tau + period / 2.0) % period - period / 2.0
+
+
+def _delay_search(Y: np.ndarray, s: np.ndarray, periodic: bool, rows: np.ndarray, st: AnechoicSettings,
+                  max_np: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Best delay and weight of one source for each row of the residual Y (R, N).
+
+    Returns (tau (R,), w (R,), shifted source (R, N)); rows where ``rows`` is False get w = 0, tau = 0.
+    """
+    R, N = Y.shape
+    step = 1.0 / st.oversample
+    nb = st.n_harmonics + 1
+    if periodic:
+        B = _periodic_grid(s, st.oversample, nb)  # (G, N)
+        grid = np.arange(len(B)) * step
+    else:
+        half = int(np.floor(max_np / step))
+        grid = np.arange(-half, half + 1) * step
+        B = shift_nonperiodic(s[None], grid)
+    energy = np.einsum("gn,gn->g", B, B)
+    energy = np.maximum(energy, 1e-300)
+    Yr = Y[rows]
+    C = Yr @ B.T  # (Rr, G)
+    # exact ties (a source of period N/n has n equally good delays) go to the smallest |tau|
+    gain = C * C / energy * (1.0 - 1e-9 * (_wrap(grid, N) / N) ** 2 if periodic else 1.0)
+    g0 = np.argmax(gain, axis=1)
+    G = len(grid)
+    if periodic:
+        gm, gp = (g0 - 1) % G, (g0 + 1) % G
+        ok = np.ones(len(g0), dtype=bool)
+    else:
+        ok = (g0 > 0) & (g0 < G - 1)
+        gm, gp = np.clip(g0 - 1, 0, G - 1), np.clip(g0 + 1, 0, G - 1)
+    r_idx = np.arange(len(g0))
+    a, b, c = gain[r_idx, gm], gain[r_idx, g0], gain[r_idx, gp]
+    denom = a - 2.0 * b + c
+    delta = np.where(ok & (denom < 0), 0.5 * (a - c) / np.where(denom < 0, denom, -1.0), 0.0)
+    delta = np.clip(delta, -0.5, 0.5)
+    tau_rows = grid[g0] + delta * step
+    if periodic:
+        tau_rows = _wrap(tau_rows, N)
+        sh_rows = shift_periodic(s[None], tau_rows, nb)
+    else:
+        tau_rows = np.clip(tau_rows, -max_np, max_np)
+        sh_rows = shift_nonperiodic(s[None], tau_rows)
+    e = np.maximum(np.einsum("rn,rn->r", sh_rows, sh_rows), 1e-300)
+    w_rows = np.einsum("rn,rn->r", Yr, sh_rows) / e
+    tau = np.zeros(R)
+    w = np.zeros(R)
+    shifted = np.zeros((R, N))
+    tau[rows] = tau_rows
+    w[rows] = w_rows
+    shifted[rows] = sh_rows
+    return tau, w, shifted
+
+
+def _refit_weights(X: np.ndarray, A: np.ndarray, use: np.ndarray, ridge: float) -> np.ndarray:
+    """Least-squares weights per row with the shifted sources A (R, J, N) fixed; unused -> 0."""
+    A = A * use[:, :, None]
+    G = np.einsum("rjn,rkn->rjk", A, A)
+    b = np.einsum("rjn,rn->rj", A, X)
+    scale = np.maximum(np.trace(G, axis1=1, axis2=2) / max(G.shape[1], 1), 1e-300)
+    G = G + (ridge * scale + 1e-300)[:, None, None] * np.eye(G.shape[1])
+    W = np.linalg.solve(G, b[..., None])[..., 0]
+    return W * use
+
+
+def _dct_basis(N: int, P: int) -> np.ndarray:
+    t = np.arange(N) + 0.5
+    B = np.cos(np.pi * np.arange(P)[:, None] * t[None, :] / N)
+    return B / np.sqrt((B * B).mean(axis=1, keepdims=True))
+
+
+def _update_sources(X: np.ndarray, state: _State, periodic: np.ndarray, use: np.ndarray,
+                    st: AnechoicSettings) -> None:
+    """Step (b): sources by least squares given weights and delays (state.S modified in place)."""
+    R, N = X.shape
+    K = st.n_harmonics
+    W = state.W * use
+    per, non = np.flatnonzero(periodic), np.flatnonzero(~periodic)
+    if len(per):
+        Y = X
+        if len(non):
+            Y = X - np.einsum("rj,rjn->rn", W[:, non], shift_nonperiodic(state.S[non][None], state.T[:, non]))
+        Yf = np.fft.rfft(Y, axis=1)[:, 1:K + 1]  # (R, K)
+        k = np.arange(1, K + 1)
+        M = W[:, per][:, :, None] * np.exp(-1j * _TWO_PI * k[None, None, :] * state.T[:, per][:, :, None] / N)
+        M = np.moveaxis(M, 2, 0)  # (K, R, Jp)
+        G = np.einsum("krj,krl->kjl", M.conj(), M)
+        b = np.einsum("krj,rk->kj", M.conj(), Yf)
+        scale = np.maximum(np.real(np.trace(G, axis1=1, axis2=2)) / len(per), 1e-300)
+        G = G + (st.ridge * scale + 1e-300)[:, None, None] * np.eye(len(per))
+        Sk = np.linalg.solve(G, b[..., None])[..., 0]  # (K, Jp)
+        F = np.zeros((len(per), N // 2 + 1), dtype=complex)
+        F[:, 1:K + 1] = Sk.T
+        state.S[per] = np.fft.irfft(F, n=N, axis=1)
+    if len(non):
+        rows = use[:, non].any(axis=1)
+        Y = X[rows]
+        if len(per):
+            Y = Y - np.einsum("rj,rjn->rn", W[rows][:, per],
+                              shift_periodic(state.S[per][None], state.T[rows][:, per], K + 1))
+        P = st.n_basis(N)
+        B = _dct_basis(N, P)  # (P, N)
+        TB = shift_nonperiodic(B[None, None], state.T[rows][:, non][:, :, None])  # (Rr, Jn, P, N)
+        Z = (W[rows][:, non][:, :, None, None] * TB).reshape(Y.shape[0], len(non) * P, N)
+        G = np.einsum("rpn,rqn->pq", Z, Z)
+        b = np.einsum("rpn,rn->p", Z, Y)
+        G = G + (st.ridge * max(np.trace(G) / len(G), 1e-300) + 1e-300) * np.eye(len(G))
+        c = np.linalg.solve(G, b).reshape(len(non), P)
+        state.S[non] = c @ B
+
+
+def _normalise(state: _State, periodic: np.ndarray) -> None:
+    """Unit-RMS sources, sign (largest |weight| positive), zero mean delay of periodic sources."""
+    N = state.S.shape[1]
+    for j in range(state.S.shape[0]):
+        rms = float(np.sqrt(np.mean(state.S[j] ** 2)))
+        if rms < 1e-300:
+            continue
+        state.S[j] /= rms
+        state.W[:, j] *= rms
+        big = int(np.argmax(np.abs(state.W[:, j])))
+        if state.W[big, j] < 0:
+            state.S[j] *= -1.0
+            state.W[:, j] *= -1.0
+        if periodic[j]:
+            w2 = state.W[:, j] ** 2
+            if w2.sum() > 0:
+                z = np.sum(w2 * np.exp(1j * _TWO_PI * state.T[:, j] / N))
+                c = float(np.angle(z) * N / _TWO_PI) if abs(z) > 1e-12 * w2.sum() else 0.0
+                state.S[j] = shift_periodic(state.S[j], c)
+                state.T[:, j] = _wrap(state.T[:, j] - c, N)
+            state.T[:, j] = np.where(state.W[:, j] != 0, state.T[:, j], 0.0)
+
+
+def _step_a(X: np.ndarray, state: _State, periodic: np.ndarray, use: np.ndarray, st: AnechoicSettings,
+            sweeps: int, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Delays and weights given the sources (state modified in place). Returns the reconstruction.
+
+    With ``rng``, a second pass starts each row afresh (greedy, sources in a random order) and
+    every row keeps whichever of the two passes fits it better (rows are independent here).
+    """
+    O = _step_a_pass(X, state, periodic, use, st, sweeps, None)
+    if rng is None or state.S.shape[0] < 2:
+        return O
+    for _ in range(st.row_restart_passes):
+        fresh = _State(state.S, np.zeros_like(state.W), np.zeros_like(state.T))
+        O2 = _step_a_pass(X, fresh, periodic, use, st, sweeps + 1, rng.permutation(state.S.shape[0]))
+        better = np.einsum("rn,rn->r", X - O2, X - O2) < np.einsum("rn,rn->r", X - O, X - O)
+        state.W[better], state.T[better], O[better] = fresh.W[better], fresh.T[better], O2[better]
+    return O
+
+
+def _step_a_pass(X, state, periodic, use, st, sweeps, order):
+    N = X.shape[1]
+    max_np = st.np_delay(N)
+    J = state.S.shape[0]
+    A = shift_sources(state.S, periodic, state.T, st.n_harmonics + 1)  # (R, J, N)
+    parts = (state.W * use)[:, :, None] * A
+    total = parts.sum(axis=1)
+    for _ in range(sweeps):
+        for j in (range(J) if order is None else order):
+            if not use[:, j].any() or not np.any(state.S[j]):
+                continue
+            Y = X - (total - parts[:, j])
+            tau, w, sh = _delay_search(Y, state.S[j], bool(periodic[j]), use[:, j], st, max_np)
+            state.T[:, j], state.W[:, j], A[:, j] = tau, w, sh
+            new = w[:, None] * sh
+            total = total - parts[:, j] + new
+            parts[:, j] = new
+    state.W = _refit_weights(X, A, use, st.ridge)
+    return np.einsum("rj,rjn->rn", state.W, A)
+
+
+def _band_limit(s: np.ndarray, K: int) -> np.ndarray:
+    F = np.fft.rfft(s, axis=-1)
+    F[..., 0] = 0.0
+    F[..., K + 1:] = 0.0
+    return np.fft.irfft(F, n=s.shape[-1], axis=-1)
+
+
+def _initial_sources(kind: str, X: np.ndarray, periodic: np.ndarray, use: np.ndarray, st: AnechoicSettings,
+                     rng: np.random.Generator) -> np.ndarray:
+    R, N = X.shape
+    J = len(periodic)
+    K = st.n_harmonics
+    t = np.arange(N)
+    S = np.zeros((J, N))
+    per, non = np.flatnonzero(periodic), np.flatnonzero(~periodic)
+    np_rows = use[:, non].any(axis=1) if len(non) else np.zeros(R, dtype=bool)
+    if kind == "harmonic":
+        for i, j in enumerate(per):
+            S[j] = np.cos(_TWO_PI * (1 + i % K) * t / N)
+    elif kind == "pca":
+        _, _, Vt = np.linalg.svd(X, full_matrices=False)
+        for i, j in enumerate(per):
+            S[j] = _band_limit(Vt[i % len(Vt)], K)
+    else:
+        k = np.arange(N // 2 + 1)
+        for j in per:
+            F = np.zeros(N // 2 + 1, dtype=complex)
+            F[1:K + 1] = (rng.standard_normal(K) + 1j * rng.standard_normal(K)) / k[1:K + 1]
+            S[j] = np.fft.irfft(F, n=N)
+    if len(non):
+        Xn = X[np_rows]
+        if kind == "random":
+            B = _dct_basis(N, st.n_basis(N))
+            for j in non:
+                S[j] = rng.standard_normal(len(B)) / (1.0 + np.arange(len(B))) @ B
+        else:
+            _, _, Vt = np.linalg.svd(Xn, full_matrices=False)
+            for i, j in enumerate(non):
+                S[j] = Vt[i % len(Vt)]
+    rms = np.sqrt(np.mean(S ** 2, axis=1, keepdims=True))
+    return S / np.where(rms > 0, rms, 1.0)
+
+
+def _run(X: np.ndarray, S0: np.ndarray, periodic: np.ndarray, use: np.ndarray, st: AnechoicSettings,
+         rng: np.random.Generator | None = None):
+    R, N = X.shape
+    J = len(periodic)
+    state = _State(S=S0.copy(), W=np.zeros((R, J)), T=np.zeros((R, J)))
+    # start from the least-squares weights at zero delays (exact for instantaneous data and a PCA start)
+    state.W = _refit_weights(X, shift_sources(state.S, periodic, state.T, st.n_harmonics + 1), use, st.ridge)
+    history: list[float] = []
+    converged = False
+    nx = np.linalg.norm(X)
+    prev = np.inf
+    it = 0
+    best = None
+    for it in range(1, st.max_iter + 1):
+        fresh = rng is not None and st.row_restarts > 0 and (it <= st.row_restarts or it % st.row_restarts == 0)
+        O = _step_a(X, state, periodic, use, st, st.sweeps, rng if fresh else None)
+        err = float(np.linalg.norm(X - O))
+        if best is None or err < best[0]:
+            best = (err, _State(state.S.copy(), state.W.copy(), state.T.copy()))
+        history.append(err)
+        if np.isfinite(prev) and abs(prev - err) <= st.tol * max(prev, 1e-300 * nx):
+            converged = True
+            break
+        prev = err
+        _update_sources(X, state, periodic, use, st)
+        _normalise(state, periodic)
+    err, state = best
+    _normalise(state, periodic)
+    return state, err, np.array(history), it, converged
+
+
+MIN_SOURCES_FOR_NONPERIODIC = 4
+
+
+def default_periodic_flags(n_sources: int, data: DataMatrix) -> np.ndarray:
+    """J periodic sources for looping clips only; J-1 periodic + 1 non-periodic when the data has
+    one-shot clips and J >= 4 (thesis: 3 periodic + 1 non-periodic). With fewer sources every
+    source is periodic: the gait rows need them all, and on the shipped clips a non-periodic source
+    at J = 2 or 3 costs more Q on the gaits than it gains on the one-shots."""
+    flags = np.ones(n_sources, dtype=bool)
+    if n_sources >= MIN_SOURCES_FOR_NONPERIODIC and not np.all(data.clip_periodic):
+        flags[-1] = False
+    return flags
+
+
+def _usage(data: DataMatrix, periodic: np.ndarray) -> np.ndarray:
+    row_oneshot = ~data.row_periodic
+    return np.where(periodic[None, :], True, row_oneshot[:, None])
+
+
+def single_thread():
+    """Context manager: one BLAS thread. The matrices here are small; several BLAS threads on a
+    shared machine only spin (measured: a 3-source fit 18 s with them vs 2 s without)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover
+        from contextlib import nullcontext
+
+        return nullcontext()
+    return threadpool_limits(1)
+
+
+def fit_anechoic(data: DataMatrix, n_sources: int, *, periodic: Sequence[bool] | None = None,
+                 settings: AnechoicSettings = AnechoicSettings(), seed: int | np.random.Generator = 0,
+                 init_sources: Sequence[np.ndarray] = (), progress=None) -> AnechoicFit:
+    """Fit shared sources and per-clip means, weights and delays to ``data``.
+
+    n_sources: J. periodic: (J,) flags (default :func:`default_periodic_flags`). seed: int or
+    numpy Generator for the random restarts. init_sources: extra initial source arrays (J, N) tried
+    before the built-in restarts. Returns an :class:`AnechoicFit` whose model has one style per clip.
+    Runs with one BLAS thread (:func:`single_thread`).
+    """
+    with single_thread():
+        return _fit_anechoic(data, n_sources, periodic, settings, seed, init_sources, progress)
+
+
+def _fit_anechoic(data, n_sources, periodic, settings, seed, init_sources, progress) -> AnechoicFit:
+    if n_sources < 1:
+        raise ShapeError(f"n_sources must be >= 1, got {n_sources}")
+    X = data.centred
+    R, N = X.shape
+    st = settings
+    if not 1 <= st.n_harmonics < N / 2:
+        raise ShapeError(f"n_harmonics must be in 1..{(N - 1) // 2} for a grid of {N} samples, got {st.n_harmonics}")
+    per = default_periodic_flags(n_sources, data) if periodic is None else np.asarray(periodic, dtype=bool)
+    if per.shape != (n_sources,):
+        raise ShapeError(f"periodic flags have shape {per.shape}, expected ({n_sources},)")
+    if (~per).any() and np.all(data.clip_periodic):
+        raise ShapeError("non-periodic sources need at least one one-shot clip in the data")
+    use = _usage(data, per)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    inits: list[tuple[str, np.ndarray]] = [(f"given{k}", np.array(s, dtype=float)) for k, s in enumerate(init_sources)]
+    kinds = ["harmonic", "pca"] + ["random"] * max(0, st.restarts - 2)
+    for kind in kinds[:max(st.restarts, 1)]:
+        inits.append((kind, _initial_sources(kind, X, per, use, st, rng)))
+    best = None
+    restart_q = []
+    nx = max(np.linalg.norm(X), 1e-300)
+    for name, S0 in inits:
+        if S0.shape != (n_sources, N):
+            raise ShapeError(f"initial sources {name} have shape {S0.shape}, expected ({n_sources}, {N})")
+        S0 = S0.copy()
+        S0[per] = _band_limit(S0[per], st.n_harmonics)
+        state, err, hist, it, conv = _run(X, S0, per, use, st, rng if st.row_restarts else None)
+        restart_q.append(1.0 - err / nx)
+        if best is None or err < best[1]:
+            best = (state, err, hist, it, conv, name)
+        if progress is not None:
+            progress.update(1)
+    state, err, hist, it, conv, name = best
+    O = np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T))
+    q, ev = quality(X, O)
+    info = {"q": q, "explained_variance": ev, "n_iter": it, "converged": conv, "init": name,
+            "restart_q": restart_q, "n_harmonics": st.n_harmonics, "tol": st.tol,
+            "max_nonperiodic_delay": st.np_delay(N), "n_samples": N,
+            "seed": seed if isinstance(seed, int) else None, "clips": list(data.clip_names),
+            "clip_q": clip_quality(data, X, O)}
+    model = _model_from_state(data, state, per, "anechoic", info)
+    return AnechoicFit(model, q, ev, it, conv, hist, tuple(restart_q))
+
+
+def _model_from_state(data: DataMatrix, state: _State, periodic: np.ndarray, method: str, info: dict,
+                      means: np.ndarray | None = None) -> SynergyModel:
+    means = data.means if means is None else means
+    styles = {}
+    for k, name in enumerate(data.clip_names):
+        rows = data.clip_rows(k)
+        styles[name] = Style(name, means[rows].copy(), state.W[rows].copy(), state.T[rows].copy(),
+                             float(data.clip_periods_s[k]), bool(data.clip_periodic[k]))
+    return SynergyModel(sources=state.S.copy(), source_periodic=np.asarray(periodic, dtype=bool).copy(),
+                        channels=data.channels, styles=styles, method=method, info=info)
+
+
+def fit_clips(clips: Sequence[Clip], n_sources: int, *, n_samples: int = DEFAULT_N_SAMPLES, **kwargs) -> AnechoicFit:
+    """:func:`fit_anechoic` on :func:`~synergait.learning.datasets.build_matrix` of ``clips``."""
+    return fit_anechoic(build_matrix(clips, n_samples), n_sources, **kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# reconstruction, refit, delay ambiguity
+
+
+def reconstruct(model: SynergyModel, style: Style | str, centred: bool = False) -> np.ndarray:
+    """The style's channels on the model's grid, array (D, N) [rad]: ``m + sum_j w s_j(t - tau)``.
+
+    centred=True leaves out the means. Works for every method (baselines have zero delays).
+    """
+    if isinstance(style, str):
+        style = model.style(style)
+    A = shift_sources(model.sources, model.source_periodic, style.delays)
+    O = np.einsum("rj,rjn->rn", style.weights, A)
+    return O if centred else O + style.means[:, None]
+
+
+def model_quality(model: SynergyModel, data: DataMatrix) -> tuple[float, float]:
+    """(Q, EV) of the model's styles (one per clip of ``data``, by name) on the centred data."""
+    X = data.centred
+    O = np.vstack([reconstruct(model, name) for name in data.clip_names]) - data.means[:, None]
+    return quality(X, O)
+
+
+def _check_compatible(model: SynergyModel, data: DataMatrix, what: str) -> None:
+    if tuple(data.channels) != tuple(model.channels):
+        raise ModelArtifactError(f"{what}: channels ({len(data.channels)}: {', '.join(data.channels[:3])}, ...) do "
+                                 f"not match the model's ({model.n_channels}: {', '.join(model.channels[:3])}, ...)")
+
+
+def refit(model: SynergyModel, clip: Clip, *, settings: AnechoicSettings | None = None,
+          max_iter: int = 40, seed: int = 0) -> tuple[Style, float, float]:
+    """Fit only means, weights and delays of a new clip to the model's fixed sources.
+
+    The clip is put on the model's grid (:func:`build_matrix` with N = model.n_samples); a looping
+    clip uses the periodic sources only, a one-shot clip all of them. Step (a) of the fit is
+    iterated with the sources fixed (rows are independent; fresh greedy starts per row in a random
+    order, ``seed``, are kept where they fit better). Returns (Style, Q, EV).
+    """
+    with single_thread():
+        return _refit(model, clip, settings, max_iter, seed)
+
+
+def _refit(model, clip, settings, max_iter, seed):
+    N = model.n_samples
+    data = build_matrix([clip], N)
+    _check_compatible(model, data, f"clip {clip.name!r} ({clip.source or 'no file'})")
+    # an anechoic model's sources are band-limited to K harmonics; a baseline's are not (all bins)
+    K = int(model.info["n_harmonics"]) if model.method == "anechoic" and "n_harmonics" in model.info else (N - 1) // 2
+    st = settings or AnechoicSettings(n_harmonics=K, max_nonperiodic_delay=model.info.get("max_nonperiodic_delay"))
+    X = data.centred
+    per = np.asarray(model.source_periodic, dtype=bool)
+    use = _usage(data, per)
+    state = _State(S=np.array(model.sources, dtype=float), W=np.zeros((X.shape[0], model.n_sources)),
+                   T=np.zeros((X.shape[0], model.n_sources)))
+    prev = np.inf
+    best = None
+    rng = np.random.default_rng(seed)
+    for it in range(1, max_iter + 1):
+        fresh = it <= 10 or it % 3 == 0  # fresh greedy starts per row, kept where they fit better
+        O = _step_a(X, state, per, use, st, st.sweeps, rng if fresh else None)
+        err = float(np.linalg.norm(X - O))
+        if best is None or err < best[0]:
+            best = (err, state.W.copy(), state.T.copy(), O)
+        if it > 10 and np.isfinite(prev) and abs(prev - err) <= st.tol * prev:
+            break
+        prev = err
+    _, W, T, O = best
+    T = np.where(per[None, :], _wrap(T, N), T) * (W != 0)
+    q, ev = quality(X, O)
+    style = Style(clip.name, data.means, W, T, float(clip.duration), bool(clip.loops))
+    return style, q, ev
+
+
+def near_period_order(source: np.ndarray, threshold: float = 0.7) -> int:
+    """n such that a periodic source (N,) has near-period N/n (1 if none), from its circular
+    autocorrelation: the highest local maximum at a lag 0 < L <= N/2 that reaches ``threshold``
+    of the zero-lag value gives n = round(N / L)."""
+    s = np.asarray(source, dtype=float)
+    N = len(s)
+    F = np.fft.rfft(s - s.mean())
+    ac = np.fft.irfft(np.abs(F) ** 2, n=N)
+    if ac[0] <= 0:
+        return 1
+    ac = ac / ac[0]
+    lags = np.arange(1, N // 2 + 1)
+    prev, nxt = ac[(lags - 1) % N], ac[(lags + 1) % N]
+    peaks = lags[(ac[lags] >= prev) & (ac[lags] >= nxt) & (ac[lags] >= threshold)]
+    if len(peaks) == 0:
+        return 1
+    L = int(peaks[np.argmax(ac[peaks])])
+    # refine the peak lag parabolically before rounding N / L
+    a, b, c = ac[(L - 1) % N], ac[L], ac[(L + 1) % N]
+    d = a - 2 * b + c
+    Lf = L + (0.5 * (a - c) / d if d < 0 else 0.0)
+    return max(1, int(round(N / Lf)))
+
+
+def correct_delay_ambiguity(model: SynergyModel, data: DataMatrix, threshold: float = 0.7,
+                            refine_iter: int = 20, settings: AnechoicSettings | None = None) -> tuple[SynergyModel, dict]:
+    """Eq. 5.3: for each periodic source of near-period N/n (:func:`near_period_order` with
+    ``threshold``), ``tau <- tau - q N/n`` with q minimising |tau| (so tau in [-N/2n, N/2n]); then the
+    weights are re-estimated by least squares with the delays fixed. With ``refine_iter > 0`` the
+    sources and weights are then re-fitted alternately for that many rounds, delays still fixed
+    (this lets the source lose the part that is not N/n-periodic, which the shift cannot carry).
+
+    Returns (new model, report): ``q_before``, ``q_weights`` (after the weight re-fit),
+    ``q_after`` (after the refinement) and the explained variances, and n per source.
+    """
+    _check_compatible(model, data, "correct_delay_ambiguity: data")
+    N = model.n_samples
+    if data.n_samples != N:
+        raise ShapeError(f"correct_delay_ambiguity: data has {data.n_samples} samples, the model {N}")
+    st = settings or AnechoicSettings(n_harmonics=int(model.info.get("n_harmonics", 10)),
+                                      max_nonperiodic_delay=model.info.get("max_nonperiodic_delay"))
+    per = np.asarray(model.source_periodic, dtype=bool)
+    orders = [near_period_order(s, threshold) if p else 1 for s, p in zip(model.sources, per)]
+    q0, ev0 = model_quality(model, data)
+    X = data.centred
+    W = np.vstack([model.style(n).weights for n in data.clip_names])
+    T = np.vstack([model.style(n).delays for n in data.clip_names])
+    use = _usage(data, per) & (W != 0)
+    for j, n in enumerate(orders):
+        if per[j]:
+            p = N / n
+            T[:, j] = T[:, j] - np.round(T[:, j] / p) * p
+    W = _refit_weights(X, shift_sources(model.sources, per, T), use, st.ridge)
+    state = _State(np.array(model.sources, dtype=float), W, T)
+    O = np.einsum("rj,rjn->rn", W, shift_sources(state.S, per, T))
+    q_w, ev_w = quality(X, O)
+    best = (q_w, _State(state.S.copy(), state.W.copy(), state.T.copy()))
+    for _ in range(refine_iter):
+        _update_sources(X, state, per, use, st)
+        rms = np.sqrt(np.mean(state.S ** 2, axis=1))
+        state.S /= np.where(rms > 0, rms, 1.0)[:, None]
+        state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
+        q_r = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))[0]
+        if q_r > best[0]:
+            best = (q_r, _State(state.S.copy(), state.W.copy(), state.T.copy()))
+    state = best[1]
+    info = dict(model.info)
+    new = _model_from_state(data, state, per, model.method, info)
+    q1, ev1 = model_quality(new, data)
+    report = {"near_period_order": orders, "q_before": q0, "q_weights": q_w, "q_after": q1,
+              "explained_variance_before": ev0, "explained_variance_weights": ev_w, "explained_variance_after": ev1}
+    info.update({"delay_ambiguity_corrected": True, "q_before_correction": q0, "q": q1, "explained_variance": ev1,
+                 "near_period_order": orders, "clip_q": clip_quality(data, X, np.vstack(
+                     [reconstruct(new, n, centred=True) for n in data.clip_names]))})
+    return replace(new, info=info), report

@@ -1,0 +1,338 @@
+"""Anechoic demixing: shifts, synthetic ground truth, shipped gaits, refit, delay ambiguity, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from synergait.learning import mocap
+from synergait.learning.anechoic import (
+    AnechoicSettings,
+    correct_delay_ambiguity,
+    fit_anechoic,
+    model_quality,
+    near_period_order,
+    reconstruct,
+    refit,
+    shift_nonperiodic,
+    shift_periodic,
+    shift_sources,
+)
+from synergait.learning.baselines import fit_pca
+from synergait.learning.compare import COMPARE_SETTINGS
+from synergait.learning.datasets import DataMatrix, build_matrix, quality
+from synergait.learning.errors import ModelArtifactError, ShapeError
+from synergait.learning.synergy_model import SynergyModel
+
+N = 64
+K = 8
+SYN = AnechoicSettings(n_harmonics=K, restarts=3, tol=1e-7, max_iter=300)
+
+
+# ---------------------------------------------------------------------------------------------
+# synthetic ground truth
+
+
+def synthetic(seed, J=2, n_clips=3, D=8, zero_delays=False, noise=0.0):
+    """Known band-limited periodic sources (harmonics 1..K, random flat spectrum, unit RMS), weights
+    in +-[0.5, 1.5], delays uniform over the whole cycle (fractional), random row offsets.
+
+    noise: white noise with ||noise||_F = noise * ||X - means||_F. Returns (data, S, W, T)."""
+    rng = np.random.default_rng(seed)
+    S = np.zeros((J, N))
+    for j in range(J):
+        F = np.zeros(N // 2 + 1, dtype=complex)
+        F[1:K + 1] = rng.standard_normal(K) + 1j * rng.standard_normal(K)
+        S[j] = np.fft.irfft(F, n=N)
+    S /= np.sqrt(np.mean(S ** 2, axis=1, keepdims=True))
+    R = n_clips * D
+    W = rng.uniform(0.5, 1.5, (R, J)) * rng.choice([-1.0, 1.0], (R, J))
+    T = np.zeros((R, J)) if zero_delays else rng.uniform(-N / 2, N / 2, (R, J))
+    clean = np.einsum("rj,rjn->rn", W, shift_sources(S, np.ones(J, bool), T))
+    X = clean + rng.uniform(-1, 1, (R, 1))
+    if noise:
+        E = rng.standard_normal(X.shape)
+        E -= E.mean(axis=1, keepdims=True)
+        X = X + E * noise * np.linalg.norm(clean) / np.linalg.norm(E)
+    data = DataMatrix(X, tuple(f"ch{i}" for i in range(D)), tuple(f"clip{i}" for i in range(n_clips)),
+                      np.ones(n_clips, bool), np.ones(n_clips))
+    return data, S, W, T
+
+
+def recovery_errors(model, data, S, W, T):
+    """Per true source: (max delay error [samples] after removing one common shift, max relative
+    weight error, |correlation| of the matched source) for the best-matching fitted source and sign."""
+    Wf = np.vstack([model.style(n).weights for n in data.clip_names])
+    Tf = np.vstack([model.style(n).delays for n in data.clip_names])
+    out = []
+    for i in range(S.shape[0]):
+        best = None
+        for j in range(model.n_sources):
+            sign = np.sign(np.sum(Wf[:, j] * W[:, i]))
+            d = Tf[:, j] - T[:, i]
+            c = np.angle(np.sum(W[:, i] ** 2 * np.exp(2j * np.pi * d / N))) * N / (2 * np.pi)
+            dt = np.abs((d - c + N / 2) % N - N / 2).max()
+            we = (np.abs(Wf[:, j] - sign * W[:, i]) / np.abs(W[:, i])).max()
+            corr = np.dot(shift_periodic(model.sources[j], c), sign * S[i]) / N
+            if best is None or we < best[1]:
+                best = (dt, we, corr)
+        out.append(best)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_recovers_known_sources_weights_and_delays(seed):
+    data, S, W, T = synthetic(seed)
+    fit = fit_anechoic(data, 2, settings=SYN, seed=seed)
+    assert fit.q >= 0.99
+    for dt, we, corr in recovery_errors(fit.model, data, S, W, T):
+        assert dt < 0.25  # samples, fractional delays included
+        assert we < 0.02  # relative weight error
+        assert corr > 0.999  # the source itself (unit RMS both)
+
+
+def test_noise_degrades_gracefully():
+    """With white noise of 5 % of the signal norm, 1 - Q comes out close to the noise level
+    (a little below: the fit absorbs part of the noise), and delays / weights stay close."""
+    data, S, W, T = synthetic(0, noise=0.05)
+    fit = fit_anechoic(data, 2, settings=SYN, seed=0)
+    assert 0.04 <= 1.0 - fit.q <= 0.052
+    for dt, we, _ in recovery_errors(fit.model, data, S, W, T):
+        assert dt < 0.5
+        assert we < 0.1
+
+
+def test_zero_delays_matches_pca_quality():
+    """Instantaneous data (all delays zero, three sources): anechoic Q within 0.01 of PCA at the
+    same J, and at J = 3 both are exact."""
+    data, S, W, T = synthetic(4, J=3, zero_delays=True)
+    for J in (2, 3):
+        qa = fit_anechoic(data, J, settings=SYN, seed=0).q
+        qp = model_quality(fit_pca(data, J), data)[0]
+        assert qa >= qp - 0.01
+    assert qa >= 0.999
+
+
+def test_same_seed_gives_identical_fits():
+    data, *_ = synthetic(5)
+    a = fit_anechoic(data, 2, settings=SYN, seed=7).model
+    b = fit_anechoic(data, 2, settings=SYN, seed=7).model
+    np.testing.assert_array_equal(a.sources, b.sources)
+    for name in data.clip_names:
+        np.testing.assert_array_equal(a.style(name).weights, b.style(name).weights)
+        np.testing.assert_array_equal(a.style(name).delays, b.style(name).delays)
+
+
+def test_normalisation_unit_rms_and_zero_mean_delay():
+    data, *_ = synthetic(1)
+    model = fit_anechoic(data, 2, settings=SYN).model
+    np.testing.assert_allclose(np.sqrt(np.mean(model.sources ** 2, axis=1)), 1.0, rtol=1e-12)
+    W = np.vstack([s.weights for s in model.styles.values()])
+    T = np.vstack([s.delays for s in model.styles.values()])
+    for j in range(2):
+        z = np.sum(W[:, j] ** 2 * np.exp(2j * np.pi * T[:, j] / N))
+        assert abs(np.angle(z)) * N / (2 * np.pi) < 1e-6  # weighted circular mean delay is zero
+        assert np.all(np.abs(T[:, j]) <= N / 2)
+        assert W[np.argmax(np.abs(W[:, j])), j] > 0
+
+
+# ---------------------------------------------------------------------------------------------
+# shifts
+
+
+def test_periodic_shift_integer_is_roll_and_fractional_is_exact():
+    t = np.arange(N)
+    s = np.cos(2 * np.pi * 3 * t / N) + 0.5 * np.sin(2 * np.pi * 5 * t / N)
+    np.testing.assert_allclose(shift_periodic(s, 5.0), np.roll(s, 5), atol=1e-12)
+    tau = 2.37
+    expect = np.cos(2 * np.pi * 3 * (t - tau) / N) + 0.5 * np.sin(2 * np.pi * 5 * (t - tau) / N)
+    np.testing.assert_allclose(shift_periodic(s, tau), expect, atol=1e-12)
+    np.testing.assert_allclose(shift_periodic(s, tau, n_bins=6), expect, atol=1e-12)
+
+
+def test_nonperiodic_shift_pads_with_zeros():
+    s = np.arange(1.0, 9.0)
+    np.testing.assert_array_equal(shift_nonperiodic(s, 0.0), s)
+    np.testing.assert_array_equal(shift_nonperiodic(s, 2.0), [0, 0, 1, 2, 3, 4, 5, 6])
+    np.testing.assert_array_equal(shift_nonperiodic(s, -3.0), [4, 5, 6, 7, 8, 0, 0, 0])
+    # Keys cubic reproduces a linear ramp exactly away from the edges
+    np.testing.assert_allclose(shift_nonperiodic(s, 0.5)[2:6], [2.5, 3.5, 4.5, 5.5], atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# shipped gaits (the acceptance figures)
+
+
+@pytest.fixture(scope="module")
+def gaits():
+    return build_matrix([mocap.shipped_clip(n) for n in mocap.SHIPPED_GAITS])
+
+
+@pytest.fixture(scope="module")
+def gait_fit3(gaits):
+    return fit_anechoic(gaits, 3, settings=COMPARE_SETTINGS)
+
+
+def test_shipped_gaits_beat_pca(gaits, gait_fit3):
+    q2 = fit_anechoic(gaits, 2, settings=COMPARE_SETTINGS).q
+    pca = {J: model_quality(fit_pca(gaits, J), gaits)[0] for J in (3, 5, 6)}
+    q3 = gait_fit3.q
+    assert q2 >= pca[3]
+    assert q3 >= pca[5] and q3 >= 0.85
+    assert q3 >= pca[6]  # the stretch goal: half the sources of PCA
+    assert abs(model_quality(gait_fit3.model, gaits)[0] - q3) < 1e-12
+    assert abs(gait_fit3.explained_variance - (1 - (1 - q3) ** 2)) < 1e-12
+
+
+def test_fit_reports_convergence_and_per_clip_quality(gaits, gait_fit3):
+    info = gait_fit3.model.info
+    assert gait_fit3.converged and gait_fit3.n_iter < COMPARE_SETTINGS.max_iter
+    assert set(info["clip_q"]) == set(mocap.SHIPPED_GAITS)
+    assert min(info["clip_q"].values()) > 0.85
+    assert len(gait_fit3.restart_q) == COMPARE_SETTINGS.restarts
+    # the kept state is the best of the iterations; its residual is what Q reports
+    assert abs(gait_fit3.q - (1 - gait_fit3.history.min() / np.linalg.norm(gaits.centred))) < 1e-9
+    assert gait_fit3.history.min() < 0.7 * gait_fit3.history[0]  # first entry: after the first step (a)
+
+
+def test_refit_reproduces_a_training_clip(gait_fit3):
+    model = gait_fit3.model
+    style, q, ev = refit(model, mocap.shipped_clip("walk"))
+    assert q >= model.info["clip_q"]["walk"] - 0.01
+    assert abs(ev - (1 - (1 - q) ** 2)) < 1e-12
+    assert style.weights.shape == (28, 3) and style.periodic
+    X = build_matrix([mocap.shipped_clip("walk")], model.n_samples)
+    O = reconstruct(SynergyModel(model.sources, model.source_periodic, model.channels, {"walk": style}), style)
+    assert abs(quality(X.centred, O - style.means[:, None])[0] - q) < 1e-9
+
+
+def test_refit_rejects_other_channels(gait_fit3):
+    model = gait_fit3.model
+    clip = mocap.shipped_clip("walk")
+    joints = clip.joints[:-1]
+    other = mocap.Clip("armless", clip.dt, joints, clip.angles[:, :-1], clip.root_pos, clip.root_quat, True,
+                       "armless.txt")
+    with pytest.raises(ModelArtifactError, match=r"clip 'armless' \(armless\.txt\): channels \(27: .*model's \(28"):
+        refit(model, other)
+
+
+def test_delay_ambiguity_correction_on_gaits(gaits, gait_fit3):
+    model, report = correct_delay_ambiguity(gait_fit3.model, gaits)
+    assert report["q_after"] >= report["q_before"] - 0.02
+    for j, n in enumerate(report["near_period_order"]):
+        T = np.vstack([s.delays[:, j] for s in model.styles.values()])
+        assert np.all(np.abs(T) <= N / (2 * n) + 1e-9)
+    assert model.info["delay_ambiguity_corrected"] is True
+
+
+def test_delay_ambiguity_exact_for_half_period_source():
+    """A source with period N/2: delays moved by multiples of N/2 into [-N/4, N/4], Q unchanged."""
+    t = np.arange(N)
+    s = np.cos(4 * np.pi * t / N) + 0.4 * np.sin(8 * np.pi * t / N + 0.3)
+    s /= np.sqrt(np.mean(s ** 2))
+    assert near_period_order(s) == 2
+    rng = np.random.default_rng(0)
+    D = 6
+    W = rng.uniform(0.5, 1.5, (D, 1))
+    T = rng.uniform(-N / 2, N / 2, (D, 1))
+    X = W * shift_periodic(s[None], T[:, 0])
+    data = DataMatrix(X, tuple(f"c{i}" for i in range(D)), ("a",), np.ones(1, bool), np.ones(1))
+    from synergait.learning.synergy_model import Style
+
+    model = SynergyModel(s[None], np.array([True]), data.channels, {"a": Style("a", X.mean(1), W, T, 1.0)})
+    fixed, report = correct_delay_ambiguity(model, data)
+    T2 = fixed.style("a").delays[:, 0]
+    assert np.all(np.abs(T2) <= N / 4 + 1e-9)
+    np.testing.assert_allclose(np.abs(((T2 - T[:, 0]) / (N / 2)) - np.round((T2 - T[:, 0]) / (N / 2))), 0, atol=1e-9)
+    assert abs(report["q_weights"] - report["q_before"]) < 1e-6 and report["q_after"] > 0.99999
+
+
+def test_near_period_order():
+    t = np.arange(N)
+    assert near_period_order(np.cos(2 * np.pi * t / N)) == 1
+    assert near_period_order(np.cos(6 * np.pi * t / N) + 0.1 * np.cos(2 * np.pi * t / N)) == 3
+
+
+# ---------------------------------------------------------------------------------------------
+# one-shot clips
+
+
+@pytest.fixture(scope="module")
+def with_shots():
+    names = ("walk", "turn_left0", "punch", "kick")
+    return build_matrix([mocap.shipped_clip(n) for n in names], 32)
+
+
+def test_nonperiodic_source_only_on_one_shot_rows(with_shots):
+    st = AnechoicSettings(n_harmonics=8, restarts=2)
+    fit = fit_anechoic(with_shots, 4, settings=st)
+    model = fit.model
+    assert list(model.source_periodic) == [True, True, True, False]
+    for name in ("walk", "turn_left0"):
+        assert np.all(model.style(name).weights[:, 3] == 0) and np.all(model.style(name).delays[:, 3] == 0)
+    for name in ("punch", "kick"):
+        assert np.any(model.style(name).weights[:, 3] != 0)
+        assert np.all(np.abs(model.style(name).delays[:, 3]) <= 32 / 8)
+        assert not model.style(name).periodic
+    assert fit.q > model_quality(fit_pca(with_shots, 4), with_shots)[0]
+    style, q, _ = refit(model, mocap.shipped_clip("punch"), settings=st)
+    assert q >= model.info["clip_q"]["punch"] - 0.02
+
+
+def test_errors_name_the_problem(gaits):
+    with pytest.raises(ShapeError, match=r"n_harmonics must be in 1..31 for a grid of 64 samples, got 40"):
+        fit_anechoic(gaits, 2, settings=AnechoicSettings(n_harmonics=40))
+    with pytest.raises(ShapeError, match=r"non-periodic sources need at least one one-shot clip"):
+        fit_anechoic(gaits, 2, periodic=[True, False])
+    walk = mocap.shipped_clip("walk")
+    cut = mocap.Clip("cut", walk.dt, walk.joints[:-1], walk.angles[:, :-1], walk.root_pos, walk.root_quat, True)
+    with pytest.raises(ShapeError, match=r"clip 'cut' \(no file\): channel layout \(27 channels\) differs from clip 'walk'"):
+        build_matrix([walk, cut])
+    with pytest.raises(ShapeError, match=r"clip name 'walk' appears twice"):
+        build_matrix([walk, walk])
+
+
+# ---------------------------------------------------------------------------------------------
+# command line and benchmark
+
+
+def test_cli_learn_refit_compare(tmp_path, capsys):
+    from synergait.cli import main
+
+    out = tmp_path / "m.npz"
+    assert main(["synergies", "learn", "--clips", "walk", "turn_left0", "--sources", "2", "--samples", "32",
+                 "--restarts", "2", "--out", str(out), "--json"]) == 0
+    learned = json.loads(capsys.readouterr().out)
+    assert learned["sources"] == 2 and learned["q"] > 0.8 and out.is_file()
+    assert SynergyModel.load(out).info["delay_ambiguity_corrected"] is True
+
+    assert main(["synergies", "refit", "--model", str(out), "--clip", "walk", "--json"]) == 0
+    refitted = json.loads(capsys.readouterr().out)
+    assert set(refitted) == {"clip", "q", "explained_variance"} and refitted["q"] > 0.8
+
+    png = tmp_path / "q.png"
+    assert main(["synergies", "compare", "--clips", "walk", "turn_left0", "--max-sources", "2", "--json",
+                 "--plot", str(png)]) == 0
+    table = json.loads(capsys.readouterr().out)
+    assert list(table) == ["clips"]
+    assert list(table["clips"]) == ["anechoic", "pca", "ica", "nmf"]
+    assert list(table["clips"]["pca"]) == ["1", "2"]
+    assert table["clips"]["anechoic"]["2"] > table["clips"]["pca"]["2"]
+    assert png.stat().st_size > 1000
+
+    assert main(["synergies", "refit", "--model", str(tmp_path / "none.npz"), "--clip", "walk"]) == 1
+    assert "none.npz: no such model file" in capsys.readouterr().err
+
+
+def test_fit_benchmark_reports_its_figures():
+    import argparse
+
+    from synergait.benchmarks import fit as bench
+
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    result = bench.run(parser.parse_args(["--sources", "1", "--restarts", "1", "--samples", "32"]))
+    assert result["sources"] == 1 and result["rows"] == 6 * 28
+    assert result["fit_seconds"] > 0 and result["peak_memory_mb"] > 0 and 0.5 < result["q"] < 1
