@@ -1,0 +1,201 @@
+"""The synergy CPG: synthesis against the offline model, fast maps against the SVR, morph endpoints,
+speed, phase reset, one-shot trigger at any phase, determinism."""
+
+import numpy as np
+import pytest
+
+from synergait.controllers.cpg import CPGError, SynergyCPG, offline_reconstruction
+from synergait.controllers.kinematic import channels_to_hinges_fast
+from synergait.learning import mocap
+from synergait.learning.primitive_maps import attach_maps, fit_primitive_maps, synthetic_model
+
+ARMS = np.array([("shoulder" in c or "elbow" in c) for c in mocap.CHANNELS])
+
+
+@pytest.fixture(scope="module")
+def model():
+    m = synthetic_model(7)
+    return attach_maps(m, fit_primitive_maps(m))
+
+
+def _settled_cycle(model, style, ticks_per_sample=4, settle_cycles=3.0):
+    N = model.n_samples
+    T = model.style(style).period_s
+    cpg = SynergyCPG(model, None, 1, T / (N * ticks_per_sample), style=style)
+    for _ in range(int(settle_cycles * N * ticks_per_sample)):
+        cpg.step()
+    out, ph = [], []
+    for _ in range(int(2.2 * N * ticks_per_sample)):  # the first phase-0 crossing may come ~1 cycle late
+        out.append(cpg.step()[0])
+        ph.append(cpg.phase[0])
+    out, un = np.array(out), np.unwrap(ph)
+    start = np.ceil(un[0] / (2 * np.pi)) * 2 * np.pi
+    tgt = start + np.arange(N) * 2 * np.pi / N
+    return np.stack([np.interp(tgt, un, out[:, d]) for d in range(out.shape[1])], 1)
+
+
+@pytest.mark.parametrize("style", ["a", "b"])
+def test_online_cycle_matches_the_offline_model(model, style):
+    on = _settled_cycle(model, style)
+    off = offline_reconstruction(model, style)
+    var = np.sum((off - off.mean(0)) ** 2)
+    assert np.sum((on - off) ** 2) / var < 0.01  # < 1 % unexplained variance w.r.t. the offline model
+
+
+def test_table_evaluator_equals_svr_evaluator(model):
+    kw = dict(n_chars=3, dt=1 / 60, phase0=[0.0, 2.0, 4.5])
+    fast = SynergyCPG(model, **kw)
+    ref = SynergyCPG(model, evaluator="svr", **kw)
+    for cpg in (fast, ref):
+        cpg.morph([0.0, 0.3, 1.0], "a", "b")
+        cpg.trigger_one_shot([1])
+    for _ in range(40):
+        a, b = fast.step(), ref.step()
+    assert np.array_equal(fast.state, ref.state)  # same dynamics
+    assert np.abs(a - b).max() < 1e-3  # [rad]: table interpolation error only
+
+
+def test_morph_endpoints_reproduce_each_style(model):
+    both = SynergyCPG(model, None, 2, 1 / 60, styles=("a", "b"), phase0=[0.5, 0.5])
+    both.morph([1.0, 0.0], "a", "b")
+    both.reset_phase([0, 1], 0.5)  # the initial state depends on the style's eigenfrequency
+    only_a = SynergyCPG(model, None, 1, 1 / 60, styles=("a",), phase0=0.5)
+    only_b = SynergyCPG(model, None, 1, 1 / 60, styles=("b",), phase0=0.5)
+    for _ in range(90):
+        x, xa, xb = both.step(), only_a.step(), only_b.step()
+    assert np.array_equal(both.state[0], only_a.state[0])
+    assert np.array_equal(x[0], xa[0])
+    assert np.abs(both.state[1] - only_b.state[0]).max() < 1e-12
+    assert np.abs(x[1] - xb[0]).max() < 1e-9  # delays may differ by a whole turn (shortest-arc morph)
+    # halfway: means and weights are the averages, the period is the average
+    both.morph(0.5, "a", "b")
+    both.step()
+    sa, sb = model.style("a"), model.style("b")
+    assert np.allclose(both.m[0], 0.5 * (sa.means + sb.means))
+    assert both.w0[0] == pytest.approx(both.maps.w0_for_period(0.5 * (sa.period_s + sb.period_s)))
+
+
+def test_same_seed_gives_identical_arrays(model):
+    def run(seed):
+        rng = np.random.default_rng(seed)
+        cpg = SynergyCPG(model, None, 4, 1 / 60, phase0=rng.uniform(0, 2 * np.pi, 4))
+        out = []
+        for t in range(60):
+            cpg.set_noise(rng.normal(scale=5.0, size=(4, cpg.n_osc)))
+            if t == 10:
+                cpg.trigger_one_shot([0, 2])
+            out.append(cpg.step())
+        return np.array(out), cpg.state.copy()
+
+    (a1, s1), (a2, s2), (a3, _) = run(3), run(3), run(4)
+    assert np.array_equal(a1, a2) and np.array_equal(s1, s2)
+    assert not np.array_equal(a1, a3)
+
+
+def test_reset_phase_and_phase_readout(model):
+    cpg = SynergyCPG(model, None, 3, 1 / 60)
+    for _ in range(30):
+        cpg.step()
+    before = cpg.phase.copy()
+    cpg.reset_phase(np.array([True, False, True]), [1.0, 5.5])
+    assert np.abs(cpg.phase[[0, 2]] - [1.0, 5.5]).max() < 1e-12
+    assert cpg.phase[1] == before[1]
+    assert np.abs(cpg.oscillator_phases[0] - 1.0).max() < 1e-12  # every oscillator of the character
+    assert np.all((cpg.phase >= 0) & (cpg.phase < 2 * np.pi))
+    r0 = np.linalg.norm(cpg.scaled_state()[1], axis=-1)
+    cpg.entrain([1], 3.0, gain=0.5)  # half-way towards phase 3 rad, radii kept
+    err0 = np.angle(np.exp(1j * (3.0 - before[1])))
+    assert np.angle(np.exp(1j * (cpg.phase[1] - before[1]))) == pytest.approx(0.5 * err0, abs=1e-12)
+    assert np.abs(np.linalg.norm(cpg.scaled_state()[1], axis=-1) - r0).max() < 1e-12
+    assert cpg.phase01[1] == pytest.approx(cpg.phase[1] / (2 * np.pi))
+
+
+@pytest.mark.parametrize("factor", [0.8, 1.25])
+def test_speed_sets_the_period(model, factor):
+    dt = 1 / 240
+    cpg = SynergyCPG(model, None, 1, dt, style="a")
+    cpg.set_speed(factor)
+    cpg.reset_phase([0], 0.0)
+    ph = []
+    for _ in range(int(4 * 1.25 / factor / dt)):
+        cpg.step()
+        ph.append(cpg.phase[0])
+    un = np.unwrap(ph)
+    T = 2 * np.pi / np.polyfit(np.arange(len(un)) * dt, un, 1)[0]
+    assert T == pytest.approx(model.style("a").period_s / factor, rel=3e-3)
+
+
+def test_one_shot_triggered_at_any_phase_adds_the_same_arm_movement(model):
+    phases = [0.0, 2.1, 4.2]
+    cpg = SynergyCPG(model, None, 6, 1 / 60, phase0=phases + phases)  # 0-2 triggered, 3-5 twins
+    for _ in range(7):
+        cpg.step()
+    cpg.trigger_one_shot([0, 1, 2])
+    diffs, ys = [], []
+    window = cpg.maps.window_s
+    for _ in range(int(window * 60) + 1):
+        x = cpg.step()
+        diffs.append(x[:3] - x[3:])
+        ys.append(cpg.one_shot_state[0])
+    d = np.array(diffs)  # (T, 3, D)
+    assert np.all(d[:, :, ~ARMS] == 0)  # legs, trunk untouched: the walking goes on
+    assert np.abs(d - d[:, :1]).max() < 1e-12  # the same movement at every gait phase
+    assert ys[-1] > 0.97 and np.all(np.diff(ys) >= 0)  # y runs 0 -> 1 within the window
+    j = cpg.maps.one_shot_index
+    s = model.sources[j]
+    w = model.style("oneshot").weights[:, j]
+    expect = np.abs(np.outer(s - s[0], w[ARMS])).max()
+    assert np.abs(d[:, 0, ARMS]).max() == pytest.approx(expect, rel=0.05)
+    # a second trigger plays it backwards to rest
+    cpg.trigger_one_shot([0])
+    for _ in range(int(window * 60) + 1):
+        cpg.step()
+    assert cpg.one_shot_state[0] < 0.03
+
+
+def test_coupled_character_recovers_from_noise_on_one_oscillator(model):
+    cpg = SynergyCPG(model, None, 2, 1 / 60, coupling_k=[1.0, 0.0])
+    rng = np.random.default_rng(0)
+    v = np.zeros((2, cpg.n_osc))
+    w2 = cpg.w0[0] ** 2
+    for _ in range(60):
+        v[:, 1] = 2.0 * w2 * rng.standard_normal()
+        cpg.set_noise(v)
+        cpg.step()
+    cpg.set_noise(0.0)
+
+    def err():
+        p = cpg.oscillator_phases
+        return np.abs(np.angle(np.exp(1j * (p - p[:, :1])))).max(axis=1)
+
+    e0 = err()
+    assert e0.min() > 0.1  # both were perturbed
+    for _ in range(int(3 * 1.25 * 60)):
+        cpg.step()
+    e = err()
+    assert e[0] < 0.05 and e[1] > 0.1
+
+
+def test_hinge_targets_and_shapes(model):
+    cpg = SynergyCPG(model, None, 5, 1 / 60)
+    x = cpg.step()
+    assert x.shape == (5, len(mocap.CHANNELS))
+    h = cpg.hinge_targets()
+    assert h.shape == (5, len(mocap.HINGES)) and cpg.hinge_names == mocap.HINGES
+    assert np.array_equal(h, channels_to_hinges_fast(x))
+    assert np.abs(h - mocap.channels_to_hinges(x[:, None, :])[:, 0]).max() < 1e-9
+    assert cpg.angle_velocity.shape == x.shape
+
+
+def test_errors_name_the_culprit(model):
+    with pytest.raises(CPGError, match="unknown style 'happy'"):
+        SynergyCPG(model, None, 1, 1 / 60, styles=("a", "happy"))
+    cpg = SynergyCPG(model, None, 2, 1 / 60)
+    with pytest.raises(CPGError, match="style 'oneshot' is not among the morphable styles"):
+        cpg.morph(0.5, "a", "oneshot")
+    with pytest.raises(CPGError, match="character index 7 out of range for 2 characters"):
+        cpg.trigger_one_shot([7])
+    plain = synthetic_model(1, one_shot=False)
+    plain = attach_maps(plain, fit_primitive_maps(plain))
+    with pytest.raises(CPGError, match="no non-periodic source"):
+        SynergyCPG(plain, None, 1, 1 / 60).trigger_one_shot([0])
