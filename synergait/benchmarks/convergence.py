@@ -1,0 +1,272 @@
+"""``synergait bench convergence``: measured vs. theoretical synchronisation rates (thesis ch. 6.1.4, fig. 6.10-6.11).
+
+For every graph type, N = n_min..n_max and several coupling strengths k, ``--runs`` seeded random
+initial conditions of N coupled Hopf oscillators (thesis normalisation, omega = 2 pi, so one time
+unit is one gait cycle) are integrated together -- one block-diagonal sparse Laplacian, one
+state array (all nodes, runs, 2). The angular dispersion ``R = (1 - |sum_j exp(i phi_j)| / N)^(1/2)``
+is averaged over the runs; log R stays flat for an offset time and then decays linearly. The
+rate is minus the slope of a linear fit to the decaying part (R between ``fit_low`` and
+``min(fit_high, R(0)/e)``), the offset time is where that line crosses log R(0).
+
+The coupling strengths are chosen per (graph, N) as multiples of the contraction threshold,
+``k = f / lambda_L+`` (so every case is certified, the ring's twisted states cannot exist, and
+the rates of all cases fall in the same range). The slope d(rate)/dk per N is fitted over
+these k and set next to the theoretical slope lambda_L+ (the bound's rate k lambda_L+ - 1 has
+slope lambda_L+ in k).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+NAME = "convergence"
+HELP = "synchronisation rate vs coupling strength for all-to-all / chain / ring / star graphs (thesis fig. 6.11)"
+
+GRAPHS = ("all-to-all", "chain", "ring", "star")
+EXPECTED_TREND = {"all-to-all": "rising", "chain": "falling", "ring": "falling", "star": "flat"}
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--graphs", default=",".join(GRAPHS), help="comma-separated graph types (default: %(default)s)")
+    parser.add_argument("--n-min", type=int, default=3)
+    parser.add_argument("--n-max", type=int, default=10)
+    parser.add_argument("--k-factors", default="1.25,1.5,2,2.5,3",
+                        help="coupling strengths as multiples of the threshold 1/lambda_L+ (default: %(default)s)")
+    parser.add_argument("--k-values", default=None,
+                        help="absolute coupling strengths for every case instead of --k-factors (comma-separated)")
+    parser.add_argument("--runs", type=int, default=100, help="random initial conditions per case (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--dt", type=float, default=0.01, help="RK4 step [gait cycles] (default: %(default)s)")
+    parser.add_argument("--t-end", type=float, default=None, help="simulated time [gait cycles] (default: from the slowest k)")
+    parser.add_argument("--quick", action="store_true", help="20 runs, three k factors (a smoke test of the pipeline)")
+    parser.add_argument("--out-dir", default="./out/convergence", help="where the JSON, CSV and plot go (default: %(default)s)")
+    parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
+
+
+def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0), runs: int = 100, seed: int = 0,
+            dt: float = 0.01, t_end: float | None = None, record_every: int = 5, fit_low: float = 1e-6,
+            fit_high: float = 1e-2, k_values=None) -> dict:
+    """Run every case at once and fit rates and slopes; returns the result dict (see module doc).
+
+    k_values: absolute coupling strengths used for every (graph, N) instead of the threshold
+    multiples ``k_factors`` (cases that never decay below the fit window get rate None)."""
+    from scipy import sparse
+
+    from synergait.controllers import contraction, coupling
+    from synergait.controllers.crowd import random_states
+
+    graphs = tuple(graphs)
+    ns = tuple(int(n) for n in ns)
+    k_factors = tuple(float(f) for f in k_factors)
+    c = contraction.hopf_symmetric_bound().value
+    cases = []  # (graph, N, f, k, lambda_plus)
+    blocks = []
+    for g in graphs:
+        for n in ns:
+            lam = contraction.certify(coupling.make_graph(g, n, 1.0)).lambda_plus
+            for f in (k_values if k_values is not None else k_factors):
+                k = float(f) if k_values is not None else f * c / lam
+                cases.append((g, n, k * lam / c, k, lam))
+                blocks.append(k * coupling.laplacian(coupling.adjacency(g, n)))
+    lap = sparse.block_diag(blocks, format="csr")  # (n_nodes, n_nodes)
+    sizes = np.array([b.shape[0] for b in blocks])
+    owner = np.repeat(np.arange(len(blocks)), sizes)  # node -> case
+    n_nodes = int(sizes.sum())
+    member = sparse.csr_matrix((1.0 / sizes[owner], (owner, np.arange(n_nodes))), shape=(len(blocks), n_nodes))
+    rng = np.random.default_rng(seed)
+    x = random_states(n_nodes, rng, batch=(runs,))  # (n_nodes, runs, 2)
+    if t_end is None:
+        slowest = min(cs[2] for cs in cases)
+        t_end = min(14.0 / max(slowest, 0.05) + 4.0, 200.0)
+    omega = 2.0 * np.pi
+    wfn = lambda t: omega  # noqa: E731
+    n_steps = int(round(t_end / dt))
+    rec_t, rec_r = [], []
+
+    def record(t, x):
+        z = np.exp(1j * coupling.phases(x))  # (n_nodes, runs)
+        mean = member @ z  # (n_cases, runs) complex
+        r = np.sqrt(np.clip(1.0 - np.abs(mean), 0.0, None)).mean(axis=1)  # (n_cases,)
+        rec_t.append(t)
+        rec_r.append(r)
+
+    t0 = time.perf_counter()
+    for step in range(n_steps + 1):
+        if step % record_every == 0:
+            record(step * dt, x)
+        if step < n_steps:
+            x = coupling.rk4(lap, x, step * dt, dt, wfn)
+    wall = time.perf_counter() - t0
+    times = np.array(rec_t)
+    rbar = np.array(rec_r)  # (T, n_cases)
+
+    per_case = []
+    for i, (g, n, f, k, lam) in enumerate(cases):
+        fit = fit_decay(times, rbar[:, i], fit_low, fit_high)
+        per_case.append({"graph": g, "N": n, "k_factor": f, "k": k, "lambda_plus": lam,
+                         "rate": fit["rate"], "offset_time": fit["offset"], "fit_points": fit["points"],
+                         "theory_phase_rate": k * lam, "bound_rate": k * lam - c, "R0": float(rbar[0, i]),
+                         "R_end": float(rbar[-1, i])})
+    slopes: dict = {}
+    for g in graphs:
+        slopes[g] = {}
+        for n in ns:
+            rows = [r for r in per_case if r["graph"] == g and r["N"] == n and r["rate"] is not None]
+            theory = rows[0]["lambda_plus"] if rows else contraction.closed_form_lambda_plus(g, n)
+            if len(rows) >= 2:
+                kk = np.array([r["k"] for r in rows])
+                rr = np.array([r["rate"] for r in rows])
+                slope = float(np.polyfit(kk, rr, 1)[0])
+            else:
+                slope = None
+            rel = None if slope is None else abs(slope - theory) / theory
+            slopes[g][str(n)] = {"measured": slope, "theory": float(theory), "rel_error": rel,
+                                 "within_25pct": bool(rel is not None and rel <= 0.25)}
+    trends = {}
+    for g in graphs:
+        meas = [slopes[g][str(n)]["measured"] for n in ns]
+        theo = [slopes[g][str(n)]["theory"] for n in ns]
+        trends[g] = {"expected": EXPECTED_TREND.get(g, "?"), "measured": _trend(meas), "theory": _trend(theo),
+                     "follows_theory": _trend(meas) == _trend(theo)}
+    return {
+        "oscillator": "Andronov-Hopf, zeta = a = 1, omega = 2 pi (time in gait cycles)",
+        "jacobian_bound": c,
+        "runs": runs, "seed": seed, "dt": dt, "t_end": t_end, "N": list(ns), "k_factors": None if k_values is not None else list(k_factors),
+        "k_values": None if k_values is None else [float(k) for k in k_values],
+        "fit_window_R": [fit_low, fit_high],
+        "cases": per_case,
+        "slopes": slopes,
+        "trends": trends,
+        "all_within_25pct": all(v["within_25pct"] for g in slopes.values() for v in g.values()),
+        "simulation_wall_s": wall,
+        "nodes": n_nodes,
+    }
+
+
+def _trend(values) -> str:
+    v = np.array([np.nan if x is None else x for x in values], dtype=float)
+    if np.any(~np.isfinite(v)):
+        return "undetermined"
+    d = np.diff(v)
+    scale = max(float(np.abs(v).max()), 1e-12)
+    if np.all(np.abs(d) <= 0.02 * scale):
+        return "flat"
+    if np.all(d > -0.02 * scale) and d.sum() > 0:
+        return "rising"
+    if np.all(d < 0.02 * scale) and d.sum() < 0:
+        return "falling"
+    return "mixed"
+
+
+def fit_decay(times: np.ndarray, r: np.ndarray, low: float, high: float) -> dict:
+    """Rate and offset of a flat-then-exponential decay of R(t) (arrays (T,)).
+
+    The fit uses the samples with ``low <= R <= min(high, R(0)/e)`` from the first one below the
+    upper level on; rate = minus the slope of log R, offset = time where the fitted line meets log R(0).
+    """
+    r = np.asarray(r, dtype=float)
+    top = min(high, r[0] / np.e)
+    below = np.flatnonzero(r <= top)
+    if len(below) == 0:
+        return {"rate": None, "offset": None, "points": 0}
+    sel = np.arange(below[0], len(r))
+    sel = sel[(r[sel] >= low) & (r[sel] > 0)]
+    if len(sel) < 3:
+        return {"rate": None, "offset": None, "points": int(len(sel))}
+    slope, icpt = np.polyfit(times[sel], np.log(r[sel]), 1)
+    rate = -float(slope)
+    offset = float((np.log(r[0]) - icpt) / slope) if slope != 0 else None
+    return {"rate": rate, "offset": offset, "points": int(len(sel))}
+
+
+def run(args) -> dict:
+    graphs = [g.strip() for g in args.graphs.split(",") if g.strip()]
+    factors = [float(f) for f in args.k_factors.split(",")]
+    runs = args.runs
+    if args.quick:
+        runs = min(runs, 20)
+        factors = [factors[0], factors[len(factors) // 2], factors[-1]]
+    k_values = [float(k) for k in args.k_values.split(",")] if args.k_values else None
+    result = measure(graphs, range(args.n_min, args.n_max + 1), factors, runs=runs, seed=args.seed, dt=args.dt,
+                     t_end=args.t_end, k_values=k_values)
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "convergence.json").write_text(json.dumps(result, indent=2))
+    with open(out / "cases.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(result["cases"][0].keys()))
+        w.writeheader()
+        w.writerows(result["cases"])
+    with open(out / "slopes.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["graph", "N", "measured_slope", "theory_slope", "rel_error"])
+        for g, per_n in result["slopes"].items():
+            for n, v in per_n.items():
+                w.writerow([g, n, v["measured"], v["theory"], v["rel_error"]])
+    files = [str(out / "convergence.json"), str(out / "cases.csv"), str(out / "slopes.csv")]
+    if not args.no_plot:
+        files.append(str(plot(result, out / "convergence.png")))
+    result["files"] = files
+    return result
+
+
+def plot(result: dict, path) -> Path:
+    """Two panels: rate vs k (measured dots, theory k lambda_L+ dashed) and slope vs N."""
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    colors = dict(zip(result["slopes"].keys(), plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    ns = result["N"]
+    show = sorted({ns[0], ns[len(ns) // 2], ns[-1]})
+    for g in result["slopes"]:
+        for n, marker in zip(show, "o^s"):
+            rows = [r for r in result["cases"] if r["graph"] == g and r["N"] == n and r["rate"] is not None]
+            if not rows:
+                continue
+            k = np.array([r["k"] for r in rows])
+            ax1.plot(k, [r["rate"] for r in rows], marker, color=colors[g], label=f"{g} N={n}")
+            kk = np.geomspace(k.min() / 1.5, k.max() * 1.2, 20)
+            ax1.plot(kk, kk * rows[0]["lambda_plus"], "--", color=colors[g], lw=0.8)
+        meas = [result["slopes"][g][str(n)]["measured"] for n in ns]
+        theo = [result["slopes"][g][str(n)]["theory"] for n in ns]
+        ax2.plot(ns, theo, "--", color=colors[g], label=f"{g} theory")
+        ax2.plot(ns, [np.nan if m is None else m for m in meas], "*", ms=9, color=colors[g], label=f"{g} measured")
+    ax1.set_xscale("log")
+    ax1.set_yscale("log")
+    ax1.set_xlabel("coupling strength k")
+    ax1.set_ylabel("convergence rate [1/cycle]")
+    ax1.set_title("rate vs k (dashed: k lambda_L+)")
+    ax1.legend(fontsize=6, ncol=2)
+    ax2.set_yscale("log")
+    ax2.set_xlabel("number of oscillators N")
+    ax2.set_ylabel("d rate / dk")
+    ax2.set_title("slope vs N (stars: simulation, dashed: theory)")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def format_text(result: dict) -> str:
+    lines = [f"convergence rates, {result['runs']} runs per case, oscillator bound c = {result['jacobian_bound']:.6f}"]
+    for g, per_n in result["slopes"].items():
+        t = result["trends"][g]
+        lines.append(f"{g}: slope d(rate)/dk per N (measured / theory), trend {t['measured']} (theory {t['theory']})")
+        lines.append("  " + "  ".join(
+            f"N={n}: {v['measured']:.3g}/{v['theory']:.3g}" if v["measured"] is not None else f"N={n}: -/{v['theory']:.3g}"
+            for n, v in per_n.items()))
+    lines.append(f"all within 25 %: {result['all_within_25pct']}; simulation {result['simulation_wall_s']:.1f} s")
+    if result.get("files"):
+        lines.append("wrote " + ", ".join(result["files"]))
+    return "\n".join(lines)
