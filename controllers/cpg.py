@@ -14,6 +14,8 @@ Per character c, tick by tick::
 The whole state is one array ``state`` (n_chars, n_osc, 2): rows 0..J_p-1 are the periodic
 oscillators (y, y'), row J_p (if the model has a one-shot source) is the point attractor (y, 0).
 One RK4 step advances every oscillator of every character; the tick is array algebra only.
+Between characters, Osc1 is coupled diffusively, ``z_c1' += sum_d K_cd (z_d1 - z_c1)`` (one matrix
+product over the character axis per RK4 stage; see :meth:`SynergyCPG.set_coupling`).
 
 Units: time [s], angles [rad], frequencies [rad/s]; phases in [0, 2 pi).
 """
@@ -36,6 +38,7 @@ TWO_PI = 2.0 * np.pi
 
 
 _TABLE_CACHE: dict = {}
+_BOUND_CACHE: dict = {}
 
 
 def _cached_table(maps: PrimitiveMaps, r_max: float, n_r: int, n_theta: int) -> PolarTable:
@@ -86,6 +89,15 @@ class SynergyCPG:
     Control (each takes a character index array or bool mask, default all): :meth:`morph` /
     :meth:`set_style_weights` (eq. 5.4), :meth:`set_speed` (eq. 5.5), :meth:`trigger_one_shot`,
     :meth:`reset_phase` / :meth:`entrain` (phase from foot contact), :meth:`set_noise` (eq. 4.8).
+
+    Many characters (SEED-DIGEST sec. 8): :meth:`set_coupling` couples Osc1 (periodic oscillator 0)
+    of the characters diffusively through a coupling graph, in the scaled phase plane, after a
+    contraction check (:meth:`osc1_jacobian_bound`, ContractionWarning when violated);
+    :meth:`set_drive` pulls Osc1 towards an external periodic signal (music);
+    :meth:`set_following` (eq. 2.36: ``w = w0 + m d``) / :meth:`set_omega_offset` shift the
+    eigenfrequency per character; :meth:`set_amplitude` scales the synthesis weights (step size).
+    Inside a character, the other oscillators follow Osc1 through the velocity coupling of eq. 4.9,
+    which also holds Osc1 back: the pull a character feels as a whole is about 1/J_p of Osc1's.
 
     Simplifications (documented, not hidden): the one-shot movement uses the one-shot style's
     weights of the non-periodic source only, with its delays ignored (the fitter keeps them within
@@ -189,6 +201,15 @@ class SynergyCPG:
         self.style_weights[:, k0] = 1.0
         self.speed = np.ones(n)
         self.coupling_k = np.broadcast_to(np.asarray(coupling_k, dtype=float), (n,)).copy()
+        # inter-character coupling of Osc1 (SEED-DIGEST sec. 8), off until set_coupling / set_drive
+        self.omega_offset = np.zeros(n)  # [rad/s] added to w0 (distance-frequency following, eq. 2.36)
+        self.amplitude = np.ones(n)  # factor on the synthesis weights (step size)
+        self._lap = None  # (n, n) Laplacian of the Osc1 coupling graph, dense or scipy sparse
+        self.coupling_graph = None
+        self.osc1_certificate = None
+        self.drive_gain = np.zeros(n)  # [1/s] gain of an external phase signal (music) on Osc1
+        self._drive_fn = None
+        self._sig = None  # (s_y, s_v) of the current tick
         self.noise = np.zeros((n, self.n_osc))  # dynamic noise v (eq. 4.8), held over a tick
         self.u = -np.full(n, maps.u_abs)  # point attractor at rest at 0
         self.pulse_left = np.zeros(n)  # [s] of trigger pulse still to apply
@@ -350,17 +371,25 @@ class SynergyCPG:
         self.m = flat[:, :D]
         self.w = flat[:, D:D + D * Jp].reshape(-1, Jp, D)  # (n, Jp, D)
         self.phi_units = flat[:, D + D * Jp:].reshape(-1, Jp, D)  # rotation angles [rad * _phi_scale]
+        if np.any(self.amplitude != 1.0):
+            self.w *= self.amplitude[:, None, None]
         period = self.style_weights @ self._periods
         self.w0 = self.maps.w0_for_period(period) * self.speed
+        self.w0_nominal = self.w0  # before the following offset
+        if np.any(self.omega_offset):
+            self.w0 = np.maximum(self.w0 + self.omega_offset, 0.2 * self.w0)
         self.zeta = self.maps.zeta(self.w0)
 
-    def _field(self, s: np.ndarray) -> np.ndarray:
+    def _field(self, s: np.ndarray, t: float | None = None) -> np.ndarray:
         """Time derivative of the whole state (n, n_osc, 2): eq. 4.2/4.8/4.9 for the periodic rows,
-        eq. 4.3 plus the trigger pulse for the point-attractor row."""
+        eq. 4.3 plus the trigger pulse for the point-attractor row; plus the diffusive Osc1 coupling
+        between characters and the external drive (:meth:`_osc1_coupling`) when set."""
         Jp = self.Jp
         out = np.empty_like(s)
         out[:, :Jp] = vdp_field(s[:, :Jp], self.zeta[:, None], self.maps.a, self.w0[:, None],
                                 k=self.coupling_k[:, None], v=self.noise[:, :Jp])
+        if self._lap is not None or self._drive_fn is not None:
+            self._osc1_coupling(s, out, self.t if t is None else t)
         if self.has_one_shot:
             out[:, Jp, 0] = point_attractor_field(s[:, Jp, 0], self.u, self._pulse)
             out[:, Jp, 1] = 0.0
@@ -376,10 +405,12 @@ class SynergyCPG:
                 self._pulse = np.sign(self.u) * self.maps.pulse_amp * frac
                 self.pulse_left = np.maximum(self.pulse_left - h, 0.0)
             s = self.state
-            k1 = self._field(s)
-            k2 = self._field(s + (0.5 * h) * k1)
-            k3 = self._field(s + (0.5 * h) * k2)
-            k4 = self._field(s + h * k3)
+            t0 = self.t + _ * h
+            self._sig = self._sigma()
+            k1 = self._field(s, t0)
+            k2 = self._field(s + (0.5 * h) * k1, t0 + 0.5 * h)
+            k3 = self._field(s + (0.5 * h) * k2, t0 + 0.5 * h)
+            k4 = self._field(s + h * k3, t0 + h)
             s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             if self.has_one_shot:
                 s[:, self.Jp, 0] = np.clip(s[:, self.Jp, 0], 0.0, 1.0)
@@ -440,6 +471,145 @@ class SynergyCPG:
         np.multiply(HI, g, out=HI)
         np.add(HI, LO, out=HI)
         return HI
+
+    # -- many characters: Osc1 coupling, external drive, following (SEED-DIGEST sec. 8) --------
+
+    def set_coupling(self, graph=None, *, check: bool = True, context: str = "SynergyCPG",
+                     region: float = 1.5):
+        """Couple the characters through their slowest oscillator (Osc1, periodic oscillator 0) by
+        diffusive coupling ``z_i' = f(z_i) + sum_j K_ij (z_j - z_i)`` (thesis eq. 2.13).
+
+        graph: a :class:`~synergait.controllers.coupling.CouplingGraph` of ``n_chars`` characters
+        or a gain matrix (n, n) (``K[i, j]`` = pull of i towards j; a leader's row is zero);
+        None switches the coupling off. Above 64 characters the Laplacian is kept sparse.
+        The coupling acts in the Sigma-scaled phase plane z = Sigma y (unit circle on the limit
+        cycle), the coordinates in which the Van der Pol cycle is circular; in y it is
+        ``y' += (sum_j K_ij (z_j - z_i))_0 / s_y``, ``y'' += (...)_1 / s_v``.
+
+        check: certify the graph first (:func:`contraction.check` with the Osc1 bound of
+        :meth:`osc1_jacobian_bound` over the box ``[-region, region]^2``) and warn with
+        :class:`~synergait.controllers.contraction.ContractionWarning` when it is violated.
+        Returns the certificate (None without check or graph); also kept in ``osc1_certificate``.
+        """
+        from . import contraction
+        from .coupling import CouplingGraph, from_adjacency
+
+        if graph is None:
+            self._lap, self.coupling_graph, self.osc1_certificate = None, None, None
+            return None
+        if not isinstance(graph, CouplingGraph):
+            graph = from_adjacency(graph, source="SynergyCPG.set_coupling gains")
+        if graph.n != self.n_chars:
+            raise CPGError(f"coupling graph {graph.name!r} has {graph.n} characters, the CPG has {self.n_chars}")
+        lap = graph.laplacian
+        if self.n_chars > 64:  # large crowds: sparse matrix-vector product per RK4 stage
+            from scipy import sparse
+
+            lap = sparse.csr_matrix(lap)
+        self._lap = lap
+        self.coupling_graph = graph
+        cert = None
+        if check:
+            c = self.osc1_jacobian_bound(region).value
+            cert = contraction.check(graph, context, jacobian_bound=c, stacklevel=3)
+        self.osc1_certificate = cert
+        return cert
+
+    def osc1_jacobian_bound(self, region: float = 1.5, w0: float | None = None):
+        """sup of lambda_max of the symmetric Jacobian of the uncoupled Van der Pol Osc1 in the
+        scaled coordinates z = Sigma y over the box ``[-region, region]^2`` (the limit cycle is the
+        unit circle), computed numerically by :func:`contraction.symmetric_jacobian_bound` at the
+        largest eigenfrequency of the characters (the bound grows with w0: zeta = eps w0 / a).
+        The within-character velocity coupling (eq. 4.9) is left out (its own term is damping)."""
+        from .contraction import symmetric_jacobian_bound
+
+        w = float(np.max(self.w0)) if w0 is None else float(w0)
+        key = ("vdp_osc1", round(w, 9), float(region), self.maps.eps, self.maps.a, self.maps.amp_y, self.maps.amp_v)
+        if key not in _BOUND_CACHE:
+            m = self.maps
+            zeta, a = float(m.zeta(w)), m.a
+            s_y, s_v = 1.0 / m.amp_y, -(m.w0_ref / m.amp_v) / w
+
+            def jac(z):  # the optimiser is unconstrained: states are clipped to the box (bounded region)
+                z = np.clip(z, -region, region)
+                y, yd = z[..., 0] / s_y, z[..., 1] / s_v
+                j = np.zeros(z.shape[:-1] + (2, 2))
+                j[..., 0, 1] = s_y / s_v
+                j[..., 1, 0] = (s_v / s_y) * (-2.0 * zeta * y * yd - w * w)
+                j[..., 1, 1] = -zeta * (y * y - a)
+                return j
+
+            _BOUND_CACHE[key] = symmetric_jacobian_bound(jac, [-region, -region], [region, region], n_grid=61,
+                                                         n_starts=3)
+        return _BOUND_CACHE[key]
+
+    def set_drive(self, phase_fn=None, gain=0.0, chars=None) -> None:
+        """An external periodic signal (music) pulling Osc1 of the selected characters:
+        ``z_i' += gain_i (u(t) - z_i)`` with ``u = (cos theta(t), sin theta(t))`` on the unit circle,
+        i.e. a leader of fixed amplitude (eq. 2.33 with the leader's state given).
+        phase_fn(t) -> theta [rad], scalar or (n_chars,); None switches the drive off.
+        gain [1/s]: scalar or (n_sel,), the leader gain alpha of the selected characters."""
+        if phase_fn is None:
+            self._drive_fn = None
+            self.drive_gain[:] = 0.0
+            return
+        idx = self._chars(chars)
+        self._drive_fn = phase_fn
+        self.drive_gain[idx] = np.broadcast_to(np.asarray(gain, dtype=float), (len(idx),))
+
+    def set_omega_offset(self, offset, chars=None) -> None:
+        """Offset [rad/s] added to the eigenfrequency of the selected characters (w0 = speed * w0(style)
+        + offset, floored at 0.2 of the offset-free value)."""
+        idx = self._chars(chars)
+        self.omega_offset[idx] = np.broadcast_to(np.asarray(offset, dtype=float), (len(idx),))
+        self._update_morph()
+
+    def set_following(self, distance, m, chars=None, max_rel: float = 0.3) -> np.ndarray:
+        """Distance-frequency following (eq. 2.36 / 2.44): ``w = w0 + m d`` for the selected
+        characters, d [m] the signed distance of the leader ahead (minus the wanted gap), m
+        [rad/(s m)] (> 0 contracts onto the leader's position). The offset ``m d`` is clipped to
+        ``+-max_rel`` times the offset-free eigenfrequency. Returns the offsets (n_sel,) [rad/s]."""
+        idx = self._chars(chars)
+        d = np.broadcast_to(np.asarray(distance, dtype=float), (len(idx),))
+        base = self.w0_nominal[idx]
+        off = np.clip(np.asarray(m, dtype=float) * d, -max_rel * base, max_rel * base)
+        self.set_omega_offset(off, idx)
+        return off
+
+    def set_following_sigmoid(self, distance, gamma: float, slow: float = 0.8, fast: float = 1.25,
+                              d0: float = 0.0, chars=None) -> np.ndarray:
+        """Sigmoid distance control (eq. 5.5 / 5.6, "father and son"): ``eta = 1 / (1 + exp(-gamma
+        (d - d0)))`` morphs the eigenfrequency between ``slow`` and ``fast`` times the offset-free
+        w0 of the selected characters. Returns the offsets (n_sel,) [rad/s]."""
+        idx = self._chars(chars)
+        d = np.broadcast_to(np.asarray(distance, dtype=float), (len(idx),))
+        eta = 0.5 * (1.0 + np.tanh(0.5 * float(gamma) * (d - d0)))
+        off = (slow + (fast - slow) * eta - 1.0) * self.w0_nominal[idx]
+        self.set_omega_offset(off, idx)
+        return off
+
+    def set_amplitude(self, factor, chars=None) -> None:
+        """Factor on the synthesis weights w (step size: the movement about the means m grows or
+        shrinks) for the selected characters; 1 = the style's own amplitude."""
+        idx = self._chars(chars)
+        f = np.broadcast_to(np.asarray(factor, dtype=float), (len(idx),))
+        if np.any(f < 0):
+            raise CPGError(f"amplitude factor must be >= 0, got {f.min()}")
+        self.amplitude[idx] = f
+        self._update_morph()
+
+    def _osc1_coupling(self, s: np.ndarray, out: np.ndarray, t: float) -> None:
+        """Add the diffusive Osc1 coupling and the drive to ``out`` (in place), vectorised: one
+        (sparse) matrix product over the character axis."""
+        s_y, s_v = self._sig if self._sig is not None else self._sigma()
+        z = np.stack([s[:, 0, 0] * s_y, s[:, 0, 1] * s_v], axis=-1)  # (n, 2)
+        dz = np.zeros_like(z) if self._lap is None else -np.asarray(self._lap @ z)  # (n, 2)
+        if self._drive_fn is not None:
+            th = np.broadcast_to(np.asarray(self._drive_fn(t), dtype=float), (self.n_chars,))
+            g = self.drive_gain[:, None]
+            dz = dz + g * (np.stack([np.cos(th), np.sin(th)], axis=-1) - z)
+        out[:, 0, 0] += dz[:, 0] / s_y
+        out[:, 0, 1] += dz[:, 1] / s_v
 
     # -- outputs -------------------------------------------------------------------------------
 

@@ -250,8 +250,12 @@ class KinematicCharacters:
         self._foot_yaw_prev: np.ndarray | None = None  # (n, 2)
         self._rows = np.arange(self.n_chars)
 
-    def update(self, angles: np.ndarray) -> np.ndarray:
-        """One tick with poses (n_chars, D) [rad]; returns the world skeleton points (n_chars, P, 3)."""
+    def update(self, angles: np.ndarray, turn=None) -> np.ndarray:
+        """One tick with poses (n_chars, D) [rad]; returns the world skeleton points (n_chars, P, 3).
+
+        turn: optional extra yaw change (n_chars,) or scalar [rad] for this tick (steering by the
+        navigation dynamics), applied about the pinned contact point like the stance foot's own
+        yaw change, so the contact point does not skate."""
         pts_local, foot_yaw = forward_kinematics(angles, np.broadcast_to(self.tilt, (self.n_chars, 3, 3)))
         sole = pts_local[:, SOLE_POINTS, :]  # (n, 4, 3) heading frame, pelvis at origin
         rows = self._rows
@@ -264,10 +268,15 @@ class KinematicCharacters:
                 dyaw = _wrap(foot_yaw[rows, foot] - self._foot_yaw_prev[rows, foot])
                 self.yaw = self.yaw - dyaw
                 Rw = yaw_matrix(self.yaw)
+            if turn is not None:
+                self.yaw = _wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
+                Rw = yaw_matrix(self.yaw)
             moved = np.einsum("nij,nj->ni", Rw, sole[rows, c])
             root = anchor - moved
         else:
             root = self.root_pos.copy()
+            if turn is not None:
+                self.yaw = _wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
         self.contact = np.argmin(sole[:, :, 2], axis=1)
         root[:, 2] = -sole[rows, self.contact, 2]
         self.root_pos = root

@@ -10,14 +10,19 @@ import argparse
 import importlib
 import sys
 
-# Subcommand modules, in the order they appear in --help.
-COMMAND_MODULES = (
-    "synergait.commands.synergies",
-    "synergait.commands.play",
-    "synergait.commands.bench",
-    "synergait.commands.contraction",
-    "synergait.commands.hardware",
-)
+# Subcommand modules in the order they appear in --help; modules added later to
+# synergait/commands/ are found too and listed after these.
+COMMAND_ORDER = ("synergies", "play", "crowd", "bench", "contraction", "hardware")
+
+
+def command_modules() -> list[str]:
+    import pkgutil
+
+    from synergait import commands
+
+    found = [info.name for info in pkgutil.iter_modules(commands.__path__)]
+    ordered = [n for n in COMMAND_ORDER if n in found] + sorted(n for n in found if n not in COMMAND_ORDER)
+    return [f"synergait.commands.{n}" for n in ordered]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,14 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"synergait {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:  # not written yet
-                continue
-            raise
-        module.register(sub)
+    for name in command_modules():
+        importlib.import_module(name).register(sub)
     return parser
 
 

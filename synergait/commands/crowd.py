@@ -1,0 +1,94 @@
+"""``synergait crowd SCENARIO``: run a many-character scenario (a TOML file shipped in
+``synergait/data/scenarios`` or a user path) headless in kinematic mode and print its metrics.
+
+Options: ``--seconds S`` (override the duration), ``--json``, ``--video out.mp4`` (offscreen MuJoCo
+rendering of the kinematic skeletons, MUJOCO_GL=osmesa by default), ``--viewer`` (interactive
+MuJoCo viewer; needs a display), ``--physics`` (MuJoCo physics characters: only when
+``synergait.controllers.physics.run_crowd`` exists), ``--list`` (shipped scenarios).
+Exit codes: 0 ok, 1 bad scenario file, 2 mode not available.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+
+def register(sub) -> None:
+    p = sub.add_parser("crowd", help="run a many-character scenario (lock-step crowd, groups, soldiers, folk dance, "
+                                     "PCA vs 3-source) and print its metrics")
+    p.add_argument("scenario", nargs="?", help="shipped scenario name or path to a scenario .toml")
+    p.add_argument("--list", action="store_true", help="list the shipped scenarios")
+    p.add_argument("--seconds", type=float, default=None, help="duration [s] (default: the file's)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument("--video", default=None, metavar="OUT.mp4", help="render the run to an MP4 file")
+    p.add_argument("--fps", type=int, default=30, help="video frame rate (default: %(default)s)")
+    p.add_argument("--size", default="640x360", help="video size WxH (default: %(default)s)")
+    p.add_argument("--viewer", action="store_true", help="show the run in the interactive MuJoCo viewer")
+    p.add_argument("--physics", action="store_true", help="physics characters instead of kinematic ones")
+    p.set_defaults(func=run)
+
+
+def _print_text(m: dict) -> None:
+    print(f"scenario {m.get('scenario')} ({m.get('kind')}), {m.get('characters')} characters, "
+          f"{m.get('duration_s', 0):.1f} s")
+    for k, v in m.items():
+        if k in ("scenario", "kind"):
+            continue
+        if isinstance(v, float):
+            v = f"{v:.4g}"
+        elif isinstance(v, dict):
+            v = ", ".join(f"{a}={b:.4g}" if isinstance(b, float) else f"{a}={b}" for a, b in v.items())
+        print(f"  {k}: {v}")
+
+
+def run(args) -> int:
+    from synergait.controllers import scenarios as sc
+
+    if args.list:
+        for name in sc.list_scenarios():
+            print(f"{name}: {sc.load_scenario(name).get('description', '')}")
+        return 0
+    if not args.scenario:
+        print("synergait crowd: error: a SCENARIO is required (see --list)", file=sys.stderr)
+        return 2
+    try:
+        cfg = sc.load_scenario(args.scenario)
+    except sc.ScenarioError as exc:
+        print(f"synergait crowd: error: {exc}", file=sys.stderr)
+        return 1
+    if args.physics:
+        try:
+            from synergait.controllers import physics
+        except ImportError:
+            physics = None
+        fn = getattr(physics, "run_crowd", None)
+        if fn is None:
+            print("synergait crowd: error: physics crowd mode not available yet "
+                  "(synergait.controllers.physics.run_crowd is missing); run without --physics", file=sys.stderr)
+            return 2
+        result = fn(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video)
+        metrics = result if isinstance(result, dict) else getattr(result, "metrics", {})
+        print(json.dumps(metrics, indent=2, default=str)) if args.json else _print_text(metrics)
+        return 0
+    if args.viewer and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        print("synergait crowd: error: --viewer needs a display (DISPLAY is not set); use --video out.mp4",
+              file=sys.stderr)
+        return 2
+    record = bool(args.video or args.viewer)
+    res = sc.run_scenario(cfg, seconds=args.seconds, record=record)
+    if args.video:
+        from synergait.controllers.scenarios import render_video
+
+        w, h = (int(v) for v in args.size.lower().split("x"))
+        res.metrics["video"] = render_video(res, args.video, fps=args.fps, width=w, height=h)
+    if args.viewer:
+        from synergait.controllers.scenarios import show_viewer
+
+        show_viewer(res)
+    if args.json:
+        print(json.dumps(res.metrics, indent=2, default=str))
+    else:
+        _print_text(res.metrics)
+    return 0
