@@ -28,29 +28,34 @@ mean delay over the rows (weights ``w^2``) is zero; periodic delays are wrapped 
 Restarts: harmonic initial sources (cos of harmonics 1..J), PCA time courses and seeded random
 band-limited sources; the restart with the smallest residual is kept.
 
-Periodic vs. one-shot clips (design, cf. thesis ch. 4.2.2 "3 periodic + 1 non-periodic"):
+Options for hard problems (3+ generic sources, delays anywhere in the cycle; all off by default,
+the shipped-gait figures are measured without them):
 
-* **Periodic sources** are one cycle on the N-sample grid, shifted circularly (a phase factor per
-  harmonic), and may be used by every row. On a one-shot row (its window resampled to the N columns)
-  they act as periodic components over that window.
-* **Non-periodic sources** live on the one-shot window (N samples, **zero outside**, the artifact's
-  convention) and are shifted non-circularly by cubic (Keys) interpolation with zero padding,
-  delays bounded by ``max_nonperiodic_delay`` samples (default N/8: the thesis notes a one-shot
-  source "does not allow shifts and leads to jumps", so the shifts are kept small). Only one-shot
-  rows use them; their weights are exactly zero on looping clips.
-* With one-shot clips in the data and J >= 4 sources, :func:`default_periodic_flags` makes the last
-  source non-periodic (J-1 periodic + 1 non-periodic, the thesis' 3 + 1 at J = 4); with fewer
-  sources or looping clips only, all are periodic. ``periodic=`` overrides it.
+* ``row_polish``: after step (a), every looping row's weights and continuous delays of all sources
+  are refined jointly by Levenberg-Marquardt in the Fourier domain (:func:`_lm_rows`); a row keeps
+  the result only where it fits better. Back-fitting one source at a time converges slowly where
+  shifted sources are correlated and can stop in a per-row local minimum.
+* ``beam_width``: on the fresh-pass iterations every looping row is also started from a beam
+  search over greedy (source, grid delay) picks with joint least-squares weights
+  (:func:`_beam_rows`), each start polished as above. With the true sources given
+  (``init_sources``) this recovers 3 random sources with delays anywhere in the cycle exactly,
+  where back-fitting alone loses a few rows and then drags the sources away.
+* ``spectral``: an extra first restart from the thesis' delay-invariant route (eq. 3.5-3.8,
+  :func:`spectral_sources`): NMF of the power spectra for ``|w|^2`` and ``|S|^2``, phases by
+  aligning and averaging the rows each source dominates (weighted by its expected power share).
+* ``source_moves``: replacement moves on the kept restart (:func:`_source_moves`): one source at a
+  time is re-fitted, from the same delay-invariant start, to what the others leave, and the move
+  kept if the fit improves.
 
-Delay ambiguity (eq. 5.3, :func:`correct_delay_ambiguity`): a source whose circular
-autocorrelation has a local maximum of at least 0.7 (of the zero-lag value) at lag L has near-period
-N/n, n = round(N/L); its delays are moved by multiples of N/n into [-N/2n, N/2n], the weights are
-re-fitted, then sources and weights are re-fitted a few rounds with the delays fixed; the report
-gives Q before, after the weight re-fit and at the end (``synergies learn`` prints before/after).
-
-Refit (:func:`refit`): the sources fixed, only a new clip's means, weights and delays.
-
-Delays are in samples of the common grid (see :mod:`synergait.learning.synergy_model`).
+Known limit (tests/test_anechoic.py, synthetic 3 clips x 8 channels, 3 sources with random flat
+spectra over 8 harmonics, weights +-[0.5, 1.5], delays uniform over the cycle): with all four
+options the blind fit recovers the sources exactly on some data sets only (2 of data seeds 0-9,
+``restarts=0``, fit seed 1000 + data seed; the defaults recover none); elsewhere it ends at
+Q ~ 0.74-0.79. With the exact ``|w|^2`` and ``|S|^2`` in
+place of the NMF estimates the same phase step and alternation recovered 5 of 5 data sets (seeds
+0-4, measured offline): the bottleneck is the power-spectrum NMF (the mixture's cross terms and
+NMF's non-uniqueness make ``|w|``, ``|S|`` rough at R = 24 rows). 4 sources are not recovered
+(Q ~ 0.88).
 """
 
 from __future__ import annotations
@@ -81,6 +86,16 @@ class AnechoicSettings:
     ridge: relative Tikhonov term of the least-squares solves (keeps unused weights at 0).
     n_basis_nonperiodic: DCT basis size of a non-periodic source (None -> 2K + 2).
     row_restarts: period of the fresh per-row passes in step (a) (0: never).
+    row_restart_passes: fresh greedy passes per such iteration.
+    row_polish: Levenberg-Marquardt iterations that refine, jointly per looping row, the weights and
+        continuous delays of all (periodic) sources after step (a) (0: off).
+    beam_width / beam_peaks: on the fresh-pass iterations, also start every looping row from a beam
+        search over (source, delay) picks (:func:`_beam_rows`; 0: off) and keep it where it fits better.
+    spectral: try the delay-invariant power-spectrum start (:func:`spectral_sources`) first, as an
+        extra restart on top of ``restarts``.
+    source_moves / move_iter: rounds of source replacement moves on the kept restart
+        (:func:`_source_moves`; 0: off; looping clips and periodic sources only) and the
+        alternation iterations of each trial move.
     """
 
     n_harmonics: int = 10
@@ -94,6 +109,12 @@ class AnechoicSettings:
     n_basis_nonperiodic: int | None = None
     row_restarts: int = 3
     row_restart_passes: int = 1
+    row_polish: int = 0
+    beam_width: int = 0
+    beam_peaks: int = 4
+    spectral: bool = False
+    source_moves: int = 0
+    move_iter: int = 15
 
     def np_delay(self, n: int) -> float:
         return float(n / 8.0 if self.max_nonperiodic_delay is None else self.max_nonperiodic_delay)
@@ -347,20 +368,22 @@ def _normalise(state: _State, periodic: np.ndarray) -> None:
 
 
 def _step_a(X: np.ndarray, state: _State, periodic: np.ndarray, use: np.ndarray, st: AnechoicSettings,
-            sweeps: int, rng: np.random.Generator | None = None) -> np.ndarray:
+            sweeps: int, rng: np.random.Generator | None = None, beam: bool | None = None) -> np.ndarray:
     """Delays and weights given the sources (state modified in place). Returns the reconstruction.
 
     With ``rng``, a second pass starts each row afresh (greedy, sources in a random order) and
     every row keeps whichever of the two passes fits it better (rows are independent here).
     """
     O = _step_a_pass(X, state, periodic, use, st, sweeps, None)
-    if rng is None or state.S.shape[0] < 2:
-        return O
-    for _ in range(st.row_restart_passes):
-        fresh = _State(state.S, np.zeros_like(state.W), np.zeros_like(state.T))
-        O2 = _step_a_pass(X, fresh, periodic, use, st, sweeps + 1, rng.permutation(state.S.shape[0]))
-        better = np.einsum("rn,rn->r", X - O2, X - O2) < np.einsum("rn,rn->r", X - O, X - O)
-        state.W[better], state.T[better], O[better] = fresh.W[better], fresh.T[better], O2[better]
+    if rng is not None and state.S.shape[0] >= 2:
+        for _ in range(st.row_restart_passes):
+            fresh = _State(state.S, np.zeros_like(state.W), np.zeros_like(state.T))
+            O2 = _step_a_pass(X, fresh, periodic, use, st, sweeps + 1, rng.permutation(state.S.shape[0]))
+            better = np.einsum("rn,rn->r", X - O2, X - O2) < np.einsum("rn,rn->r", X - O, X - O)
+            state.W[better], state.T[better], O[better] = fresh.W[better], fresh.T[better], O2[better]
+    rows = _polish_rows(X, state, periodic, use, st, beam=rng is not None if beam is None else beam)
+    if rows is not None:
+        O[rows] = np.einsum("rj,rjn->rn", state.W[rows], shift_sources(state.S, periodic, state.T[rows], st.n_harmonics + 1))
     return O
 
 
@@ -385,11 +408,229 @@ def _step_a_pass(X, state, periodic, use, st, sweeps, order):
     return np.einsum("rj,rjn->rn", state.W, A)
 
 
+# ---------------------------------------------------------------------------------------------
+# per-row joint refinement (looping rows, periodic sources): Levenberg-Marquardt and beam search
+
+
+def _lm_rows(Xf: np.ndarray, Sf: np.ndarray, W: np.ndarray, T: np.ndarray, N: int,
+             iters: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint Levenberg-Marquardt on the weights and continuous delays of every row, sources fixed.
+
+    Frequency domain, bins 1..K: ``Xf`` (R, K) of the rows, ``Sf`` (J, K) of the sources, start
+    ``W``, ``T`` (R, J). Minimises ``sum_k |X_k - sum_j w_j exp(-2 pi i k tau_j / N) S_jk|^2`` per
+    row (equal to N/2 times the time-domain residual energy in those bins). A step is kept only
+    where it lowers a row's cost, so no row gets worse. Returns (W, T wrapped, cost (R,)).
+    """
+    R, K = Xf.shape
+    J = Sf.shape[0]
+    om = _TWO_PI * np.arange(1, K + 1) / N
+    W = np.array(W, dtype=float)
+    T = np.array(T, dtype=float)
+
+    def model(W, T):
+        E = np.exp(-1j * om[None, None, :] * T[:, :, None]) * Sf[None]  # (R, J, K)
+        res = Xf - np.einsum("rj,rjk->rk", W, E)
+        return E, res, np.einsum("rk,rk->r", res.real, res.real) + np.einsum("rk,rk->r", res.imag, res.imag)
+
+    E, res, cost = model(W, T)
+    lam = np.full(R, 1e-3)
+    eye = np.eye(2 * J)
+    for _ in range(iters):
+        # derivatives of the model (the residual's are their negatives)
+        Jc = np.concatenate([E, W[:, :, None] * (-1j * om[None, None, :]) * E], axis=1)  # (R, 2J, K)
+        Jr = np.concatenate([Jc.real, Jc.imag], axis=2)  # (R, 2J, 2K)
+        rr = np.concatenate([res.real, res.imag], axis=1)  # (R, 2K)
+        H = np.einsum("rpk,rqk->rpq", Jr, Jr)
+        g = np.einsum("rpk,rk->rp", Jr, rr)
+        d = np.einsum("rpp->rp", H)
+        d = d + 1e-12 * d.mean(axis=1, keepdims=True) + 1e-300
+        step = np.linalg.solve(H + (lam[:, None] * d)[:, :, None] * eye, g[..., None])[..., 0]
+        W2, T2 = W + step[:, :J], T + step[:, J:]
+        E2, res2, c2 = model(W2, T2)
+        ok = c2 < cost
+        W[ok], T[ok], E[ok], res[ok], cost[ok] = W2[ok], T2[ok], E2[ok], res2[ok], c2[ok]
+        lam = np.where(ok, np.maximum(lam * 0.3, 1e-9), np.minimum(lam * 10.0, 1e9))
+    return W, _wrap(T, N), cost
+
+
+def _top_peaks(gain: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices and values of the P largest circular local maxima along the last axis (-inf pads)."""
+    loc = (gain >= np.roll(gain, 1, axis=-1)) & (gain > np.roll(gain, -1, axis=-1))
+    g2 = np.where(loc, gain, -np.inf)
+    P = min(P, g2.shape[-1])
+    idx = np.argpartition(-g2, P - 1, axis=-1)[..., :P] if P < g2.shape[-1] else np.argsort(-g2, axis=-1)
+    val = np.take_along_axis(g2, idx, axis=-1)
+    order = np.argsort(-val, axis=-1, kind="stable")
+    return np.take_along_axis(idx, order, axis=-1), np.take_along_axis(val, order, axis=-1)
+
+
+def _beam_rows(Y: np.ndarray, S: np.ndarray, st: AnechoicSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Starting delays and weights of the periodic sources ``S`` (J, N) for every row of ``Y`` (R, N).
+
+    Beam search over greedy picks: a partial solution is a set of (source, grid delay) pairs with
+    least-squares weights; it is extended by each unused source at each of the ``beam_peaks``
+    highest local maxima of that source's correlation with the partial residual, and the
+    ``beam_width`` extensions with the smallest residual are kept. Correlations with shifted
+    sources and between shifted sources are read from tables on the delay grid (step
+    1/oversample). Returns T, W, arrays (R, B, J) (the final beam, best first).
+    """
+    R, N = Y.shape
+    J = S.shape[0]
+    nb = st.n_harmonics + 1
+    Bs = np.stack([_periodic_grid(s, st.oversample, nb) for s in S])  # (J, G, N)
+    G = Bs.shape[1]
+    C = np.einsum("rn,jgn->rjg", Y, Bs)  # <y, s_j(. - g)>
+    E = np.maximum(np.einsum("jn,jn->j", Bs[:, 0], Bs[:, 0]), 1e-300)
+    M = np.einsum("jn,lgn->jlg", Bs[:, 0], Bs)  # M[j, l, d] = <s_j, s_l(. - d)>
+    yy = np.einsum("rn,rn->r", Y, Y)
+    ridge = 1e-9 * E.mean()
+    chosen = np.zeros((R, 1, J), dtype=bool)
+    g = np.zeros((R, 1, J), dtype=np.int64)
+    w = np.zeros((R, 1, J))
+    grid = np.arange(G)
+    src = np.arange(J)
+    for _ in range(J):
+        nbm = chosen.shape[1]
+        rc = np.broadcast_to(C[:, None], (R, nbm, J, G)).copy()
+        for l in range(J):
+            d = (grid[None, None, :] - g[:, :, l, None]) % G  # (R, b, G)
+            rc -= w[:, :, l, None, None] * np.moveaxis(M[l][:, d], 0, 2)  # <s_l(. - g_l), s_j(. - x)>
+        gain = np.where(chosen[..., None], -np.inf, rc * rc / E[None, None, :, None])
+        pk, pv = _top_peaks(gain, st.beam_peaks)  # (R, b, J, P)
+        P = pk.shape[-1]
+        cb = np.repeat(np.arange(nbm), J * P)
+        cj = np.tile(np.repeat(src, P), nbm)
+        n_child = len(cb)
+        ch = chosen[:, cb].copy()
+        ch[:, np.arange(n_child), cj] = True
+        cg = g[:, cb].copy()
+        cg[:, np.arange(n_child), cj] = pk.reshape(R, -1)
+        b = np.take_along_axis(np.broadcast_to(C[:, None], (R, n_child, J, G)), cg[..., None], axis=-1)[..., 0] * ch
+        both = ch[..., :, None] & ch[..., None, :]
+        Gm = M[src[:, None], src[None, :], (cg[..., None, :] - cg[..., :, None]) % G] * both
+        Gm = Gm + np.where(both, 0.0, 1.0) * np.eye(J) + ridge * np.eye(J)
+        wc = np.linalg.solve(Gm, b[..., None])[..., 0] * ch
+        res = np.where(np.isfinite(pv.reshape(R, -1)), yy[:, None] - np.einsum("rcj,rcj->rc", wc, b), np.inf)
+        order = np.argsort(res, axis=1, kind="stable")
+        rs = np.take_along_axis(res, order, axis=1)
+        dup = np.zeros(rs.shape, dtype=bool)  # the same set reached in another order
+        dup[:, 1:] = np.isclose(rs[:, 1:], rs[:, :-1], rtol=1e-10, atol=0.0)
+        rank = np.where(dup, np.inf, np.arange(rs.shape[1])[None, :])
+        sel = np.take_along_axis(order, np.argsort(rank, axis=1, kind="stable")[:, :max(st.beam_width, 1)], axis=1)
+        chosen = np.take_along_axis(ch, sel[..., None], axis=1)
+        g = np.take_along_axis(cg, sel[..., None], axis=1)
+        w = np.take_along_axis(wc, sel[..., None], axis=1)
+    return _wrap(g / st.oversample, N), w
+
+
+def _polish_rows(X: np.ndarray, state: _State, periodic: np.ndarray, use: np.ndarray, st: AnechoicSettings,
+                 beam: bool) -> np.ndarray | None:
+    """Refine the looping rows (only periodic sources in use) of ``state`` jointly per row.
+
+    Candidates per row: the current weights and delays and, with ``beam``, the beam-search starts
+    (:func:`_beam_rows`); each is refined by :func:`_lm_rows` and the best kept (never worse than
+    the current one). Returns the row indices changed in place, or None if there are no such rows.
+    """
+    J = state.S.shape[0]
+    K = st.n_harmonics
+    rows = np.flatnonzero(np.all(use == periodic[None, :], axis=1)) if (~periodic).any() else np.arange(X.shape[0])
+    if not len(rows) or st.row_polish <= 0:
+        return None
+    per = np.flatnonzero(periodic)
+    Xr = X[rows]
+    Xf = np.fft.rfft(Xr, axis=1)[:, 1:K + 1]
+    Sf = np.fft.rfft(state.S[per], axis=1)[:, 1:K + 1]
+    W0 = state.W[rows][:, per][:, None]
+    T0 = state.T[rows][:, per][:, None]
+    if beam and st.beam_width > 0 and len(per) > 1:
+        Tb, Wb = _beam_rows(Xr, state.S[per], st)
+        W0 = np.concatenate([W0, Wb], axis=1)
+        T0 = np.concatenate([T0, Tb], axis=1)
+    n, b, Jp = W0.shape
+    W1, T1, cost = _lm_rows(np.repeat(Xf, b, axis=0), Sf, W0.reshape(n * b, Jp), T0.reshape(n * b, Jp),
+                            X.shape[1], st.row_polish)
+    k = np.argmin(cost.reshape(n, b), axis=1)
+    pick = np.arange(n) * b + k
+    Wn = np.zeros((n, J))
+    Tn = np.zeros((n, J))
+    Wn[:, per] = W1[pick]
+    Tn[:, per] = T1[pick]
+    state.W[rows] = Wn
+    state.T[rows] = Tn
+    return rows
+
+
 def _band_limit(s: np.ndarray, K: int) -> np.ndarray:
     F = np.fft.rfft(s, axis=-1)
     F[..., 0] = 0.0
     F[..., K + 1:] = 0.0
     return np.fft.irfft(F, n=s.shape[-1], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# delay-invariant start (eq. 3.5-3.8): power-spectrum NMF, then phases by aligning dominant rows
+
+
+def _nmf(P: np.ndarray, J: int, rng: np.random.Generator, n_init: int = 4, iters: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """Non-negative ``P (R, K) ~ A (R, J) @ H (J, K)`` by multiplicative updates (Frobenius), the best
+    of ``n_init`` seeded random starts."""
+    R, K = P.shape
+    best = None
+    scale = max(float(P.mean()), 1e-300)
+    for _ in range(n_init):
+        A = rng.uniform(0.1, 1.0, (R, J)) * scale
+        H = rng.uniform(0.1, 1.0, (J, K))
+        for _ in range(iters):
+            H *= (A.T @ P) / np.maximum(A.T @ A @ H, 1e-300)
+            A *= (P @ H.T) / np.maximum(A @ H @ H.T, 1e-300)
+        e = float(np.linalg.norm(P - A @ H))
+        if best is None or e < best[0]:
+            best = (e, A, H)
+    return best[1], best[2]
+
+
+def spectral_sources(X: np.ndarray, n_sources: int, n_harmonics: int, rng: np.random.Generator,
+                     rounds: int = 3) -> np.ndarray:
+    """Delay-invariant initial periodic sources (J, N) of the rows X (R, N), unit RMS.
+
+    Thesis eq. 3.5/3.7: the power spectra obey the non-negative instantaneous mixture
+    ``|X_i(k)|^2 = sum_j |w_ij|^2 |S_j(k)|^2`` whatever the delays, solved by NMF on harmonics
+    1..K for ``A = |w|^2`` and ``H = |S|^2``. Phases (the role of the first-moment equation 3.8):
+    for each source the rows where it carries most of the power (the top R/J by ``A_ij sum_k H_jk``
+    share) are aligned to a template by the circular delay and sign of the best weighted
+    cross-correlation, each bin weighted by the source's expected share of that row's power
+    ``A_ij H_jk / sum_l A_il H_lk``, and averaged (``rounds`` times); the source is then
+    ``sqrt(H_j) exp(i arg template)``. The cross terms the power-spectrum mixture leaves out make
+    A and H approximate (and NMF is not unique), so this is a start for the alternation, not a fit.
+    """
+    R, N = X.shape
+    J, K = n_sources, n_harmonics
+    Xf = np.fft.rfft(X, axis=1)[:, 1:K + 1]
+    A, H = _nmf(np.abs(Xf) ** 2, J, rng)
+    contrib = A[:, :, None] * H[None]  # (R, J, K)
+    share = contrib / np.maximum(contrib.sum(axis=1, keepdims=True), 1e-300)
+    dom = contrib.sum(axis=2) / np.maximum(contrib.sum(axis=(1, 2))[:, None], 1e-300)  # (R, J)
+    k = np.arange(1, K + 1)
+    os_ = 4
+    taus = np.arange(os_ * N) / os_
+    adv = np.exp(1j * _TWO_PI * k[None, :] * taus[:, None] / N)  # (G, K): advance by tau
+    m = max(2, min(R, -(-R // J)))
+    S = np.zeros((J, N))
+    for j in range(J):
+        rows = np.argsort(-dom[:, j], kind="stable")[:m]
+        Y = Xf[rows] * share[rows, j] / np.sqrt(np.maximum(A[rows, j], 1e-300))[:, None]
+        wt = share[rows, j] * dom[rows, j][:, None]
+        tmpl = Y[0]
+        for _ in range(rounds):
+            c = np.einsum("mk,k,gk->mg", Y, tmpl.conj(), adv).real
+            g = np.argmax(np.abs(c), axis=1)
+            sgn = np.where(c[np.arange(m), g] < 0, -1.0, 1.0)
+            tmpl = (Y * adv[g] * sgn[:, None] * dom[rows, j][:, None]).sum(axis=0) / np.maximum(wt.sum(axis=0), 1e-300)
+        F = np.zeros(N // 2 + 1, dtype=complex)
+        F[1:K + 1] = np.sqrt(H[j]) * np.exp(1j * np.angle(tmpl))
+        S[j] = np.fft.irfft(F, n=N)
+    rms = np.sqrt(np.mean(S ** 2, axis=1, keepdims=True))
+    return S / np.where(rms > 0, rms, 1.0)
 
 
 def _initial_sources(kind: str, X: np.ndarray, periodic: np.ndarray, use: np.ndarray, st: AnechoicSettings,
@@ -401,7 +642,11 @@ def _initial_sources(kind: str, X: np.ndarray, periodic: np.ndarray, use: np.nda
     S = np.zeros((J, N))
     per, non = np.flatnonzero(periodic), np.flatnonzero(~periodic)
     np_rows = use[:, non].any(axis=1) if len(non) else np.zeros(R, dtype=bool)
-    if kind == "harmonic":
+    if kind == "spectral":
+        if len(per):
+            rows = ~np_rows if (~np_rows).any() else np.ones(R, dtype=bool)
+            S[per] = spectral_sources(X[rows], len(per), K, rng)
+    elif kind == "harmonic":
         for i, j in enumerate(per):
             S[j] = np.cos(_TWO_PI * (1 + i % K) * t / N)
     elif kind == "pca":
@@ -429,12 +674,15 @@ def _initial_sources(kind: str, X: np.ndarray, periodic: np.ndarray, use: np.nda
 
 
 def _run(X: np.ndarray, S0: np.ndarray, periodic: np.ndarray, use: np.ndarray, st: AnechoicSettings,
-         rng: np.random.Generator | None = None):
+         rng: np.random.Generator | None = None, start: _State | None = None):
     R, N = X.shape
     J = len(periodic)
-    state = _State(S=S0.copy(), W=np.zeros((R, J)), T=np.zeros((R, J)))
-    # start from the least-squares weights at zero delays (exact for instantaneous data and a PCA start)
-    state.W = _refit_weights(X, shift_sources(state.S, periodic, state.T, st.n_harmonics + 1), use, st.ridge)
+    if start is not None:  # warm start: sources, weights and delays
+        state = _State(start.S.copy(), start.W.copy(), start.T.copy())
+    else:
+        state = _State(S=S0.copy(), W=np.zeros((R, J)), T=np.zeros((R, J)))
+        # start from the least-squares weights at zero delays (exact for instantaneous data and a PCA start)
+        state.W = _refit_weights(X, shift_sources(state.S, periodic, state.T, st.n_harmonics + 1), use, st.ridge)
     history: list[float] = []
     converged = False
     nx = np.linalg.norm(X)
@@ -443,7 +691,8 @@ def _run(X: np.ndarray, S0: np.ndarray, periodic: np.ndarray, use: np.ndarray, s
     best = None
     for it in range(1, st.max_iter + 1):
         fresh = rng is not None and st.row_restarts > 0 and (it <= st.row_restarts or it % st.row_restarts == 0)
-        O = _step_a(X, state, periodic, use, st, st.sweeps, rng if fresh else None)
+        beam = fresh and (it <= st.row_restarts or it % (3 * st.row_restarts) == 0)
+        O = _step_a(X, state, periodic, use, st, st.sweeps, rng if fresh else None, beam)
         err = float(np.linalg.norm(X - O))
         if best is None or err < best[0]:
             best = (err, _State(state.S.copy(), state.W.copy(), state.T.copy()))
@@ -457,6 +706,57 @@ def _run(X: np.ndarray, S0: np.ndarray, periodic: np.ndarray, use: np.ndarray, s
     err, state = best
     _normalise(state, periodic)
     return state, err, np.array(history), it, converged
+
+
+def _source_moves(X: np.ndarray, state: _State, err: float, periodic: np.ndarray, use: np.ndarray,
+                  st: AnechoicSettings, rng: np.random.Generator) -> tuple[_State, float, list[float]]:
+    """Replacement moves on a fitted state (periodic sources, looping rows).
+
+    For each source j in turn: one source is fitted to what the other J-1 leave -- first the
+    partial residual at the current weights and delays, if that move fails the residual after
+    re-fitting the rows with the J-1 sources alone (step (a), sources fixed) -- from the
+    delay-invariant start (:func:`spectral_sources` with J = 1) and the alternation; it replaces
+    source j and the J sources are refined together (``move_iter`` iterations). A move is kept
+    when it lowers the residual norm by more than 1e-4 (relative). Rounds over all j until a round
+    brings no gain, Q reaches 0.999 or ``source_moves`` rounds. Rationale: the wrong local optima
+    seen on 3-source data have some sources right and others blended; with the right ones fixed,
+    the one-source problem on the residual is easy, so a move escapes where the alternation
+    stalls. Returns (state, residual norm, Q after each kept move)."""
+    R, N = X.shape
+    J = state.S.shape[0]
+    nx = max(np.linalg.norm(X), 1e-300)
+    sub = replace(st, max_iter=st.move_iter, tol=max(st.tol, 1e-5))
+    one = np.ones(1, dtype=bool)
+    kept: list[float] = []
+    for _ in range(st.source_moves):
+        improved = False
+        for j in range(J):
+            if err <= 1e-3 * nx:  # Q >= 0.999: nothing left for a move to find
+                return state, err, kept
+            rest = np.delete(np.arange(J), j)
+            for target in ("partial", "refit"):
+                # what source j has to explain: the partial residual at the current weights and
+                # delays, else the residual after re-fitting the rows with the other sources alone
+                if target == "partial":
+                    A = shift_sources(state.S[rest], periodic[rest], state.T[:, rest], st.n_harmonics + 1)
+                    Y = X - np.einsum("rj,rjn->rn", state.W[:, rest], A)
+                else:
+                    part = _State(state.S[rest].copy(), np.zeros((R, J - 1)), np.zeros((R, J - 1)))
+                    for _ in range(3):
+                        O = _step_a(X, part, periodic[rest], use[:, rest], st, st.sweeps, rng)
+                    Y = X - O
+                s1 = spectral_sources(Y, 1, st.n_harmonics, rng)
+                s1 = _run(Y, s1, one, np.ones((R, 1), dtype=bool), sub, rng)[0].S
+                S0 = state.S.copy()
+                S0[j] = s1[0]
+                cand, e, *_ = _run(X, S0, periodic, use, sub, rng)
+                if e < err * (1.0 - 1e-4):
+                    state, err, improved = cand, e, True
+                    kept.append(float(1.0 - e / nx))
+                    break
+        if not improved:
+            break
+    return state, err, kept
 
 
 MIN_SOURCES_FOR_NONPERIODIC = 4
@@ -521,30 +821,39 @@ def _fit_anechoic(data, n_sources, periodic, settings, seed, init_sources, progr
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     inits: list[tuple[str, np.ndarray]] = [(f"given{k}", np.array(s, dtype=float)) for k, s in enumerate(init_sources)]
     kinds = ["harmonic", "pca"] + ["random"] * max(0, st.restarts - 2)
-    for kind in kinds[:max(st.restarts, 1)]:
+    kinds = (["spectral"] if st.spectral else []) + kinds[:max(st.restarts, 0 if st.spectral else 1)]
+    for kind in kinds:
         inits.append((kind, _initial_sources(kind, X, per, use, st, rng)))
     best = None
     restart_q = []
     nx = max(np.linalg.norm(X), 1e-300)
+    row_rng = rng if st.row_restarts else None
     for name, S0 in inits:
         if S0.shape != (n_sources, N):
             raise ShapeError(f"initial sources {name} have shape {S0.shape}, expected ({n_sources}, {N})")
         S0 = S0.copy()
         S0[per] = _band_limit(S0[per], st.n_harmonics)
-        state, err, hist, it, conv = _run(X, S0, per, use, st, rng if st.row_restarts else None)
+        state, err, hist, it, conv = _run(X, S0, per, use, st, row_rng)
         restart_q.append(1.0 - err / nx)
         if best is None or err < best[1]:
             best = (state, err, hist, it, conv, name)
         if progress is not None:
             progress.update(1)
     state, err, hist, it, conv, name = best
+    move_q: list[float] = []
+    if st.source_moves > 0 and n_sources > 1 and per.all() and np.all(data.clip_periodic) and err > 1e-3 * nx:
+        moved, e, move_q = _source_moves(X, state, err, per, use, st, rng)
+        if move_q:  # converge the moved state with the full settings; keep it if better
+            s2, e2, h2, it2, c2 = _run(X, moved.S, per, use, st, row_rng, start=moved)
+            if e2 < err:
+                state, err, hist, it, conv, name = s2, e2, h2, it2, c2, name + "+moves"
     O = np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T))
     q, ev = quality(X, O)
     info = {"q": q, "explained_variance": ev, "n_iter": it, "converged": conv, "init": name,
             "restart_q": restart_q, "n_harmonics": st.n_harmonics, "tol": st.tol,
             "max_nonperiodic_delay": st.np_delay(N), "n_samples": N,
             "seed": seed if isinstance(seed, int) else None, "clips": list(data.clip_names),
-            "clip_q": clip_quality(data, X, O)}
+            "clip_q": clip_quality(data, X, O), "move_q": move_q}
     model = _model_from_state(data, state, per, "anechoic", info)
     return AnechoicFit(model, q, ev, it, conv, hist, tuple(restart_q))
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 
 from synergait.learning import mocap
 
@@ -32,6 +33,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random restarts")
     p.add_argument("--no-ambiguity-correction", action="store_true",
                    help="keep the raw delays (skip the eq. 5.3 delay-ambiguity correction)")
+    p.add_argument("--cpg-maps", action="store_true",
+                   help="also fit the online CPG's phase-plane maps (SVR per source) into the artifact")
     p.add_argument("--json", action="store_true", help="print the fit summary as JSON")
     p.set_defaults(func=_learn)
 
@@ -69,6 +72,17 @@ def _learn(args) -> int:
         summary.update({"q_before_ambiguity_correction": report["q_before"], "q": report["q_after"],
                         "explained_variance": report["explained_variance_after"],
                         "near_period_order": report["near_period_order"]})
+    if args.cpg_maps:
+        from synergait.learning.primitive_maps import attach_maps, fit_primitive_maps
+
+        print("fitting the CPG phase-plane maps...", file=sys.stderr)
+        model = attach_maps(model, fit_primitive_maps(model))
+    command = ["synergait", "synergies", "learn", "--clips", *map(str, args.clips), "--sources", str(args.sources),
+               "--harmonics", str(args.harmonics), "--restarts", str(args.restarts), "--seed", str(args.seed)]
+    command += ["--samples", str(args.samples)] if args.samples else []
+    command += ["--no-ambiguity-correction"] if args.no_ambiguity_correction else []
+    command += ["--cpg-maps"] if args.cpg_maps else []
+    model = replace(model, info={**model.info, "command": " ".join(command)})
     path = model.save(args.out)
     summary["out"] = str(path)
     if args.json:
