@@ -29,9 +29,14 @@ Triggers: ``after=N`` (from the N-th instruction packet the bus receives on, cou
 ``t=S`` (seconds since the first packet; checked as packets arrive); default immediately. A fault on
 a fast sync read member hits the whole single frame. Randomness (``p``) comes from ``seed``.
 
-Twin hook: ``twin(dt, goals, torque) -> presents`` (servo ID -> ticks) replaces the built-in motion
-model (goal approached at the profile velocity or the no-load speed) -- the physics side plugs a
-MuJoCo model in here for ``synergait emulate --twin``.
+Twin hook: ``twin(dt, goals, torque) -> presents`` replaces the built-in motion model (goal approached
+at the profile velocity or the no-load speed). ``presents`` maps servo ID -> present position
+[ticks], or -> a :class:`TwinReading` (position [ticks], velocity [LSB], current [LSB]) when the twin
+also knows velocity and current (otherwise velocity is the position's finite difference and current
+the built-in proportional stand-in). It is called in the emulator thread, under the emulator's lock,
+each time the bus clock advances (every packet, and every ``poll_s`` when idle): the twin runs in
+lock-step with the bus clock. ``synergait.hardware.twin.ServoTwin`` (MuJoCo) plugs in here for
+``synergait emulate --twin``.
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ import threading
 import time
 import tty
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from typing import Callable, Iterable, NamedTuple
 
 import numpy as np
 
@@ -53,8 +58,17 @@ from synergait.hardware.control_table import (
 )
 from synergait.hardware.errors import FaultSpecError, HardwareError
 
-#: twin(dt [s], goals {id: goal ticks}, torque {id: bool}) -> {id: present ticks}
-TwinFn = Callable[[float, dict[int, int], dict[int, bool]], dict[int, int]]
+class TwinReading(NamedTuple):
+    """What a twin reports for one servo: present position [ticks] (continuous), velocity and current
+    [raw LSB of the servo model, signed]; ``current`` None for models without current sensing."""
+
+    position: float
+    velocity: float
+    current: float | None = None
+
+
+#: twin(dt [s], goals {id: goal ticks}, torque {id: bool}) -> {id: present ticks | TwinReading}
+TwinFn = Callable[[float, dict[int, int], dict[int, bool]], dict[int, "int | float | TwinReading"]]
 
 FAULT_KINDS = ("drop", "corrupt", "late", "silent", "overload", "hwerror", "close")
 
@@ -226,9 +240,13 @@ class EmulatedServo:
             return -1048575, 1048575
         return -(1 << 31), (1 << 31) - 1
 
-    def step(self, dt: float, present: int | None = None) -> None:
-        """Advance the motion by ``dt`` seconds; ``present`` (ticks) comes from a twin if given."""
+    def step(self, dt: float, present: "int | float | TwinReading | None" = None) -> None:
+        """Advance the motion by ``dt`` seconds; ``present`` (ticks, or a :class:`TwinReading`) comes
+        from a twin if given."""
         if dt <= 0:
+            return
+        if isinstance(present, TwinReading):
+            self._twin_reading(present)
             return
         if present is None and not self.torque and self.velocity_raw == 0.0:
             return  # at rest, nothing changes
@@ -254,6 +272,16 @@ class EmulatedServo:
             err = (self.get("goal_position") - self.position) if self.torque else 0.0
             limit = self.get("current_limit")
             self._set("present_current", int(max(-limit, min(limit, 3.0 * err))))
+        self._set("moving", 1 if abs(self.velocity_raw) > 0.5 else 0)
+
+    def _twin_reading(self, r: TwinReading) -> None:
+        self.position = float(r.position)
+        self.velocity_raw = float(r.velocity)
+        self._set("present_position", int(round(self.position)))
+        self._set("present_velocity", int(round(self.velocity_raw)))
+        if self.model.current_unit_a is not None and r.current is not None:
+            limit = self.get("current_limit")
+            self._set("present_current", int(round(max(-limit, min(limit, r.current)))))
         self._set("moving", 1 if abs(self.velocity_raw) > 0.5 else 0)
 
     # -- instructions -----------------------------------------------------------------------------

@@ -1,9 +1,14 @@
 """Target providers for the control loop: callables ``t [s] -> joint angles`` (dict name -> rad, or an
 array (n_joints,) in the robot config's joint order).
 
-:func:`op3_stepping_gait` is a stand-in for the synergy CPG retargeting: a smooth sinusoidal stepping
-pattern in the OP3 style (period 600 ms, bent-knee stance, alternating foot lift that keeps the
-foot parallel to the ground, lateral sway on hip and ankle roll, counter-swinging arms).
+* :func:`synergy_cpg_gait` -- the humanoid synergy CPG retargeted to the biped
+  (:class:`synergait.controllers.retarget.CPGReference`, the reference the MuJoCo walker runs in
+  ``controllers/biped.py``), stepped once per control cycle: ``synergait deploy --gait cpg``.
+  Open loop: the servo bus carries no IMU, so the walker's gyro / tilt feedback and heading
+  steering are not part of it.
+* :func:`op3_stepping_gait` -- a smooth sinusoidal stepping pattern in the OP3 style (period 600 ms,
+  bent-knee stance, alternating foot lift that keeps the foot parallel to the ground, lateral sway
+  on hip and ankle roll, counter-swinging arms): ``--gait stepping``.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from typing import Callable, Mapping, Union
 
 import numpy as np
 
+from synergait.hardware.errors import DeployError
 from synergait.hardware.robot_config import RobotConfig
 
 Targets = Union[Mapping[str, float], np.ndarray]
@@ -86,3 +92,46 @@ def hold_pose(config: RobotConfig, pose: Mapping[str, float] | None = None) -> T
     """A constant pose (default: all joints 0 rad, clipped by the loop to the limits)."""
     q = config.vector(dict(pose or {}), default=np.zeros(len(config.joints)))
     return lambda t: q
+
+
+def synergy_cpg_gait(config: RobotConfig, rate_hz: float = 100.0, *, reference=None) -> TargetProvider:
+    """The retargeted synergy CPG as a provider (array in the joint order of ``config``).
+
+    reference: a :class:`~synergait.controllers.retarget.CPGReference` ticking every ``1 / rate_hz``
+    seconds (default: ``pca_cpg_reference`` -- the PCA stand-in synergy model of the shipped walk with
+    fitted primitive maps; about 2 s to build). ``provider(t)`` advances the CPG to tick
+    ``round(t * rate_hz)`` (one tick per control cycle: the loop asks ``t = k / rate_hz``) and returns
+    its retargeted targets; asking an earlier time than the last raises :class:`DeployError`.
+    The provider is stateful: one per run.
+    """
+    from synergait.controllers.biped import JOINTS
+
+    if rate_hz <= 0:
+        raise DeployError(f"synergy CPG gait: rate {rate_hz} Hz must be positive")
+    dt = 1.0 / rate_hz
+    missing = [n for n in config.names if n not in JOINTS]
+    if missing:
+        raise DeployError(f"{config.source}: the synergy CPG gait drives the servo biped's joints; no retargeted "
+                          f"target for joint(s) {', '.join(missing)}")
+    if reference is None:
+        from synergait.controllers.retarget import pca_cpg_reference
+
+        reference = pca_cpg_reference(dt=dt)
+    if abs(reference.dt - dt) > 1e-12:
+        raise DeployError(f"synergy CPG gait: the CPG ticks every {reference.dt} s, the loop every {dt} s")
+    order = np.array([JOINTS.index(n) for n in config.names])  # config order -> biped.JOINTS columns
+    state = {"tick": 0, "phase": 0.0}
+
+    def provider(t: float) -> np.ndarray:
+        n = int(round(t * rate_hz))
+        if n < state["tick"]:
+            raise DeployError(f"synergy CPG gait: asked for t = {t:.4f} s after t = {state['tick'] * dt:.4f} s "
+                              "(the CPG cannot run backwards)")
+        while state["tick"] < n:
+            state["phase"] = reference.advance(dt)
+            state["tick"] += 1
+        return np.asarray(reference(np.asarray(state["phase"])), dtype=float)[order]  # (n_joints,)
+
+    provider.joint_names = config.names  # type: ignore[attr-defined]
+    provider.reference = reference  # type: ignore[attr-defined]
+    return provider

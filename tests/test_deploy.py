@@ -322,3 +322,18 @@ def test_dict_provider_fills_missing_joints_with_the_last_target():
     assert bad.stop_detail.startswith("target provider at cycle 0: ") and "unknown joint(s) tail" in bad.stop_detail
     held, bus, _ = run_fake(provider=hold_pose(CONFIG), cycles=5)
     assert held.stopped_reason == "completed" and bus.torque == [True, False]
+
+
+# ---- gait choice and the twin's CLI options ------------------------------------------------------
+def test_gait_choice_and_twin_report_needs_twin():
+    from synergait.commands.hardware import DEFAULT_GAIT, GAITS, make_gait
+    from synergait.hardware.errors import DeployError
+
+    assert GAITS == ("cpg", "stepping") and DEFAULT_GAIT == "stepping"
+    q = make_gait(CONFIG, "stepping")(0.15)
+    assert np.array_equal(q, op3_stepping_gait(CONFIG)(0.15))
+    with pytest.raises(DeployError, match=r"unknown gait 'trot' \(known: cpg, stepping\)"):
+        make_gait(CONFIG, "trot")
+    run = subprocess.run([sys.executable, "-m", "synergait", "emulate", "--twin-report", "x.json"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 1 and run.stderr.strip() == "synergait: error: --twin-report needs --twin"

@@ -9,6 +9,28 @@ import sys
 import time
 
 
+GAITS = ("cpg", "stepping")
+#: Default of ``deploy --gait``. Through the deploy loop (safety on, 100 Hz, twin in lock-step with an
+#: injected clock, 10 s runs, start ramps 0.25, 0.75, 1, 1.25, 1.5, 2, 3 s) the stepping gait stayed up
+#: in 7 of 7 runs (0.20-0.24 m walked), the open-loop synergy CPG in 3 of 7 (falls at 3.7-6.6 s with
+#: ramps 0.25, 0.75, 1.5, 2; with the default 1 s ramp it stays up for 30 s, 1.5 m in 10 s, but veers
+#: by 0.65 rad per 10 s). Without an IMU on the bus there is no balance or heading feedback, so the
+#: CPG's survival hinges on the start-up transient: ``stepping``.
+DEFAULT_GAIT = "stepping"
+
+
+def make_gait(config, gait: str = DEFAULT_GAIT, rate_hz: float = 100.0):
+    """The target provider of ``deploy --gait`` (a fresh, stateful one per run)."""
+    from synergait.hardware.errors import DeployError
+    from synergait.hardware.targets import op3_stepping_gait, synergy_cpg_gait
+
+    if gait == "cpg":
+        return synergy_cpg_gait(config, rate_hz)
+    if gait == "stepping":
+        return op3_stepping_gait(config)
+    raise DeployError(f"unknown gait {gait!r} (known: {', '.join(GAITS)})")
+
+
 def register(sub) -> None:
     p = sub.add_parser("emulate", help="serve an emulated Dynamixel bus of a robot on a pseudo-terminal")
     p.add_argument("--robot", default="servo_biped", help="shipped robot name or a robot TOML file")
@@ -20,6 +42,11 @@ def register(sub) -> None:
     p.add_argument("--no-wire-timing", action="store_true", help="answer at once instead of at the wire rate")
     p.add_argument("--link", default=None, help="also create this symlink to the device")
     p.add_argument("--seed", type=int, default=0, help="seed of probabilistic faults")
+    p.add_argument("--twin", action="store_true",
+                   help="each servo follows its joint in the MuJoCo twin (mjcf/servo_biped.xml), physics in "
+                        "lock-step with the bus clock (real time); see hardware.twin")
+    p.add_argument("--twin-report", default=None, metavar="FILE",
+                   help="with --twin: write the twin's figures (stayed up, distance walked, ...) as JSON on exit")
     p.add_argument("--json", action="store_true", help="print the device line and the final stats as JSON")
     p.set_defaults(func=_emulate)
 
@@ -30,7 +57,12 @@ def register(sub) -> None:
     d.add_argument("--rate", type=float, default=100.0, help="control rate [Hz]")
     d.add_argument("--log", default=None, help="JSON-lines log, one line per cycle")
     d.add_argument("--provider", choices=("gait", "hold"), default="gait",
-                   help="target source: OP3-style stepping gait or a constant zero pose")
+                   help="target source: the gait chosen by --gait, or a constant zero pose")
+    d.add_argument("--gait", choices=GAITS, default=DEFAULT_GAIT,
+                   help="cpg: the humanoid synergy CPG retargeted to the biped (controllers/retarget.py), open loop; "
+                        "stepping: the OP3-style sinusoidal stepping pattern (default: %(default)s -- it stays up "
+                        "in the twin, the open-loop CPG falls with some start ramps; see DEFAULT_GAIT in "
+                        "synergait/commands/hardware.py)")
     d.add_argument("--read-mode", choices=("sync", "fast"), default="sync", help="sync read or fast sync read")
     d.add_argument("--on-fault", choices=("torque_off", "hold"), default="torque_off",
                    help="safe stop after a fault: torque off, or hold the present pose with torque on")
@@ -47,10 +79,19 @@ def _emulate(args) -> int:
     from synergait.hardware.errors import HardwareError
     from synergait.hardware.robot_config import load_robot
 
+    twin = None
     try:
         config = load_robot(args.robot)
-        emu = emulator_for_config(config, faults=args.faults, wire_timing=not args.no_wire_timing,
-                                  return_delay=args.return_delay_us // 2, seed=args.seed, baud=args.baud)
+        kw = dict(faults=args.faults, wire_timing=not args.no_wire_timing, return_delay=args.return_delay_us // 2,
+                  seed=args.seed, baud=args.baud)
+        if args.twin:
+            from synergait.hardware.twin import twin_emulator
+
+            emu, twin = twin_emulator(config, **kw)
+        else:
+            if args.twin_report:
+                raise HardwareError("--twin-report needs --twin")
+            emu = emulator_for_config(config, **kw)
     except HardwareError as exc:
         print(f"synergait: error: {exc}", file=sys.stderr)
         return 1
@@ -68,11 +109,13 @@ def _emulate(args) -> int:
             os.symlink(device, args.link)
         if args.json:
             print(json.dumps({"device": device, "link": args.link, "servos": len(config.joints),
-                              "baud_rate": emu.bus.baud, "wire_timing": emu.wire_timing}), flush=True)
+                              "baud_rate": emu.bus.baud, "wire_timing": emu.wire_timing,
+                              "twin": twin is not None}), flush=True)
         else:
             print(device, flush=True)
             print(f"emulating {len(config.joints)} servos of {config.name} at {emu.bus.baud} bps "
-                  f"({'wire timing' if emu.wire_timing else 'no wire timing'}); Ctrl-C to stop",
+                  f"({'wire timing' if emu.wire_timing else 'no wire timing'}"
+                  f"{', MuJoCo twin' if twin is not None else ''}); Ctrl-C to stop",
                   file=sys.stderr, flush=True)
         while stop["signal"] is None and emu.running:
             time.sleep(0.05)
@@ -87,6 +130,11 @@ def _emulate(args) -> int:
         f"error: {emu.error!r}" if emu.error else "stopped")
     summary = {"stopped": why, "packets": stats.packets, "replies": stats.replies, "crc_errors": stats.crc_errors,
                "bytes_in": stats.bytes_in, "bytes_out": stats.bytes_out, "faults_fired": stats.faults_fired}
+    if twin is not None:
+        summary["twin"] = twin.report()
+        if args.twin_report:
+            with open(args.twin_report, "w") as f:
+                json.dump(summary["twin"], f, indent=2)
     print(json.dumps(summary) if args.json else f"emulator {why}: {summary}", file=sys.stderr if not args.json
           else sys.stdout, flush=True)
     return 1 if emu.error else 0
@@ -129,15 +177,16 @@ def _deploy(args) -> int:
     from synergait.hardware.errors import HardwareError
     from synergait.hardware.loop import SafetyConfig
     from synergait.hardware.robot_config import load_robot
-    from synergait.hardware.targets import hold_pose, op3_stepping_gait
+    from synergait.hardware.targets import hold_pose
 
     try:
         config = load_robot(args.robot, port=args.port)
-        provider = op3_stepping_gait(config) if args.provider == "gait" else hold_pose(config)
+        provider = make_gait(config, args.gait, args.rate) if args.provider == "gait" else hold_pose(config)
         safety = SafetyConfig(max_speed=args.max_speed, retries=args.retries, on_fault=args.on_fault,
                               ramp_s=args.ramp)
         out = deploy(config, config.port, seconds=args.seconds, rate_hz=args.rate, log_path=args.log,
                      provider=provider, read_mode=args.read_mode, safety=safety, wait_port_s=args.wait_port)
+        out["gait"] = args.gait if args.provider == "gait" else "hold"
     except HardwareError as exc:
         print(f"synergait: error: {exc}", file=sys.stderr)
         return 1
