@@ -1,0 +1,509 @@
+"""The physics walker: a gait reference tracked by position servos, with SIMBICON / Coros-style
+balance feedback, on MuJoCo humanoids; and a headless rollout API (:meth:`PhysicsWalker.run`,
+:func:`rollout`).
+
+Per control tick (an integer number of physics steps, checked), for each character:
+
+1. Gait phase: advanced by ``dt / period``; at touch-down of the swing foot (its touch sensor,
+   after a minimum fraction of the step) the stance leg switches and the phase is reset to the
+   reference's strike phase of that foot, so the pattern follows the body (held at the end of a
+   step until the foot lands).
+2. Reference targets ``q_ref(phase)`` to every servo.
+3. Swing foot placement in the heading frame. ``ip_placement = 1`` (the shipped gains): a foot
+   target relative to the COM from the inverted-pendulum rule ``k v sqrt(h/g + v^2/(4g^2))``
+   (sagittal and lateral, plus step width), reached along a smooth path from lift-off, with the
+   swing hip's pitch/roll from a rigid rotation of the leg about the hip; ``ip_placement = 0``:
+   SIMBICON's ``theta_ref + c_d d + c_v v`` on the swing hip, corrected for the pelvis tilt.
+   The new swing leg blends in from its touch-down pose; the swing foot is levelled for landing.
+4. Pelvis attitude PD in the world frame; the stance hip supplies it through its torque motor:
+   ``tau_stance = -tau_torso - tau_swing - tau_chest`` (the stance hip servo's stiffness is off).
+5. Gravity compensation on all hinges but the stance leg's; a virtual force on the COM (speed,
+   lateral position, a share of the weight) mapped through the stance leg's Jacobian transpose.
+
+Only actuators, gravity and contacts move the characters: nothing is applied to the free joint
+(the push benchmark's disturbance is the one external force, applied by the benchmark).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence
+
+import mujoco
+import numpy as np
+
+from synergait.controllers import balance
+from synergait.controllers.balance import BalanceGains
+from synergait.controllers.reference import GaitReference
+from synergait.mjcf import gains as gain_table
+from synergait.mjcf.scene import Pose, build_scene, character_indices
+
+SIDES = ("left", "right")
+
+
+class ControlPeriodError(ValueError):
+    """The control period is not a positive integer multiple of the physics step."""
+
+
+@dataclass(frozen=True)
+class WalkerConfig:
+    timestep: float = 0.0005  # physics step [s]
+    control_period: float = 0.01  # [s], an integer multiple of timestep
+    contact_force_N: float = 20.0  # touch-sensor threshold for "in contact"
+    min_step_fraction: float = 0.5  # touch-down counts after this fraction of a step
+    max_step_fraction: float = 1.15  # phase held here while waiting for touch-down
+    fall_height: float = 0.6  # pelvis below this [m]: fallen
+    max_turn_rate: float = 0.5  # heading rate for references without turn clips [rad/s]
+    turn_blend_rad: float = 0.35  # heading error at which a turn clip is fully blended in [rad]
+
+
+class RolloutResult(NamedTuple):
+    """Arrays sampled every control tick; character axis first where there is one."""
+
+    time: np.ndarray  # (T,) [s]
+    pelvis: np.ndarray  # (n, T, 3) [m]
+    com: np.ndarray  # (n, T, 3) [m]
+    phase: np.ndarray  # (n, T)
+    stance: np.ndarray  # (n, T) 0 left, 1 right
+    qpos: np.ndarray  # (n, T, H) [rad]
+    qref: np.ndarray  # (n, T, H) [rad]
+    fell: np.ndarray  # (n,) bool
+    fall_time: np.ndarray  # (n,) [s], nan if standing
+    metrics: dict
+
+
+def _steps(config: WalkerConfig) -> int:
+    k = config.control_period / config.timestep
+    if config.timestep <= 0 or k < 1 or abs(k - round(k)) > 1e-9:
+        raise ControlPeriodError(f"control period {config.control_period} s is not a positive integer multiple "
+                                 f"of the physics step {config.timestep} s")
+    return int(round(k))
+
+
+class PhysicsWalker:
+    """N humanoids in one scene, each walking with the same reference and balance gains.
+
+    reference: a :class:`GaitReference`.  gains: :class:`BalanceGains`.  poses: start poses.
+    seed: randomness for the initial-state perturbation (``init_noise`` [rad/s] on hinge velocities).
+    """
+
+    def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
+                 poses: Sequence[Pose] | None = None, config: WalkerConfig = WalkerConfig(),
+                 seed: int | None = 0, init_noise: float = 0.0):
+        self.ref = reference
+        self.gains = gains or balance.load_gains()
+        self.config = config
+        self.nsub = _steps(config)
+        self.dt = config.control_period
+        self.n = n_characters
+        if poses is None:
+            poses = [Pose(0.0, 1.5 * i, 0.88, 0.0) for i in range(n_characters)]
+        self.poses = [Pose(*p) for p in poses]
+        self.model, self.prefixes = build_scene(n_characters, self.poses, timestep=config.timestep)
+        self.data = mujoco.MjData(self.model)
+        self.rng = np.random.default_rng(seed)
+        self.init_noise = init_noise
+        H = len(reference.hinges)
+        self.H = H
+        m = self.model
+        self.idx = [character_indices(m, p, reference.hinges) for p in self.prefixes]
+        hi = {h: i for i, h in enumerate(reference.hinges)}
+        self.kp, self.kv, _ = gain_table.gain_arrays()
+        # per side: hinge indices (into the H targets) of hip (y, x, z) and of the whole leg
+        self.hip = {s: np.array([hi[f"{s}_hip_y"], hi[f"{s}_hip_x"], hi[f"{s}_hip_z"]]) for s in SIDES}
+        self.leg = {s: np.array([hi[f"{s}_hip_y"], hi[f"{s}_hip_x"], hi[f"{s}_hip_z"], hi[f"{s}_knee"],
+                                 hi[f"{s}_ankle_y"], hi[f"{s}_ankle_x"], hi[f"{s}_ankle_z"]]) for s in SIDES}
+        self.knee = {s: hi[f"{s}_knee"] for s in SIDES}
+        self.ankle_y = {s: hi[f"{s}_ankle_y"] for s in SIDES}
+        self.chest = np.array([hi["chest_y"], hi["chest_x"], hi["chest_z"]])
+        self.not_leg = {s: np.setdiff1d(np.arange(H), self.leg[s]) for s in SIDES}
+        self.mass = float(m.body_subtreemass[self.idx[0].body["pelvis"]])
+        # per character: joint ids for axes/anchors, body ids per hinge
+        self.jnt = []
+        self.jbody = []
+        for p in self.prefixes:
+            j = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, p + h) for h in reference.hinges])
+            self.jnt.append(j)
+            self.jbody.append(m.jnt_bodyid[j])
+        self.subtree_mass = [m.body_subtreemass[b] for b in self.jbody]
+        self.foot_geom = [{s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, p + f"{s}_foot") for s in SIDES}
+                          for p in self.prefixes]
+        self._jacp = np.zeros((3, m.nv))
+        self._touch_adr = [{s: i.sensor_adr[f"{s}_foot_touch"][0] for s in SIDES} for i in self.idx]
+        self._leg_dof = [{s: i.qvel[self.leg[s]] for s in SIDES} for i in self.idx]
+        self._jnt_not_leg = [{s: j[self.not_leg[s]] for s in SIDES} for j in self.jnt]
+        self._body_not_leg = [{s: b[self.not_leg[s]] for s in SIDES} for b in self.jbody]
+        self._mass_not_leg = [{s: ms[self.not_leg[s]] for s in SIDES} for ms in self.subtree_mass]
+        self._hip_chest = {s: np.concatenate([self.hip[s], self.chest]) for s in SIDES}
+        self._servo_stance = np.full(self.n, -1)
+        self.controller_time = 0.0
+        self.physics_time = 0.0
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        ref = self.ref
+        if hasattr(ref, "set_weights"):  # a morph starts on its base reference
+            base = np.zeros(len(ref.weights))
+            base[0] = 1.0
+            ref.set_weights(base)
+        self.t = 0.0
+        self.ticks = 0
+        self.phase = np.zeros(self.n)
+        self.stance = np.zeros(self.n, dtype=int)  # index into SIDES
+        # start at phase 0: the stance foot is the one whose strike phase most recently passed
+        sp = ref.strike_phase
+        start_stance = 0 if ((0.0 - sp["left"]) % 1.0) < ((0.0 - sp["right"]) % 1.0) else 1
+        self.stance[:] = start_stance
+        self.step_start = np.array([sp[SIDES[start_stance]] - 1.0 if sp[SIDES[start_stance]] > 0.5
+                                    else sp[SIDES[start_stance]]] * self.n)
+        self.heading = np.array([p.yaw for p in self.poses])
+        self.yaw_cmd = self.heading.copy()  # the heading the controller walks in now (rate-limited)
+        self.yaw_target = self.heading.copy()  # the commanded heading
+        self._steering = False
+        self.speed_cmd = np.full(self.n, getattr(ref, "speed_mps", 1.0))
+        q0, qd0 = ref.sample(0.0)
+        pitch0, roll0 = ref.root_tilt(0.0)
+        v0 = getattr(ref, "speed_mps", 1.0)
+        for c, (idx, pose) in enumerate(zip(self.idx, self.poses)):
+            qa, va = idx.qpos_root, idx.qvel_root
+            yaw = pose.yaw
+            cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+            cp, sp_ = np.cos(float(pitch0) / 2), np.sin(float(pitch0) / 2)
+            cr, sr = np.cos(float(roll0) / 2), np.sin(float(roll0) / 2)
+            quat = np.array([cy * cp * cr + sy * sp_ * sr, cy * cp * sr - sy * sp_ * cr,
+                             cy * sp_ * cr + sy * cp * sr, sy * cp * cr - cy * sp_ * sr])  # ZYX
+            d.qpos[qa:qa + 3] = [pose.x, pose.y, pose.z]
+            d.qpos[qa + 3:qa + 7] = quat
+            d.qpos[idx.qpos] = q0
+            vh = ref.root_velocity(0.0) if hasattr(ref, "root_velocity") else np.array([v0, 0.0, 0.0])
+            d.qvel[va:va + 3] = [vh[0] * np.cos(yaw) - vh[1] * np.sin(yaw), vh[0] * np.sin(yaw) + vh[1] * np.cos(yaw), vh[2]]
+            d.qvel[idx.qvel] = qd0 + (self.rng.normal(0.0, self.init_noise, self.H) if self.init_noise else 0.0)
+        mujoco.mj_kinematics(m, d)
+        for c, idx in enumerate(self.idx):  # put the lowest foot corner on the floor
+            low = min(self._foot_low(c, s) for s in SIDES)
+            d.qpos[idx.qpos_root + 2] -= low - 0.001
+        d.ctrl[:] = 0.0
+        for idx in self.idx:
+            d.ctrl[idx.servo] = q0
+        mujoco.mj_forward(m, d)
+        self.switch_time = np.full(self.n, -1e9)
+        self.t_switch_seen = np.full(self.n, np.nan)
+        self.liftoff = np.zeros((self.n, 2))
+        self.q_switch = np.zeros((self.n, self.H))
+        self.fell = np.zeros(self.n, dtype=bool)
+        self.fall_time = np.full(self.n, np.nan)
+        self._restore_servos()
+        self._servo_stance = np.full(self.n, -1)
+
+    def _foot_low(self, c: int, side: str) -> float:
+        g = self.foot_geom[c][side]
+        R = self.data.geom_xmat[g].reshape(3, 3)
+        half = self.model.geom_size[g]
+        return float(self.data.geom_xpos[g][2] - np.abs(R[2]) @ half)
+
+    def _restore_servos(self) -> None:
+        m = self.model
+        for idx in self.idx:
+            m.actuator_gainprm[idx.servo, 0] = self.kp
+            m.actuator_biasprm[idx.servo, 1] = -self.kp
+            m.actuator_biasprm[idx.servo, 2] = -self.kv
+
+    def set_command(self, yaw=None, speed=None) -> None:
+        """Heading [rad] and speed [m/s] commands, scalars or (n,).
+
+        The walking heading follows the commanded one at a limited rate: with a
+        :class:`MorphReference` (straight walk + left turn + right turn clips) the turn clips are blended
+        in by the heading error and the heading turns at the blend's rate; with any other reference
+        at ``config.max_turn_rate``. Speed scales the cadence by ``sqrt(speed / reference speed)`` and
+        the desired speed of the balance feedback.
+        """
+        if yaw is not None:
+            self.yaw_target[:] = yaw
+            self._steering = True
+        if speed is not None:
+            self.speed_cmd[:] = speed
+
+    def _steer(self) -> None:
+        """Advance the walking heading toward the commanded one (and set morph weights)."""
+        err = (self.yaw_target - self.yaw_cmd + np.pi) % (2.0 * np.pi) - np.pi  # (n,)
+        ref = self.ref
+        if hasattr(ref, "set_weights") and len(ref.refs) == 3:
+            u = float(np.clip(err[0] / self.config.turn_blend_rad, -1.0, 1.0))
+            ref.set_weights([1.0 - abs(u), max(u, 0.0), max(-u, 0.0)])
+            rate = abs(ref.yaw_rate - ref.weights[0] * ref._yaw_rates[0])
+        else:
+            rate = self.config.max_turn_rate
+        step = rate * self.dt
+        self.yaw_cmd += np.clip(err, -step, step)
+
+    # ------------------------------------------------------------------ the tick
+    def control(self) -> np.ndarray:
+        """Compute and write ctrl for every character; returns the reference targets (n, H).
+
+        Scalars are plain floats (``math``), arrays are fancy-indexed with index arrays resolved in
+        the constructor; servo gains of the hips change only when the stance leg changes.
+        """
+        m, d, g, ref = self.model, self.data, self.gains, self.ref
+        cfg = self.config
+        mujoco.mj_subtreeVel(m, d)
+        if self._steering:
+            self._steer()
+        self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / getattr(ref, "speed_mps", 1.0))
+        qrefs = np.empty((self.n, self.H))
+        period = ref.period_s
+        H = self.H
+        feat = getattr(ref, "features", None)
+        sensordata, xmat, xpos, qpos, qvel = d.sensordata, d.xmat, d.xpos, d.qpos, d.qvel
+        for c in range(self.n):
+            idx = self.idx[c]
+            pel = idx.body["pelvis"]
+            s_i = int(self.stance[c])
+            st, sw = SIDES[s_i], SIDES[1 - s_i]
+            # ---- phase: advance, reset at swing-foot touch-down
+            self.phase[c] += self.dt / period * self._cadence[c]
+            half = (ref.strike_phase[sw] - ref.strike_phase[st]) % 1.0
+            progress = (self.phase[c] - self.step_start[c]) / half
+            if sensordata[self._touch_adr[c][sw]] > cfg.contact_force_N and progress > cfg.min_step_fraction:
+                s_i = 1 - s_i
+                self.stance[c] = s_i
+                st, sw = sw, st
+                target = ref.strike_phase[st]
+                self.phase[c] = target + round(self.phase[c] - target)
+                self.step_start[c] = self.phase[c]
+                progress = 0.0
+                self.switch_time[c] = self.t
+                self.q_switch[c] = qpos[idx.qpos]
+            elif progress > cfg.max_step_fraction:
+                self.phase[c] = self.step_start[c] + cfg.max_step_fraction * half
+            phi = self.phase[c] % 1.0
+            if feat is not None:
+                row = feat(phi)
+                q_ref = row[:H]
+                pitch_r, roll_r, yaw_r = row[H], row[H + 1], row[H + 2]
+                d_nom = row[H + 3 + 2 * s_i]
+            else:
+                q_ref = np.asarray(ref.sample(phi)[0], dtype=float)
+                pr, rr = ref.root_tilt(phi)
+                pitch_r, roll_r, yaw_r = float(pr), float(rr), float(ref.root_yaw(phi))
+                d_nom = 0.0
+            qrefs[c] = q_ref
+            tgt = q_ref.copy()
+            # ---- body state
+            R = xmat[pel]
+            yaw = math.atan2(R[3], R[0])
+            pitch = -math.asin(min(max(R[6], -1.0), 1.0))
+            roll = math.atan2(R[7], R[8])
+            w_loc = qvel[idx.qvel_root + 3:idx.qvel_root + 6]
+            R3 = R.reshape(3, 3)
+            omega = R3 @ w_loc
+            com = d.subtree_com[pel]
+            comv = d.subtree_linvel[pel]
+            hy = self.yaw_cmd[c] + g.yaw_scale * yaw_r
+            ch, sh = math.cos(self.yaw_cmd[c]), math.sin(self.yaw_cmd[c])  # heading frame
+            stance_foot = idx.body[st + "_foot"]
+            ankle = xpos[stance_foot]
+            dx, dy = com[0] - ankle[0], com[1] - ankle[1]
+            d_f, d_l = ch * dx + sh * dy, -sh * dx + ch * dy
+            v_f, v_l = ch * comv[0] + sh * comv[1], -sh * comv[0] + ch * comv[1]
+            lat_sign = 1.0 if sw == "left" else -1.0
+            pitch_d = pitch_r + g.lean
+            roll_d = roll_r * g.roll_scale
+            v_des = self.speed_cmd[c] * g.speed_scale
+            q = qpos[idx.qpos]
+            qd = qvel[idx.qvel]
+            hs = self.hip[sw]
+            hs0, hs1 = hs[0], hs[1]
+            # ---- swing hip in the heading frame
+            if g.ip_placement:
+                # Cartesian placement: foot target relative to the COM from the inverted pendulum,
+                # reached along a smooth path from lift-off; hip pitch/roll by rigid leg rotation.
+                h = max(com[2] - ankle[2], 0.3)
+                tx = g.ip_sag * balance.ip_step(v_f, h) + g.sag_offset - g.ip_speed_gain * (v_des - v_f)
+                ty = g.ip_lat * balance.ip_step(v_l, h) + lat_sign * g.step_width
+                foot = xpos[idx.body[sw + "_foot"]]
+                fxw, fyw = foot[0] - com[0], foot[1] - com[1]
+                fn_f, fn_l = ch * fxw + sh * fyw, -sh * fxw + ch * fyw  # heading frame, from the COM
+                if self.switch_time[c] != self.t_switch_seen[c]:
+                    self.liftoff[c] = (fn_f, fn_l)
+                    self.t_switch_seen[c] = self.switch_time[c]
+                sm = balance.smoothstep(progress)
+                lo_f, lo_l = self.liftoff[c]
+                fd_f = lo_f + (tx - lo_f) * sm
+                fd_l = lo_l + (ty - lo_l) * sm
+                hip = d.xanchor[self.jnt[c][hs0]]
+                lx, ly, lz = foot[0] - hip[0], foot[1] - hip[1], foot[2] - hip[2]
+                l_f, l_l = ch * lx + sh * ly, -sh * lx + ch * ly
+                down = max(-lz, 0.2)
+                e = g.swing_track
+                dpitch = math.atan2(l_f + e * (fd_f - fn_f), down) - math.atan2(l_f, down)
+                droll = math.atan2(l_l + e * (fd_l - fn_l), down) - math.atan2(l_l, down)
+                tgt[hs0] = q[hs0] - dpitch
+                tgt[hs1] = q[hs1] + droll
+            else:
+                dp = -(g.cd_sag * (d_f - d_nom) + g.cv_sag * (v_f - v_des))
+                dr = g.cd_lat * (d_l - lat_sign * g.lat_offset) + g.cv_lat * v_l
+                tgt[hs0] += (pitch_d - pitch) + dp
+                tgt[hs1] += (roll_d - roll) + dr
+            tgt[self.knee[sw]] += g.swing_knee_lift
+            if g.swing_yaw_world:
+                tgt[hs[2]] += g.swing_yaw_world * ((hy - yaw + math.pi) % (2.0 * math.pi) - math.pi)
+            beta = (self.t - self.switch_time[c]) / max(g.swing_blend_s, 1e-6)
+            if beta < 1.0:
+                lsw = self.leg[sw]
+                tgt[lsw] = (1.0 - beta) * self.q_switch[c][lsw] + beta * tgt[lsw]
+            tgt[self.ankle_y[st]] += g.stance_ankle_pitch
+            if g.swing_foot_flat:
+                Rf = xmat[idx.body[sw + "_foot"]]
+                fp = -math.asin(min(max(Rf[6], -1.0), 1.0))
+                fr = math.atan2(Rf[7], Rf[8])
+                w_flat = g.swing_foot_flat * min(max(progress, 0.0), 1.0)
+                a_y = self.ankle_y[sw]
+                tgt[a_y] -= w_flat * fp
+                tgt[a_y + 1] -= w_flat * fr
+            # ---- torques
+            tau = np.zeros(H)
+            jnt = self.jnt[c]
+            axes = d.xaxis[jnt]  # (H, 3)
+            if g.gravity_comp:
+                nl = self.not_leg[st]
+                jnl = self._jnt_not_leg[c][st]
+                tau[nl] = g.gravity_comp * balance.gravity_compensation(
+                    axes[nl], d.xanchor[jnl], d.subtree_com[self._body_not_leg[c][st]], self._mass_not_leg[c][st])
+            # pelvis attitude PD (world frame)
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            wx = cy * omega[0] + sy * omega[1]
+            wy = -sy * omega[0] + cy * omega[1]
+            t_r = g.torso_kp_roll * (roll_d - roll) - g.torso_kd_roll * wx
+            t_p = g.torso_kp_pitch * (pitch_d - pitch) - g.torso_kd_pitch * wy
+            e_y = (hy - yaw + math.pi) % (2.0 * math.pi) - math.pi
+            t_y = g.torso_kp_yaw * e_y - g.torso_kd_yaw * omega[2]
+            tau_torso = np.array([cy * t_r - sy * t_p, sy * t_r + cy * t_p, t_y])
+            both = self._hip_chest[sw]
+            servo = self.kp[both] * (tgt[both] - q[both]) - self.kv[both] * qd[both]  # predicted servo torques
+            tau_other = (servo + tau[both]) @ axes[both]  # swing hip + chest torque on the pelvis side, world
+            hst = self.hip[st]
+            tau[hst] = axes[hst] @ (-tau_torso - tau_other)
+            # virtual force on the COM through the stance leg (Jacobian transpose)
+            fx = self.mass * g.vf_kv_sag * (v_des - v_f)
+            fy = self.mass * (g.vf_kd_lat * (lat_sign * g.lat_offset - d_l) - g.vf_kv_lat * v_l)
+            fx = min(max(fx, -g.vf_max_sag), g.vf_max_sag)
+            fy = min(max(fy, -g.vf_max_lat), g.vf_max_lat)
+            fw = np.array([ch * fx - sh * fy, sh * fx + ch * fy, g.weight_support * self.mass * balance.GRAVITY])
+            mujoco.mj_jac(m, d, self._jacp, None, ankle, stance_foot)
+            leg = self.leg[st]
+            tau[leg] -= fw @ self._jacp[:, self._leg_dof[c][st]]
+            # ---- write
+            ctrl = d.ctrl
+            ctrl[idx.servo] = tgt
+            ctrl[idx.servo[hst]] = q[hst]
+            ctrl[idx.motor] = tau
+            if self._servo_stance[c] != s_i:
+                self._set_hip_servos(c, s_i)
+        return qrefs
+
+    def _set_hip_servos(self, c: int, s_i: int) -> None:
+        """Stance hip servo: stiffness off, damping ``stance_hip_kv``; swing hip servo: the table's gains."""
+        m, idx = self.model, self.idx[c]
+        hst, hsw = self.hip[SIDES[s_i]], self.hip[SIDES[1 - s_i]]
+        m.actuator_gainprm[idx.servo[hst], 0] = 0.0
+        m.actuator_biasprm[idx.servo[hst], 1] = 0.0
+        m.actuator_biasprm[idx.servo[hst], 2] = -self.gains.stance_hip_kv
+        m.actuator_gainprm[idx.servo[hsw], 0] = self.kp[hsw]
+        m.actuator_biasprm[idx.servo[hsw], 1] = -self.kp[hsw]
+        m.actuator_biasprm[idx.servo[hsw], 2] = -self.kv[hsw]
+        self._servo_stance[c] = s_i
+
+    def step(self) -> np.ndarray:
+        """One control tick: control, then the physics substeps. Returns the reference targets (n, H)."""
+        t0 = time.perf_counter()
+        qrefs = self.control()
+        t1 = time.perf_counter()
+        mujoco.mj_step(self.model, self.data, nstep=self.nsub)
+        t2 = time.perf_counter()
+        self.controller_time += t1 - t0
+        self.physics_time += t2 - t1
+        self.ticks += 1
+        self.t = self.ticks * self.dt  # no drift from summing dt
+        for c, idx in enumerate(self.idx):
+            if not self.fell[c] and self.data.qpos[idx.qpos_root + 2] < self.config.fall_height:
+                self.fell[c] = True
+                self.fall_time[c] = self.t
+        return qrefs
+
+    def pelvis_pos(self) -> np.ndarray:
+        return np.array([self.data.qpos[i.qpos_root:i.qpos_root + 3] for i in self.idx])
+
+    def run(self, seconds: float, stop_on_fall: bool = True, callback=None) -> RolloutResult:
+        """Roll out ``seconds`` of simulated time headless. ``callback(walker)`` after each tick."""
+        n_ticks = int(round(seconds / self.dt))
+        d = self.data
+        T = []
+        pel, com, ph, stn, qp, qr = [], [], [], [], [], []
+        slip_sum, slip_n = 0.0, 0
+        feet = [[i.body[f"{s}_foot"] for s in SIDES] for i in self.idx]
+        prev_feet = np.array([[d.geom_xpos[self.foot_geom[c][s]] for s in SIDES] for c in range(self.n)])
+        self.controller_time = self.physics_time = 0.0
+        wall0 = time.perf_counter()
+        for k in range(n_ticks):
+            qrefs = self.step()
+            T.append(self.t)
+            pel.append(self.pelvis_pos())
+            com.append(np.array([d.subtree_com[i.body["pelvis"]] for i in self.idx]))
+            ph.append(self.phase.copy())
+            stn.append(self.stance.copy())
+            qp.append(np.array([d.qpos[i.qpos] for i in self.idx]))
+            qr.append(qrefs)
+            cur = np.array([[d.geom_xpos[self.foot_geom[c][s]] for s in SIDES] for c in range(self.n)])
+            touch = np.array([[d.sensordata[i.sensor_adr[f"{s}_foot_touch"][0]] > self.config.contact_force_N
+                               for s in SIDES] for i in self.idx])
+            v = np.linalg.norm((cur - prev_feet)[..., :2], axis=-1) / self.dt  # (n, 2)
+            v = v[~self.fell]
+            tt = touch[~self.fell]
+            slip_sum += float(v[tt].sum())
+            slip_n += int(tt.sum())
+            prev_feet = cur
+            if callback is not None:
+                callback(self)
+            if stop_on_fall and self.fell.all():
+                break
+        wall = time.perf_counter() - wall0
+        pel_a = np.stack(pel, axis=1)
+        qp_a = np.stack(qp, axis=1)
+        qr_a = np.stack(qr, axis=1)
+        start = np.array([[p.x, p.y] for p in self.poses])
+        dist = np.linalg.norm(pel_a[:, -1, :2] - start, axis=-1)
+        sim_t = T[-1] if T else 0.0
+        metrics = {
+            "seconds": float(sim_t),
+            "fell": bool(self.fell.any()),
+            "fall_time_s": None if not self.fell.any() else float(np.nanmin(self.fall_time)),
+            "distance_m": float(dist.mean()),
+            "mean_speed_mps": float(dist.mean() / max(sim_t, 1e-9)),
+            "reference_speed_mps": float(getattr(self.ref, "speed_mps", float("nan"))),
+            "tracking_rmse_rad": float(np.sqrt(np.mean((qp_a - qr_a) ** 2))),
+            "foot_slip_mps": float(slip_sum / max(slip_n, 1)),
+            "realtime_factor": float(sim_t / max(wall, 1e-9)),
+            "controller_share": float(self.controller_time / max(self.physics_time, 1e-12)),
+            "physics_step_s": self.config.timestep,
+            "control_period_s": self.dt,
+            "n_characters": self.n,
+        }
+        return RolloutResult(np.array(T), pel_a, np.stack(com, axis=1), np.stack(ph, axis=1),
+                             np.stack(stn, axis=1), qp_a, qr_a, self.fell.copy(), self.fall_time.copy(), metrics)
+
+
+def rollout(seconds: float = 10.0, clip: str = "walk", gains: BalanceGains | None = None,
+            config: WalkerConfig = WalkerConfig(), seed: int | None = 0, init_noise: float = 0.0,
+            n_characters: int = 1, stop_on_fall: bool = True) -> RolloutResult:
+    """Headless rollout of the physics walker on a shipped clip's reference."""
+    from synergait.controllers.reference import ClipReference
+    from synergait.learning import mocap
+
+    ref = ClipReference(mocap.load_clip(clip))
+    walker = PhysicsWalker(ref, gains, n_characters=n_characters, config=config, seed=seed, init_noise=init_noise)
+    return walker.run(seconds, stop_on_fall=stop_on_fall)

@@ -1,0 +1,205 @@
+"""``synergait play --physics``: a humanoid walking in MuJoCo physics with balance feedback.
+
+    synergait play --physics --seconds 60 --json        # headless, measured figures as JSON
+    synergait play --physics --video walk.mp4 --seconds 10
+    synergait play --physics --viewer                    # interactive (needs a display)
+
+Without ``--physics`` the clip is played kinematically (poses set, no dynamics) in the viewer
+or into a video.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+
+def register(sub) -> None:
+    p = sub.add_parser("play", help="play a gait on the MuJoCo humanoid (physics walker with --physics)")
+    p.add_argument("--physics", action="store_true", help="simulate: reference + balance feedback on servos")
+    p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
+    p.add_argument("--gains", default=None, help="balance gains JSON (default: the shipped tuned file)")
+    p.add_argument("--seconds", type=float, default=20.0, help="simulated time [s]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial-state perturbation")
+    p.add_argument("--init-noise", type=float, default=0.0, help="hinge-velocity noise at start [rad/s]")
+    p.add_argument("--characters", type=int, default=1, help="number of characters side by side")
+    p.add_argument("--viewer", action="store_true", help="open the interactive MuJoCo viewer")
+    p.add_argument("--video", default=None, help="render offscreen to this MP4 file")
+    p.add_argument("--fps", type=int, default=30)
+    p.add_argument("--size", default="480x360", help="video WIDTHxHEIGHT")
+    p.add_argument("--json", action="store_true", help="print the measured figures as JSON")
+    p.set_defaults(func=run)
+
+
+def _walker(args):
+    from synergait.controllers.balance import load_gains
+    from synergait.controllers.physics import PhysicsWalker
+    from synergait.controllers.reference import ClipReference
+    from synergait.learning import mocap
+
+    ref = ClipReference(mocap.load_clip(args.clip))
+    return PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
+                         init_noise=args.init_noise)
+
+
+def format_text(m: dict) -> str:
+    state = f"FELL after {m['fall_time_s']:.2f} s" if m["fell"] else "stayed up"
+    return "\n".join([
+        f"physics walk ({m['clip']}, {m['n_characters']} character(s)): {state} over {m['seconds']:.1f} s",
+        f"  distance        {m['distance_m']:.2f} m",
+        f"  mean speed      {m['mean_speed_mps']:.3f} m/s (reference {m['reference_speed_mps']:.3f} m/s)",
+        f"  tracking RMSE   {m['tracking_rmse_rad']:.3f} rad (joints vs reference targets)",
+        f"  foot slip       {m['foot_slip_mps']:.3f} m/s (feet in contact)",
+        f"  realtime factor {m['realtime_factor']:.1f}x",
+        f"  controller      {m['controller_share']:.1%} of physics time "
+        f"(control {1000 * m['control_period_s']:.0f} ms, physics step {1000 * m['physics_step_s']:.1f} ms)",
+    ])
+
+
+def run(args) -> int:
+    if args.viewer and args.video:
+        print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
+        return 2
+    if not args.physics:
+        return _kinematic(args)
+    walker = _walker(args)
+    if args.viewer:
+        return _view(walker, args)
+    if args.video:
+        result = _render(walker, args)
+    else:
+        result = walker.run(args.seconds, stop_on_fall=True)
+    m = dict(result.metrics)
+    m["clip"] = args.clip
+    if args.video:
+        m["video"] = args.video
+    print(json.dumps(m, indent=2) if args.json else format_text(m))
+    return 0
+
+
+def _camera(model, data, body_id):
+    import mujoco
+
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.distance = 3.5
+    cam.azimuth = 120.0
+    cam.elevation = -15.0
+    cam.lookat[:] = data.xpos[body_id]
+    return cam
+
+
+def _render(walker, args):
+    """Roll out while rendering offscreen frames to an MP4 (imageio-ffmpeg), with a progress bar."""
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    import imageio_ffmpeg
+    import mujoco
+    from tqdm import tqdm
+
+    w, h = (int(v) for v in args.size.lower().split("x"))
+    m, d = walker.model, walker.data
+    pelvis = walker.idx[0].body["pelvis"]
+    every = max(1, int(round(1.0 / (args.fps * walker.dt))))
+    writer = imageio_ffmpeg.write_frames(args.video, (w, h), fps=args.fps, macro_block_size=8, quality=7)
+    writer.send(None)
+    n_ticks = int(round(args.seconds / walker.dt))
+    bar = tqdm(total=n_ticks, desc=f"rendering {args.video}", unit="tick", file=sys.stderr)
+    renderer = mujoco.Renderer(m, height=h, width=w)
+    try:
+        cam = _camera(m, d, pelvis)
+        state = {"k": 0}
+
+        def frame(wk):
+            bar.update(1)
+            if state["k"] % every == 0:
+                cam.lookat[:] = d.xpos[pelvis]
+                cam.lookat[2] = 0.8
+                renderer.update_scene(d, camera=cam)
+                writer.send(renderer.render().tobytes())
+            state["k"] += 1
+
+        result = walker.run(args.seconds, stop_on_fall=False, callback=frame)
+    finally:
+        renderer.close()
+        writer.close()
+        bar.close()
+    return result
+
+
+def _view(walker, args) -> int:
+    import time
+
+    import mujoco.viewer
+
+    with mujoco.viewer.launch_passive(walker.model, walker.data) as viewer:
+        t_end = time.time() + args.seconds
+        while viewer.is_running() and walker.t < args.seconds and time.time() < t_end + 3600:
+            t0 = time.perf_counter()
+            walker.step()
+            viewer.sync()
+            time.sleep(max(0.0, walker.dt - (time.perf_counter() - t0)))
+    return 0
+
+
+def _kinematic(args) -> int:
+    """The clip's poses on the model without dynamics (viewer or video)."""
+    import mujoco
+    import numpy as np
+
+    from synergait.learning import mocap
+    from synergait.mjcf.scene import build_scene, character_indices
+
+    if not (args.viewer or args.video):
+        print("synergait: error: without --physics, play needs --viewer or --video", file=sys.stderr)
+        return 2
+    clip = mocap.load_clip(args.clip)
+    q = mocap.hinge_targets(clip)
+    model, (pfx,) = build_scene(1)
+    data = mujoco.MjData(model)
+    idx = character_indices(model, pfx)
+    n = int(round(args.seconds / clip.dt))
+
+    def pose(k):
+        T = clip.n_frames
+        cyc, i = divmod(k, T)
+        data.qpos[idx.qpos_root:idx.qpos_root + 3] = clip.root_pos[i] + (cyc * clip.cycle_root_delta if clip.loops else 0)
+        data.qpos[idx.qpos_root + 3:idx.qpos_root + 7] = clip.root_quat[i]
+        data.qpos[idx.qpos] = q[i]
+        mujoco.mj_kinematics(model, data)
+
+    if args.viewer:
+        import time
+
+        import mujoco.viewer
+
+        with mujoco.viewer.launch_passive(model, data) as viewer:
+            for k in range(n):
+                if not viewer.is_running():
+                    break
+                pose(k)
+                viewer.sync()
+                time.sleep(clip.dt)
+        return 0
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    import imageio_ffmpeg
+    from tqdm import tqdm
+
+    w, h = (int(v) for v in args.size.lower().split("x"))
+    writer = imageio_ffmpeg.write_frames(args.video, (w, h), fps=int(round(1 / clip.dt)), macro_block_size=8)
+    writer.send(None)
+    renderer = mujoco.Renderer(model, height=h, width=w)
+    try:
+        pelvis = idx.body["pelvis"]
+        cam = _camera(model, data, pelvis)
+        for k in tqdm(range(n), desc=f"rendering {args.video}", file=sys.stderr):
+            pose(k)
+            cam.lookat[:] = np.array([data.xpos[pelvis][0], data.xpos[pelvis][1], 0.8])
+            renderer.update_scene(data, camera=cam)
+            writer.send(renderer.render().tobytes())
+    finally:
+        renderer.close()
+        writer.close()
+    print(json.dumps({"clip": args.clip, "video": args.video, "frames": n}) if args.json else
+          f"wrote {args.video} ({n} frames, kinematic playback of {args.clip})")
+    return 0

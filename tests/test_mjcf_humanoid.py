@@ -1,0 +1,147 @@
+"""Contract tests for mjcf/humanoid.xml, the gain table and scene composition."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from synergait.learning import mocap
+from synergait.mjcf import gains, scene
+from synergait.paths import resolve_model
+
+HINGES = mocap.HINGES
+
+
+@pytest.fixture(scope="module")
+def model():
+    return mujoco.MjModel.from_xml_path(str(resolve_model("humanoid")))
+
+
+def _names(m, obj, n):
+    return [mujoco.mj_id2name(m, obj, i) for i in range(n)]
+
+
+def test_counts_pinned(model):
+    assert model.nbody == 14  # world + 13 bodies
+    assert model.njnt == 29  # free root + 28 hinges
+    assert model.nq == 35 and model.nv == 34
+    assert model.nu == 56  # 28 servos + 28 motors
+    assert model.nsensor == 7
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+def test_every_joint_and_actuator_named_like_the_hinges(model):
+    joints = _names(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt)
+    assert joints[0] == "root"
+    assert sorted(joints[1:]) == sorted(HINGES)
+    acts = _names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu)
+    assert acts == list(HINGES) + [h + gains.MOTOR_SUFFIX for h in HINGES]
+    for a in range(28):
+        assert mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, model.actuator_trnid[a, 0]) == HINGES[a]
+    sensors = _names(model, mujoco.mjtObj.mjOBJ_SENSOR, model.nsensor)
+    assert sensors == ["right_foot_touch", "left_foot_touch", "right_foot_force", "left_foot_force",
+                       "pelvis_gyro", "pelvis_accel", "pelvis_quat"]
+
+
+def test_hinge_axes_and_order(model):
+    for joint, kind in mocap.SKELETON:
+        if kind == "spherical":
+            ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{joint}_{a}") for a in "yxz"]
+            assert ids == sorted(ids) and ids[1] == ids[0] + 1 and ids[2] == ids[0] + 2  # y, x, z in one body
+            assert len({model.jnt_bodyid[i] for i in ids}) == 1
+            np.testing.assert_allclose(model.jnt_axis[ids], np.eye(3)[[1, 0, 2]])
+        else:
+            j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+            np.testing.assert_allclose(model.jnt_axis[j], [0.0, -1.0, 0.0])
+
+
+def test_masses_match_provenance(model):
+    def mass(body):
+        return float(model.body_mass[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)])
+
+    assert model.body_subtreemass[1] == pytest.approx(45.0)
+    assert mass("pelvis") == pytest.approx(6.0)
+    assert mass("chest") == pytest.approx(14.0)
+    assert mass("head") == pytest.approx(2.0)
+    assert mass("right_thigh") == pytest.approx(4.5)
+    assert mass("left_shin") == pytest.approx(3.0)
+    assert mass("right_foot") == pytest.approx(1.0)
+    assert mass("left_upper_arm") == pytest.approx(1.5)
+    assert mass("right_forearm") == pytest.approx(1.5)  # forearm 1 kg + hand 0.5 kg
+
+
+def test_segment_offsets_match_provenance(model):
+    def pos(body):
+        return model.body_pos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)]
+
+    np.testing.assert_allclose(pos("chest"), [0, 0, 0.236])
+    np.testing.assert_allclose(pos("head"), [0, 0, 0.224])
+    np.testing.assert_allclose(pos("right_thigh"), [0, -0.085, 0])
+    np.testing.assert_allclose(pos("left_shin"), [0, 0, -0.421])
+    np.testing.assert_allclose(pos("left_foot"), [0, 0, -0.410])
+    np.testing.assert_allclose(pos("right_upper_arm"), [-0.024, -0.183, 0.244])
+    np.testing.assert_allclose(pos("left_forearm"), [0, 0, -0.274])
+    g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "left_foot")
+    np.testing.assert_allclose(model.geom_size[g], [0.0885, 0.045, 0.0275])
+    np.testing.assert_allclose(model.geom_pos[g], [0.045, 0, -0.0225])
+
+
+def test_every_hinge_has_a_range(model):
+    for j in range(1, model.njnt):
+        assert model.jnt_limited[j], mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+        lo, hi = model.jnt_range[j]
+        assert lo < 0.0 < hi or (lo < hi and hi <= 0.1)
+
+
+def test_gains_match_table(model):
+    gains.check_model(model)
+    kp, kv, force = gains.gain_arrays()
+    assert kp[HINGES.index("chest_y")] == 1000.0 and kv[HINGES.index("left_knee")] == 50.0
+    assert force[HINGES.index("right_ankle_x")] == 200.0
+
+
+def test_gain_check_names_the_actuator():
+    m = mujoco.MjModel.from_xml_path(str(resolve_model("humanoid")))
+    a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "left_knee")
+    m.actuator_gainprm[a, 0] = 123.0
+    with pytest.raises(gains.GainMismatchError, match="servo 'left_knee': kp 123"):
+        gains.check_model(m)
+
+
+def test_compiles_steps_and_stays_finite(model):
+    d = mujoco.MjData(model)
+    mujoco.mj_step(model, d, nstep=500)  # servos hold the zero pose for 0.5 s
+    assert np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
+    assert d.qpos[2] > 0.8
+    touch = d.sensordata[:2]
+    assert touch.min() > 100.0  # both feet carry weight
+    quat = d.sensordata[2 + 6 + 3 + 3:]  # after touch (2), force (6), gyro (3), accelerometer (3)
+    assert quat.shape == (4,) and np.linalg.norm(quat) == pytest.approx(1.0)
+    np.testing.assert_allclose(d.sensordata[11:14], [0, 0, 9.81], atol=0.5)  # standing still: accel = -gravity
+
+
+def test_scene_prefixes_and_poses():
+    m, names = scene.build_scene(3, [scene.Pose(0, 0), scene.Pose(1.0, 2.0, 0.88, np.pi / 2), scene.Pose(-1, -2)])
+    assert names == ("c0/", "c1/", "c2/")
+    assert m.nu == 3 * 56 and m.nq == 3 * 35
+    for p in names:
+        gains.check_model(m, p)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    idx = scene.character_indices(m, "c1/")
+    np.testing.assert_allclose(d.qpos[idx.qpos_root:idx.qpos_root + 3], [1.0, 2.0, 0.88], atol=1e-9)
+    heading = mocap.yaw_of(d.qpos[idx.qpos_root + 3:idx.qpos_root + 7])
+    assert heading == pytest.approx(np.pi / 2)
+    assert [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in m.actuator_trnid[idx.servo, 0]] == \
+        ["c1/" + h for h in HINGES]
+
+
+def test_scene_rejects_bad_requests():
+    with pytest.raises(scene.SceneError, match="2 poses given for 3 characters"):
+        scene.build_scene(3, [scene.Pose(), scene.Pose()])
+    with pytest.raises(scene.SceneError, match="n_characters must be >= 1"):
+        scene.build_scene(0)
+    m, _ = scene.build_scene(1)
+    with pytest.raises(scene.SceneError, match="no joint 'c5/root'"):
+        scene.character_indices(m, "c5/")
