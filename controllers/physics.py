@@ -166,6 +166,8 @@ class PhysicsWalker:
         self.yaw_target = self.heading.copy()  # the commanded heading
         self._steering = False
         self.speed_cmd = np.full(self.n, getattr(ref, "speed_mps", 1.0))
+        if getattr(ref, "live", False):  # a running CPG supplies the targets: start it at phase 0
+            ref.begin(self.n, self.dt, 0.0)
         q0, qd0 = ref.sample(0.0)
         pitch0, roll0 = ref.root_tilt(0.0)
         v0 = getattr(ref, "speed_mps", 1.0)
@@ -258,6 +260,10 @@ class PhysicsWalker:
         period = ref.period_s
         H = self.H
         feat = getattr(ref, "features", None)
+        live = getattr(ref, "live", False)
+        if live:  # one CPG tick for every character; its phase is the gait phase, reset at contact
+            ref.set_speed(self._cadence)
+            q_live, _, phase_live = ref.advance()
         sensordata, xmat, xpos, qpos, qvel = d.sensordata, d.xmat, d.xpos, d.qpos, d.qvel
         for c in range(self.n):
             idx = self.idx[c]
@@ -265,7 +271,10 @@ class PhysicsWalker:
             s_i = int(self.stance[c])
             st, sw = SIDES[s_i], SIDES[1 - s_i]
             # ---- phase: advance, reset at swing-foot touch-down
-            self.phase[c] += self.dt / period * self._cadence[c]
+            if live:
+                self.phase[c] += (phase_live[c] - self.phase[c] + 0.5) % 1.0 - 0.5
+            else:
+                self.phase[c] += self.dt / period * self._cadence[c]
             half = (ref.strike_phase[sw] - ref.strike_phase[st]) % 1.0
             progress = (self.phase[c] - self.step_start[c]) / half
             if sensordata[self._touch_adr[c][sw]] > cfg.contact_force_N and progress > cfg.min_step_fraction:
@@ -275,11 +284,15 @@ class PhysicsWalker:
                 target = ref.strike_phase[st]
                 self.phase[c] = target + round(self.phase[c] - target)
                 self.step_start[c] = self.phase[c]
+                if live:
+                    ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
                 progress = 0.0
                 self.switch_time[c] = self.t
                 self.q_switch[c] = qpos[idx.qpos]
             elif progress > cfg.max_step_fraction:
                 self.phase[c] = self.step_start[c] + cfg.max_step_fraction * half
+                if live:  # hold the CPG too while waiting for touch-down
+                    ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
             phi = self.phase[c] % 1.0
             if feat is not None:
                 row = feat(phi)
@@ -291,6 +304,8 @@ class PhysicsWalker:
                 pr, rr = ref.root_tilt(phi)
                 pitch_r, roll_r, yaw_r = float(pr), float(rr), float(ref.root_yaw(phi))
                 d_nom = 0.0
+            if live:
+                q_ref = q_live[c]
             qrefs[c] = q_ref
             tgt = q_ref.copy()
             # ---- body state

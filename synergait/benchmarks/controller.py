@@ -23,8 +23,8 @@ HELP = "time per tick and per character of the synergy CPG (oscillators, maps, s
 def add_arguments(parser) -> None:
     parser.add_argument("--characters", type=int, nargs="+", default=[1, 10, 100, 1000])
     parser.add_argument("--model", default=None,
-                        help="model artifact (.npz); default: the PCA stand-in model (speed does not depend on "
-                             "the fit, only on the number of sources and channels)")
+                        help="model artifact (.npz); default: the shipped synergy model "
+                             "(synergait/data/synergy_model.npz)")
     parser.add_argument("--ticks", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--dt", type=float, default=1.0 / 60.0)
@@ -35,9 +35,12 @@ def _model(path):
     from synergait.learning.primitive_maps import attach_maps, fit_primitive_maps, pca_cpg_model
     from synergait.learning.synergy_model import SynergyModel
 
-    if path:
-        model = SynergyModel.load(path)
-        desc = str(path)
+    from synergait.paths import DATA_DIR
+
+    shipped = DATA_DIR / "synergy_model.npz"
+    if path or shipped.is_file():
+        model = SynergyModel.load(path or shipped)
+        desc = str(path) if path else "shipped anechoic synergy model (synergait/data/synergy_model.npz)"
     else:
         model = pca_cpg_model(gaits=("walk", "walk_forward"))
         desc = "PCA stand-in (3 periodic + 1 one-shot source, styles walk and walk_forward)"

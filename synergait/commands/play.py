@@ -19,6 +19,11 @@ def register(sub) -> None:
     p = sub.add_parser("play", help="play a gait on the MuJoCo humanoid (physics walker with --physics)")
     p.add_argument("--physics", action="store_true", help="simulate: reference + balance feedback on servos")
     p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
+    p.add_argument("--reference", choices=("clip", "cpg"), default="clip",
+                   help="gait targets: the clip's phase-indexed spline (default) or the live synergy CPG "
+                        "(shipped synergy model, style = --clip, phase reset at foot contact)")
+    p.add_argument("--robot", choices=("humanoid", "servo_biped"), default="humanoid",
+                   help="which character: the 45 kg humanoid or the servo biped's MuJoCo twin")
     p.add_argument("--gains", default=None, help="balance gains JSON (default: the shipped tuned file)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated time [s]")
     p.add_argument("--seed", type=int, default=0, help="seed of the initial-state perturbation")
@@ -38,7 +43,12 @@ def _walker(args):
     from synergait.controllers.reference import ClipReference
     from synergait.learning import mocap
 
-    ref = ClipReference(mocap.load_clip(args.clip))
+    if args.reference == "cpg":
+        from synergait.controllers.cpg_reference import CPGReference
+
+        ref = CPGReference(style=args.clip)
+    else:
+        ref = ClipReference(mocap.load_clip(args.clip))
     return PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
                          init_noise=args.init_noise)
 
@@ -63,6 +73,8 @@ def run(args) -> int:
         return 2
     if not args.physics:
         return _kinematic(args)
+    if args.robot == "servo_biped":
+        return _biped(args)
     walker = _walker(args)
     if args.viewer:
         return _view(walker, args)
@@ -72,6 +84,7 @@ def run(args) -> int:
         result = walker.run(args.seconds, stop_on_fall=True)
     m = dict(result.metrics)
     m["clip"] = args.clip
+    m["reference"] = args.reference
     if args.video:
         m["video"] = args.video
     print(json.dumps(m, indent=2) if args.json else format_text(m))
@@ -139,6 +152,25 @@ def _view(walker, args) -> int:
             walker.step()
             viewer.sync()
             time.sleep(max(0.0, walker.dt - (time.perf_counter() - t0)))
+    return 0
+
+
+def _biped(args) -> int:
+    """The servo biped's MuJoCo twin walking headless (controllers/biped.py)."""
+    if args.viewer or args.video:
+        print("synergait: error: --viewer / --video are not available for --robot servo_biped yet", file=sys.stderr)
+        return 2
+    from synergait.controllers.biped import rollout
+
+    m = rollout(seconds=args.seconds, seed=args.seed, reference="cpg" if args.reference == "cpg" else "pattern")
+    m = {k: v for k, v in m.items() if isinstance(v, (bool, int, float, str, type(None)))}
+    m["robot"] = "servo_biped"
+    if args.json:
+        print(json.dumps(m, indent=2))
+    else:
+        state = "FELL" if m["fell"] else "stayed up"
+        print(f"servo biped twin: {state} over {m['seconds']:.1f} s, {m['distance_m']:.2f} m "
+              f"at {m['mean_speed_mps']:.3f} m/s")
     return 0
 
 

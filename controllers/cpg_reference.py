@@ -1,0 +1,189 @@
+"""The synergy CPG as the physics walker's gait reference.
+
+:class:`CPGReference` implements :class:`~synergait.controllers.reference.GaitReference` with the
+targets of a running :class:`~synergait.controllers.cpg.SynergyCPG` (Van der Pol oscillators,
+SVR phase-plane maps, synthesis, style morph, speed): the physics controller steps the CPG once
+per control tick (:meth:`CPGReference.advance`) and resets its phase at foot contact
+(:meth:`CPGReference.reset_phase`), so the pattern follows the body (Nakanishi et al. 2004).
+
+The synergy model has joint channels only, no root trajectory: the pelvis attitude target
+(:meth:`root_tilt`) and the feet's strike phases come from the style's clip (the CPG's phase 0 is
+frame 0 of the learned cycle, so the clip's phases apply unchanged).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from synergait.learning import mocap
+from synergait.learning.synergy_model import SynergyModel
+
+from .cpg import SynergyCPG
+from .reference import ClipReference, GaitReference, ReferenceError
+
+TWO_PI = 2.0 * np.pi
+
+
+def default_model_path():
+    from synergait.paths import DATA_DIR
+
+    return DATA_DIR / "synergy_model.npz"
+
+
+def load_default_model() -> SynergyModel:
+    """The shipped synergy model with CPG maps (see synergait/data/README.md for the command)."""
+    path = default_model_path()
+    if not path.is_file():
+        raise ReferenceError(f"{path}: the shipped synergy model is missing (rebuild it with the command in "
+                             f"synergait/data/README.md)")
+    return SynergyModel.load(path, expect_channels=mocap.CHANNELS)
+
+
+class CPGReference(GaitReference):
+    """Gait targets from the synergy CPG.
+
+    model: a SynergyModel with CPG maps in its extras (default: the shipped one).
+    style: the style to walk in. styles: the morphable styles (default: every periodic style).
+    table_size: samples per cycle of the static limit-cycle table behind :meth:`sample`.
+    """
+
+    live = True
+
+    def __init__(self, model: SynergyModel | None = None, style: str = "walk", styles=None, table_size: int = 512,
+                 coupling_k: float = 1.0, cpg_every: int = 4):
+        self.model = load_default_model() if model is None else model
+        if style not in self.model.styles or not self.model.styles[style].periodic:
+            periodic = [s.name for s in self.model.styles.values() if s.periodic]
+            raise ReferenceError(f"style {style!r} is not a periodic style of the model (styles: {', '.join(periodic)})")
+        self.style = style
+        self.styles = tuple(styles) if styles is not None else tuple(
+            s.name for s in self.model.styles.values() if s.periodic)
+        self.coupling_k = coupling_k
+        if cpg_every < 1:
+            raise ReferenceError(f"cpg_every must be >= 1, got {cpg_every}")
+        self.cpg_every = int(cpg_every)
+        self.name = f"cpg:{style}"
+        self.period_s = float(self.model.style(style).period_s)
+        self.hinges = mocap.HINGES
+        self._clip_ref = ClipReference(mocap.shipped_clip(style)) if style in mocap.SHIPPED_GAITS else None
+        if self._clip_ref is None:
+            raise ReferenceError(f"style {style!r}: the physics walker needs the style's shipped clip for the "
+                                 f"pelvis attitude and strike phases (shipped gaits: {', '.join(mocap.SHIPPED_GAITS)})")
+        self.strike_phase = dict(self._clip_ref.strike_phase)
+        self.speed_mps = float(self._clip_ref.speed_mps)
+        # static table on the limit cycle: one CPG "character" per table phase, synthesized once
+        grid = np.arange(table_size + 1) / table_size
+        table_cpg = SynergyCPG(self.model, n_chars=len(grid), dt=self.period_s / table_size, styles=self.styles,
+                               style=style, coupling_k=coupling_k, phase0=TWO_PI * grid)
+        q = table_cpg.hinge_targets()  # (N+1, H)
+        q = np.unwrap(q, axis=0)
+        self._q = q
+        self._qd = np.gradient(q, grid, axis=0) / self.period_s
+        self._grid_n = table_size
+        # the walker's feature table on the clip reference's grid, the CPG's targets in the q columns
+        feats = self._clip_ref._features.copy()
+        n_feat = feats.shape[0] - 1
+        feats[:, :len(self.hinges)] = self.sample(np.arange(n_feat + 1) / n_feat)[0]
+        self._features = feats
+        self.cpg: SynergyCPG | None = None
+        self._prev_q = None
+
+    # -- GaitReference -----------------------------------------------------------------------
+
+    def sample(self, phase):
+        """(q_ref, qd_ref) on the CPG's limit cycle at ``phase`` in [0, 1) (linear interpolation)."""
+        p = np.mod(np.asarray(phase, dtype=float), 1.0) * self._grid_n
+        i = np.minimum(p.astype(int), self._grid_n - 1)
+        f = (p - i)[..., None]
+        q = self._q[i] * (1 - f) + self._q[i + 1] * f
+        qd = self._qd[i] * (1 - f) + self._qd[i + 1] * f
+        return q, qd
+
+    def features(self, phase: float) -> np.ndarray:
+        """The walker's per-tick row (see ClipReference.features): the CPG's limit-cycle targets in
+        place of the clip's; the pelvis attitude and COM offsets stay the clip's (the model has no
+        root channels). One table lookup."""
+        return ClipReference.features(self, phase)
+
+    def root_velocity(self, phase):
+        return self._clip_ref.root_velocity(phase)
+
+    def root_tilt(self, phase):
+        if self._clip_ref is None:
+            return super().root_tilt(phase)
+        return self._clip_ref.root_tilt(phase)
+
+    def root_yaw(self, phase):
+        if self._clip_ref is None:
+            return super().root_yaw(phase)
+        return self._clip_ref.root_yaw(phase)
+
+    # -- live use by the physics controller --------------------------------------------------
+
+    def begin(self, n_characters: int, dt: float, phase01=0.0) -> None:
+        """Start one CPG character per physics character; :meth:`advance` is called every ``dt`` [s]
+        (the control period). The oscillators are integrated every ``cpg_every`` calls (RK4 at
+        ``cpg_every * dt``) and the targets extrapolated linearly in between: the CPG at 25 Hz
+        reproduces the 100 Hz one (the cycle is smooth) at a quarter of the cost per control tick."""
+        every = self.cpg_every
+        self.cpg = SynergyCPG(self.model, n_chars=n_characters, dt=dt * every, styles=self.styles,
+                              style=self.style, coupling_k=self.coupling_k,
+                              phase0=TWO_PI * np.asarray(phase01, dtype=float))
+        self._dt = float(dt)
+        self._k = 0  # control ticks since the last CPG integration step
+        self._k_now = 0
+        self._prev_q = self.cpg.hinge_targets().copy()
+        self._q0 = self._prev_q.copy()
+        self._qd0 = self.sample(self.cpg.phase01)[1]
+        self._ph0 = self.cpg.phase01.copy()
+        self._started = False
+
+    def _rate(self) -> np.ndarray:
+        """Gait phase rate (n,) [cycles/s] of each character's CPG."""
+        return self.cpg.w0 / TWO_PI
+
+    def advance(self):
+        """One control tick. Returns (q_ref (n, H) [rad], qd_ref (n, H) [rad/s], phase01 (n,))."""
+        cpg = self.cpg
+        if self._k == 0 and self._started:
+            cpg.step()
+            q = cpg.hinge_targets()
+            # hinge angles are unwrapped Euler angles: difference on the circle
+            self._qd0 = np.angle(np.exp(1j * (q - self._prev_q))) / cpg.dt
+            self._prev_q = q.copy()
+            self._q0 = q.copy()
+            self._ph0 = cpg.phase01.copy()
+        self._started = True
+        k = self._k
+        self._k_now = k
+        self._k = (k + 1) % self.cpg_every
+        if k == 0:
+            return self._q0, self._qd0, self._ph0
+        t = k * self._dt
+        return self._q0 + self._qd0 * t, self._qd0, (self._ph0 + self._rate() * t) % 1.0
+
+    def reset_phase(self, chars, phase01) -> None:
+        """Put the selected characters' oscillators at gait phase ``phase01`` in [0, 1) now (foot
+        contact), keeping their amplitudes; takes effect from the next :meth:`advance`.
+        chars: index array or bool mask (n,)."""
+        cpg = self.cpg
+        idx = np.arange(cpg.n_chars)[chars]
+        t = self._k_now * self._dt
+        ph_last = np.mod(np.asarray(phase01, dtype=float) - self._rate()[idx] * t, 1.0)
+        cpg.entrain(idx, TWO_PI * ph_last, gain=1.0)
+        cpg.angles = cpg._synthesize()  # the pose at the entrained state, without a time step
+        q = cpg.hinge_targets()
+        self._q0[idx] = q[idx]
+        self._prev_q[idx] = q[idx]
+        self._qd0[idx] = self.sample(ph_last)[1]
+        self._ph0[idx] = ph_last
+
+    def set_speed(self, factor, chars=None) -> None:
+        """Cadence factor through the eigenfrequency (eq. 5.5); no work when nothing changes."""
+        idx = slice(None) if chars is None else chars
+        if not np.array_equal(np.broadcast_to(factor, self.cpg.speed[idx].shape), self.cpg.speed[idx]):
+            self.cpg.set_speed(factor, chars)
+
+    def set_style_weights(self, weights, chars=None) -> None:
+        """Morph weights over ``self.styles`` per character (eq. 5.4)."""
+        self.cpg.set_style_weights(weights, chars)
