@@ -584,13 +584,18 @@ def rollout(seconds: float = 30.0, seed: int | None = 0, reference: str | Refere
 
     reference: ``"pattern"`` (the biped's own :class:`StepPattern`), ``"walk"`` or another shipped
     clip name (the humanoid clip retargeted by :mod:`synergait.controllers.retarget`), ``"cpg"`` (the
-    online synergy CPG of the PCA stand-in model of the walk, retargeted), or a callable.
+    humanoid's online synergy CPG on the shipped anechoic model, retargeted), ``"pca_cpg"`` (the same
+    CPG on the PCA stand-in model), or a callable.
     push: an optional test disturbance on the torso (:class:`Push`).
     """
     if isinstance(reference, str):
         if reference == "pattern":
             ref = StepPattern(params)
         elif reference == "cpg":
+            from synergait.controllers.retarget import synergy_cpg_reference
+
+            ref = synergy_cpg_reference(params, config.control_period)
+        elif reference == "pca_cpg":
             from synergait.controllers.retarget import pca_cpg_reference
 
             ref = pca_cpg_reference(params, config.control_period)

@@ -230,6 +230,13 @@ class CPGReference:
         return self._q.copy()
 
 
+def synergy_cpg_reference(params: GaitParams = GaitParams(), dt: float = 0.008) -> CPGReference:
+    """A :class:`CPGReference` on the shipped anechoic synergy model (the humanoid's CPG)."""
+    from synergait.controllers.cpg_reference import load_default_model
+
+    return CPGReference(load_default_model(), "walk", params, dt)
+
+
 def pca_cpg_reference(params: GaitParams = GaitParams(), dt: float = 0.008) -> CPGReference:
     """A :class:`CPGReference` on the PCA stand-in synergy model of the shipped walk (no anechoic fit;
     ``learning.primitive_maps.pca_cpg_model`` with fitted maps; a few seconds to build)."""

@@ -19,9 +19,10 @@ def register(sub) -> None:
     p = sub.add_parser("play", help="play a gait on the MuJoCo humanoid (physics walker with --physics)")
     p.add_argument("--physics", action="store_true", help="simulate: reference + balance feedback on servos")
     p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
-    p.add_argument("--reference", choices=("clip", "cpg"), default="clip",
-                   help="gait targets: the clip's phase-indexed spline (default) or the live synergy CPG "
-                        "(shipped synergy model, style = --clip, phase reset at foot contact)")
+    p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
+                   help="gait targets: humanoid: 'clip' (default; the clip's phase-indexed spline) or 'cpg' "
+                        "(the live synergy CPG, shipped model, style = --clip, phase reset at foot contact); "
+                        "servo biped: 'cpg' (default; the same CPG retargeted) or 'pattern' (its own stepping pattern)")
     p.add_argument("--robot", choices=("humanoid", "servo_biped"), default="humanoid",
                    help="which character: the 45 kg humanoid or the servo biped's MuJoCo twin")
     p.add_argument("--gains", default=None, help="balance gains JSON (default: the shipped tuned file)")
@@ -43,6 +44,8 @@ def _walker(args):
     from synergait.controllers.reference import ClipReference
     from synergait.learning import mocap
 
+    if args.reference == "pattern":
+        raise SystemExit("synergait: error: --reference pattern is for --robot servo_biped")
     if args.reference == "cpg":
         from synergait.controllers.cpg_reference import CPGReference
 
@@ -84,7 +87,7 @@ def run(args) -> int:
         result = walker.run(args.seconds, stop_on_fall=True)
     m = dict(result.metrics)
     m["clip"] = args.clip
-    m["reference"] = args.reference
+    m["reference"] = args.reference or "clip"
     if args.video:
         m["video"] = args.video
     print(json.dumps(m, indent=2) if args.json else format_text(m))
@@ -162,9 +165,14 @@ def _biped(args) -> int:
         return 2
     from synergait.controllers.biped import rollout
 
-    m = rollout(seconds=args.seconds, seed=args.seed, reference="cpg" if args.reference == "cpg" else "pattern")
+    reference = args.reference or "cpg"
+    if reference == "clip":
+        print("synergait: error: --reference clip is for the humanoid; the biped takes cpg or pattern", file=sys.stderr)
+        return 2
+    m = rollout(seconds=args.seconds, seed=args.seed, reference=reference)
     m = {k: v for k, v in m.items() if isinstance(v, (bool, int, float, str, type(None)))}
     m["robot"] = "servo_biped"
+    m["reference"] = reference
     if args.json:
         print(json.dumps(m, indent=2))
     else:

@@ -1,0 +1,25 @@
+"""`synergait play` end to end (short headless runs)."""
+
+import json
+
+from synergait import cli
+
+
+def test_play_servo_biped_twin_walks_with_the_synergy_cpg(capsys):
+    assert cli.main(["play", "--robot", "servo_biped", "--physics", "--seconds", "4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["robot"] == "servo_biped" and out["reference"] == "cpg"
+    assert out["fell"] is False and out["seconds"] == 4.0
+    assert out["distance_m"] > 0.4  # about 0.17 m/s once walking
+
+
+def test_play_humanoid_with_live_cpg_reference(capsys):
+    assert cli.main(["play", "--physics", "--reference", "cpg", "--seconds", "3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["reference"] == "cpg" and out["fell"] is False
+    assert out["distance_m"] > 1.8
+
+
+def test_play_biped_rejects_the_clip_reference(capsys):
+    assert cli.main(["play", "--robot", "servo_biped", "--physics", "--reference", "clip", "--seconds", "1"]) == 2
+    assert "--reference clip is for the humanoid" in capsys.readouterr().err
