@@ -210,7 +210,7 @@ def periodic_training_set(cycle_z: np.ndarray, source: np.ndarray, radii, radial
 def one_shot_trajectory(u_abs: float, pulse_amp: float, pulse_s: float, times: np.ndarray,
                         dt: float = 1e-3) -> np.ndarray:
     """Point-attractor state y at ``times`` [s] after a trigger at t = 0 from rest at y = 0 (RK4, clipped)."""
-    from synergait.controllers.oscillators import point_attractor_field, rk4_step
+    from .oscillators import point_attractor_field, rk4_step
 
     t_end = float(np.max(times))
     n = int(np.ceil(t_end / dt)) + 2
@@ -243,7 +243,7 @@ def fit_primitive_maps(model: SynergyModel, *, period_s: float | None = None, ep
     the first non-periodic style). pulse_s [s] and pulse_y: the trigger pulse lasts pulse_s and
     lifts y to about pulse_y; u is chosen so that y reaches 1 - pulse_y at the window's end.
     """
-    from synergait.controllers.oscillators import vdp_limit_cycle
+    from .oscillators import vdp_limit_cycle
 
     model.validate()
     periodic_idx = np.flatnonzero(model.source_periodic)
