@@ -23,3 +23,17 @@ def test_play_humanoid_with_live_cpg_reference(capsys):
 def test_play_biped_rejects_the_clip_reference(capsys):
     assert cli.main(["play", "--robot", "servo_biped", "--physics", "--reference", "clip", "--seconds", "1"]) == 2
     assert "--reference clip is for the humanoid" in capsys.readouterr().err
+
+
+def test_play_kinematic_propagates_the_cpg_walk_without_skating(capsys):
+    assert cli.main(["play", "--kinematic", "--seconds", "8", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["mode"] == "kinematic" and out["style"] == "walk"
+    assert out["speed_error"] < 0.1  # propagation speed within 10 % of the clip's 0.978 m/s
+    assert out["foot_skate_mean_mps"] < 0.1
+    assert 5.0 < out["distance_m"] < 10.0
+
+
+def test_play_rejects_physics_and_kinematic_together(capsys):
+    assert cli.main(["play", "--physics", "--kinematic"]) == 2
+    assert "not both" in capsys.readouterr().err

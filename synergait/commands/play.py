@@ -18,6 +18,9 @@ import sys
 def register(sub) -> None:
     p = sub.add_parser("play", help="play a gait on the MuJoCo humanoid (physics walker with --physics)")
     p.add_argument("--physics", action="store_true", help="simulate: reference + balance feedback on servos")
+    p.add_argument("--kinematic", action="store_true",
+                   help="the synergy CPG's poses moved over the ground by stance-foot pinning (no dynamics); "
+                        "prints foot skate and propagation speed")
     p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
     p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
                    help="gait targets: humanoid: 'clip' (default; the clip's phase-indexed spline) or 'cpg' "
@@ -74,6 +77,11 @@ def run(args) -> int:
     if args.viewer and args.video:
         print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
         return 2
+    if args.physics and args.kinematic:
+        print("synergait: error: choose --physics or --kinematic, not both", file=sys.stderr)
+        return 2
+    if args.kinematic:
+        return _cpg_kinematic(args)
     if not args.physics:
         return _kinematic(args)
     if args.robot == "servo_biped":
@@ -182,6 +190,62 @@ def _biped(args) -> int:
     return 0
 
 
+def _cpg_kinematic(args) -> int:
+    """The synergy CPG's poses on a kinematic character (thesis ch. 5.1.2 ground propagation):
+    metrics always, plus the viewer or a video of the MuJoCo humanoid posed kinematically."""
+    import mujoco
+    import numpy as np
+
+    from synergait.controllers.cpg import SynergyCPG
+    from synergait.controllers.cpg_reference import load_default_model
+    from synergait.controllers.kinematic import KinematicCharacters, foot_skate, propagation_speed
+    from synergait.learning import mocap
+
+    model = load_default_model()
+    style = model.style(args.clip)
+    dt = 1.0 / args.fps
+    cpg = SynergyCPG(model, n_chars=1, dt=dt, style=args.clip)
+    chars = KinematicCharacters(1)
+    n = int(round(args.seconds / dt))
+    roots, points, hinges, yaws = [], [], [], []
+    for _ in range(n):
+        points.append(chars.update(cpg.step()))
+        roots.append(chars.root_pos[0].copy())
+        yaws.append(float(chars.yaw[0]))
+        hinges.append(cpg.hinge_targets()[0].copy())
+    roots = np.array(roots)
+    skate = foot_skate(np.array(points), dt)
+    clip_speed = mocap.shipped_clip(args.clip).mean_speed if args.clip in mocap.SHIPPED_GAITS else float("nan")
+    speed = float(propagation_speed(roots, dt, style.period_s)) if args.seconds > 1.5 * style.period_s else float("nan")
+    m = {"mode": "kinematic", "style": args.clip, "seconds": n * dt, "dt_s": dt,
+         "distance_m": float(np.linalg.norm(roots[-1, :2] - roots[0, :2])),
+         "propagation_speed_mps": speed, "clip_speed_mps": clip_speed,
+         "speed_error": abs(speed - clip_speed) / clip_speed if clip_speed == clip_speed else None,
+         "foot_skate_mean_mps": skate["mean_m_s"], "foot_skate_max_mps": skate["max_m_s"]}
+    if args.viewer or args.video:
+        from synergait.mjcf.scene import build_scene, character_indices
+
+        mj, (pfx,) = build_scene(1)
+        data = mujoco.MjData(mj)
+        idx = character_indices(mj, pfx)
+
+        def pose(k):
+            data.qpos[idx.qpos_root:idx.qpos_root + 3] = roots[k]
+            data.qpos[idx.qpos_root + 3:idx.qpos_root + 7] = [np.cos(yaws[k] / 2), 0.0, 0.0, np.sin(yaws[k] / 2)]
+            data.qpos[idx.qpos] = hinges[k]
+            mujoco.mj_kinematics(mj, data)
+
+        _show_poses(mj, data, idx, pose, n, dt, args, f"kinematic CPG walk ({args.clip})")
+        if args.video:
+            m["video"] = args.video
+    if args.json:
+        print(json.dumps(m, indent=2))
+    else:
+        print(f"kinematic CPG walk ({args.clip}): {m['distance_m']:.2f} m in {m['seconds']:.1f} s, propagation "
+              f"{speed:.3f} m/s (clip {clip_speed:.3f} m/s), foot skate mean {m['foot_skate_mean_mps']:.3f} m/s")
+    return 0
+
+
 def _kinematic(args) -> int:
     """The clip's poses on the model without dynamics (viewer or video)."""
     import mujoco
@@ -191,7 +255,7 @@ def _kinematic(args) -> int:
     from synergait.mjcf.scene import build_scene, character_indices
 
     if not (args.viewer or args.video):
-        print("synergait: error: without --physics, play needs --viewer or --video", file=sys.stderr)
+        print("synergait: error: clip playback (neither --physics nor --kinematic) needs --viewer or --video", file=sys.stderr)
         return 2
     clip = mocap.load_clip(args.clip)
     q = mocap.hinge_targets(clip)
@@ -208,6 +272,18 @@ def _kinematic(args) -> int:
         data.qpos[idx.qpos] = q[i]
         mujoco.mj_kinematics(model, data)
 
+    _show_poses(model, data, idx, pose, n, clip.dt, args, f"kinematic playback of {args.clip}")
+    if args.video:
+        print(json.dumps({"clip": args.clip, "video": args.video, "frames": n}) if args.json else
+              f"wrote {args.video} ({n} frames, kinematic playback of {args.clip})")
+    return 0
+
+
+def _show_poses(model, data, idx, pose, n, dt, args, what) -> None:
+    """Show poses ``pose(k)`` for k < n, every ``dt`` [s]: the viewer in real time, or an MP4."""
+    import mujoco
+    import numpy as np
+
     if args.viewer:
         import time
 
@@ -219,20 +295,20 @@ def _kinematic(args) -> int:
                     break
                 pose(k)
                 viewer.sync()
-                time.sleep(clip.dt)
-        return 0
+                time.sleep(dt)
+        return
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     import imageio_ffmpeg
     from tqdm import tqdm
 
     w, h = (int(v) for v in args.size.lower().split("x"))
-    writer = imageio_ffmpeg.write_frames(args.video, (w, h), fps=int(round(1 / clip.dt)), macro_block_size=8)
+    writer = imageio_ffmpeg.write_frames(args.video, (w, h), fps=int(round(1 / dt)), macro_block_size=8)
     writer.send(None)
     renderer = mujoco.Renderer(model, height=h, width=w)
     try:
         pelvis = idx.body["pelvis"]
         cam = _camera(model, data, pelvis)
-        for k in tqdm(range(n), desc=f"rendering {args.video}", file=sys.stderr):
+        for k in tqdm(range(n), desc=f"rendering {args.video} ({what})", file=sys.stderr):
             pose(k)
             cam.lookat[:] = np.array([data.xpos[pelvis][0], data.xpos[pelvis][1], 0.8])
             renderer.update_scene(data, camera=cam)
@@ -240,6 +316,3 @@ def _kinematic(args) -> int:
     finally:
         renderer.close()
         writer.close()
-    print(json.dumps({"clip": args.clip, "video": args.video, "frames": n}) if args.json else
-          f"wrote {args.video} ({n} frames, kinematic playback of {args.clip})")
-    return 0
