@@ -234,15 +234,9 @@ def robots_dir() -> Path:
 
 def resolve_robot(name_or_path: str | Path) -> Path:
     """A shipped robot name (``"servo_biped"``) or a path to a user's TOML file."""
-    path = Path(name_or_path)
-    if path.is_file():
-        return path
-    candidate = robots_dir() / f"{name_or_path}.toml"
-    if candidate.is_file():
-        return candidate
-    shipped = sorted(p.stem for p in robots_dir().glob("*.toml"))
-    raise FileNotFoundError(f"robot {str(name_or_path)!r}: no such file and no shipped robot of that name "
-                            f"(shipped: {', '.join(shipped)})")
+    from synergait.paths import resolve_bundled
+
+    return resolve_bundled(name_or_path, robots_dir(), ".toml", "robot")
 
 
 def load_robot(name_or_path: str | Path, *, port: str | None = None) -> RobotConfig:

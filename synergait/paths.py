@@ -14,27 +14,26 @@ def _mjcf_dir() -> Path:
     return Path(str(resources.files("synergait.mjcf")))
 
 
-def resolve_clip(name_or_path: str | Path) -> Path:
-    """A shipped clip name (``"walk"``) or a path to a user's clip file."""
+def resolve_bundled(name_or_path: str | Path, folder: Path, suffix: str, what: str) -> Path:
+    """A user's file path, or the name of a file bundled in ``folder`` (``<name><suffix>``).
+
+    Raises FileNotFoundError naming ``what`` and listing the bundled names."""
     path = Path(name_or_path)
     if path.is_file():
         return path
-    for candidate in (MOCAP_DIR / f"{name_or_path}.txt", MOCAP_DIR / str(name_or_path)):
+    for candidate in (folder / f"{name_or_path}{suffix}", folder / str(name_or_path)):
         if candidate.is_file():
             return candidate
-    shipped = sorted(p.stem for p in MOCAP_DIR.glob("*.txt"))
-    raise FileNotFoundError(f"clip {str(name_or_path)!r}: no such file and no shipped clip of that name "
+    shipped = sorted(p.stem for p in folder.glob(f"*{suffix}"))
+    raise FileNotFoundError(f"{what} {str(name_or_path)!r}: no such file and no shipped {what} of that name "
                             f"(shipped: {', '.join(shipped)})")
+
+
+def resolve_clip(name_or_path: str | Path) -> Path:
+    """A shipped clip name (``"walk"``) or a path to a user's clip file."""
+    return resolve_bundled(name_or_path, MOCAP_DIR, ".txt", "clip")
 
 
 def resolve_model(name_or_path: str | Path) -> Path:
     """A bundled MJCF name (``"humanoid"``) or a path to a user's MJCF file."""
-    path = Path(name_or_path)
-    if path.is_file():
-        return path
-    candidate = _mjcf_dir() / f"{Path(str(name_or_path)).stem}.xml"
-    if candidate.is_file():
-        return candidate
-    shipped = sorted(p.stem for p in _mjcf_dir().glob("*.xml"))
-    raise FileNotFoundError(f"model {str(name_or_path)!r}: no such file and no bundled model of that name "
-                            f"(bundled: {', '.join(shipped)})")
+    return resolve_bundled(name_or_path, _mjcf_dir(), ".xml", "model")
