@@ -371,11 +371,9 @@ class BipedRollout(NamedTuple):
 
 
 def _substeps(config: BipedConfig) -> int:
-    k = config.control_period / config.timestep
-    if config.timestep <= 0 or k < 1 or abs(k - round(k)) > 1e-9:
-        raise ControlPeriodError(f"control period {config.control_period} s is not a positive integer multiple "
-                                 f"of the physics step {config.timestep} s")
-    return int(round(k))
+    from synergait.controllers.physics import substeps_per_tick
+
+    return substeps_per_tick(config.control_period, config.timestep, ControlPeriodError)
 
 
 class BipedWalker:

@@ -74,12 +74,18 @@ class RolloutResult(NamedTuple):
     metrics: dict
 
 
-def _steps(config: WalkerConfig) -> int:
-    k = config.control_period / config.timestep
-    if config.timestep <= 0 or k < 1 or abs(k - round(k)) > 1e-9:
-        raise ControlPeriodError(f"control period {config.control_period} s is not a positive integer multiple "
-                                 f"of the physics step {config.timestep} s")
+def substeps_per_tick(control_period: float, timestep: float, error=ControlPeriodError) -> int:
+    """Physics steps per control tick; raises ``error`` unless the control period [s] is a positive
+    integer multiple of the physics step [s]."""
+    k = control_period / timestep if timestep > 0 else 0.0
+    if timestep <= 0 or k < 1 or abs(k - round(k)) > 1e-9:
+        raise error(f"control period {control_period} s is not a positive integer multiple "
+                    f"of the physics step {timestep} s")
     return int(round(k))
+
+
+def _steps(config: WalkerConfig) -> int:
+    return substeps_per_tick(config.control_period, config.timestep)
 
 
 class PhysicsWalker:
