@@ -50,7 +50,7 @@ class CPGReference(GaitReference):
     live = True
 
     def __init__(self, model: SynergyModel | None = None, style: str = "walk", styles=None, table_size: int = 512,
-                 coupling_k: float = 1.0, cpg_every: int = 4):
+                 coupling_k: float = 1.0, cpg_every: int = 8):
         self.model = load_default_model() if model is None else model
         if style not in self.model.styles or not self.model.styles[style].periodic:
             periodic = [s.name for s in self.model.styles.values() if s.periodic]
@@ -123,20 +123,37 @@ class CPGReference(GaitReference):
     def begin(self, n_characters: int, dt: float, phase01=0.0) -> None:
         """Start one CPG character per physics character; :meth:`advance` is called every ``dt`` [s]
         (the control period). The oscillators are integrated every ``cpg_every`` calls (RK4 at
-        ``cpg_every * dt``) and the targets extrapolated linearly in between: the CPG at 25 Hz
-        reproduces the 100 Hz one (the cycle is smooth) at a quarter of the cost per control tick."""
+        ``cpg_every * dt``: 80 ms at the walker's 10 ms, w0 dt = 0.4 rad, well inside RK4's accuracy),
+        one integration step ahead of the control clock, and the targets are interpolated linearly
+        between the two CPG samples around the present tick. Multi-rate because one character's CPG
+        tick costs ~200 us of numpy call overhead, more than the whole balance controller."""
         every = self.cpg_every
         self.cpg = SynergyCPG(self.model, n_chars=n_characters, dt=dt * every, styles=self.styles,
                               style=self.style, coupling_k=self.coupling_k,
                               phase0=TWO_PI * np.asarray(phase01, dtype=float))
         self._dt = float(dt)
-        self._k = 0  # control ticks since the last CPG integration step
+        self._k = 0  # control ticks since the sample ``a``
         self._k_now = 0
-        self._prev_q = self.cpg.hinge_targets().copy()
-        self._q0 = self._prev_q.copy()
-        self._qd0 = self.sample(self.cpg.phase01)[1]
-        self._ph0 = self.cpg.phase01.copy()
-        self._started = False
+        self._qa = self.cpg.hinge_targets().copy()  # (n, H) CPG sample at the interval's start
+        self._pa = self.cpg.phase01.copy()  # (n,)
+        self._speed = self.cpg.speed.copy()
+        self._held = np.zeros(n_characters, dtype=bool)  # characters frozen by hold()
+        self._q_out = self._qa
+        self._p_out = self._pa
+        self._step_ahead()
+
+    def _step_ahead(self) -> None:
+        """Integrate the CPG one step: the sample ``b`` at the interval's end."""
+        self.cpg.step()
+        self._qb = self.cpg.hinge_targets().copy()
+        self._pb = self.cpg.phase01.copy()
+        self._differences()
+
+    def _differences(self) -> None:
+        # hinge angles are unwrapped Euler angles: differences on the circle
+        self._dq = np.angle(np.exp(1j * (self._qb - self._qa)))
+        self._dp = (self._pb - self._pa + 0.5) % 1.0 - 0.5
+        self._qd_live = self._dq / self.cpg.dt
 
     def _rate(self) -> np.ndarray:
         """Gait phase rate (n,) [cycles/s] of each character's CPG."""
@@ -144,23 +161,30 @@ class CPGReference(GaitReference):
 
     def advance(self):
         """One control tick. Returns (q_ref (n, H) [rad], qd_ref (n, H) [rad/s], phase01 (n,))."""
-        cpg = self.cpg
-        if self._k == 0 and self._started:
-            cpg.step()
-            q = cpg.hinge_targets()
-            # hinge angles are unwrapped Euler angles: difference on the circle
-            self._qd0 = np.angle(np.exp(1j * (q - self._prev_q))) / cpg.dt
-            self._prev_q = q.copy()
-            self._q0 = q.copy()
-            self._ph0 = cpg.phase01.copy()
-        self._started = True
+        every = self.cpg_every
+        if self._k == every:  # the interval is used up: b becomes a, integrate the next b
+            self._qa, self._pa = self._qb, self._pb
+            self._step_ahead()
+            self._k = 0
         k = self._k
         self._k_now = k
-        self._k = (k + 1) % self.cpg_every
+        self._k += 1
         if k == 0:
-            return self._q0, self._qd0, self._ph0
-        t = k * self._dt
-        return self._q0 + self._qd0 * t, self._qd0, (self._ph0 + self._rate() * t) % 1.0
+            q, qd, p = self._qa, self._qd_live, self._pa
+        else:
+            f = k / every
+            q, qd, p = self._qa + f * self._dq, self._qd_live, (self._pa + f * self._dp) % 1.0
+        if self._held.any():  # frozen characters keep the pose and phase they were held at
+            held = self._held
+            q, qd, p = q.copy(), qd.copy(), p.copy()
+            q[held], qd[held], p[held] = self._q_out[held], 0.0, self._p_out[held]
+        self._q_out, self._p_out = q, p
+        return q, qd, p
+
+    def hold(self, chars) -> None:
+        """Freeze the selected characters' targets and phase at their last values until the next
+        :meth:`reset_phase` (the walker waits for a late touch-down); costs nothing per tick."""
+        self._held[chars] = True
 
     def reset_phase(self, chars, phase01) -> None:
         """Put the selected characters' oscillators at gait phase ``phase01`` in [0, 1) now (foot
@@ -168,21 +192,27 @@ class CPGReference(GaitReference):
         chars: index array or bool mask (n,)."""
         cpg = self.cpg
         idx = np.arange(cpg.n_chars)[chars]
-        t = self._k_now * self._dt
-        ph_last = np.mod(np.asarray(phase01, dtype=float) - self._rate()[idx] * t, 1.0)
-        cpg.entrain(idx, TWO_PI * ph_last, gain=1.0)
+        every, k = self.cpg_every, self._k_now
+        rate = self._rate()[idx]
+        p = np.asarray(phase01, dtype=float)
+        p_b = np.mod(p + rate * (every - k) * self._dt, 1.0)  # where the CPG sample b must be
+        cpg.entrain(idx, TWO_PI * p_b, gain=1.0)
         cpg.angles = cpg._synthesize()  # the pose at the entrained state, without a time step
-        q = cpg.hinge_targets()
-        self._q0[idx] = q[idx]
-        self._prev_q[idx] = q[idx]
-        self._qd0[idx] = self.sample(ph_last)[1]
-        self._ph0[idx] = ph_last
+        self._qb[idx] = cpg.hinge_targets()[idx]
+        self._pb[idx] = p_b
+        p_a = np.mod(p - rate * k * self._dt, 1.0)  # sample a on the limit cycle
+        self._qa[idx] = self.sample(p_a)[0]
+        self._pa[idx] = p_a
+        self._differences()
+        self._held[idx] = False
 
     def set_speed(self, factor, chars=None) -> None:
-        """Cadence factor through the eigenfrequency (eq. 5.5); no work when nothing changes."""
-        idx = slice(None) if chars is None else chars
-        if not np.array_equal(np.broadcast_to(factor, self.cpg.speed[idx].shape), self.cpg.speed[idx]):
-            self.cpg.set_speed(factor, chars)
+        """Cadence factor through the eigenfrequency (eq. 5.5); no work when nothing changes
+        (the walker calls this every tick)."""
+        if chars is None and np.shape(factor) == self._speed.shape and not (factor != self._speed).any():
+            return
+        self.cpg.set_speed(factor, chars)
+        self._speed = self.cpg.speed.copy()
 
     def set_style_weights(self, weights, chars=None) -> None:
         """Morph weights over ``self.styles`` per character (eq. 5.4)."""

@@ -297,8 +297,8 @@ class PhysicsWalker:
                 self.q_switch[c] = qpos[idx.qpos]
             elif progress > cfg.max_step_fraction:
                 self.phase[c] = self.step_start[c] + cfg.max_step_fraction * half
-                if live:  # hold the CPG too while waiting for touch-down
-                    ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
+                if live:  # hold the CPG's targets too while waiting for touch-down
+                    ref.hold(c)
             phi = self.phase[c] % 1.0
             if feat is not None:
                 row = feat(phi)

@@ -150,6 +150,21 @@ def test_synergy_cpg_provider_ticks_once_per_cycle(cpg_reference):
 
 
 # ---- deploy against the twin ----------------------------------------------------------------------
+def _drain(device: str) -> None:
+    """One ping round trip through the real SDK: the emulator answers packets in order, so every
+    packet the loop sent before (its last goals, the final torque-off) has been applied when the
+    reply arrives; stopping the emulator right away may drop bytes still queued."""
+    from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
+
+    port = PortHandler(device)
+    assert port.openPort() and port.setBaudRate(CONFIG.baud_rate)
+    try:
+        _, comm, _ = PacketHandler(2.0).ping(port, CONFIG.ids[0])
+        assert comm == COMM_SUCCESS
+    finally:
+        port.closePort()
+
+
 def test_short_deploy_keeps_the_twin_upright(tmp_path):
     emu, twin = twin_emulator(CONFIG, wire_timing=False)
     device = emu.start()
@@ -157,6 +172,7 @@ def test_short_deploy_keeps_the_twin_upright(tmp_path):
     try:
         out = deploy(CONFIG, device, seconds=1.5, log_path=str(log), provider=make_gait(CONFIG, DEFAULT_GAIT),
                      safety=SafetyConfig(), handle_signals=False)
+        _drain(device)
     finally:
         emu.stop()
     assert not emu.running and not any(t.name == "servo-bus-emulator" for t in threading.enumerate())
