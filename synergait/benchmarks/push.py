@@ -18,6 +18,8 @@ PUSH_S = 0.2
 
 def add_arguments(p) -> None:
     p.add_argument("--clip", default="walk")
+    p.add_argument("--reference", choices=("clip", "cpg"), default="clip",
+                   help="gait targets: the clip spline (default) or the live synergy CPG")
     p.add_argument("--gains", default=None, help="balance gains JSON (default: shipped)")
     p.add_argument("--before", type=float, default=4.0, help="walking time before the push [s]")
     p.add_argument("--after", type=float, default=4.0, help="time it must stay up after the push [s]")
@@ -51,9 +53,14 @@ def run(args) -> dict:
     from synergait.controllers.reference import ClipReference
     from synergait.learning import mocap
 
-    ref = ClipReference(mocap.load_clip(args.clip))
+    if args.reference == "cpg":
+        from synergait.controllers.cpg_reference import CPGReference
+
+        ref = CPGReference(style=args.clip)
+    else:
+        ref = ClipReference(mocap.load_clip(args.clip))
     gains = load_gains(args.gains)
-    out = {"clip": args.clip, "push_s": PUSH_S, "before_s": args.before, "after_s": args.after,
+    out = {"clip": args.clip, "reference": args.reference, "push_s": PUSH_S, "before_s": args.before, "after_s": args.after,
            "walks_unpushed": survives(ref, gains, 0.0, (1.0, 0.0), args.before, args.after),
            "max_impulse_Ns": {}}
     for name in args.directions:
