@@ -750,6 +750,9 @@ class ServoBusEmulator:
                 if not chunk:
                     continue
                 self._process(chunk, now)
+            else:  # stop() seen between two selects: still act on what the host already wrote
+                if self._master is not None:
+                    self._drain()
         except BaseException as exc:  # surfaced to the owner, never swallowed
             self.error = exc
 
