@@ -217,3 +217,13 @@ class CPGReference(GaitReference):
     def set_style_weights(self, weights, chars=None) -> None:
         """Morph weights over ``self.styles`` per character (eq. 5.4)."""
         self.cpg.set_style_weights(weights, chars)
+
+
+def make_reference(kind: str, clip: str = "walk") -> GaitReference:
+    """The physics walker's gait reference by kind: ``"clip"`` (the clip's phase-indexed spline; a
+    shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style)."""
+    if kind == "cpg":
+        return CPGReference(style=clip)
+    if kind == "clip":
+        return ClipReference(mocap.load_clip(clip))
+    raise ReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")

@@ -50,15 +50,9 @@ def survives(ref, gains, impulse: float, direction, before: float, after: float)
 
 def run(args) -> dict:
     from synergait.controllers.balance import load_gains
-    from synergait.controllers.reference import ClipReference
-    from synergait.learning import mocap
+    from synergait.controllers.cpg_reference import make_reference
 
-    if args.reference == "cpg":
-        from synergait.controllers.cpg_reference import CPGReference
-
-        ref = CPGReference(style=args.clip)
-    else:
-        ref = ClipReference(mocap.load_clip(args.clip))
+    ref = make_reference(args.reference, args.clip)
     gains = load_gains(args.gains)
     out = {"clip": args.clip, "reference": args.reference, "push_s": PUSH_S, "before_s": args.before, "after_s": args.after,
            "walks_unpushed": survives(ref, gains, 0.0, (1.0, 0.0), args.before, args.after),

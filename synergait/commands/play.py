@@ -43,18 +43,12 @@ def register(sub) -> None:
 
 def _walker(args):
     from synergait.controllers.balance import load_gains
+    from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import PhysicsWalker
-    from synergait.controllers.reference import ClipReference
-    from synergait.learning import mocap
 
     if args.reference == "pattern":
         raise SystemExit("synergait: error: --reference pattern is for --robot servo_biped")
-    if args.reference == "cpg":
-        from synergait.controllers.cpg_reference import CPGReference
-
-        ref = CPGReference(style=args.clip)
-    else:
-        ref = ClipReference(mocap.load_clip(args.clip))
+    ref = make_reference(args.reference or "clip", args.clip)
     return PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
                          init_noise=args.init_noise)
 
