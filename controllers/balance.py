@@ -19,6 +19,7 @@ quantities read from ``mujoco.MjData``. All angles [rad], torques [N m], forces 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
@@ -148,7 +149,7 @@ def placement_offsets(g: BalanceGains, d_h, v_h, v_des: float, lateral_sign: flo
 
 def ip_step(v: float, h: float) -> float:
     """Inverted-pendulum step [m] for speed ``v`` [m/s] at COM height ``h`` [m] (Coros et al. 2010)."""
-    return v * np.sqrt(max(h, 0.1) / GRAVITY + v * v / (4.0 * GRAVITY * GRAVITY))
+    return v * math.sqrt(max(h, 0.1) / GRAVITY + v * v / (4.0 * GRAVITY * GRAVITY))
 
 
 def smoothstep(s: float) -> float:

@@ -35,6 +35,8 @@ from .maps import LineTable, PolarTable, svr_predict
 from .oscillators import point_attractor_field, vdp_field
 
 TWO_PI = 2.0 * np.pi
+#: up to this many characters the oscillators are integrated in plain floats (:meth:`SynergyCPG._rk4_scalar`)
+SCALAR_MAX_CHARS = 4
 
 
 _TABLE_CACHE: dict = {}
@@ -312,9 +314,11 @@ class SynergyCPG:
 
     def scaled_state(self) -> np.ndarray:
         """z = Sigma y of the periodic oscillators (n_chars, J_p, 2); unit circle on the limit cycle."""
-        s_y, s_v = self._sigma()
-        y = self.state[:, :self.Jp]
-        return np.stack([y[..., 0] * s_y[:, None], y[..., 1] * s_v[:, None]], axis=-1)
+        m = self.maps
+        sigma = np.empty((self.n_chars, 1, 2))
+        sigma[:, 0, 0] = 1.0 / m.amp_y
+        np.divide(-(m.w0_ref / m.amp_v), self.w0, out=sigma[:, 0, 1])
+        return self.state[:, :self.Jp] * sigma
 
     @property
     def oscillator_phases(self) -> np.ndarray:
@@ -371,12 +375,12 @@ class SynergyCPG:
         self.m = flat[:, :D]
         self.w = flat[:, D:D + D * Jp].reshape(-1, Jp, D)  # (n, Jp, D)
         self.phi_units = flat[:, D + D * Jp:].reshape(-1, Jp, D)  # rotation angles [rad * _phi_scale]
-        if np.any(self.amplitude != 1.0):
+        if (self.amplitude != 1.0).any():
             self.w *= self.amplitude[:, None, None]
         period = self.style_weights @ self._periods
         self.w0 = self.maps.w0_for_period(period) * self.speed
         self.w0_nominal = self.w0  # before the following offset
-        if np.any(self.omega_offset):
+        if self.omega_offset.any():
             self.w0 = np.maximum(self.w0 + self.omega_offset, 0.2 * self.w0)
         self.zeta = self.maps.zeta(self.w0)
 
@@ -401,9 +405,15 @@ class SynergyCPG:
         h = self.dt / self.substeps
         for _ in range(self.substeps):
             if self.has_one_shot:
-                frac = np.clip(self.pulse_left / h, 0.0, 1.0)
-                self._pulse = np.sign(self.u) * self.maps.pulse_amp * frac
-                self.pulse_left = np.maximum(self.pulse_left - h, 0.0)
+                if self.pulse_left.any():  # a trigger pulse is under way
+                    frac = np.clip(self.pulse_left / h, 0.0, 1.0)
+                    self._pulse = np.sign(self.u) * self.maps.pulse_amp * frac
+                    self.pulse_left = np.maximum(self.pulse_left - h, 0.0)
+                elif self._pulse.any():
+                    self._pulse = np.zeros(self.n_chars)
+            if self.n_chars <= SCALAR_MAX_CHARS and self._lap is None and self._drive_fn is None:
+                self.state = self._rk4_scalar(h)
+                continue
             s = self.state
             t0 = self.t + _ * h
             self._sig = self._sigma()
@@ -420,6 +430,57 @@ class SynergyCPG:
         self.angles = self._synthesize()
         return self.angles
 
+    def _rk4_scalar(self, h: float) -> np.ndarray:
+        """The RK4 step of :meth:`_field` (no inter-character coupling or drive) in plain floats,
+        one character at a time, for a few characters: a physics walker's single character would
+        otherwise pay ~40 numpy calls per stage on arrays of four oscillators (~130 us per step,
+        against ~20 us here). Same expressions in the same order as the array path (tested equal)."""
+        Jp, a = self.Jp, float(self.maps.a)
+        state = self.state.tolist()
+        zeta, w0, kk, noise = self.zeta.tolist(), self.w0.tolist(), self.coupling_k.tolist(), self.noise.tolist()
+        u, pulse = self.u.tolist(), self._pulse.tolist()
+        h2, h6 = 0.5 * h, h / 6.0
+        out = []
+        for c in range(self.n_chars):
+            ze, w2, k, v = zeta[c], w0[c] * w0[c], kk[c], noise[c]
+            rows = state[c]
+            y0 = [r[0] for r in rows[:Jp]]
+            d0 = [r[1] for r in rows[:Jp]]
+
+            def acc(y, d):
+                total = sum(d)
+                if k:
+                    return [-ze * (y[j] * y[j] - a) * d[j] - w2 * y[j] - v[j] + k * (total - Jp * d[j])
+                            for j in range(Jp)]
+                return [-ze * (y[j] * y[j] - a) * d[j] - w2 * y[j] - v[j] for j in range(Jp)]
+
+            a1 = acc(y0, d0)
+            y2 = [y0[j] + h2 * d0[j] for j in range(Jp)]
+            d2 = [d0[j] + h2 * a1[j] for j in range(Jp)]
+            a2 = acc(y2, d2)
+            y3 = [y0[j] + h2 * d2[j] for j in range(Jp)]
+            d3 = [d0[j] + h2 * a2[j] for j in range(Jp)]
+            a3 = acc(y3, d3)
+            y4 = [y0[j] + h * d3[j] for j in range(Jp)]
+            d4 = [d0[j] + h * a3[j] for j in range(Jp)]
+            a4 = acc(y4, d4)
+            new = [[y0[j] + h6 * (d0[j] + 2.0 * d2[j] + 2.0 * d3[j] + d4[j]),
+                    d0[j] + h6 * (a1[j] + 2.0 * a2[j] + 2.0 * a3[j] + a4[j])] for j in range(Jp)]
+            if self.has_one_shot:
+                uc, pc = u[c], pulse[c]
+                yo = rows[Jp][0]
+                f1 = uc * yo * (1.0 - yo) + pc
+                yb = yo + h2 * f1
+                f2 = uc * yb * (1.0 - yb) + pc
+                yb = yo + h2 * f2
+                f3 = uc * yb * (1.0 - yb) + pc
+                yb = yo + h * f3
+                f4 = uc * yb * (1.0 - yb) + pc
+                yo = yo + h6 * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
+                new.append([min(max(yo, 0.0), 1.0), rows[Jp][1] + h6 * 0.0])
+            out.append(new)
+        return np.array(out)
+
     def _synthesize(self) -> np.ndarray:
         z = self.scaled_state()  # (n, Jp, 2)
         if self.evaluator == "table":
@@ -431,8 +492,8 @@ class SynergyCPG:
             f = np.stack([svr_predict(self.maps.periodic[j], rot[:, j]) for j in range(self.Jp)], axis=1)
         np.multiply(self.w, f, out=f)
         x = self.m + f.sum(axis=1)  # (n, D), a new array each tick
-        if self.has_one_shot:
-            yo = self.state[:, self.Jp, 0]
+        yo = self.state[:, self.Jp, 0] if self.has_one_shot else None
+        if yo is not None and yo.any():  # a point attractor at rest (y = 0) adds nothing
             if self.evaluator == "table":
                 fo = self._os_table.lookup(yo)
             else:

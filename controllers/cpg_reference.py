@@ -145,13 +145,13 @@ class CPGReference(GaitReference):
     def _step_ahead(self) -> None:
         """Integrate the CPG one step: the sample ``b`` at the interval's end."""
         self.cpg.step()
-        self._qb = self.cpg.hinge_targets().copy()
-        self._pb = self.cpg.phase01.copy()
+        self._qb = self.cpg.hinge_targets()  # new arrays each call
+        self._pb = self.cpg.phase01
         self._differences()
 
     def _differences(self) -> None:
         # hinge angles are unwrapped Euler angles: differences on the circle
-        self._dq = np.angle(np.exp(1j * (self._qb - self._qa)))
+        self._dq = (self._qb - self._qa + np.pi) % TWO_PI - np.pi
         self._dp = (self._pb - self._pa + 0.5) % 1.0 - 0.5
         self._qd_live = self._dq / self.cpg.dt
 

@@ -108,6 +108,22 @@ class HingeLayout:
 _DEFAULT_LAYOUT = HingeLayout.build()
 
 
+def rotvec_to_euler_yxz(x: np.ndarray, y: np.ndarray, z: np.ndarray):
+    """Axis-angle vectors given by components x, y, z (...) [rad] -> intrinsic y-x-z Euler angles
+    (a, b, c), each (...), as :func:`matrix_to_euler_yxz` of :func:`rotvec_to_matrix`, computing only
+    the five matrix entries the angles need (the per-tick hinge conversion of the CPG).
+    Rodrigues' coefficients as sin(t)/t and 2 sin^2(t/2)/t^2: no cancellation near t = 0."""
+    xx, yy, zz = x * x, y * y, z * z
+    t = np.maximum(np.sqrt(xx + yy + zz), 1e-12)
+    A = np.sin(t) / t
+    s = np.sin(0.5 * t) / t
+    B = 2.0 * s * s
+    b = np.arcsin(np.clip(A * x - B * (y * z), -1.0, 1.0))  # -R[1, 2]
+    a = np.arctan2(A * y + B * (x * z), 1.0 - B * (xx + yy))  # R[0, 2], R[2, 2]
+    c = np.arctan2(A * z + B * (x * y), 1.0 - B * (xx + zz))  # R[1, 0], R[1, 1]
+    return a, b, c
+
+
 def channels_to_hinges_fast(angles: np.ndarray, layout: HingeLayout = _DEFAULT_LAYOUT) -> np.ndarray:
     """Axis-angle channels (..., D) -> hinge angles (..., H) [rad], :data:`mocap.HINGES` order.
 
@@ -116,8 +132,12 @@ def channels_to_hinges_fast(angles: np.ndarray, layout: HingeLayout = _DEFAULT_L
     """
     angles = np.asarray(angles, dtype=float)
     out = np.empty(angles.shape[:-1] + (layout.n_hinges,))
-    R = rotvec_to_matrix(angles[..., layout.sph_cols])  # (..., n_sph, 3, 3)
-    out[..., layout.sph_out] = matrix_to_euler_yxz(R)
+    v = angles[..., layout.sph_cols]  # (..., n_sph, 3)
+    a, b, c = rotvec_to_euler_yxz(v[..., 0], v[..., 1], v[..., 2])
+    so = layout.sph_out
+    out[..., so[:, 0]] = a
+    out[..., so[:, 1]] = b
+    out[..., so[:, 2]] = c
     out[..., layout.rev_out] = angles[..., layout.rev_cols]
     return out
 

@@ -81,22 +81,26 @@ def _turner(t0: float, heading: float):
 
 
 def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip: str = "walk",
-             pushes=(), turns=(), speed_weight: float = 4.0) -> tuple[float, list]:
+             pushes=(), turns=(), speed_weight: float = 4.0, reference: str = "clip") -> tuple[float, list]:
     """Mean score over the seeded rollouts, one rollout per push ``(t0, jx, jy)`` [s, N s, N s] and
-    one per turn ``(t0, heading_deg)`` (heading command from t0, morphing with the turn clips;
-    scored by time upright and the distance walked, plus 2 x the fraction of the turn achieved)."""
+    one per turn ``(t0, heading_deg)`` (heading command from t0, morphing with the turn clips or,
+    with ``reference="cpg"``, the CPG's turn styles; scored by time upright and the distance walked,
+    plus 2 x the fraction of the turn achieved)."""
+    from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import PhysicsWalker
     from synergait.controllers.reference import ClipReference
     from synergait.learning import mocap
 
-    ref = _ref_cache.get(clip)
+    ref = _ref_cache.get((reference, clip))
     if ref is None:
-        ref = _ref_cache[clip] = ClipReference(mocap.load_clip(clip))
+        ref = _ref_cache[(reference, clip)] = make_reference(reference, clip)
     scores, metrics = [], []
     runs = [(int(seed), None, None) for seed in seeds] + [(0, tuple(p), None) for p in pushes] + \
         [(0, None, tuple(t)) for t in turns]
     for seed, push, turn in runs:
-        if turn:
+        if turn and reference == "cpg":  # the live CPG morphs its own turn styles
+            w = PhysicsWalker(ref, gains, seed=0)
+        elif turn:
             from synergait.controllers.reference import MorphReference
 
             morph = _ref_cache.get("morph")
@@ -104,6 +108,7 @@ def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip
                 morph = _ref_cache["morph"] = MorphReference(
                     [ref] + [ClipReference(mocap.load_clip(n)) for n in ("turn_left0", "turn_right1")])
             w = PhysicsWalker(morph, gains, seed=0)
+        if turn:
             r = w.run(seconds, callback=_turner(turn[0], np.radians(turn[1])))
             m = r.metrics
             R = w.data.xmat[w.idx[0].body["pelvis"]]
@@ -188,6 +193,8 @@ def main(argv=None) -> int:
     p.add_argument("--popsize", type=int, default=12)
     p.add_argument("--rng", type=int, default=1)
     p.add_argument("--clip", default="walk")
+    p.add_argument("--reference", choices=("clip", "cpg"), default="clip",
+                   help="gait reference of the rollouts: the clip's spline or the live synergy CPG")
     p.add_argument("--start", default=None, help="JSON gains file to start from (default: the shipped one)")
     p.add_argument("--params", nargs="+", default=None, help="parameters to tune (default: all that the "
                    "start's placement mode uses)")
@@ -223,7 +230,8 @@ def main(argv=None) -> int:
 
     def f(x):
         g = start.with_vector(names, lo + x * (hi - lo))
-        s, m = evaluate(g, args.seconds, args.seeds, args.init_noise, args.clip, pushes, turns, args.speed_weight)
+        s, m = evaluate(g, args.seconds, args.seeds, args.init_noise, args.clip, pushes, turns, args.speed_weight,
+                        args.reference)
         cache[tuple(np.round(x, 12))] = (s, m)
         return -s
 
@@ -239,7 +247,8 @@ def main(argv=None) -> int:
 
     xb, fb = cma_es(f, x0, args.sigma, args.evals, np.random.default_rng(args.rng), lam=args.popsize, log=log)
     best = start.with_vector(names, lo + xb * (hi - lo))
-    score, metrics = evaluate(best, args.seconds, args.seeds, args.init_noise, args.clip, pushes, turns, args.speed_weight)
+    score, metrics = evaluate(best, args.seconds, args.seeds, args.init_noise, args.clip, pushes, turns, args.speed_weight,
+                              args.reference)
     doc = {
         "command": "nice -n 10 .venv/bin/python -m synergait.controllers.tuning " + " ".join(
             a if " " not in a else repr(a) for a in (argv if argv is not None else sys.argv[1:])),
@@ -247,6 +256,7 @@ def main(argv=None) -> int:
         "score": score,
         "rollouts": metrics,
         "clip": args.clip,
+        "reference": args.reference,
         "seconds": args.seconds,
         "tuned": names,
         "gains": best.to_dict(),

@@ -199,3 +199,28 @@ def test_errors_name_the_culprit(model):
     plain = attach_maps(plain, fit_primitive_maps(plain))
     with pytest.raises(CPGError, match="no non-periodic source"):
         SynergyCPG(plain, None, 1, 1 / 60).trigger_one_shot([0])
+
+
+def test_scalar_integration_of_few_characters_equals_the_array_path(model, monkeypatch):
+    """Few characters integrate in plain floats; the array path (used for many characters) must give
+    the same trajectory: noise, per-character coupling gains, speeds and a one-shot pulse included."""
+    from synergait.controllers import cpg as cpg_module
+
+    def run(scalar_max):
+        monkeypatch.setattr(cpg_module, "SCALAR_MAX_CHARS", scalar_max)
+        cpg = SynergyCPG(model, None, 3, 0.02, style="a", phase0=[0.0, 2.0, 4.0], coupling_k=[1.0, 0.0, 2.5])
+        rng = np.random.default_rng(5)
+        cpg.state[:, :cpg.Jp] += rng.normal(0.0, 0.3, cpg.state[:, :cpg.Jp].shape)
+        cpg.set_speed([1.0, 0.8, 1.3])
+        out = []
+        for k in range(150):
+            if k == 20:
+                cpg.trigger_one_shot([1])
+            cpg.set_noise(rng.normal(0.0, 0.4, (3, cpg.n_osc)))
+            out.append(cpg.step().copy())
+        return np.array(out), cpg.state.copy()
+
+    (a, sa), (b, sb) = run(4), run(0)
+    assert np.abs(sa - sb).max() < 1e-12
+    assert np.abs(a - b).max() < 1e-12
+    assert np.ptp(sa[:, -1, 0]) > 0.1  # the one-shot character moved, the others did not

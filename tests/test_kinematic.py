@@ -92,3 +92,12 @@ def test_propagation_is_vectorised_over_characters():
     assert np.abs(roots[:, 0] - r0[:, 0]).max() < 1e-12
     r1, _, _ = _propagate(A[:, 1:], start_pos=np.array([[5.0, 1.0]]), start_yaw=np.array([1.0]))
     assert np.abs(roots[:, 1] - r1[:, 0]).max() < 1e-12
+
+
+def test_direct_rotvec_to_euler_equals_the_matrix_path_also_near_zero():
+    rng = np.random.default_rng(3)
+    v = np.concatenate([rng.normal(size=(500, 3)) * 1.2, rng.normal(size=(20, 3)) * 1e-7, np.zeros((1, 3))])
+    want = K.matrix_to_euler_yxz(K.rotvec_to_matrix(v))
+    got = np.stack(K.rotvec_to_euler_yxz(v[:, 0], v[:, 1], v[:, 2]), axis=-1)
+    assert np.abs(got - want).max() < 1e-9
+    assert np.all(np.isfinite(got)) and np.abs(got[-1]).max() == 0.0
