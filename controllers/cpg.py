@@ -83,6 +83,10 @@ class SynergyCPG:
         on the limit cycle at that phase.
     evaluator: "table" (polar lookup tables of the SVRs, fast) or "svr" (the kernel expansion,
         exact, slow; the reference the table is tested against).
+    style_phase_shift: per morphable style (dict name -> cycles, or (K,)), a time shift of the
+        style's whole pattern, ``x_k(t - shift_k T)`` (all its delays move together): aligns
+        styles whose clips start at different events of the step cycle, so that a morph does not
+        move the foot strikes (the physics reference aligns the turn styles' strikes with walk's).
 
     Attributes after each :meth:`step`: ``angles`` (n_chars, D) [rad], ``t`` [s]; ``state``
     (n_chars, n_osc, 2); ``m`` (n, D), ``w`` (n, J_p, D), ``phi`` (n, J_p, D) [rad], ``w0`` (n,)
@@ -112,7 +116,7 @@ class SynergyCPG:
     def __init__(self, model: SynergyModel, maps: PrimitiveMaps | None = None, n_chars: int = 1,
                  dt: float = 1.0 / 60.0, *, substeps: int = 1, styles: Sequence[str] | None = None,
                  style: str | None = None, coupling_k=1.0, one_shot_style: str | None = None,
-                 one_shot_channels="arms", phase0=None, evaluator: str = "table",
+                 one_shot_channels="arms", phase0=None, evaluator: str = "table", style_phase_shift=None,
                  table_r_max: float = 2.5, table_n_r: int = 101, table_n_theta: int = 512):
         model.validate()
         if maps is None:
@@ -147,6 +151,13 @@ class SynergyCPG:
         # per-source-major layout (K, Jp, D): sums over sources run along a middle axis
         self._weights = np.stack([s.weights[:, self.pidx].T for s in st])  # (K, Jp, D)
         phi = np.stack([-TWO_PI * s.delays[:, self.pidx].T / N for s in st])  # (K, Jp, D)
+        if style_phase_shift is not None:  # delay every source of style k by shift_k cycles: x_k(t - shift_k T)
+            shift = np.asarray([style_phase_shift.get(n, 0.0) for n in styles] if isinstance(style_phase_shift, dict)
+                               else style_phase_shift, dtype=float)
+            if shift.shape != (len(styles),) or not np.all(np.isfinite(shift)):
+                raise CPGError(f"style_phase_shift must give one finite shift per style {tuple(styles)}, "
+                               f"got {style_phase_shift!r}")
+            phi = phi - TWO_PI * shift[:, None, None]
         # delays as rotation angles, each style's taken on the shortest arc from the first style's
         # (removes whole-period ambiguities; the T/n ambiguity is the learning side's, eq. 5.3)
         phi0 = _wrap(phi[:1])

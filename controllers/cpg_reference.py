@@ -45,12 +45,14 @@ class CPGReference(GaitReference):
     model: a SynergyModel with CPG maps in its extras (default: the shipped one).
     style: the style to walk in. styles: the morphable styles (default: every periodic style).
     table_size: samples per cycle of the static limit-cycle table behind :meth:`sample`.
+    align_strikes: shift every other style in time so that its foot strikes fall on this style's
+        (:meth:`_strike_alignment`); the walker resets the phase to this style's strikes.
     """
 
     live = True
 
     def __init__(self, model: SynergyModel | None = None, style: str = "walk", styles=None, table_size: int = 512,
-                 coupling_k: float = 1.0, cpg_every: int = 8):
+                 coupling_k: float = 1.0, cpg_every: int = 8, align_strikes: bool = True):
         self.model = load_default_model() if model is None else model
         if style not in self.model.styles or not self.model.styles[style].periodic:
             periodic = [s.name for s in self.model.styles.values() if s.periodic]
@@ -71,10 +73,12 @@ class CPGReference(GaitReference):
                                  f"pelvis attitude and strike phases (shipped gaits: {', '.join(mocap.SHIPPED_GAITS)})")
         self.strike_phase = dict(self._clip_ref.strike_phase)
         self.speed_mps = float(self._clip_ref.speed_mps)
+        self.style_phase_shift = self._strike_alignment() if align_strikes else {}
         # static table on the limit cycle: one CPG "character" per table phase, synthesized once
         grid = np.arange(table_size + 1) / table_size
         table_cpg = SynergyCPG(self.model, n_chars=len(grid), dt=self.period_s / table_size, styles=self.styles,
-                               style=style, coupling_k=coupling_k, phase0=TWO_PI * grid)
+                               style=style, coupling_k=coupling_k, phase0=TWO_PI * grid,
+                               style_phase_shift=self.style_phase_shift)
         q = table_cpg.hinge_targets()  # (N+1, H)
         q = np.unwrap(q, axis=0)
         self._q = q
@@ -87,6 +91,22 @@ class CPGReference(GaitReference):
         self._features = feats
         self.cpg: SynergyCPG | None = None
         self._prev_q = None
+
+    def _strike_alignment(self) -> dict:
+        """Per morphable style with a shipped clip, the phase shift [cycles] that puts its two foot
+        strikes closest (circular mean of both feet) to this style's: the walker resets the phase to
+        this style's strike phases at every touch-down, and the turn clips start at other events of
+        the cycle (turn_left0's right strike is 0.1 cycle from walk's), so a morph would otherwise
+        play the turn pattern mis-phased."""
+        base = self.strike_phase
+        out = {}
+        for name in self.styles:
+            if name == self.style or name not in mocap.SHIPPED_GAITS:
+                continue
+            sp = ClipReference(mocap.shipped_clip(name)).strike_phase
+            d = np.array([base[f] - sp[f] for f in ("left", "right")])
+            out[name] = float(np.angle(np.exp(1j * TWO_PI * d).mean()) / TWO_PI)
+        return out
 
     # -- GaitReference -----------------------------------------------------------------------
 
@@ -130,7 +150,8 @@ class CPGReference(GaitReference):
         every = self.cpg_every
         self.cpg = SynergyCPG(self.model, n_chars=n_characters, dt=dt * every, styles=self.styles,
                               style=self.style, coupling_k=self.coupling_k,
-                              phase0=TWO_PI * np.asarray(phase01, dtype=float))
+                              phase0=TWO_PI * np.asarray(phase01, dtype=float),
+                              style_phase_shift=self.style_phase_shift)
         self._dt = float(dt)
         self._k = 0  # control ticks since the sample ``a``
         self._k_now = 0

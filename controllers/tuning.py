@@ -72,10 +72,12 @@ def _pusher(walker, t0: float, impulse_xy, duration: float = 0.2):
     return cb
 
 
-def _turner(t0: float, heading: float):
+def _turner(schedule):
+    """Callback commanding the headings of ``schedule`` [(t [s], heading [rad]), ...] from each time on."""
     def cb(w):
-        if w.t >= t0 - 1e-9 and w.yaw_target[0] != heading:
-            w.set_command(yaw=heading)
+        due = [h for t0, h in schedule if w.t >= t0 - 1e-9]
+        if due and w.yaw_target[0] != due[-1]:
+            w.set_command(yaw=due[-1])
 
     return cb
 
@@ -109,11 +111,15 @@ def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip
                     [ref] + [ClipReference(mocap.load_clip(n)) for n in ("turn_left0", "turn_right1")])
             w = PhysicsWalker(morph, gains, seed=0)
         if turn:
-            r = w.run(seconds, callback=_turner(turn[0], np.radians(turn[1])))
+            sched = [(turn[i], np.radians(turn[i + 1])) for i in range(0, len(turn) - 1, 2)]
+            r = w.run(seconds, callback=_turner(sched))
             m = r.metrics
             R = w.data.xmat[w.idx[0].body["pelvis"]]
-            yaw_walked = 0.0 if m["fell"] else float(np.arctan2(R[3], R[0]))  # pelvis heading at the end
-            s = m["seconds"] + 0.25 * m["distance_m"] + 2.0 * min(abs(yaw_walked) / abs(np.radians(turn[1])), 1.0)
+            yaw_walked = float(np.arctan2(R[3], R[0]))  # pelvis heading at the end
+            final, prev = sched[-1][1], (sched[-2][1] if len(sched) > 1 else 0.0)
+            achieved = 0.0 if m["fell"] else max(0.0, 1.0 - abs((yaw_walked - final + np.pi) % (2 * np.pi) - np.pi)
+                                                 / max(abs(final - prev), 1e-9))
+            s = m["seconds"] + 0.25 * m["distance_m"] + 2.0 * achieved
             scores.append(s)
             metrics.append({"turn": turn, "seconds": round(m["seconds"], 3), "fell": m["fell"],
                             "heading_deg": round(float(np.degrees(yaw_walked)), 1)})
@@ -201,7 +207,8 @@ def main(argv=None) -> int:
     p.add_argument("--push", nargs="+", default=[], metavar="T:JX:JY",
                    help="extra rollouts with a 0.2 s pelvis push at T [s] of impulse (JX, JY) [N s], heading frame")
     p.add_argument("--turn", nargs="+", default=[], metavar="T:DEG",
-                   help="extra rollouts with a heading command of DEG degrees from T [s]")
+                   help="extra rollouts with a heading command of DEG degrees from T [s]; T1:DEG1:T2:DEG2... "
+                        "for a sequence of commands")
     p.add_argument("--speed-weight", type=float, default=4.0,
                    help="score penalty per unit of |mean speed / reference speed - 1|")
     p.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",

@@ -224,3 +224,17 @@ def test_scalar_integration_of_few_characters_equals_the_array_path(model, monke
     assert np.abs(sa - sb).max() < 1e-12
     assert np.abs(a - b).max() < 1e-12
     assert np.ptp(sa[:, -1, 0]) > 0.1  # the one-shot character moved, the others did not
+
+
+def test_style_phase_shift_delays_the_whole_style_pattern(model):
+    """A style shifted by d cycles plays at CPG phase p what the unshifted style plays at p - d."""
+    phases = np.linspace(0.0, 2 * np.pi, 9, endpoint=False)
+    plain = SynergyCPG(model, None, len(phases), 0.01, style="b", phase0=phases - 2 * np.pi * 0.25)
+    shifted = SynergyCPG(model, None, len(phases), 0.01, style="b", phase0=phases, style_phase_shift={"b": 0.25})
+    assert np.abs(shifted.angles - plain.angles).max() < 1e-9
+    other = SynergyCPG(model, None, len(phases), 0.01, style="a", phase0=phases, style_phase_shift={"b": 0.25})
+    base = SynergyCPG(model, None, len(phases), 0.01, style="a", phase0=phases)
+    assert np.abs(other.angles - base.angles).max() == 0.0  # unshifted styles are untouched
+    assert np.abs(shifted.angles - SynergyCPG(model, None, len(phases), 0.01, style="b", phase0=phases).angles).max() > 1e-3
+    with pytest.raises(CPGError, match="style_phase_shift"):
+        SynergyCPG(model, None, 1, 0.01, style_phase_shift=[0.1, 0.2, 0.3])

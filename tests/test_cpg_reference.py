@@ -69,3 +69,16 @@ def test_live_cpg_drives_the_physics_humanoid_forward():
     assert m["distance_m"] > 3.0  # about 0.8 m/s
     # the walker tracked the CPG's targets, not a clip's: they differ from the clip table
     assert m["tracking_rmse_rad"] < 0.2
+
+
+def test_turn_styles_are_shifted_onto_the_walk_strikes(ref):
+    """Each morphable style is shifted so that its two foot strikes straddle walk's: the worst foot's
+    phase error after the shift is no larger than before, and the two errors balance."""
+    wrap = lambda x: (x + 0.5) % 1.0 - 0.5  # noqa: E731
+    assert set(ref.style_phase_shift) == set(ref.styles) - {"walk"}
+    for name, shift in ref.style_phase_shift.items():
+        sp = ClipReference(mocap.shipped_clip(name)).strike_phase
+        before = [wrap(ref.strike_phase[f] - sp[f]) for f in ("left", "right")]
+        after = [wrap(ref.strike_phase[f] - sp[f] - shift) for f in ("left", "right")]
+        assert max(map(abs, after)) <= max(map(abs, before)) + 1e-9, name
+        assert abs(after[0] + after[1]) < 1e-9, name

@@ -2,7 +2,9 @@
 
 Schedule (default 60 s): straight for 5 s; heading +90 deg (left) at 5 s; back to 0 deg (a 90 deg
 right turn) at 25 s; speed 0.7x the clip's at 40 s and 1.3x at 50 s. Turning morphs the straight
-walk with the turn clips (``turn_left0``, ``turn_right1``), blended in by the heading error.
+walk with the turn clips (``turn_left0``, ``turn_right1``), blended in by the heading error; with
+``--reference cpg`` the live synergy CPG morphs its own straight and turn styles (eq. 5.4) per
+character instead.
 
 Figures: ``fell``; ``heading_rmse_deg`` -- walking direction (COM displacement over one gait cycle)
 against the rate-limited heading command, after the first cycle; ``heading_rmse_vs_target_deg``
@@ -20,6 +22,8 @@ HELP = "heading (90 deg left, then right) and speed (0.7x, 1.3x) commands for 60
 
 def add_arguments(p) -> None:
     p.add_argument("--gains", default=None, help="balance gains JSON (default: shipped)")
+    p.add_argument("--reference", choices=("clip", "cpg"), default="clip",
+                   help="gait targets: the clips' splines (default) or the live synergy CPG")
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--turn-left", default="turn_left0")
     p.add_argument("--turn-right", default="turn_right1")
@@ -41,10 +45,15 @@ def run(args) -> dict:
     from synergait.controllers.reference import ClipReference, MorphReference
     from synergait.learning import mocap
 
-    refs = [ClipReference(mocap.load_clip(n)) for n in ("walk", args.turn_left, args.turn_right)]
-    ref = refs[0] if getattr(args, "no_morph", False) else MorphReference(refs)
+    if getattr(args, "reference", "clip") == "cpg":
+        from synergait.controllers.cpg_reference import make_reference
+
+        ref = make_reference("cpg", "walk")
+    else:
+        refs = [ClipReference(mocap.load_clip(n)) for n in ("walk", args.turn_left, args.turn_right)]
+        ref = refs[0] if getattr(args, "no_morph", False) else MorphReference(refs)
     w = PhysicsWalker(ref, load_gains(args.gains), seed=0)
-    v0 = refs[0].speed_mps
+    v0 = ref.speed_mps
     T = args.seconds
     log = {"t": [], "com": [], "cmd": [], "target": [], "speed": []}
     pel = w.idx[0].body["pelvis"]
@@ -62,9 +71,10 @@ def run(args) -> dict:
     r = w.run(T, callback=cb)
     t = np.array(log["t"])
     com = np.array(log["com"])
-    win = max(1, int(round(refs[0].period_s / w.dt)))
+    win = max(1, int(round(ref.period_s / w.dt)))
     out = {"fell": bool(r.fell[0]), "fall_time_s": None if not r.fell[0] else float(r.fall_time[0]),
-           "seconds": float(t[-1]) if len(t) else 0.0, "turn_clips": [args.turn_left, args.turn_right]}
+           "seconds": float(t[-1]) if len(t) else 0.0, "reference": getattr(args, "reference", "clip"),
+           "turn_clips": [args.turn_left, args.turn_right]}
     if len(t) > win + 1:
         disp = com[win:] - com[:-win]
         direction = np.arctan2(disp[:, 1], disp[:, 0])  # (T - win,)
