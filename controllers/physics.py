@@ -22,6 +22,21 @@ Per control tick (an integer number of physics steps, checked), for each charact
 
 Only actuators, gravity and contacts move the characters: nothing is applied to the free joint
 (the push benchmark's disturbance is the one external force, applied by the benchmark).
+
+Many characters (``synergait crowd SCENARIO --physics``, :mod:`synergait.controllers.crowd_physics`):
+each character may start at its own gait phase (``phase0``) and steers on its own heading and
+speed commands (:meth:`PhysicsWalker.set_command` with (n,) arrays). With the live synergy CPG
+(:class:`~synergait.controllers.cpg_reference.CPGReference`) whose styles include the turn styles
+``WalkerConfig.cpg_turn_styles``, each character's style weights blend its straight style
+(:meth:`PhysicsWalker.set_straight_style`, default the reference's style) with the left or right
+turn style by its own heading error, and its heading turns at the blend's yaw rate (the turn
+clips' ``cycle_yaw_delta / duration``). ``WalkerConfig.cpg_style_blend`` says how the weights act:
+``"hinges"`` (default) -- the CPG keeps walking its own style and each other style's limit cycle
+(synthesized by the same CPG, phase-aligned at the right foot's strike) is blended in hinge space
+on top of the live targets; ``"parameters"`` -- the SynergyCPG's own morph (eq. 5.4,
+``set_style_weights``, sent only when the weights change). With the shipped model the parameter
+morph at intermediate weights (about 0.2 .. 0.75) makes the walker fall (its styles' delays differ
+by up to +-3 rad), the hinge blend walks at every weight.
 """
 
 from __future__ import annotations
@@ -57,6 +72,18 @@ class WalkerConfig:
     fall_height: float = 0.6  # pelvis below this [m]: fallen
     max_turn_rate: float = 0.5  # heading rate for references without turn clips [rad/s]
     turn_blend_rad: float = 0.35  # heading error at which a turn clip is fully blended in [rad]
+    # live CPG references: the (left, right) turn styles blended in by the heading error (used when
+    # both are among the reference's styles; () turns at max_turn_rate without a style morph)
+    cpg_turn_styles: tuple = ("turn_left0", "turn_right1")
+    # largest weight of a CPG turn style: full weight of turn_right1 (0.75 rad/s, its strikes 0.06 cycle
+    # off walk's after alignment) made the walker fall in bench steer's turns; 0.6 walked all 60 s
+    cpg_turn_blend_max: float = 0.6
+    style_weight_step: float = 0.02  # CPG style weights are quantised to this step (fewer morph updates)
+    # how a live CPG's style weights act: "parameters" -- the SynergyCPG's morph of means, weights
+    # and delays (eq. 5.4, set_style_weights); "hinges" -- the CPG keeps its own style and each other
+    # style's limit cycle (synthesized by the same CPG) is blended in hinge space, phase-aligned at
+    # the right foot's strike (as MorphReference blends clips)
+    cpg_style_blend: str = "hinges"
 
 
 class RolloutResult(NamedTuple):
@@ -93,11 +120,14 @@ class PhysicsWalker:
 
     reference: a :class:`GaitReference`.  gains: :class:`BalanceGains`.  poses: start poses.
     seed: randomness for the initial-state perturbation (``init_noise`` [rad/s] on hinge velocities).
+    phase0: start gait phase per character, scalar or array (n,) in [0, 1) (default 0 for all): the
+    pose, joint velocities, pelvis tilt, root velocity, stance foot and step start of each character
+    come from its own phase (and a live CPG starts there).
     """
 
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
                  poses: Sequence[Pose] | None = None, config: WalkerConfig = WalkerConfig(),
-                 seed: int | None = 0, init_noise: float = 0.0):
+                 seed: int | None = 0, init_noise: float = 0.0, phase0=None):
         self.ref = reference
         self.gains = gains or balance.load_gains()
         self.config = config
@@ -111,6 +141,7 @@ class PhysicsWalker:
         self.data = mujoco.MjData(self.model)
         self.rng = np.random.default_rng(seed)
         self.init_noise = init_noise
+        self.phase0 = self._check_phase0(phase0)
         H = len(reference.hinges)
         self.H = H
         m = self.model
@@ -146,7 +177,51 @@ class PhysicsWalker:
         self._servo_stance = np.full(self.n, -1)
         self.controller_time = 0.0
         self.physics_time = 0.0
+        self._init_cpg_steering()
         self.reset()
+
+    def _check_phase0(self, phase0) -> np.ndarray:
+        """Start phases (n,) in [0, 1); ValueError naming the shape or value at fault."""
+        if phase0 is None:
+            return np.zeros(self.n)
+        p = np.asarray(phase0, dtype=float)
+        if p.ndim == 0:
+            p = np.full(self.n, float(p))
+        if p.shape != (self.n,):
+            raise ValueError(f"phase0 has shape {p.shape}, expected ({self.n},) (one start phase per character)")
+        if not np.all(np.isfinite(p)) or np.any(p < 0.0) or np.any(p >= 1.0):
+            raise ValueError(f"phase0 must lie in [0, 1), got {p[~((p >= 0) & (p < 1))][:3]}")
+        return p.copy()
+
+    def _init_cpg_steering(self) -> None:
+        """Resolve the live CPG's styles once: the straight style and, when both are among the
+        reference's styles, the (left, right) turn styles with their yaw rates [rad/s]
+        (``cycle_yaw_delta / duration`` of the shipped turn clips). None without a live CPG."""
+        ref, cfg = self.ref, self.config
+        self._cpg_styles = None
+        self.turn_yaw_rates = None
+        styles = tuple(getattr(ref, "styles", ()) or ())
+        if not (getattr(ref, "live", False) and hasattr(ref, "set_style_weights")
+                and getattr(ref, "style", None) in styles):
+            return
+        K = len(styles)
+        base = np.zeros(K)
+        base[styles.index(ref.style)] = 1.0
+        if cfg.cpg_style_blend not in ("parameters", "hinges"):
+            raise ValueError(f"WalkerConfig.cpg_style_blend = {cfg.cpg_style_blend!r}: expected 'parameters' or 'hinges'")
+        cs = {"K": K, "styles": styles, "base": base, "left": None, "right": None,
+              "hinges": cfg.cpg_style_blend == "hinges", "k0": styles.index(ref.style), "tables": {}}
+        turn = tuple(cfg.cpg_turn_styles or ())
+        if len(turn) == 2 and all(t in styles for t in turn):
+            from synergait.learning import mocap
+
+            rates = []
+            for name in turn:
+                clip = mocap.shipped_clip(name)
+                rates.append(abs(float(clip.cycle_yaw_delta)) / float(clip.duration))
+            cs.update(left=styles.index(turn[0]), right=styles.index(turn[1]), rate_left=rates[0], rate_right=rates[1])
+            self.turn_yaw_rates = (rates[0], rates[1])  # [rad/s] of the (left, right) turn styles
+        self._cpg_styles = cs
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -159,25 +234,39 @@ class PhysicsWalker:
             ref.set_weights(base)
         self.t = 0.0
         self.ticks = 0
-        self.phase = np.zeros(self.n)
-        self.stance = np.zeros(self.n, dtype=int)  # index into SIDES
-        # start at phase 0: the stance foot is the one whose strike phase most recently passed
+        p0 = self.phase0
+        self.phase = p0.copy()
+        # the stance foot is the one whose strike phase most recently passed at the start phase
         sp = ref.strike_phase
-        start_stance = 0 if ((0.0 - sp["left"]) % 1.0) < ((0.0 - sp["right"]) % 1.0) else 1
-        self.stance[:] = start_stance
-        self.step_start = np.array([sp[SIDES[start_stance]] - 1.0 if sp[SIDES[start_stance]] > 0.5
-                                    else sp[SIDES[start_stance]]] * self.n)
-        self.heading = np.array([p.yaw for p in self.poses])
+        since_l, since_r = (p0 - sp["left"]) % 1.0, (p0 - sp["right"]) % 1.0  # (n,)
+        self.stance = np.where(since_l < since_r, 0, 1).astype(int)  # index into SIDES
+        sp_st = np.where(self.stance == 0, sp["left"], sp["right"])
+        since = np.where(self.stance == 0, since_l, since_r)
+        legacy = np.where(sp_st > 0.5, sp_st - 1.0, sp_st)  # phase 0: the rule the walker always had
+        self.step_start = np.where(p0 == 0.0, legacy, p0 - since)
+        self.heading = np.array([p.yaw for p in self.poses], dtype=float)
         self.yaw_cmd = self.heading.copy()  # the heading the controller walks in now (rate-limited)
         self.yaw_target = self.heading.copy()  # the commanded heading
         self._steering = False
         self.speed_cmd = np.full(self.n, getattr(ref, "speed_mps", 1.0))
-        if getattr(ref, "live", False):  # a running CPG supplies the targets: start it at phase 0
-            ref.begin(self.n, self.dt, 0.0)
-        q0, qd0 = ref.sample(0.0)
-        pitch0, roll0 = ref.root_tilt(0.0)
+        same = bool(np.all(p0 == p0[0]))
+        if getattr(ref, "live", False):  # a running CPG supplies the targets: start it at the start phases
+            ref.begin(self.n, self.dt, float(p0[0]) if same else p0)
+        if self._cpg_styles is not None:
+            self._straight_w = np.tile(self._cpg_styles["base"], (self.n, 1))  # (n, K) straight style weights
+            self._style_w = self._straight_w.copy()  # (n, K) weights last sent to the CPG
+            self.turn_blend = np.zeros(self.n)  # u in [-1, 1]: left > 0, right < 0
+            self._hinge_extra = np.zeros_like(self._style_w)
+            self._hinge_any = np.zeros(self.n, dtype=bool)
         v0 = getattr(ref, "speed_mps", 1.0)
+        starts = {}  # start phase -> (q0, qd0, pitch0, roll0, vh): characters on one phase share it
+        for ph in np.unique(p0):
+            q0, qd0 = ref.sample(float(ph))
+            pitch0, roll0 = ref.root_tilt(float(ph))
+            vh = ref.root_velocity(float(ph)) if hasattr(ref, "root_velocity") else np.array([v0, 0.0, 0.0])
+            starts[float(ph)] = (q0, qd0, pitch0, roll0, vh)
         for c, (idx, pose) in enumerate(zip(self.idx, self.poses)):
+            q0, qd0, pitch0, roll0, vh = starts[float(p0[c])]
             qa, va = idx.qpos_root, idx.qvel_root
             yaw = pose.yaw
             cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
@@ -188,7 +277,6 @@ class PhysicsWalker:
             d.qpos[qa:qa + 3] = [pose.x, pose.y, pose.z]
             d.qpos[qa + 3:qa + 7] = quat
             d.qpos[idx.qpos] = q0
-            vh = ref.root_velocity(0.0) if hasattr(ref, "root_velocity") else np.array([v0, 0.0, 0.0])
             d.qvel[va:va + 3] = [vh[0] * np.cos(yaw) - vh[1] * np.sin(yaw), vh[0] * np.sin(yaw) + vh[1] * np.cos(yaw), vh[2]]
             d.qvel[idx.qvel] = qd0 + (self.rng.normal(0.0, self.init_noise, self.H) if self.init_noise else 0.0)
         mujoco.mj_kinematics(m, d)
@@ -196,8 +284,8 @@ class PhysicsWalker:
             low = min(self._foot_low(c, s) for s in SIDES)
             d.qpos[idx.qpos_root + 2] -= low - 0.001
         d.ctrl[:] = 0.0
-        for idx in self.idx:
-            d.ctrl[idx.servo] = q0
+        for c, idx in enumerate(self.idx):
+            d.ctrl[idx.servo] = starts[float(p0[c])][0]
         mujoco.mj_forward(m, d)
         self.switch_time = np.full(self.n, -1e9)
         self.t_switch_seen = np.full(self.n, np.nan)
@@ -222,13 +310,16 @@ class PhysicsWalker:
             m.actuator_biasprm[idx.servo, 2] = -self.kv
 
     def set_command(self, yaw=None, speed=None) -> None:
-        """Heading [rad] and speed [m/s] commands, scalars or (n,).
+        """Heading [rad] and speed [m/s] commands, scalars or (n,) (one per character).
 
         The walking heading follows the commanded one at a limited rate: with a
         :class:`MorphReference` (straight walk + left turn + right turn clips) the turn clips are blended
-        in by the heading error and the heading turns at the blend's rate; with any other reference
-        at ``config.max_turn_rate``. Speed scales the cadence by ``sqrt(speed / reference speed)`` and
-        the desired speed of the balance feedback.
+        in by the heading error (of character 0) and the heading turns at the blend's rate; with a live
+        CPG reference that has the turn styles ``config.cpg_turn_styles``, per character: its style
+        weights blend its straight style with the turn style by its own heading error and its heading
+        turns at the blend's yaw rate; with any other reference at ``config.max_turn_rate``. Speed scales
+        the cadence by ``sqrt(speed / reference speed)`` (per character) and the desired speed of the
+        balance feedback.
         """
         if yaw is not None:
             self.yaw_target[:] = yaw
@@ -244,10 +335,102 @@ class PhysicsWalker:
             u = float(np.clip(err[0] / self.config.turn_blend_rad, -1.0, 1.0))
             ref.set_weights([1.0 - abs(u), max(u, 0.0), max(-u, 0.0)])
             rate = abs(ref.yaw_rate - ref.weights[0] * ref._yaw_rates[0])
+        elif self._cpg_styles is not None and self._cpg_styles["left"] is not None:
+            rate = self._steer_cpg(err)
         else:
             rate = self.config.max_turn_rate
         step = rate * self.dt
         self.yaw_cmd += np.clip(err, -step, step)
+
+    def _steer_cpg(self, err: np.ndarray) -> np.ndarray:
+        """Per-character turn blend of the live CPG: u = err / turn_blend_rad clipped to
+        +-``cpg_turn_blend_max`` and quantised to ``style_weight_step``; weights ``(1 - |u|) straight
+        + max(u, 0) left + max(-u, 0) right`` (applied only when they change). Returns the heading
+        rates (n,) [rad/s]: ``max(u, 0) rate_left + max(-u, 0) rate_right``."""
+        cs, cfg = self._cpg_styles, self.config
+        q = cfg.style_weight_step
+        u = np.clip(err / cfg.turn_blend_rad, -cfg.cpg_turn_blend_max, cfg.cpg_turn_blend_max)  # (n,)
+        if q > 0:
+            u = np.round(u / q) * q
+        self.turn_blend = u
+        self._send_style_weights(np.arange(self.n))
+        return np.maximum(u, 0.0) * cs["rate_left"] + np.maximum(-u, 0.0) * cs["rate_right"]
+
+    def _send_style_weights(self, idx: np.ndarray) -> None:
+        """Compose the selected characters' weights (straight style + turn blend); the rows that
+        changed go to the CPG's morph (``"parameters"``: each call re-morphs its parameters) or to
+        the hinge-space blend of the tick (``"hinges"``: the other styles' tables are built on first use)."""
+        cs = self._cpg_styles
+        u = self.turn_blend[idx]
+        if cs["left"] is None:
+            W = self._straight_w[idx].copy()
+        else:
+            W = (1.0 - np.abs(u))[:, None] * self._straight_w[idx]  # (n_sel, K)
+            W[:, cs["left"]] += np.maximum(u, 0.0)
+            W[:, cs["right"]] += np.maximum(-u, 0.0)
+        changed = np.any(np.abs(W - self._style_w[idx]) > 1e-12, axis=1)
+        if changed.any():
+            rows = idx[changed]
+            if cs["hinges"]:  # the CPG keeps its style; the tick blends the other styles' cycles
+                for k in np.flatnonzero(W[changed].max(0) > 0.0):
+                    self._style_table(int(k))
+                self._style_w[rows] = W[changed]
+                extra = self._style_w.copy()
+                extra[:, cs["k0"]] = 0.0
+                self._hinge_extra = extra  # (n, K) weights of the styles other than the CPG's own
+                self._hinge_any = extra.max(1) > 0.0  # (n,)
+            else:
+                self.ref.set_style_weights(W[changed], rows)
+                self._style_w[rows] = W[changed]
+
+    def _style_table(self, k: int):
+        """(features function, phase shift) of style k's CPG limit cycle (built once, on first use)."""
+        cs = self._cpg_styles
+        tab = cs["tables"].get(k)
+        if tab is None:
+            ref = self.ref
+            if k == cs["k0"]:
+                other = ref
+            else:
+                other = type(ref)(model=ref.model, style=cs["styles"][k], styles=(cs["styles"][k],))
+            shift = other.strike_phase["right"] - ref.strike_phase["right"]
+            tab = cs["tables"][k] = (other.features, float(shift))
+        return tab
+
+    def _hinge_delta(self, c: int, phi: float, row0: np.ndarray) -> np.ndarray:
+        """Sum over the other styles k of w_ck (row_k(phi + shift_k) - row0): the hinge-space style
+        blend of character c added to the live CPG's targets and the pelvis-attitude row."""
+        tables = self._cpg_styles["tables"]
+        wrow = self._hinge_extra[c]
+        delta = np.zeros_like(row0)
+        for k in np.flatnonzero(wrow):
+            f, shift = tables[int(k)]
+            delta += wrow[k] * (f((phi + shift) % 1.0) - row0)
+        return delta
+
+    def set_straight_style(self, weights, chars=None) -> None:
+        """The style weights (n_sel, K) or (K,) over the live CPG reference's ``styles`` that each
+        selected character walks straight ahead in (a scenario's style change); with turn styles the
+        turn blend of :meth:`set_command`'s heading error goes on top. Rows: non-negative, sum 1."""
+        if self._cpg_styles is None:
+            raise ValueError("set_straight_style needs a live CPG reference (CPGReference) whose styles include "
+                             "its own style")
+        idx = np.arange(self.n) if chars is None else np.arange(self.n)[chars]
+        w = np.broadcast_to(np.asarray(weights, dtype=float), (len(idx), self._cpg_styles["K"]))
+        if np.any(w < -1e-12) or np.any(np.abs(w.sum(1) - 1.0) > 1e-9):
+            raise ValueError(f"straight style weights must be non-negative and sum to 1, got {w[:1]}")
+        self._straight_w[idx] = w
+        self._send_style_weights(idx)
+
+    @property
+    def straight_style_weights(self) -> np.ndarray | None:
+        """(n, K) straight-ahead style weights of each character (None without a live CPG)."""
+        return None if self._cpg_styles is None else self._straight_w.copy()
+
+    @property
+    def style_weights(self) -> np.ndarray | None:
+        """(n, K) style weights last sent to the live CPG (None without one)."""
+        return None if self._cpg_styles is None else self._style_w.copy()
 
     # ------------------------------------------------------------------ the tick
     def control(self) -> np.ndarray:
@@ -267,6 +450,7 @@ class PhysicsWalker:
         H = self.H
         feat = getattr(ref, "features", None)
         live = getattr(ref, "live", False)
+        hinge_blend = self._cpg_styles is not None and self._cpg_styles["hinges"] and feat is not None
         if live:  # one CPG tick for every character; its phase is the gait phase, reset at contact
             ref.set_speed(self._cadence)
             q_live, _, phase_live = ref.advance()
@@ -312,6 +496,11 @@ class PhysicsWalker:
                 d_nom = 0.0
             if live:
                 q_ref = q_live[c]
+                if hinge_blend and self._hinge_any[c]:
+                    delta = self._hinge_delta(c, phi, row)
+                    q_ref = q_ref + delta[:H]
+                    pitch_r, roll_r, yaw_r = pitch_r + delta[H], roll_r + delta[H + 1], yaw_r + delta[H + 2]
+                    d_nom = d_nom + delta[H + 3 + 2 * s_i]
             qrefs[c] = q_ref
             tgt = q_ref.copy()
             # ---- body state
@@ -459,6 +648,11 @@ class PhysicsWalker:
     def pelvis_pos(self) -> np.ndarray:
         return np.array([self.data.qpos[i.qpos_root:i.qpos_root + 3] for i in self.idx])
 
+    def pelvis_yaw(self) -> np.ndarray:
+        """Heading of each character's pelvis (n,) [rad] (yaw of R = Rz Ry Rx)."""
+        R = self.data.xmat[[i.body["pelvis"] for i in self.idx]]  # (n, 9)
+        return np.arctan2(R[:, 3], R[:, 0])
+
     def run(self, seconds: float, stop_on_fall: bool = True, callback=None) -> RolloutResult:
         """Roll out ``seconds`` of simulated time headless. ``callback(walker)`` after each tick."""
         n_ticks = int(round(seconds / self.dt))
@@ -528,3 +722,10 @@ def rollout(seconds: float = 10.0, clip: str = "walk", gains: BalanceGains | Non
     ref = ClipReference(mocap.load_clip(clip))
     walker = PhysicsWalker(ref, gains, n_characters=n_characters, config=config, seed=seed, init_noise=init_noise)
     return walker.run(seconds, stop_on_fall=stop_on_fall)
+
+
+def run_crowd(cfg, seconds=None, viewer=False, video=None, progress=True, **kwargs) -> dict:
+    """A scenario with physics characters: see :func:`synergait.controllers.crowd_physics.run_crowd`."""
+    from synergait.controllers.crowd_physics import run_crowd as _run
+
+    return _run(cfg, seconds=seconds, viewer=viewer, video=video, progress=progress, **kwargs)

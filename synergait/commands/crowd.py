@@ -1,11 +1,19 @@
 """``synergait crowd SCENARIO``: run a many-character scenario (a TOML file shipped in
-``synergait/data/scenarios`` or a user path) headless in kinematic mode and print its metrics.
+``synergait/data/scenarios`` or a user path) headless and print its metrics.
+
+Kinematic mode (default): SynergyCPG + kinematic characters (:mod:`synergait.controllers.scenarios`).
+Physics mode (``--physics``): MuJoCo humanoids that walk only through their actuators, driven by the
+live synergy CPG and the balance controller, steered by the same navigation
+(:func:`synergait.controllers.crowd_physics.run_crowd`; kinds ``folk_dance`` and ``lockstep``;
+progress on stderr; the metrics add per-character falls, ``all_standing``, the real-time factor
+and the physics-mode command limits).
 
 Options: ``--seconds S`` (override the duration), ``--json``, ``--video out.mp4`` (offscreen MuJoCo
-rendering of the kinematic skeletons, MUJOCO_GL=osmesa by default), ``--viewer`` (interactive
-MuJoCo viewer; needs a display), ``--physics`` (MuJoCo physics characters: only when
-``synergait.controllers.physics.run_crowd`` exists), ``--list`` (shipped scenarios).
-Exit codes: 0 ok, 1 bad scenario file, 2 mode not available.
+rendering, MUJOCO_GL=osmesa by default: the kinematic skeletons, or the physics scene with
+``--physics``), ``--viewer`` (interactive MuJoCo viewer; needs a display), ``--physics``,
+``--list`` (shipped scenarios).
+Exit codes: 0 ok, 1 bad scenario file, 2 mode not available (no display for ``--viewer``, a kind
+without a physics mode, no offscreen GL / ffmpeg for ``--video``).
 """
 
 from __future__ import annotations
@@ -44,6 +52,8 @@ def _print_text(m: dict) -> None:
 
 
 def run(args) -> int:
+    if args.video:  # MuJoCo picks its GL backend when it is first imported: headless by default
+        os.environ.setdefault("MUJOCO_GL", "osmesa")
     from synergait.controllers import scenarios as sc
 
     if args.list:
@@ -59,17 +69,18 @@ def run(args) -> int:
         print(f"synergait crowd: error: {exc}", file=sys.stderr)
         return 1
     if args.physics:
+        from synergait.controllers import crowd_physics as cp
+
         try:
-            from synergait.controllers import physics
-        except ImportError:
-            physics = None
-        fn = getattr(physics, "run_crowd", None)
-        if fn is None:
-            print("synergait crowd: error: physics crowd mode not available yet "
-                  "(synergait.controllers.physics.run_crowd is missing); run without --physics", file=sys.stderr)
+            w, h = (int(v) for v in args.size.lower().split("x"))
+            metrics = cp.run_crowd(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video,
+                                   progress=True, fps=args.fps, size=(w, h))
+        except (cp.PhysicsCrowdError, cp.ViewerError, sc.RenderError) as exc:
+            print(f"synergait crowd: error: {exc}", file=sys.stderr)
             return 2
-        result = fn(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video)
-        metrics = result if isinstance(result, dict) else getattr(result, "metrics", {})
+        except sc.ScenarioError as exc:
+            print(f"synergait crowd: error: {exc}", file=sys.stderr)
+            return 1
         print(json.dumps(metrics, indent=2, default=str)) if args.json else _print_text(metrics)
         return 0
     if args.viewer and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):

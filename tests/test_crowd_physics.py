@@ -1,0 +1,204 @@
+"""Physics crowds (controllers/crowd_physics.py) and the walker's many-character extensions
+(controllers/physics.py): per-character start phases, per-character steering with the live CPG's
+turn styles, style blends, the physics folk dance and lock-step runs, unsupported kinds."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+import pytest
+
+from synergait.controllers import crowd_physics as cp
+from synergait.controllers import navigation as nav
+from synergait.controllers import scenarios as sc
+from synergait.controllers.cpg_reference import CPGReference
+from synergait.controllers.physics import PhysicsWalker, WalkerConfig
+from synergait.controllers.reference import ClipReference
+from synergait.learning import mocap
+from synergait.mjcf.scene import Pose
+
+STYLES = ("walk", "walk_forward", "turn_left0", "turn_right1")
+
+
+def _cfg(name, **changes):
+    cfg = sc.load_scenario(name)
+    for key, value in changes.items():
+        section, _, k = key.rpartition(".")
+        (cfg[section] if section else cfg)[k] = value
+    return cfg
+
+
+def _cli(argv):
+    from synergait.commands import crowd
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    crowd.register(sub)
+    args = parser.parse_args(["crowd"] + argv)
+    return args.func(args)
+
+
+def test_start_phases_set_pose_stance_and_cpg_per_character():
+    ref = CPGReference(styles=STYLES)
+    p0 = np.array([0.0, 0.3, 0.6])
+    w = PhysicsWalker(ref, n_characters=3, poses=[Pose(0.0, 2.0 * i, 0.88, 0.0) for i in range(3)], phase0=p0)
+    np.testing.assert_array_equal(w.phase, p0)
+    # walk strikes: left 0.44, right 0.94 -> stance right, right, left; step start = last strike
+    assert ref.strike_phase == {"left": 0.44, "right": 0.94}
+    np.testing.assert_array_equal(w.stance, [1, 1, 0])
+    np.testing.assert_allclose(w.step_start, [-0.06, -0.06, 0.44], atol=1e-12)
+    for c in range(3):  # each character's hinges start on its own phase of the reference
+        np.testing.assert_allclose(w.data.qpos[w.idx[c].qpos], ref.sample(p0[c])[0], atol=1e-12)
+    w.step()  # the gait phase follows the live CPG's: it started on each character's phase too
+    np.testing.assert_allclose(w.phase, p0, atol=1e-9)
+    w.step()
+    np.testing.assert_allclose(w.phase, p0 + w.dt / ref.period_s, atol=0.002)
+    r = w.run(3.0)
+    assert not r.fell.any()
+    gap = (r.phase[1:, -1] - r.phase[0, -1]) % 1.0  # phases stay apart (reset at contact keeps them)
+    assert abs(gap[0] - 0.3) < 0.15 and abs(gap[1] - 0.6) < 0.15
+
+
+def test_default_start_phase_is_unchanged_and_bad_phases_are_named():
+    ref = ClipReference(mocap.shipped_clip("walk"))
+    a = PhysicsWalker(ref, n_characters=2).run(0.3)
+    b = PhysicsWalker(ref, n_characters=2, phase0=0.0).run(0.3)
+    np.testing.assert_array_equal(a.qpos, b.qpos)
+    with pytest.raises(ValueError, match=r"phase0 has shape \(3,\), expected \(2,\)"):
+        PhysicsWalker(ref, n_characters=2, phase0=[0.0, 0.1, 0.2])
+    with pytest.raises(ValueError, match=r"phase0 must lie in \[0, 1\)"):
+        PhysicsWalker(ref, n_characters=2, phase0=[0.0, 1.5])
+
+
+def test_two_characters_turn_to_their_own_headings():
+    ref = CPGReference(styles=STYLES)
+    w = PhysicsWalker(ref, n_characters=2, poses=[Pose(0.0, 0.0, 0.88, 0.0), Pose(0.0, 3.0, 0.88, 0.0)])
+    cmd = np.radians([60.0, -60.0])
+    seen = {}
+
+    def cb(wk):
+        if wk.t >= 2.0:
+            wk.set_command(yaw=cmd)
+        if abs(wk.t - 2.5) < 1e-9:
+            seen["w"] = wk.style_weights
+            seen["u"] = wk.turn_blend.copy()
+
+    r = w.run(8.0, callback=cb)
+    assert not r.fell.any()
+    k = ref.styles.index
+    # half a second into the turn: character 0 blends in the left turn style, character 1 the right
+    top = w.config.cpg_turn_blend_max
+    assert seen["u"][0] == pytest.approx(top) and seen["u"][1] == pytest.approx(-top)
+    assert seen["w"][0, k("turn_left0")] == pytest.approx(top) and seen["w"][1, k("turn_right1")] == pytest.approx(top)
+    assert seen["w"][0, k("walk")] == pytest.approx(1.0 - top) and seen["w"][0, k("turn_right1")] == 0.0
+    np.testing.assert_allclose(np.degrees(w.yaw_cmd), [60.0, -60.0], atol=1.0)  # heading commands reached
+    d = r.pelvis[:, -1, :2] - r.pelvis[:, -128, :2]  # walking direction over the last cycle
+    direction = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+    assert direction[0] > 40.0 and direction[1] < -20.0
+    # the heading rate came from the turn clips' yaw per cycle
+    left, right = (abs(mocap.shipped_clip(n).cycle_yaw_delta) / mocap.shipped_clip(n).duration
+                   for n in ("turn_left0", "turn_right1"))
+    assert w.turn_yaw_rates == pytest.approx((left, right))
+
+
+def test_parameter_morph_is_sent_only_when_weights_change():
+    class Counting(CPGReference):
+        calls = 0
+
+        def set_style_weights(self, weights, chars=None):
+            Counting.calls += 1
+            super().set_style_weights(weights, chars)
+
+    ref = Counting(styles=STYLES)
+    w = PhysicsWalker(ref, n_characters=2, config=WalkerConfig(cpg_style_blend="parameters"))
+    w.set_command(yaw=np.radians([60.0, 60.0]))  # error > turn_blend_rad for the whole run: u saturated
+    w.run(0.5)
+    assert Counting.calls == 1
+    np.testing.assert_allclose(ref.cpg.style_weights[:, ref.styles.index("turn_left0")], w.config.cpg_turn_blend_max)
+
+
+def test_hinge_blend_gives_the_other_styles_limit_cycle():
+    ref = CPGReference(styles=("walk", "walk_forward"))
+    w = PhysicsWalker(ref)
+    w.set_straight_style([0.0, 1.0])
+    q = w.step()[0]
+    other = CPGReference(style="walk_forward", styles=("walk_forward",))
+    shift = other.strike_phase["right"] - ref.strike_phase["right"]
+    q_wf = other.sample((w.phase[0] + shift) % 1.0)[0]
+    assert np.sqrt(np.mean((q - q_wf) ** 2)) < 0.03  # the CPG keeps walking its own style underneath
+    assert np.sqrt(np.mean((q - ref.sample(w.phase[0])[0]) ** 2)) > 0.1
+    with pytest.raises(ValueError, match="sum to 1"):
+        w.set_straight_style([0.5, 0.6])
+
+
+def test_navigation_on_measured_positions_matches_the_heading_rate_function():
+    cfg = _cfg("folk_dance")
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-3.0, 3.0, (6, 2))
+    yaw = rng.uniform(-1.0, 1.0, 6)
+    pn = cp.PhysicsNav(cfg, pos, yaw, 0.02, cp.PhysicsLimits(personal_space_m=0.0))
+    goal = pos + [4.0, 0.0]
+    mine = pn._heading_rate(goal, *pn._neighbours())
+    ref = nav.heading_rate(yaw, pos, np.zeros((6, 2)), goal, p=pn.navp)
+    np.testing.assert_allclose(mine, ref, atol=1e-12)
+
+
+def test_small_physics_folk_dance_stays_up_and_reports():
+    cfg = _cfg("folk_dance", **{"dance.couples": 2})
+    tr = {}
+    m = cp.run_crowd(cfg, seconds=6.0, progress=False, trace=tr)
+    for key in ("all_standing", "fallen", "fell", "fall_time_s", "distance_m", "realtime_factor", "controller_share",
+                "collisions", "min_separation_m", "corridor_order_parameter", "corridor_music_locking",
+                "separation_style_weight_max", "physics_limits", "music_tempo_hz", "zone_reached"):
+        assert key in m
+    assert m["mode"] == "physics" and m["characters"] == 4 and len(m["fell"]) == 4
+    assert m["all_standing"] is True and m["fallen"] == 0 and m["fall_time_s"] == [None] * 4
+    assert m["duration_s"] == pytest.approx(6.0)
+    assert m["distance_m"] > 3.0  # about 0.8 m/s after the start
+    assert m["collisions"] == 0 and m["min_separation_m"] > 0.8  # partners start 1.4 m apart
+    assert 0.0 <= m["corridor_order_parameter"] <= 1.0 and m["zone_reached"] == [0, 0, 0, 0]
+    assert m["realtime_factor"] > 0.0 and m["controller_share"] > 0.0
+    w = tr["walker"]  # only actuators moved them
+    assert np.all(w.data.qfrc_applied == 0.0) and np.all(w.data.xfrc_applied == 0.0) and w.model.neq == 0
+    assert tr["pos"].shape == (300, 4, 2) and tr["phase"].shape == (300, 4)
+
+
+def test_same_seed_same_physics_run():
+    cfg = _cfg("folk_dance", **{"dance.couples": 1})
+    runs = []
+    for rng in (None, None, np.random.default_rng(5)):
+        tr = {}
+        cp.run_crowd(cfg, seconds=1.0, progress=False, trace=tr, rng=rng)
+        runs.append(tr)
+    np.testing.assert_array_equal(runs[0]["pos"], runs[1]["pos"])
+    np.testing.assert_array_equal(runs[0]["phase"], runs[1]["phase"])
+    assert np.abs(runs[2]["phase"][0] - runs[0]["phase"][0]).max() > 0.1  # other start phases
+
+
+def test_small_physics_lockstep_is_certified_and_stays_up():
+    cfg = _cfg("lockstep", **{"crowd.followers": 2, "crowd.per_row": 2, "coupling.baseline": False})
+    m = cp.run_crowd(cfg, seconds=8.0, progress=False)
+    assert m["characters"] == 3 and m["all_standing"] is True
+    assert m["certificate"]["contracting"] is True  # the file's graph
+    assert m["physics_coupling"]["osc1_scale"] == cp.PhysicsLimits().coupling_scale
+    # the followers' gait phases lock to the leader's (frequency coupling on the physics gait)
+    assert m["order_parameter_initial"] < 0.7 and m["order_parameter_final"] > 0.9
+    assert m["collisions"] == 0 and "order_parameter_final_uncoupled" not in m
+
+
+def test_unsupported_kind_is_named(capsys):
+    with pytest.raises(cp.PhysicsCrowdError, match=r"kind 'soldiers' has no physics mode; physics mode runs the "
+                                                   r"kinds folk_dance, lockstep"):
+        cp.run_crowd("soldiers", progress=False)
+    assert _cli(["soldiers", "--physics"]) == 2
+    assert "kind 'soldiers' has no physics mode" in capsys.readouterr().err
+
+
+def test_viewer_without_display_is_refused_before_running(capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert _cli(["lockstep", "--physics", "--viewer", "--seconds", "1"]) == 2
+    assert "--viewer needs a display" in capsys.readouterr().err
+    assert not os.environ.get("DISPLAY")
