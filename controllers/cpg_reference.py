@@ -52,7 +52,7 @@ class CPGReference(GaitReference):
     live = True
 
     def __init__(self, model: SynergyModel | None = None, style: str = "walk", styles=None, table_size: int = 512,
-                 coupling_k: float = 1.0, cpg_every: int = 8, align_strikes: bool = True):
+                 coupling_k: float = 1.0, cpg_every: int = 10, align_strikes: bool = True):
         self.model = load_default_model() if model is None else model
         if style not in self.model.styles or not self.model.styles[style].periodic:
             periodic = [s.name for s in self.model.styles.values() if s.periodic]
@@ -143,10 +143,13 @@ class CPGReference(GaitReference):
     def begin(self, n_characters: int, dt: float, phase01=0.0) -> None:
         """Start one CPG character per physics character; :meth:`advance` is called every ``dt`` [s]
         (the control period). The oscillators are integrated every ``cpg_every`` calls (RK4 at
-        ``cpg_every * dt``: 80 ms at the walker's 10 ms, w0 dt = 0.4 rad, well inside RK4's accuracy),
-        one integration step ahead of the control clock, and the targets are interpolated linearly
-        between the two CPG samples around the present tick. Multi-rate because one character's CPG
-        tick costs ~200 us of numpy call overhead, more than the whole balance controller."""
+        ``cpg_every * dt``: 100 ms at the walker's 10 ms, w0 dt = 0.5 rad for walk, inside RK4's
+        accuracy), one integration step ahead of the control clock, and the targets are interpolated
+        linearly between the two CPG samples around the present tick. Multi-rate because one
+        character's CPG step (oscillators, maps, synthesis, hinge conversion) costs ~100 us in
+        isolation and ~170 us between physics steps (cold caches), a third of the balance
+        controller's whole tick: every 10th tick keeps the controller within a quarter of the
+        physics time (tracking RMSE 0.136 rad at 8 and at 10)."""
         every = self.cpg_every
         self.cpg = SynergyCPG(self.model, n_chars=n_characters, dt=dt * every, styles=self.styles,
                               style=self.style, coupling_k=self.coupling_k,

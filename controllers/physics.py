@@ -169,16 +169,22 @@ class PhysicsWalker:
                           for p in self.prefixes]
         self._jacp = np.zeros((3, m.nv))
         self._touch_adr = [{s: i.sensor_adr[f"{s}_foot_touch"][0] for s in SIDES} for i in self.idx]
-        self._leg_dof = [{s: i.qvel[self.leg[s]] for s in SIDES} for i in self.idx]
-        self._jnt_not_leg = [{s: j[self.not_leg[s]] for s in SIDES} for j in self.jnt]
-        self._body_not_leg = [{s: b[self.not_leg[s]] for s in SIDES} for b in self.jbody]
-        self._mass_not_leg = [{s: ms[self.not_leg[s]] for s in SIDES} for ms in self.subtree_mass]
+        self._leg_dof = [{s: self._as_slice(i.qvel[self.leg[s]]) for s in SIDES} for i in self.idx]
+        self._not_leg_mask = {s: np.isin(np.arange(H), self.not_leg[s]).astype(float) for s in SIDES}
         self._hip_chest = {s: np.concatenate([self.hip[s], self.chest]) for s in SIDES}
         self._servo_stance = np.full(self.n, -1)
         self.controller_time = 0.0
         self.physics_time = 0.0
         self._init_cpg_steering()
         self.reset()
+
+    @staticmethod
+    def _as_slice(index: np.ndarray):
+        """A slice for contiguous ascending indices (a view, cheaper than fancy indexing), else the array."""
+        index = np.asarray(index)
+        if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+            return slice(int(index[0]), int(index[0]) + len(index))
+        return index
 
     def _check_phase0(self, phase0) -> np.ndarray:
         """Start phases (n,) in [0, 1); ValueError naming the shape or value at fault."""
@@ -249,6 +255,8 @@ class PhysicsWalker:
         self.yaw_target = self.heading.copy()  # the commanded heading
         self._steering = False
         self.speed_cmd = np.full(self.n, getattr(ref, "speed_mps", 1.0))
+        self._cadence = None  # from speed_cmd at the first tick
+        self._cadence_sent = False
         same = bool(np.all(p0 == p0[0]))
         if getattr(ref, "live", False):  # a running CPG supplies the targets: start it at the start phases
             ref.begin(self.n, self.dt, float(p0[0]) if same else p0)
@@ -326,6 +334,7 @@ class PhysicsWalker:
             self._steering = True
         if speed is not None:
             self.speed_cmd[:] = speed
+            self._cadence = None  # recomputed at the next tick
 
     def _steer(self) -> None:
         """Advance the walking heading toward the commanded one (and set morph weights)."""
@@ -444,7 +453,9 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         if self._steering:
             self._steer()
-        self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / getattr(ref, "speed_mps", 1.0))
+        if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
+            self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / getattr(ref, "speed_mps", 1.0))
+            self._cadence_sent = False
         qrefs = np.empty((self.n, self.H))
         period = ref.period_s
         H = self.H
@@ -452,7 +463,9 @@ class PhysicsWalker:
         live = getattr(ref, "live", False)
         hinge_blend = self._cpg_styles is not None and self._cpg_styles["hinges"] and feat is not None
         if live:  # one CPG tick for every character; its phase is the gait phase, reset at contact
-            ref.set_speed(self._cadence)
+            if not self._cadence_sent:
+                ref.set_speed(self._cadence)
+                self._cadence_sent = True
             q_live, _, phase_live = ref.advance()
         sensordata, xmat, xpos, qpos, qvel = d.sensordata, d.xmat, d.xpos, d.qpos, d.qvel
         for c in range(self.n):
@@ -576,14 +589,13 @@ class PhysicsWalker:
                 tgt[a_y] -= w_flat * fp
                 tgt[a_y + 1] -= w_flat * fr
             # ---- torques
-            tau = np.zeros(H)
             jnt = self.jnt[c]
             axes = d.xaxis[jnt]  # (H, 3)
-            if g.gravity_comp:
-                nl = self.not_leg[st]
-                jnl = self._jnt_not_leg[c][st]
-                tau[nl] = g.gravity_comp * balance.gravity_compensation(
-                    axes[nl], d.xanchor[jnl], d.subtree_com[self._body_not_leg[c][st]], self._mass_not_leg[c][st])
+            if not g.gravity_comp:
+                tau = np.zeros(H)
+            else:  # every hinge but the stance leg's (masked: one gather per array)
+                tau = (g.gravity_comp * balance.gravity_compensation(
+                    axes, d.xanchor[jnt], d.subtree_com[self.jbody[c]], self.subtree_mass[c])) * self._not_leg_mask[st]
             # pelvis attitude PD (world frame)
             cy, sy = math.cos(yaw), math.sin(yaw)
             wx = cy * omega[0] + sy * omega[1]
@@ -606,7 +618,7 @@ class PhysicsWalker:
             fw = np.array([ch * fx - sh * fy, sh * fx + ch * fy, g.weight_support * self.mass * balance.GRAVITY])
             mujoco.mj_jac(m, d, self._jacp, None, ankle, stance_foot)
             leg = self.leg[st]
-            tau[leg] -= fw @ self._jacp[:, self._leg_dof[c][st]]
+            tau[leg] -= fw @ self._jacp[:, self._leg_dof[c][st]]  # (a slice: the leg's dofs are contiguous)
             # ---- write
             ctrl = d.ctrl
             ctrl[idx.servo] = tgt
@@ -714,12 +726,12 @@ class PhysicsWalker:
 
 def rollout(seconds: float = 10.0, clip: str = "walk", gains: BalanceGains | None = None,
             config: WalkerConfig = WalkerConfig(), seed: int | None = 0, init_noise: float = 0.0,
-            n_characters: int = 1, stop_on_fall: bool = True) -> RolloutResult:
-    """Headless rollout of the physics walker on a shipped clip's reference."""
-    from synergait.controllers.reference import ClipReference
-    from synergait.learning import mocap
+            n_characters: int = 1, stop_on_fall: bool = True, reference: str = "cpg") -> RolloutResult:
+    """Headless rollout of the physics walker: ``reference="cpg"`` (the live synergy CPG in the style
+    ``clip``, the default) or ``"clip"`` (the clip's spline; a shipped name or a file)."""
+    from synergait.controllers.cpg_reference import make_reference
 
-    ref = ClipReference(mocap.load_clip(clip))
+    ref = make_reference(reference, clip)
     walker = PhysicsWalker(ref, gains, n_characters=n_characters, config=config, seed=seed, init_noise=init_noise)
     return walker.run(seconds, stop_on_fall=stop_on_fall)
 

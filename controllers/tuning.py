@@ -199,7 +199,7 @@ def main(argv=None) -> int:
     p.add_argument("--popsize", type=int, default=12)
     p.add_argument("--rng", type=int, default=1)
     p.add_argument("--clip", default="walk")
-    p.add_argument("--reference", choices=("clip", "cpg"), default="clip",
+    p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait reference of the rollouts: the clip's spline or the live synergy CPG")
     p.add_argument("--start", default=None, help="JSON gains file to start from (default: the shipped one)")
     p.add_argument("--params", nargs="+", default=None, help="parameters to tune (default: all that the "

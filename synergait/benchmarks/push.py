@@ -18,8 +18,8 @@ PUSH_S = 0.2
 
 def add_arguments(p) -> None:
     p.add_argument("--clip", default="walk")
-    p.add_argument("--reference", choices=("clip", "cpg"), default="clip",
-                   help="gait targets: the clip spline (default) or the live synergy CPG")
+    p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
+                   help="gait targets: the live synergy CPG (default) or the clip spline")
     p.add_argument("--gains", default=None, help="balance gains JSON (default: shipped)")
     p.add_argument("--before", type=float, default=4.0, help="walking time before the push [s]")
     p.add_argument("--after", type=float, default=4.0, help="time it must stay up after the push [s]")

@@ -22,8 +22,8 @@ HELP = "heading (90 deg left, then right) and speed (0.7x, 1.3x) commands for 60
 
 def add_arguments(p) -> None:
     p.add_argument("--gains", default=None, help="balance gains JSON (default: shipped)")
-    p.add_argument("--reference", choices=("clip", "cpg"), default="clip",
-                   help="gait targets: the clips' splines (default) or the live synergy CPG")
+    p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
+                   help="gait targets: the live synergy CPG (default) or the clips' splines")
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--turn-left", default="turn_left0")
     p.add_argument("--turn-right", default="turn_right1")
@@ -45,7 +45,7 @@ def run(args) -> dict:
     from synergait.controllers.reference import ClipReference, MorphReference
     from synergait.learning import mocap
 
-    if getattr(args, "reference", "clip") == "cpg":
+    if getattr(args, "reference", "cpg") == "cpg":
         from synergait.controllers.cpg_reference import make_reference
 
         ref = make_reference("cpg", "walk")
@@ -73,7 +73,7 @@ def run(args) -> dict:
     com = np.array(log["com"])
     win = max(1, int(round(ref.period_s / w.dt)))
     out = {"fell": bool(r.fell[0]), "fall_time_s": None if not r.fell[0] else float(r.fall_time[0]),
-           "seconds": float(t[-1]) if len(t) else 0.0, "reference": getattr(args, "reference", "clip"),
+           "seconds": float(t[-1]) if len(t) else 0.0, "reference": getattr(args, "reference", "cpg"),
            "turn_clips": [args.turn_left, args.turn_right]}
     if len(t) > win + 1:
         disp = com[win:] - com[:-win]

@@ -23,8 +23,8 @@ def register(sub) -> None:
                         "prints foot skate and propagation speed")
     p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
     p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
-                   help="gait targets: humanoid: 'clip' (default; the clip's phase-indexed spline) or 'cpg' "
-                        "(the live synergy CPG, shipped model, style = --clip, phase reset at foot contact); "
+                   help="gait targets: humanoid: 'cpg' (default; the live synergy CPG, shipped model, style = "
+                        "--clip, phase reset at foot contact) or 'clip' (the clip's phase-indexed spline); "
                         "servo biped: 'cpg' (default; the same CPG retargeted) or 'pattern' (its own stepping pattern)")
     p.add_argument("--robot", choices=("humanoid", "servo_biped"), default="humanoid",
                    help="which character: the 45 kg humanoid or the servo biped's MuJoCo twin")
@@ -48,7 +48,7 @@ def _walker(args):
 
     if args.reference == "pattern":
         raise SystemExit("synergait: error: --reference pattern is for --robot servo_biped")
-    ref = make_reference(args.reference or "clip", args.clip)
+    ref = make_reference(args.reference or "cpg", args.clip)
     return PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
                          init_noise=args.init_noise)
 
@@ -71,6 +71,8 @@ def run(args) -> int:
     if args.viewer and args.video:
         print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
         return 2
+    if args.video:  # before mujoco is imported: the GL backend is chosen at import
+        os.environ.setdefault("MUJOCO_GL", "osmesa")
     if args.physics and args.kinematic:
         print("synergait: error: choose --physics or --kinematic, not both", file=sys.stderr)
         return 2
@@ -89,7 +91,7 @@ def run(args) -> int:
         result = walker.run(args.seconds, stop_on_fall=True)
     m = dict(result.metrics)
     m["clip"] = args.clip
-    m["reference"] = args.reference or "clip"
+    m["reference"] = args.reference or "cpg"
     if args.video:
         m["video"] = args.video
     print(json.dumps(m, indent=2) if args.json else format_text(m))
