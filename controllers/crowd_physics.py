@@ -33,9 +33,11 @@ below was found by a run that fell without it (the numbers are the defaults):
   direction of travel, ``heading_lowpass_cycles`` 0.4 (the kinematic low pass of one step cycle
   plus the walker's own lag overshot lane changes into the partner), ``lookahead_min_m`` 4 m (the
   folk dance's lane goal 2.3 m ahead demanded headings the walker overshoots).
-* ``cadence_min`` 0.9 / ``cadence_max`` 1.2 on the eigenfrequency factor (pace x slow-down, the
-  slow-down low-passed over ``cadence_tau_s``): 0.8 with 35 deg turns fell; walk_forward falls
-  below its nominal cadence (``cadence_min_styles``). Slowing behind others (``slow_by = "step"``,
+* ``cadence_min`` 0.9 / ``cadence_max`` 1.1 on the eigenfrequency factor (pace x slow-down,
+  low-passed over ``cadence_tau_s`` 1.5 s): 0.8 with 35 deg turns fell; walk_forward falls below its
+  nominal cadence (``cadence_min_styles``); with the CPG-tuned gains (1.1 m/s at cadence 1) the hurry
+  zone's step to 1.2 while the lanes close in felled 1-3 of 16 dancers, 1.1 and the 1.5 s low pass none.
+  ``separation_scale`` 0.8 narrows the folk dance's lane swing (fewer sharp turns at the lane change). Slowing behind others (``slow_by = "step"``,
   shorter steps, in the files) is done by cadence: the CPG's step size is not changed.
 * ``style_blend`` "hinges" (:class:`~synergait.controllers.physics.WalkerConfig`): the SynergyCPG's
   parameter morph (eq. 5.4) at intermediate weights (about 0.2 .. 0.75) fells the walker (the
@@ -107,9 +109,9 @@ class PhysicsLimits:
     turn_blend_max: float = 0.6  # the walker's largest turn-style weight (WalkerConfig.cpg_turn_blend_max)
     heading_limit: float = 0.52  # |walking heading - start heading| cap [rad] (30 deg)
     cadence_min: float = 0.9
-    cadence_max: float = 1.2
+    cadence_max: float = 1.1
     cadence_min_styles: tuple = (("walk_forward", 1.0),)
-    cadence_tau_s: float = 0.5
+    cadence_tau_s: float = 1.5
     turn_styles: tuple = ("turn_left0", "turn_right1")
     style_blend: str = "hinges"
     drive_gain_max: float = 0.15
@@ -118,7 +120,7 @@ class PhysicsLimits:
     phase_freq_gain: float = 0.2  # lockstep: eigenfrequency change per unit of mean sin(phase error)
     style_weight_max: float = 1.0
     style_ramp_s: float = 0.0
-    separation_scale: float = 1.0  # folk dance: factor on the separation's lane offset and amplitude
+    separation_scale: float = 0.8  # folk dance: factor on the separation's lane offset and amplitude
     lookahead_min_m: float = 4.0  # folk dance: the lane goal at least this far ahead [m]
     personal_space_m: float = 1.2
     personal_gain: float = 1.5
@@ -311,6 +313,7 @@ class Crowd:
         self.nav_time = 0.0
         self.cadence = np.ones(self.n)  # eigenfrequency factor last sent
         self.slow = np.ones(self.n)  # low-passed speed factor of the navigation
+        self.cadence_lp = np.ones(self.n)  # low-passed cadence sent (pace x slow-down)
 
     # -- per navigation update -----------------------------------------------------------------
 
@@ -333,12 +336,13 @@ class Crowd:
         factors sent (n,)."""
         w, lim = self.walker, self.limits
         slow = np.asarray(slow, dtype=float)
-        if lim.cadence_tau_s > 0:
-            slow = self.slow + min(1.0, self.nav.dt / lim.cadence_tau_s) * (slow - self.slow)
         self.slow = slow
         W = w.straight_style_weights  # (n, K)
         cmin = W @ self.style_cadence_min  # (n,)
         cad = np.clip(np.asarray(pace, dtype=float) * slow, cmin, lim.cadence_max)
+        if lim.cadence_tau_s > 0:  # the zones' pace steps too (hurry: 1 -> 1.3 at once fell walkers mid-turn)
+            cad = self.cadence_lp + min(1.0, self.nav.dt / lim.cadence_tau_s) * (cad - self.cadence_lp)
+        self.cadence_lp = cad
         self.cadence = cad
         if lim.drift_compensation:  # the styles' drifts, blended by weight, interpolated in cadence above 1
             d1, d2 = W @ self.style_drift[0], W @ self.style_drift[1]
