@@ -171,6 +171,9 @@ class PhysicsWalker:
         self._touch_adr = [{s: i.sensor_adr[f"{s}_foot_touch"][0] for s in SIDES} for i in self.idx]
         self._leg_dof = [{s: self._as_slice(i.qvel[self.leg[s]]) for s in SIDES} for i in self.idx]
         self._not_leg_mask = {s: np.isin(np.arange(H), self.not_leg[s]).astype(float) for s in SIDES}
+        # gravity compensation per hinge: gravity_comp * subtree mass * g, zero on the stance leg
+        self._gc_weight = [{s: self.gains.gravity_comp * ms * balance.GRAVITY * self._not_leg_mask[s] for s in SIDES}
+                           for ms in self.subtree_mass]
         self._hip_chest = {s: np.concatenate([self.hip[s], self.chest]) for s in SIDES}
         self._servo_stance = np.full(self.n, -1)
         self.controller_time = 0.0
@@ -593,9 +596,9 @@ class PhysicsWalker:
             axes = d.xaxis[jnt]  # (H, 3)
             if not g.gravity_comp:
                 tau = np.zeros(H)
-            else:  # every hinge but the stance leg's (masked: one gather per array)
-                tau = (g.gravity_comp * balance.gravity_compensation(
-                    axes, d.xanchor[jnt], d.subtree_com[self.jbody[c]], self.subtree_mass[c])) * self._not_leg_mask[st]
+            else:  # balance.gravity_compensation on every hinge, the stance leg's masked out (fused)
+                r = d.subtree_com[self.jbody[c]] - d.xanchor[jnt]  # (H, 3)
+                tau = self._gc_weight[c][st] * (axes[:, 0] * r[:, 1] - axes[:, 1] * r[:, 0])
             # pelvis attitude PD (world frame)
             cy, sy = math.cos(yaw), math.sin(yaw)
             wx = cy * omega[0] + sy * omega[1]

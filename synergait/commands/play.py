@@ -53,10 +53,14 @@ def _walker(args):
                          init_noise=args.init_noise)
 
 
+_REFERENCE_NAMES = {"cpg": "live synergy CPG", "clip": "clip spline"}
+
+
 def format_text(m: dict) -> str:
     state = f"FELL after {m['fall_time_s']:.2f} s" if m["fell"] else "stayed up"
     return "\n".join([
-        f"physics walk ({m['clip']}, {m['n_characters']} character(s)): {state} over {m['seconds']:.1f} s",
+        f"physics walk ({m['clip']}, {_REFERENCE_NAMES.get(m.get('reference'), m.get('reference'))}, "
+        f"{m['n_characters']} character(s)): {state} over {m['seconds']:.1f} s",
         f"  distance        {m['distance_m']:.2f} m",
         f"  mean speed      {m['mean_speed_mps']:.3f} m/s (reference {m['reference_speed_mps']:.3f} m/s)",
         f"  tracking RMSE   {m['tracking_rmse_rad']:.3f} rad (joints vs reference targets)",
