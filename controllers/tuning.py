@@ -10,7 +10,10 @@ over ``--seeds`` rollouts (init noise on hinge velocities) of
     time upright [s] + 0.5 x distance walked along the heading [m]
     - w x |mean speed / reference speed - 1| (rollouts that did not fall; w = --speed-weight, 4)
 
-and the best candidate is written with the command that produced it and its score.
+plus one rollout per ``--push`` (a pelvis push), ``--turn`` (heading commands; + 2 x the fraction of
+the last turn achieved) and ``--speed`` (a speed command; time upright - w x the relative speed
+error over the last 4 s), and the best candidate is written with the command that produced it and
+its score. ``--reference cpg`` (default) rolls out on the live synergy CPG, ``clip`` on the clip spline.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ SPACE: dict[str, tuple[float, float]] = {
     "step_width": (-0.02, 0.15),
     "swing_track": (0.2, 1.5),
     "swing_yaw_world": (0.0, 1.0),
+    "ip_speed_gain": (0.0, 0.3),
 }
 IP_PARAMS = [k for k in SPACE if k not in ("cd_sag", "cv_sag", "cd_lat", "cv_lat")]
 
@@ -82,8 +86,18 @@ def _turner(schedule):
     return cb
 
 
+def _speeder(t0: float, speed: float):
+    """Callback commanding the speed [m/s] from t0 [s] on."""
+    def cb(w):
+        if w.t >= t0 - 1e-9 and w.speed_cmd[0] != speed:
+            w.set_command(speed=speed)
+
+    return cb
+
+
 def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip: str = "walk",
-             pushes=(), turns=(), speed_weight: float = 4.0, reference: str = "clip") -> tuple[float, list]:
+             pushes=(), turns=(), speed_weight: float = 4.0, reference: str = "clip",
+             speeds=()) -> tuple[float, list]:
     """Mean score over the seeded rollouts, one rollout per push ``(t0, jx, jy)`` [s, N s, N s] and
     one per turn ``(t0, heading_deg)`` (heading command from t0, morphing with the turn clips or,
     with ``reference="cpg"``, the CPG's turn styles; scored by time upright and the distance walked,
@@ -99,6 +113,18 @@ def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip
     scores, metrics = [], []
     runs = [(int(seed), None, None) for seed in seeds] + [(0, tuple(p), None) for p in pushes] + \
         [(0, None, tuple(t)) for t in turns]
+    for t0, ratio in speeds:  # speed command from t0: upright time minus the speed error over the last 4 s
+        w = PhysicsWalker(ref, gains, seed=0)
+        r = w.run(seconds, callback=_speeder(t0, ratio * ref.speed_mps))
+        m = r.metrics
+        err = 1.0
+        if not m["fell"] and seconds - t0 > 5.0:
+            k = int(round(4.0 / w.dt))
+            v = float(np.linalg.norm(r.com[0, -1, :2] - r.com[0, -k, :2]) / ((k - 1) * w.dt))
+            err = abs(v / (ratio * ref.speed_mps) - 1.0)
+        scores.append(m["seconds"] - speed_weight * err)
+        metrics.append({"speed": [t0, ratio], "seconds": round(m["seconds"], 3), "fell": m["fell"],
+                        "speed_error": round(err, 3)})
     for seed, push, turn in runs:
         if turn and reference == "cpg":  # the live CPG morphs its own turn styles
             w = PhysicsWalker(ref, gains, seed=0)
@@ -209,6 +235,9 @@ def main(argv=None) -> int:
     p.add_argument("--turn", nargs="+", default=[], metavar="T:DEG",
                    help="extra rollouts with a heading command of DEG degrees from T [s]; T1:DEG1:T2:DEG2... "
                         "for a sequence of commands")
+    p.add_argument("--speed", nargs="+", default=[], metavar="T:RATIO",
+                   help="extra rollouts with a speed command of RATIO x the reference speed from T [s], scored "
+                        "by upright time minus --speed-weight x the relative speed error over the last 4 s")
     p.add_argument("--speed-weight", type=float, default=4.0,
                    help="score penalty per unit of |mean speed / reference speed - 1|")
     p.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
@@ -234,11 +263,12 @@ def main(argv=None) -> int:
     cache = {}
     pushes = [tuple(float(v) for v in p.split(":")) for p in args.push]
     turns = [tuple(float(v) for v in t.split(":")) for t in args.turn]
+    speeds = [tuple(float(v) for v in t.split(":")) for t in args.speed]
 
     def f(x):
         g = start.with_vector(names, lo + x * (hi - lo))
         s, m = evaluate(g, args.seconds, args.seeds, args.init_noise, args.clip, pushes, turns, args.speed_weight,
-                        args.reference)
+                        args.reference, speeds)
         cache[tuple(np.round(x, 12))] = (s, m)
         return -s
 
@@ -255,7 +285,7 @@ def main(argv=None) -> int:
     xb, fb = cma_es(f, x0, args.sigma, args.evals, np.random.default_rng(args.rng), lam=args.popsize, log=log)
     best = start.with_vector(names, lo + xb * (hi - lo))
     score, metrics = evaluate(best, args.seconds, args.seeds, args.init_noise, args.clip, pushes, turns, args.speed_weight,
-                              args.reference)
+                              args.reference, speeds)
     doc = {
         "command": "nice -n 10 .venv/bin/python -m synergait.controllers.tuning " + " ".join(
             a if " " not in a else repr(a) for a in (argv if argv is not None else sys.argv[1:])),
