@@ -62,6 +62,34 @@ below was found by a run that fell without it (the numbers are the defaults):
 * Physics characters cannot stand still (no standing controller): an arrived character walks on
   along its heading; arrival counts within ``nav.arrive_radius`` of the goal or when the goal lies
   behind it within ``arrive_behind_m``. A fallen character stays where it fell, an obstacle.
+* Emotion groups (the kinematic ``_run_emotion_groups``: start, goals, the proximity contagion of
+  the style_b weight, columns as navigation obstacles; the file's gaits are the kinematic model's
+  PCA stand-ins, physics walks the shipped styles of the same names, reported as ``physics_styles``).
+  Every walker starts in walk and its own style ramps in from ``style_start_s`` 1 s over
+  ``style_start_ramp_s`` 1 s, and the low-passed cadence is kept at the straight styles' minimum
+  (``cadence_min_styles``): with the ramp from hold_s on, the walk_forward group's front walker
+  (3 m before the middle column) started its first avoidance turn mid-ramp at the low pass's 0.93
+  cadence and fell at 4.1 s; both changes together keep it up. The contagion weights go to
+  ``set_straight_style`` in steps of ``style_weight_quantum``. Arrival also counts when a character crosses its goal's line (dodges took characters
+  past their goals more than arrive_behind_m aside; they turned back towards the goal, the heading
+  command flipped at the +-heading_limit clip and three fell). Physics walkers cannot slow below
+  cadence_min nor stop, so the head-on crossing has body-radius overlaps the kinematic run avoids;
+  a 45 deg heading limit (30 s: 5 overlaps, 5 column overlaps; defaults 5 / 6) and with it
+  max_turn_rate 0.5 rad/s (4 / 4, one walker fell) did not help: the defaults stay.
+* Soldiers (the kinematic ``_run_soldiers``: guide, slots, the distance-frequency coupling
+  ``w = w0 + m_freq d`` clipped to ``max_freq_change`` and the step-size coupling ``1 + m_step d``
+  on the along-track distance d to the guide). The walker's speed command sets its cadence
+  (sqrt(speed / v_ref)) and its desired speed together, so the two couplings become one speed
+  command ``v_ref f s`` (cadence sqrt(f s), clipped to cadence_min .. cadence_max); the CPG's
+  synthesis amplitude is not changed. ``soldier_personal_space_m`` 0 (off, as in the kinematic
+  navigation): personal_space_m 1.2 m pushed slot neighbours (1.2 m apart, 0.25 m lateral scatter)
+  apart (lateral errors up to 1.3 m, 7 overlaps, seed 0); 0.8 and 0.6 m still set neighbours pushing
+  each other to and fro (seed 1: 13 and 7 overlaps; off: 3). The lookahead is the file's 2.3 m (3 m
+  and 4 m gave larger lateral errors). The rank marches on past ``rank.distance`` (no stop; arrival = crossing it).
+  The file's Osc1 coupling to the guide (``alpha``, 0 in the file) is certified as given and
+  applied times ``coupling_scale``.
+* pca_vs_sources has no physics mode: the shipped 4-source model drives every physics body, so a
+  3-source and a PCA-driven walker cannot be told apart in physics (:class:`PhysicsCrowdError`).
 """
 
 from __future__ import annotations
@@ -85,7 +113,7 @@ from .contraction import check as _check
 from .physics import PhysicsWalker, WalkerConfig
 
 TWO_PI = 2.0 * np.pi
-SUPPORTED_KINDS = ("folk_dance", "lockstep")
+SUPPORTED_KINDS = ("folk_dance", "lockstep", "emotion_groups", "soldiers")
 
 
 class PhysicsCrowdError(ValueError):
@@ -127,6 +155,10 @@ class PhysicsLimits:
     nav_every: int = 2  # control ticks per navigation update (20 ms at the walker's 10 ms)
     drift_compensation: bool = True
     arrive_behind_m: float = 2.0
+    style_start_s: float = 1.0  # emotion groups: the start styles (walk first) ramp in from this time [s]
+    style_start_ramp_s: float = 1.0  # ... over this [s] (done by hold_s: before the first turn)
+    style_weight_quantum: float = 0.02  # emotion groups: contagion weights are sent in steps of this
+    soldier_personal_space_m: float = 0.0  # soldiers: personal_space_m in the rank (0: off; slots 1.2 m apart)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -721,6 +753,211 @@ def _run_lockstep(cfg, seconds, limits, rng, progress, video, viewer, fps, size,
 
 
 # ---------------------------------------------------------------------------------------------
+# emotion groups
+
+
+def _run_emotion_groups(cfg, seconds, limits, rng, progress, video, viewer, fps, size, trace) -> dict:
+    g, cg, col = cfg["groups"], cfg["contagion"], cfg["columns"]
+    base = "walk"  # the balance gains' style: every walker starts in it
+    for key in ("style_a", "style_b"):
+        _check_style(cfg, g[key], f"groups.{key}")
+    na = g["per_group"]
+    # the kinematic scenario's start, goals and draws (same rng order: jitter of group b, then phases)
+    block = sc._grid_behind(na, g["per_row"], g["spacing"], x0=g["spacing"])  # x <= 0
+    a = block + [-g["gap"] / 2.0, 0.0]
+    b = -block + [g["gap"] / 2.0, 0.0]
+    start = np.vstack([a, b + rng.normal(scale=0.05, size=b.shape)])
+    n = 2 * na
+    span = g["gap"] + 2 * g["spacing"] * np.ceil(na / g["per_row"])
+    goal = np.vstack([a + [span, 0.0], b - [span, 0.0]])
+    yaw = np.concatenate([np.zeros(na), np.full(na, np.pi)])
+    phase0 = rng.uniform(0, TWO_PI, n)  # [rad]
+    columns = np.asarray(col["positions"], dtype=float).reshape(-1, 2)
+    styles = list(dict.fromkeys([base, g["style_a"], g["style_b"]]))
+    crowd = Crowd(cfg, start, yaw, phase0 / TWO_PI, styles, limits, columns=columns if len(columns) else None,
+                  label=cfg["name"])
+    crowd.nav.column_radius = float(col["radius"])
+    w, ref = crowd.walker, crowd.ref
+    K = len(ref.styles)
+    i_base, i_a, i_b = (ref.styles.index(s) for s in (base, g["style_a"], g["style_b"]))
+    eta = np.concatenate([np.zeros(na), np.ones(na)])  # weight of style_b (the kinematic contagion state)
+    group = np.concatenate([np.zeros(na, int), np.ones(na, int)])
+    dt_nav = crowd.nav.dt
+    q = limits.style_weight_quantum
+    st = {"sent": np.full(n, -1.0), "ramp": -1.0}
+    rec = {"eta": [], "eta_sent": [], "cadence": []}
+    u0 = nav.heading_vectors(yaw)  # (n, 2) the groups' directions of travel
+
+    def tick(c: Crowd) -> None:
+        nonlocal eta
+        pos = c.positions()
+        t = w.t
+        # contagion by proximity (the kinematic formula; arrived and fallen characters no longer spread)
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+        k = np.exp(-0.5 * (d / cg["range"]) ** 2) * (d < 2.0 * cg["range"])
+        np.fill_diagonal(k, 0.0)
+        k = k * (c.nav.active & ~w.fell)[None]
+        eta = eta + dt_nav * cg["rate"] * (k @ eta - k.sum(1) * eta) / np.maximum(1.0, k.sum(1))
+        # physics: everyone starts in walk; the own styles ramp in from style_start_s (done by hold_s), sent quantised
+        ramp = 1.0 if limits.style_start_ramp_s <= 0 else float(
+            np.clip((t - limits.style_start_s) / limits.style_start_ramp_s, 0.0, 1.0))
+        e = np.round(eta / q) * q if q > 0 else eta
+        if ramp != st["ramp"] or np.any(e != st["sent"]):
+            W = np.zeros((n, K))
+            W[:, i_a] += 1.0 - e
+            W[:, i_b] += e
+            W = ramp * W
+            W[:, i_base] += 1.0 - ramp
+            ch = np.flatnonzero((e != st["sent"]) | (ramp != st["ramp"]))
+            w.set_straight_style(W[ch], ch)
+            st["sent"], st["ramp"] = e, ramp
+        s = c.nav.update(pos, goal, c.period(), standing=~w.fell)
+        # physics: arrival also when a character crosses its goal's line (a dodge can take it past the
+        # goal farther than arrive_behind_m aside; it would then turn back towards the goal behind it)
+        crossed = c.nav.active & (np.einsum("nk,nk->n", goal - pos, u0) < 0.0)
+        c.nav.arrival_time = np.where(crossed, c.nav.t, c.nav.arrival_time)
+        c.nav.active &= ~crossed
+        # the low-passed cadence may not lag below the style's minimum (walk_forward falls below 1)
+        c.cadence_lp = np.maximum(c.cadence_lp, w.straight_style_weights @ c.style_cadence_min)
+        cad = c.command(np.ones(n), s)
+        c.record()
+        rec["eta"].append(eta.copy())
+        rec["eta_sent"].append(ramp * e)
+        rec["cadence"].append(cad)
+
+    secs = cfg["seconds"] if seconds is None else float(seconds)
+    m = crowd.run(secs, tick, progress=progress, video=video, viewer=viewer, fps=fps, size=size)
+    arr = crowd.arrays()
+    m.update(sc.collision_count(arr["pos"], cfg["nav"]["body_radius"], None, columns if len(columns) else None,
+                                float(col["radius"])))
+    arrived = np.isfinite(crowd.nav.arrival_time)
+    E = np.array(rec["eta"]) if rec["eta"] else eta[None]
+    E0 = np.concatenate([np.zeros(na), np.ones(na)])
+    straight = np.hypot(*(goal - start).T)
+    m.update({"arrived": int(arrived.sum()), "arrival_rate": float(arrived.mean()),
+              "style_b_weight_group_a": {"initial": float(E0[group == 0].mean()), "final": float(E[-1, group == 0].mean())},
+              "style_b_weight_group_b": {"initial": float(E0[group == 1].mean()), "final": float(E[-1, group == 1].mean())},
+              "style_gap_final": float(E[-1, group == 1].mean() - E[-1, group == 0].mean()),
+              "mean_arrival_time_s": float(crowd.nav.arrival_time[arrived].mean()) if arrived.any() else None,
+              "straight_distance_m": float(straight.mean()),
+              "cadence_max_sent": float(np.array(rec["cadence"]).max()) if rec["cadence"] else None,
+              # the file's gaits name the kinematic model's PCA stand-ins; physics walks the shipped styles
+              "physics_styles": {"style_a": g["style_a"], "style_b": g["style_b"], "start": base,
+                                 "model": "shipped synergy model (kinematic mode: PCA stand-ins of these gaits)"},
+              "columns": "navigation obstacles only (not bodies in the MuJoCo scene)"})
+    if trace is not None:
+        trace.update(arr)
+        trace.update({k: np.array(v) for k, v in rec.items()})
+        trace["walker"] = w
+    return m
+
+
+# ---------------------------------------------------------------------------------------------
+# soldiers
+
+
+def _run_soldiers(cfg, seconds, limits, rng, progress, video, viewer, fps, size, trace) -> dict:
+    rk, cp = cfg["rank"], cfg["coupling"]
+    gait = cfg["model"]["gaits"][0]
+    _check_style(cfg, gait, "model.gaits[0]")
+    n = rk["soldiers"]
+    guide = n // 2
+    slot_y = (np.arange(n) - (n - 1) / 2.0) * rk["spacing"]
+    start = np.stack([rng.uniform(-rk["scatter"], rk["scatter"], n),
+                      slot_y + rng.normal(scale=rk["lateral_scatter"], size=n)], 1)
+    start[guide] = [0.0, slot_y[guide]]
+    phase0 = rng.uniform(0, TWO_PI, n)  # [rad], as the kinematic scenario draws them
+    styles = list(dict.fromkeys(["walk", gait]))
+    crowd = Crowd(cfg, start, np.zeros(n), phase0 / TWO_PI, styles, limits, label=cfg["name"])
+    crowd.nav.avoid_weight = 0.3  # as the kinematic scenario
+    crowd.nav.personal_space = float(limits.soldier_personal_space_m)
+    w, ref = crowd.walker, crowd.ref
+    if gait != "walk":  # the gait is switched to after hold_s (a start straight into other styles falls)
+        W_gait = np.zeros(len(ref.styles))
+        W_gait[ref.styles.index(gait)] = 1.0
+    followers = np.arange(n) != guide
+    cert = None
+    if cp["alpha"] != 0:  # the file's Osc1 coupling to the guide: certified as given, applied scaled
+        Kg = np.zeros((n, n))
+        Kg[followers, guide] = cp["alpha"]
+        cert = _check(cpl.from_adjacency(Kg, name="guide"), f"{cfg['source']}: coupling",
+                      jacobian_bound=ref.cpg.osc1_jacobian_bound().value)
+        if limits.coupling_scale > 0:
+            ref.cpg.set_coupling(cpl.from_adjacency(limits.coupling_scale * Kg, name="guide"), check=False)
+    w0 = TWO_PI / ref.period_s  # the CPG's eigenfrequency at nominal cadence [rad/s]
+    x_end = rk["distance"]
+    ahead = rk["ahead"]  # the file's (the folk dance's lookahead_min_m, 3 m and 4 m here: larger lateral errors)
+    rec = {"along": [], "lateral": [], "freq": [], "step": [], "cadence": []}
+    st = {"switched": gait == "walk"}
+
+    def tick(c: Crowd) -> None:
+        pos = c.positions()
+        if not st["switched"] and w.t >= limits.hold_s:
+            w.set_straight_style(W_gait)
+            st["switched"] = True
+        d = pos[guide, 0] - pos[:, 0]  # along-track distance of the guide ahead [m]
+        # eq. 2.36 on the eigenfrequency (w = w0 + m d, offset clipped to max_freq_change w0) and the
+        # step-size coupling 1 + m_step d: in physics one speed command v_ref f s (cadence sqrt(f s))
+        f = 1.0 + np.clip(cp["m_freq"] * d * followers / w0, -cp["max_freq_change"], cp["max_freq_change"])
+        sz = 1.0 + np.clip(cp["m_step"] * d * followers, -cp["max_step_change"], cp["max_step_change"])
+        goal = np.stack([pos[:, 0] + ahead, slot_y], 1)  # physics: no stop, the rank marches on past x_end
+        s = c.nav.update(pos, goal, c.period(), standing=~w.fell)
+        cad = c.command(np.sqrt(f * sz), s)
+        c.record()
+        rec["along"].append(d.copy())
+        rec["lateral"].append(pos[:, 1] - slot_y)
+        rec["freq"].append(f)
+        rec["step"].append(sz)
+        rec["cadence"].append(cad)
+
+    secs = cfg["seconds"] if seconds is None else float(seconds)
+    m = crowd.run(secs, tick, progress=progress, video=video, viewer=viewer, fps=fps, size=size)
+    arr = crowd.arrays()
+    t = arr["t"]
+    A = np.abs(np.array(rec["along"]))[:, followers]
+    L = np.abs(np.array(rec["lateral"]))[:, followers]
+    m.update(sc.collision_count(arr["pos"], cfg["nav"]["body_radius"]))
+    reached = crowd.positions()[:, 0] >= x_end
+    m.update({"arrived": int(reached.sum()), "arrival_rate": float(reached.mean())})
+    # formed up: every follower's errors, averaged over one gait cycle (the pelvis sways within a step)
+    period = 1.0 / calibrate("walk", blend=limits.style_blend).gait_hz
+    m_cyc = max(1, int(round(period / crowd.nav.dt)))
+    kern = np.ones(m_cyc) / m_cyc
+
+    def cyc(X):
+        norm = m_cyc / np.minimum(np.arange(1, len(X) + 1), m_cyc)
+        return np.stack([np.convolve(X[:, i], kern, mode="full")[:len(X)] * norm for i in range(X.shape[1])], 1)
+
+    up = ~arr["fell"][:, followers].any(1)
+    ok = (cyc(A).max(1) < rk["tolerance"]) & (cyc(L).max(1) < rk["tolerance"]) & up
+    r = sc.order_parameter(arr["phase"], axis=1)
+    last = t >= t[-1] - 2.0
+    F, S, C = np.array(rec["freq"]), np.array(rec["step"]), np.array(rec["cadence"])
+    m.update({"along_error_initial_m": float(np.sqrt(np.mean(A[0] ** 2))),
+              "along_error_final_m": float(np.sqrt(np.mean(cyc(A)[-1] ** 2))),
+              "lateral_error_initial_m": float(np.sqrt(np.mean(L[0] ** 2))),
+              "lateral_error_final_m": float(np.sqrt(np.mean(cyc(L)[-1] ** 2))),
+              "formed_up_time_s": sc.settle_time(t, ok),
+              "order_parameter_initial": float(sc.order_parameter(np.mod(phase0, TWO_PI))),
+              "order_parameter_final": float(r[last].mean()),
+              "certificate": None if cert is None else {"contracting": cert.contracting, "margin": cert.margin},
+              # what acted: the two couplings as one speed command, cadence clipped to the physics limits
+              "physics_coupling": {"frequency_factor_range": [float(F.min()), float(F.max())],
+                                   "step_factor_range": [float(S.min()), float(S.max())],
+                                   "cadence_range": [float(C[t >= limits.hold_s].min()), float(C.max())]
+                                   if (t >= limits.hold_s).any() else None,
+                                   "speed_command": "v_ref * frequency_factor * step_factor (cadence = its sqrt)",
+                                   "osc1_scale": limits.coupling_scale if cp["alpha"] != 0 else None},
+              "physics_styles": {"gait": gait, "start": "walk",
+                                 "model": "shipped synergy model (kinematic mode: PCA stand-in of this gait)"}})
+    if trace is not None:
+        trace.update(arr)
+        trace.update({k: np.array(v) for k, v in rec.items()})
+        trace["walker"] = w
+    return m
+
+
+# ---------------------------------------------------------------------------------------------
 
 
 def _check_style(cfg, style, key):
@@ -734,7 +971,10 @@ def _check_style(cfg, style, key):
                                f"synergy model that physics mode can walk (styles: {', '.join(ok)})")
 
 
-_RUNNERS = {"folk_dance": _run_folk_dance, "lockstep": _run_lockstep}
+_NO_PHYSICS = {"pca_vs_sources": ("; the shipped 4-source synergy model drives every physics body, so a 3-source "
+                                   "and a PCA-driven walker cannot be compared in physics")}
+_RUNNERS = {"folk_dance": _run_folk_dance, "lockstep": _run_lockstep, "emotion_groups": _run_emotion_groups,
+            "soldiers": _run_soldiers}
 
 
 def run_crowd(cfg, seconds: float | None = None, viewer: bool = False, video=None, progress: bool = True,
@@ -753,8 +993,10 @@ def run_crowd(cfg, seconds: float | None = None, viewer: bool = False, video=Non
     cfg = cfg if isinstance(cfg, dict) else sc.load_scenario(cfg)
     kind = cfg["kind"]
     if kind not in _RUNNERS:
+        why = _NO_PHYSICS.get(kind, "")
         raise PhysicsCrowdError(f"scenario {cfg['name']!r} ({cfg['source']}): kind {kind!r} has no physics mode; "
-                                f"physics mode runs the kinds {', '.join(SUPPORTED_KINDS)} (run it without --physics)")
+                                f"physics mode runs the kinds {', '.join(SUPPORTED_KINDS)}{why} "
+                                f"(run it without --physics)")
     if viewer and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         raise ViewerError("--viewer needs a display (DISPLAY is not set); use --video out.mp4 (or run under xvfb-run)")
     limits = PhysicsLimits() if limits is None else limits

@@ -1,6 +1,6 @@
 """Physics crowds (controllers/crowd_physics.py) and the walker's many-character extensions
 (controllers/physics.py): per-character start phases, per-character steering with the live CPG's
-turn styles, style blends, the physics folk dance and lock-step runs, unsupported kinds."""
+turn styles, style blends, the physics folk dance, lock-step, emotion-group and soldier runs, unsupported kinds."""
 
 from __future__ import annotations
 
@@ -189,11 +189,59 @@ def test_small_physics_lockstep_is_certified_and_stays_up():
 
 
 def test_unsupported_kind_is_named(capsys):
-    with pytest.raises(cp.PhysicsCrowdError, match=r"kind 'soldiers' has no physics mode; physics mode runs the "
-                                                   r"kinds folk_dance, lockstep"):
-        cp.run_crowd("soldiers", progress=False)
-    assert _cli(["soldiers", "--physics"]) == 2
-    assert "kind 'soldiers' has no physics mode" in capsys.readouterr().err
+    with pytest.raises(cp.PhysicsCrowdError, match=r"kind 'pca_vs_sources' has no physics mode; physics mode runs "
+                                                   r"the kinds folk_dance, lockstep, emotion_groups, soldiers"):
+        cp.run_crowd("pca_vs_sources", progress=False)
+    assert _cli(["pca_vs_sources", "--physics"]) == 2
+    err = capsys.readouterr().err
+    assert "kind 'pca_vs_sources' has no physics mode" in err and "4-source synergy model drives every physics body" in err
+
+
+def test_small_physics_emotion_groups_stay_up_and_spread_styles():
+    cfg = _cfg("emotion_groups", **{"groups.per_group": 2, "groups.per_row": 2, "groups.gap": 6.0})
+    tr = {}
+    m = cp.run_crowd(cfg, seconds=6.0, progress=False, trace=tr)
+    for key in ("all_standing", "fallen", "realtime_factor", "controller_share", "collisions", "min_separation_m",
+                "column_collisions", "min_column_clearance_m", "arrived", "arrival_rate", "style_b_weight_group_a",
+                "style_b_weight_group_b", "style_gap_final", "mean_arrival_time_s", "physics_styles"):
+        assert key in m
+    assert m["characters"] == 4 and m["all_standing"] is True and m["fallen"] == 0
+    assert m["duration_s"] == pytest.approx(6.0)
+    assert m["physics_styles"]["style_b"] == "walk_forward" and m["physics_styles"]["start"] == "walk"
+    # the groups met (6 m apart, about 1 m/s each): contagion moved both groups' style weights
+    assert m["style_b_weight_group_a"]["initial"] == 0.0 and m["style_b_weight_group_a"]["final"] > 0.05
+    assert m["style_b_weight_group_b"]["initial"] == 1.0 and m["style_b_weight_group_b"]["final"] < 0.95
+    # group b walks walk_forward from hold_s on (ramped in from walk): the walker's straight style weights
+    w = tr["walker"]
+    k = w.ref.styles.index("walk_forward")
+    np.testing.assert_allclose(w.straight_style_weights[:, k], tr["eta_sent"][-1], atol=1e-12)
+    assert tr["eta_sent"][0].max() == 0.0  # everyone starts in walk
+    assert np.all(w.data.qfrc_applied == 0.0) and np.all(w.data.xfrc_applied == 0.0)
+    # walk_forward never below its nominal cadence
+    W = w.straight_style_weights
+    assert np.all(tr["cadence"][-1] >= W @ np.array([cp.PhysicsLimits().cadence_min if s != "walk_forward" else 1.0
+                                                    for s in w.ref.styles]) - 1e-12)
+
+
+def test_small_physics_soldiers_couple_distance_to_speed_and_stay_up():
+    cfg = _cfg("soldiers", **{"rank.soldiers": 3})
+    tr = {}
+    m = cp.run_crowd(cfg, seconds=8.0, progress=False, trace=tr)
+    for key in ("all_standing", "fallen", "realtime_factor", "collisions", "min_separation_m", "arrived",
+                "along_error_initial_m", "along_error_final_m", "lateral_error_initial_m", "lateral_error_final_m",
+                "formed_up_time_s", "order_parameter_final", "physics_coupling", "physics_styles"):
+        assert key in m
+    assert m["characters"] == 3 and m["all_standing"] is True and m["collisions"] == 0
+    A, C = tr["along"], tr["cadence"]  # (T, 3): guide (index 1) ahead [m], cadence sent
+    after = tr["t"] >= cp.PhysicsLimits().hold_s + 2.0
+    # a follower behind the guide (along > 0.3 m) steps faster than the guide, one ahead slower
+    behind, ahead = (A > 0.3) & after[:, None], (A < -0.3) & after[:, None]
+    assert behind.any() or ahead.any()
+    assert np.all(C[behind] > 1.0) and np.all(C[ahead] < 1.0)
+    np.testing.assert_allclose(C[:, 1], 1.0, atol=1e-12)  # the guide keeps its pace
+    lim = cp.PhysicsLimits()
+    assert C.min() >= lim.cadence_min - 1e-12 and C.max() <= lim.cadence_max + 1e-12
+    assert m["along_error_final_m"] < m["along_error_initial_m"]
 
 
 def test_viewer_without_display_is_refused_before_running(capsys, monkeypatch):

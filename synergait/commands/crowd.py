@@ -4,7 +4,8 @@
 Kinematic mode (default): SynergyCPG + kinematic characters (:mod:`synergait.controllers.scenarios`).
 Physics mode (``--physics``): MuJoCo humanoids that walk only through their actuators, driven by the
 live synergy CPG and the balance controller, steered by the same navigation
-(:func:`synergait.controllers.crowd_physics.run_crowd`; kinds ``folk_dance`` and ``lockstep``;
+(:func:`synergait.controllers.crowd_physics.run_crowd`; kinds ``folk_dance``, ``lockstep``,
+``emotion_groups`` and ``soldiers``; ``pca_vs_sources`` is kinematic only);
 progress on stderr; the metrics add per-character falls, ``all_standing``, the real-time factor
 and the physics-mode command limits).
 
