@@ -675,11 +675,16 @@ def _run_folk_dance(cfg, seconds, limits, rng, progress, video, viewer, fps, siz
     })
     if m["speed_corridor_mps"] and m["speed_hurry_mps"]:
         m["hurry_speed_ratio"] = m["speed_hurry_mps"] / m["speed_corridor_mps"]
+    _fill_trace(trace, arr, rec, w)
+    return m
+
+
+def _fill_trace(trace: dict | None, arr: dict, rec: dict, walker) -> None:
+    """Put a run's recorded arrays and its walker into the caller's ``trace`` dict (if given)."""
     if trace is not None:
         trace.update(arr)
         trace.update({k: np.array(v) for k, v in rec.items()})
-        trace["walker"] = w
-    return m
+        trace["walker"] = walker
 
 
 # ---------------------------------------------------------------------------------------------
@@ -763,14 +768,8 @@ def _run_emotion_groups(cfg, seconds, limits, rng, progress, video, viewer, fps,
         _check_style(cfg, g[key], f"groups.{key}")
     na = g["per_group"]
     # the kinematic scenario's start, goals and draws (same rng order: jitter of group b, then phases)
-    block = sc._grid_behind(na, g["per_row"], g["spacing"], x0=g["spacing"])  # x <= 0
-    a = block + [-g["gap"] / 2.0, 0.0]
-    b = -block + [g["gap"] / 2.0, 0.0]
-    start = np.vstack([a, b + rng.normal(scale=0.05, size=b.shape)])
+    start, goal, yaw = sc.emotion_groups_layout(g, rng)
     n = 2 * na
-    span = g["gap"] + 2 * g["spacing"] * np.ceil(na / g["per_row"])
-    goal = np.vstack([a + [span, 0.0], b - [span, 0.0]])
-    yaw = np.concatenate([np.zeros(na), np.full(na, np.pi)])
     phase0 = rng.uniform(0, TWO_PI, n)  # [rad]
     columns = np.asarray(col["positions"], dtype=float).reshape(-1, 2)
     styles = list(dict.fromkeys([base, g["style_a"], g["style_b"]]))
@@ -845,10 +844,7 @@ def _run_emotion_groups(cfg, seconds, limits, rng, progress, video, viewer, fps,
               "physics_styles": {"style_a": g["style_a"], "style_b": g["style_b"], "start": base,
                                  "model": "shipped synergy model (kinematic mode: PCA stand-ins of these gaits)"},
               "columns": "navigation obstacles only (not bodies in the MuJoCo scene)"})
-    if trace is not None:
-        trace.update(arr)
-        trace.update({k: np.array(v) for k, v in rec.items()})
-        trace["walker"] = w
+    _fill_trace(trace, arr, rec, w)
     return m
 
 
@@ -950,10 +946,7 @@ def _run_soldiers(cfg, seconds, limits, rng, progress, video, viewer, fps, size,
                                    "osc1_scale": limits.coupling_scale if cp["alpha"] != 0 else None},
               "physics_styles": {"gait": gait, "start": "walk",
                                  "model": "shipped synergy model (kinematic mode: PCA stand-in of this gait)"}})
-    if trace is not None:
-        trace.update(arr)
-        trace.update({k: np.array(v) for k, v in rec.items()})
-        trace["walker"] = w
+    _fill_trace(trace, arr, rec, w)
     return m
 
 

@@ -524,6 +524,21 @@ def _run_lockstep(cfg, seconds, record, rng) -> ScenarioResult:
 # emotion groups
 
 
+def emotion_groups_layout(g: dict, rng: np.random.Generator):
+    """The two head-on groups of the emotion scenario from its ``[groups]`` table: start (n, 2) [m]
+    (group b jittered by 5 cm, one draw from ``rng``), goals (n, 2) [m] past the other group's start,
+    headings (n,) [rad]."""
+    na = g["per_group"]
+    block = _grid_behind(na, g["per_row"], g["spacing"], x0=g["spacing"])  # x <= 0
+    a = block + [-g["gap"] / 2.0, 0.0]
+    b = -block + [g["gap"] / 2.0, 0.0]
+    start = np.vstack([a, b + rng.normal(scale=0.05, size=b.shape)])
+    span = g["gap"] + 2 * g["spacing"] * np.ceil(na / g["per_row"])
+    goal = np.vstack([a + [span, 0.0], b - [span, 0.0]])
+    yaw = np.concatenate([np.zeros(na), np.full(na, np.pi)])
+    return start, goal, yaw
+
+
 def _run_emotion_groups(cfg, seconds, record, rng) -> ScenarioResult:
     g, cg, col = cfg["groups"], cfg["contagion"], cfg["columns"]
     model = scenario_model(tuple(cfg["model"]["gaits"]), cfg["model"]["n_periodic"])
@@ -532,14 +547,8 @@ def _run_emotion_groups(cfg, seconds, record, rng) -> ScenarioResult:
             raise ScenarioError(f"{cfg['source']}: key 'groups.{key}' = {g[key]!r} is not a style of the model "
                                 f"(model.gaits: {', '.join(cfg['model']['gaits'])})")
     na = g["per_group"]
-    block = _grid_behind(na, g["per_row"], g["spacing"], x0=g["spacing"])  # x <= 0
-    a = block + [-g["gap"] / 2.0, 0.0]
-    b = -block + [g["gap"] / 2.0, 0.0]
-    start = np.vstack([a, b + rng.normal(scale=0.05, size=b.shape)])
+    start, goal, yaw = emotion_groups_layout(g, rng)
     n = 2 * na
-    span = g["gap"] + 2 * g["spacing"] * np.ceil(na / g["per_row"])
-    goal = np.vstack([a + [span, 0.0], b - [span, 0.0]])
-    yaw = np.concatenate([np.zeros(na), np.full(na, np.pi)])
     styles = [g["style_a"], g["style_b"]]
     w = World(model, start, yaw, cfg, styles=styles, phase0=rng.uniform(0, TWO_PI, n),
               columns=col["positions"] or None, column_radius=col["radius"], record_points=record)
