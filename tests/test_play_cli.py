@@ -13,10 +13,17 @@ def test_play_servo_biped_twin_walks_with_the_synergy_cpg(capsys):
     assert out["distance_m"] > 0.4  # about 0.17 m/s once walking
 
 
-def test_play_humanoid_with_live_cpg_reference(capsys):
-    assert cli.main(["play", "--physics", "--reference", "cpg", "--seconds", "3", "--json"]) == 0
+def test_play_humanoid_walks_on_the_live_cpg_by_default(capsys):
+    assert cli.main(["play", "--physics", "--seconds", "3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["reference"] == "cpg" and out["fell"] is False
+    assert out["distance_m"] > 1.8
+
+
+def test_play_humanoid_on_the_clip_spline(capsys):
+    assert cli.main(["play", "--physics", "--reference", "clip", "--seconds", "3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["reference"] == "clip" and out["fell"] is False
     assert out["distance_m"] > 1.8
 
 
