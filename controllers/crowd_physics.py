@@ -553,11 +553,7 @@ def _run_folk_dance(cfg, seconds, limits, rng, progress, video, viewer, fps, siz
     _check_style(cfg, sep_style, "separate.style")
     nc = dn["couples"]
     n = 2 * nc
-    side = np.tile([1.0, -1.0], nc)  # partner A left (+y), partner B right
-    lane0 = side * dn["partner_gap"] / 2.0
-    x0 = -dn["couple_spacing"] * np.repeat(np.arange(nc), 2)
-    start = np.stack([x0, lane0], 1)
-    z = np.asarray(dn["zones"], dtype=float)
+    side, lane0, start, z = sc.folk_dance_layout(dn)  # partner A left (+y), partner B right
     phase0 = rng.uniform(-dn["phase_spread"], dn["phase_spread"], n)  # [rad], as the kinematic scenario
     styles = list(dict.fromkeys([style0, sep_style]))
     crowd = Crowd(cfg, start, np.zeros(n), phase0 / TWO_PI, styles, limits, label=cfg["name"])

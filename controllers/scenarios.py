@@ -639,6 +639,17 @@ def _run_soldiers(cfg, seconds, record, rng) -> ScenarioResult:
 # folk dance
 
 
+def folk_dance_layout(dn: dict):
+    """The couples of the folk dance from its ``[dance]`` table: side (n,) (+1 partner A on the left,
+    -1 partner B), home lanes (n,) [m], start positions (n, 2) [m] (couples one behind the other),
+    zone borders (5,) [m] along x."""
+    nc = dn["couples"]
+    side = np.tile([1.0, -1.0], nc)
+    lane0 = side * dn["partner_gap"] / 2.0
+    x0 = -dn["couple_spacing"] * np.repeat(np.arange(nc), 2)
+    return side, lane0, np.stack([x0, lane0], 1), np.asarray(dn["zones"], dtype=float)
+
+
 def _run_folk_dance(cfg, seconds, record, rng) -> ScenarioResult:
     dn, mu, sp, hu, rs = cfg["dance"], cfg["music"], cfg["separate"], cfg["hurry"], cfg["resync"]
     gaits = tuple(cfg["model"]["gaits"])
@@ -649,11 +660,7 @@ def _run_folk_dance(cfg, seconds, record, rng) -> ScenarioResult:
                             f"(model.gaits: {', '.join(gaits)})")
     nc = dn["couples"]
     n = 2 * nc
-    side = np.tile([1.0, -1.0], nc)  # partner A left (+y), partner B right
-    lane0 = side * dn["partner_gap"] / 2.0
-    x0 = -dn["couple_spacing"] * np.repeat(np.arange(nc), 2)
-    start = np.stack([x0, lane0], 1)
-    z = np.asarray(dn["zones"], dtype=float)
+    side, lane0, start, z = folk_dance_layout(dn)
     w = World(model, start, np.zeros(n), cfg, styles=list(dict.fromkeys([style0, sp["style"]])),
               phase0=rng.uniform(-dn["phase_spread"], dn["phase_spread"], n), record_points=record)
     w.avoid_weight = 0.3
