@@ -32,7 +32,8 @@ speed commands (:meth:`PhysicsWalker.set_command` with (n,) arrays). With the li
 turn style by its own heading error, and its heading turns at the blend's yaw rate (the turn
 clips' ``cycle_yaw_delta / duration``). ``WalkerConfig.cpg_style_blend`` says how the weights act:
 ``"hinges"`` (default) -- the CPG keeps walking its own style and each other style's limit cycle
-(synthesized by the same CPG, phase-aligned at the right foot's strike) is blended in hinge space
+(synthesized by the same CPG, shifted onto its foot strikes by
+``CPGReference.style_phase_shift``) is blended in hinge space
 on top of the live targets; ``"parameters"`` -- the SynergyCPG's own morph (eq. 5.4,
 ``set_style_weights``, sent only when the weights change). With the shipped model the parameter
 morph at intermediate weights (about 0.2 .. 0.75) makes the walker fall (its styles' delays differ
@@ -81,8 +82,8 @@ class WalkerConfig:
     style_weight_step: float = 0.02  # CPG style weights are quantised to this step (fewer morph updates)
     # how a live CPG's style weights act: "parameters" -- the SynergyCPG's morph of means, weights
     # and delays (eq. 5.4, set_style_weights); "hinges" -- the CPG keeps its own style and each other
-    # style's limit cycle (synthesized by the same CPG) is blended in hinge space, phase-aligned at
-    # the right foot's strike (as MorphReference blends clips)
+    # style's limit cycle (synthesized by the same CPG) is blended in hinge space, shifted by the
+    # CPG's ``style_phase_shift`` (the same alignment as the parameter morph's)
     cpg_style_blend: str = "hinges"
 
 
@@ -364,8 +365,9 @@ class PhysicsWalker:
         u = np.clip(err / cfg.turn_blend_rad, -cfg.cpg_turn_blend_max, cfg.cpg_turn_blend_max)  # (n,)
         if q > 0:
             u = np.round(u / q) * q
-        self.turn_blend = u
-        self._send_style_weights(np.arange(self.n))
+        if (u != self.turn_blend).any():  # the blend moves in steps of style_weight_step: rarely
+            self.turn_blend = u
+            self._send_style_weights(np.arange(self.n))
         return np.maximum(u, 0.0) * cs["rate_left"] + np.maximum(-u, 0.0) * cs["rate_right"]
 
     def _send_style_weights(self, idx: np.ndarray) -> None:
@@ -405,7 +407,9 @@ class PhysicsWalker:
                 other = ref
             else:
                 other = type(ref)(model=ref.model, style=cs["styles"][k], styles=(cs["styles"][k],))
-            shift = other.strike_phase["right"] - ref.strike_phase["right"]
+            # the CPG's own time shift of that style onto this style's foot strikes (one alignment
+            # for both blends): style k plays at phase p what its clip plays at p - shift_k
+            shift = -getattr(ref, "style_phase_shift", {}).get(cs["styles"][k], 0.0)
             tab = cs["tables"][k] = (other.features, float(shift))
         return tab
 
