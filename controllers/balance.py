@@ -25,10 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ControllerError
+
 GRAVITY = 9.81
 
 
-class GainsFileError(ValueError):
+class GainsFileError(ControllerError, ValueError):
     """A balance-gains JSON file is missing keys or has unknown ones."""
 
 

@@ -37,6 +37,8 @@ from typing import Callable, NamedTuple
 import mujoco
 import numpy as np
 
+from .errors import ControllerError
+
 MODEL_NAME = "servo_biped"
 
 #: Joint order of the model's actuators and of every target array (the TOML's order).
@@ -59,7 +61,7 @@ ANKLE_TO_SOLE = 0.0305
 Reference = Callable[[np.ndarray], np.ndarray]
 
 
-class BipedError(ValueError):
+class BipedError(ControllerError, ValueError):
     """A biped controller or model set-up is invalid (the message names the parameter or joint)."""
 
 

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import ControllerError
+
 try:  # the CPG's Hopf field (eq. 2.3) when the oscillator module provides it
     from .oscillators import hopf_field as _hopf_field
 except ImportError:  # pragma: no cover - fallback with the same signature
@@ -38,7 +40,7 @@ except ImportError:  # pragma: no cover - fallback with the same signature
 GRAPH_NAMES = ("all-to-all", "chain", "ring", "star", "leader")
 
 
-class CouplingError(ValueError):
+class CouplingError(ControllerError, ValueError):
     """A coupling graph that cannot be built or used (bad size, matrix, gain)."""
 
 

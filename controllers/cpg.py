@@ -33,6 +33,7 @@ from synergait.learning.synergy_model import SynergyModel
 from . import kinematic
 from .maps import LineTable, PolarTable, svr_predict
 from .oscillators import point_attractor_field, vdp_field
+from .errors import ControllerError
 
 TWO_PI = 2.0 * np.pi
 #: up to this many characters the oscillators are integrated in plain floats (:meth:`SynergyCPG._rk4_scalar`)
@@ -60,7 +61,7 @@ def _cached_table(maps: PrimitiveMaps, r_max: float, n_r: int, n_theta: int) -> 
     return _TABLE_CACHE[key]
 
 
-class CPGError(ValueError):
+class CPGError(ControllerError, ValueError):
     """Bad arguments to the synergy CPG (unknown style, wrong shape); the message names the culprit."""
 
 

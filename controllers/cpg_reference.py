@@ -19,7 +19,7 @@ from synergait.learning import mocap
 from synergait.learning.synergy_model import SynergyModel
 
 from .cpg import SynergyCPG
-from .reference import ClipReference, GaitReference, ReferenceError
+from .reference import ClipReference, GaitReference, GaitReferenceError
 
 TWO_PI = 2.0 * np.pi
 
@@ -34,7 +34,7 @@ def load_default_model() -> SynergyModel:
     """The shipped synergy model with CPG maps (see synergait/data/README.md for the command)."""
     path = default_model_path()
     if not path.is_file():
-        raise ReferenceError(f"{path}: the shipped synergy model is missing (rebuild it with the command in "
+        raise GaitReferenceError(f"{path}: the shipped synergy model is missing (rebuild it with the command in "
                              f"synergait/data/README.md)")
     return SynergyModel.load(path, expect_channels=mocap.CHANNELS)
 
@@ -56,20 +56,20 @@ class CPGReference(GaitReference):
         self.model = load_default_model() if model is None else model
         if style not in self.model.styles or not self.model.styles[style].periodic:
             periodic = [s.name for s in self.model.styles.values() if s.periodic]
-            raise ReferenceError(f"style {style!r} is not a periodic style of the model (styles: {', '.join(periodic)})")
+            raise GaitReferenceError(f"style {style!r} is not a periodic style of the model (styles: {', '.join(periodic)})")
         self.style = style
         self.styles = tuple(styles) if styles is not None else tuple(
             s.name for s in self.model.styles.values() if s.periodic)
         self.coupling_k = coupling_k
         if cpg_every < 1:
-            raise ReferenceError(f"cpg_every must be >= 1, got {cpg_every}")
+            raise GaitReferenceError(f"cpg_every must be >= 1, got {cpg_every}")
         self.cpg_every = int(cpg_every)
         self.name = f"cpg:{style}"
         self.period_s = float(self.model.style(style).period_s)
         self.hinges = mocap.HINGES
         self._clip_ref = ClipReference(mocap.shipped_clip(style)) if style in mocap.SHIPPED_GAITS else None
         if self._clip_ref is None:
-            raise ReferenceError(f"style {style!r}: the physics walker needs the style's shipped clip for the "
+            raise GaitReferenceError(f"style {style!r}: the physics walker needs the style's shipped clip for the "
                                  f"pelvis attitude and strike phases (shipped gaits: {', '.join(mocap.SHIPPED_GAITS)})")
         self.strike_phase = dict(self._clip_ref.strike_phase)
         self.speed_mps = float(self._clip_ref.speed_mps)
@@ -250,4 +250,4 @@ def make_reference(kind: str, clip: str = "walk") -> GaitReference:
         return CPGReference(style=clip)
     if kind == "clip":
         return ClipReference(mocap.load_clip(clip))
-    raise ReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")
+    raise GaitReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")

@@ -111,17 +111,18 @@ from . import scenarios as sc
 from .contraction import ContractionWarning
 from .contraction import check as _check
 from .physics import PhysicsWalker, WalkerConfig
+from .errors import ControllerError
 
 TWO_PI = 2.0 * np.pi
 SUPPORTED_KINDS = ("folk_dance", "lockstep", "emotion_groups", "soldiers")
 
 
-class PhysicsCrowdError(ValueError):
+class PhysicsCrowdError(ControllerError, ValueError):
     """A scenario that physics mode cannot run; the message names the scenario, its kind and the
     kinds physics mode supports."""
 
 
-class ViewerError(RuntimeError):
+class ViewerError(ControllerError, RuntimeError):
     """The interactive viewer cannot open here (no display)."""
 
 

@@ -55,11 +55,12 @@ from synergait.controllers.balance import BalanceGains
 from synergait.controllers.reference import GaitReference
 from synergait.mjcf import gains as gain_table
 from synergait.mjcf.scene import Pose, build_scene, character_indices
+from .errors import ControllerError
 
 SIDES = ("left", "right")
 
 
-class ControlPeriodError(ValueError):
+class ControlPeriodError(ControllerError, ValueError):
     """The control period is not a positive integer multiple of the physics step."""
 
 

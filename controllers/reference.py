@@ -25,9 +25,10 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from synergait.learning import mocap
+from .errors import ControllerError
 
 
-class ReferenceError(ValueError):
+class GaitReferenceError(ControllerError, ValueError):
     """A reference cannot be built from the given clip."""
 
 
@@ -67,7 +68,7 @@ class ClipReference(GaitReference):
 
     def __init__(self, clip: mocap.Clip, table_size: int = 1024):
         if not clip.loops:
-            raise ReferenceError(f"clip {clip.name!r} is a one-shot clip; a gait reference needs a looping clip")
+            raise GaitReferenceError(f"clip {clip.name!r} is a one-shot clip; a gait reference needs a looping clip")
         self.clip = clip
         self.name = clip.name
         self.period_s = float(clip.duration)
@@ -200,7 +201,7 @@ class ClipReference(GaitReference):
             low = hgt < hgt.min() + 0.015
             onset = np.flatnonzero(low & ~np.roll(low, 1))
             if onset.size == 0:
-                raise ReferenceError(f"clip {self.clip.name!r}: no touch-down of the {side} foot found")
+                raise GaitReferenceError(f"clip {self.clip.name!r}: no touch-down of the {side} foot found")
             # the onset that starts the longest low stretch
             best, best_len = onset[0], -1
             for o in onset:
@@ -224,7 +225,7 @@ class MorphReference(GaitReference):
 
     def __init__(self, refs):
         if not refs:
-            raise ReferenceError("a morph needs at least one reference")
+            raise GaitReferenceError("a morph needs at least one reference")
         self.refs = list(refs)
         base = self.refs[0]
         self.hinges = base.hinges
@@ -242,7 +243,7 @@ class MorphReference(GaitReference):
     def set_weights(self, w) -> None:
         w = np.asarray(w, dtype=float)
         if w.shape != self.weights.shape or np.any(w < -1e-12) or abs(w.sum() - 1.0) > 1e-9:
-            raise ReferenceError(f"morph weights must be {len(self.refs)} non-negative numbers summing to 1, got {w}")
+            raise GaitReferenceError(f"morph weights must be {len(self.refs)} non-negative numbers summing to 1, got {w}")
         self.weights[:] = w
         self.period_s = float(self._periods @ w)
 

@@ -30,9 +30,10 @@ import numpy as np
 
 from synergait.controllers.biped import JOINTS, GaitParams, StepPattern, joint_limits, load_model
 from synergait.learning import mocap
+from .errors import ControllerError
 
 
-class RetargetError(ValueError):
+class RetargetError(ControllerError, ValueError):
     """A retargeting table or input is invalid (the message names the joint or hinge)."""
 
 

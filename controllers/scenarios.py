@@ -55,13 +55,11 @@ from . import navigation as nav
 from .contraction import ContractionWarning
 from .cpg import SynergyCPG
 from .kinematic import KinematicCharacters
+from .errors import ControllerError, ScenarioError
+from .scenario_checks import check_values, read_scenario_file
 
 SCENARIO_DIR = DATA_DIR / "scenarios"
 TWO_PI = 2.0 * np.pi
-
-
-class ScenarioError(ValueError):
-    """A scenario file that cannot be used; the message names the file and the key at fault."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -179,6 +177,7 @@ def validate(raw: dict, where: str) -> dict:
             if check is not None and not check(v):
                 raise ScenarioError(f"{where}: key {full!r} has an invalid value {v!r}")
             dest[key] = float(v) if typ is _NUM else v
+    check_values(out, where)
     out["source"] = where
     return out
 
@@ -202,11 +201,7 @@ def list_scenarios() -> list[str]:
 def load_scenario(name_or_path: str | Path) -> dict:
     """Parse (tomllib) and validate a scenario file; returns the validated config."""
     path = scenario_path(name_or_path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return validate(raw, str(path))
+    return validate(read_scenario_file(path), str(path))
 
 
 def parse_scenario(text: str, where: str = "<string>") -> dict:
@@ -845,7 +840,7 @@ BONES = (("pelvis", "chest"), ("chest", "neck"), ("neck", "head"),
          ("chest", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_hand"))
 
 
-class RenderError(RuntimeError):
+class RenderError(ControllerError, RuntimeError):
     """Rendering is not possible here (no GL context, no ffmpeg); the message says what is missing."""
 
 

@@ -5,8 +5,10 @@ Every message names the file and, where it applies, the frame, channel or joint 
 
 from __future__ import annotations
 
+from synergait.errors import SynergaitError
 
-class LearningError(ValueError):
+
+class LearningError(SynergaitError, ValueError):
     """Base class of everything ``synergait.learning`` raises for bad input."""
 
 

@@ -17,6 +17,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .errors import MjcfError
+
 
 class Gain(NamedTuple):
     kp: float  # [N m / rad]
@@ -43,7 +45,7 @@ JOINT_GAINS: dict[str, Gain] = {
 MOTOR_SUFFIX = "_motor"
 
 
-class GainMismatchError(ValueError):
+class GainMismatchError(MjcfError):
     """A compiled model's actuator differs from the gain table."""
 
 

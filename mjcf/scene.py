@@ -14,11 +14,13 @@ from typing import NamedTuple, Sequence
 import mujoco
 import numpy as np
 
+from .errors import MjcfError
+
 HUMANOID_XML = Path(__file__).with_name("humanoid.xml")
 ROOT_BODY = "pelvis"
 
 
-class SceneError(ValueError):
+class SceneError(MjcfError):
     """A scene cannot be built as asked (bad pose, count, or model file)."""
 
 

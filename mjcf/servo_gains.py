@@ -38,6 +38,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .errors import MjcfError
+
 # -- XM430-W350 at 12 V (e-Manual; DYNAMIXEL-NOTES) ---------------------------------------------
 TICKS_PER_REV = 4096
 PWM_LIMIT = 885  # goal PWM range 0..885 = 0..100 %
@@ -81,7 +83,7 @@ JOINTS: tuple[str, ...] = (
 SERVO_TABLE: dict[str, ServoParams] = {j: XM430_W350 for j in JOINTS}
 
 
-class ServoGainMismatchError(ValueError):
+class ServoGainMismatchError(MjcfError):
     """A compiled model's actuator or joint differs from the servo table."""
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from synergait.controllers.cpg_reference import CPGReference, load_default_model
-from synergait.controllers.reference import ClipReference, ReferenceError
+from synergait.controllers.reference import ClipReference, GaitReferenceError
 from synergait.learning import mocap
 
 
@@ -55,7 +55,7 @@ def test_reset_phase_moves_only_the_selected_character(ref):
 
 
 def test_unknown_style_is_named():
-    with pytest.raises(ReferenceError, match="'moonwalk'"):
+    with pytest.raises(GaitReferenceError, match="'moonwalk'"):
         CPGReference(style="moonwalk")
 
 

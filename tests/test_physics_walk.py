@@ -12,7 +12,7 @@ import pytest
 from synergait import cli
 from synergait.controllers import balance, physics
 from synergait.controllers.physics import ControlPeriodError, PhysicsWalker, WalkerConfig
-from synergait.controllers.reference import ClipReference, ReferenceError
+from synergait.controllers.reference import ClipReference, GaitReferenceError
 from synergait.learning import mocap
 
 
@@ -48,7 +48,7 @@ def test_reference_interface(ref):
 
 
 def test_reference_rejects_one_shot_clip():
-    with pytest.raises(ReferenceError, match="'punch' is a one-shot clip"):
+    with pytest.raises(GaitReferenceError, match="'punch' is a one-shot clip"):
         ClipReference(mocap.shipped_clip("punch"))
 
 
@@ -169,7 +169,7 @@ def test_morph_reference_blends_and_walker_resets_it(ref):
     np.testing.assert_allclose(morph.sample(0.3)[0], ref.sample(0.3)[0])  # base only at start
     morph.set_weights([0.5, 0.5, 0.0])
     assert morph.yaw_rate > ref.clip.cycle_yaw_delta / ref.period_s
-    with pytest.raises(ReferenceError, match="summing to 1"):
+    with pytest.raises(GaitReferenceError, match="summing to 1"):
         morph.set_weights([0.5, 0.6, 0.0])
     PhysicsWalker(morph, balance.load_gains())
     np.testing.assert_array_equal(morph.weights, [1.0, 0.0, 0.0])

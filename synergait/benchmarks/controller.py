@@ -16,18 +16,20 @@ import time
 
 import numpy as np
 
+from synergait import cli_types as ct
+
 NAME = "controller"
 HELP = "time per tick and per character of the synergy CPG (oscillators, maps, synthesis, morph)"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--characters", type=int, nargs="+", default=[1, 10, 100, 1000])
-    parser.add_argument("--model", default=None,
+    parser.add_argument("--characters", type=ct.integer(1, 100000), nargs="+", default=[1, 10, 100, 1000])
+    parser.add_argument("--model", type=ct.input_file("model file"), default=None,
                         help="model artifact (.npz); default: the shipped synergy model "
                              "(synergait/data/synergy_model.npz)")
-    parser.add_argument("--ticks", type=int, default=200)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--dt", type=float, default=1.0 / 60.0)
+    parser.add_argument("--ticks", type=ct.integer(1, 10**6), default=200)
+    parser.add_argument("--repeats", type=ct.integer(1, 1000), default=5)
+    parser.add_argument("--dt", type=ct.real(0.0, 0.1, lo_open=True), default=1.0 / 60.0)
     parser.add_argument("--evaluator", choices=("table", "svr"), default="table")
 
 

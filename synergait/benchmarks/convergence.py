@@ -18,12 +18,14 @@ slope lambda_L+ in k).
 from __future__ import annotations
 
 import csv
-import json
 import os
 import time
 from pathlib import Path
 
 import numpy as np
+
+from synergait import cli_types as ct
+from synergait.output import write_json
 
 NAME = "convergence"
 HELP = "synchronisation rate vs coupling strength for all-to-all / chain / ring / star graphs (thesis fig. 6.11)"
@@ -33,20 +35,27 @@ EXPECTED_TREND = {"all-to-all": "rising", "chain": "falling", "ring": "falling",
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--graphs", default=",".join(GRAPHS), help="comma-separated graph types (default: %(default)s)")
-    parser.add_argument("--n-min", type=int, default=3)
-    parser.add_argument("--n-max", type=int, default=10)
-    parser.add_argument("--k-factors", default="1.25,1.5,2,2.5,3",
+    parser.add_argument("--graphs", type=ct.choice_list(GRAPHS), default=",".join(GRAPHS), help="comma-separated graph types (default: %(default)s)")
+    parser.add_argument("--n-min", type=ct.integer(2, 1000), default=3)
+    parser.add_argument("--n-max", type=ct.integer(2, 1000), default=10)
+    parser.add_argument("--k-factors", type=ct.choice_list(item=ct.positive_float), default="1.25,1.5,2,2.5,3",
                         help="coupling strengths as multiples of the threshold 1/lambda_L+ (default: %(default)s)")
-    parser.add_argument("--k-values", default=None,
+    parser.add_argument("--k-values", type=ct.choice_list(item=ct.positive_float), default=None,
                         help="absolute coupling strengths for every case instead of --k-factors (comma-separated)")
-    parser.add_argument("--runs", type=int, default=100, help="random initial conditions per case (default: %(default)s)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--dt", type=float, default=0.01, help="RK4 step [gait cycles] (default: %(default)s)")
-    parser.add_argument("--t-end", type=float, default=None, help="simulated time [gait cycles] (default: from the slowest k)")
+    parser.add_argument("--runs", type=ct.integer(1, 100000), default=100, help="random initial conditions per case (default: %(default)s)")
+    parser.add_argument("--seed", type=ct.seed, default=0)
+    parser.add_argument("--dt", type=ct.real(0.0, 0.5, lo_open=True), default=0.01, help="RK4 step [gait cycles] (default: %(default)s)")
+    parser.add_argument("--t-end", type=ct.real(0.0, 1e5, lo_open=True), default=None, help="simulated time [gait cycles] (default: from the slowest k)")
     parser.add_argument("--quick", action="store_true", help="20 runs, three k factors (a smoke test of the pipeline)")
-    parser.add_argument("--out-dir", default="./out/convergence", help="where the JSON, CSV and plot go (default: %(default)s)")
+    parser.add_argument("--out-dir", type=ct.output_dir(), default="./out/convergence", help="where the JSON, CSV and plot go (default: %(default)s)")
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
+
+
+def check_args(args) -> None:
+    """--n-min <= --n-max; --k-values replaces --k-factors; the time step below the run length."""
+    ct.require_order(args, "n_min", "n_max")
+    if args.t_end is not None and args.dt >= args.t_end:
+        raise ct.UsageError(f"--dt {args.dt:g} must be < --t-end {args.t_end:g}")
 
 
 def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0), runs: int = 100, seed: int = 0,
@@ -197,7 +206,7 @@ def run(args) -> dict:
                      t_end=args.t_end, k_values=k_values)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "convergence.json").write_text(json.dumps(result, indent=2))
+    write_json(out / "convergence.json", result)
     with open(out / "cases.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(result["cases"][0].keys()))
         w.writeheader()

@@ -18,14 +18,16 @@ from __future__ import annotations
 
 import time
 
+from synergait import cli_types as ct
+
 NAME = "crossing"
 HELP = "antipodal-circle and head-on-groups crossing of N kinematic agents (collisions, arrivals, time ratio)"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--agents", type=int, default=16, help="number of agents N (default: %(default)s)")
-    parser.add_argument("--scenarios", default="circle,groups", help="comma-separated (default: %(default)s)")
-    parser.add_argument("--time-factor", type=float, default=3.0,
+    parser.add_argument("--agents", type=ct.integer(2, 1000), default=16, help="number of agents N (default: %(default)s)")
+    parser.add_argument("--scenarios", type=ct.choice_list(("circle", "groups")), default="circle,groups", help="comma-separated (default: %(default)s)")
+    parser.add_argument("--time-factor", type=ct.real(1.0, 100.0), default=3.0,
                         help="stop after this multiple of the straight-line time (default: %(default)s)")
 
 

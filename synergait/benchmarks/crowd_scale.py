@@ -16,15 +16,17 @@ import time
 
 import numpy as np
 
+from synergait import cli_types as ct
+
 NAME = "crowd_scale"
 HELP = "real-time factor of N kinematic characters (CPG + navigation + propagation) at 60 Hz"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--characters", type=int, default=200)
-    parser.add_argument("--ticks", type=int, default=120)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--dt", type=float, default=1.0 / 60.0)
+    parser.add_argument("--characters", type=ct.integer(1, 100000), default=200)
+    parser.add_argument("--ticks", type=ct.integer(1, 10**6), default=120)
+    parser.add_argument("--repeats", type=ct.integer(1, 1000), default=3)
+    parser.add_argument("--dt", type=ct.real(0.0, 0.1, lo_open=True), default=1.0 / 60.0)
 
 
 def run(args) -> dict:

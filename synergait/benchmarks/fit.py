@@ -7,15 +7,17 @@ import sys
 import time
 import tracemalloc
 
+from synergait import cli_types as ct
+
 NAME = "fit"
 HELP = "anechoic fit time and peak memory (default: 3 sources, shipped gaits)"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--sources", type=int, default=3, help="number of sources (default 3)")
-    parser.add_argument("--restarts", type=int, default=3, help="restarts of the fit (default 3, as `learn`)")
-    parser.add_argument("--samples", type=int, default=64, help="common grid length N (default 64)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sources", type=ct.integer(1, 20), default=3, help="number of sources (default 3)")
+    parser.add_argument("--restarts", type=ct.integer(1, 100), default=3, help="restarts of the fit (default 3, as `learn`)")
+    parser.add_argument("--samples", type=ct.integer(8, 4096), default=64, help="common grid length N (default 64)")
+    parser.add_argument("--seed", type=ct.seed, default=0)
 
 
 def _maxrss_mb() -> float:

@@ -16,6 +16,8 @@ import time
 
 import numpy as np
 
+from synergait import cli_types as ct
+
 NAME = "perturbation"
 HELP = "fig. 4.12: dynamic noise on one oscillator, coupled vs uncoupled character"
 
@@ -23,15 +25,15 @@ TOLERANCE_RAD = 0.05
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--model", default=None, help="model artifact (.npz); default as in bench reconstruction")
-    parser.add_argument("--k", type=float, default=1.0, help="velocity-coupling gain of the coupled character [1/s]")
-    parser.add_argument("--noise-rel", type=float, default=1.0, help="noise std relative to w0^2 A_y")
-    parser.add_argument("--noise-cycles", type=float, default=1.0)
-    parser.add_argument("--settle-cycles", type=float, default=2.0)
-    parser.add_argument("--after-cycles", type=float, default=3.0)
-    parser.add_argument("--oscillator", type=int, default=1, help="which periodic oscillator gets the noise")
-    parser.add_argument("--dt", type=float, default=1.0 / 60.0)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--model", type=ct.input_file("model file"), default=None, help="model artifact (.npz); default as in bench reconstruction")
+    parser.add_argument("--k", type=ct.real(0.0, 1000.0), default=1.0, help="velocity-coupling gain of the coupled character [1/s]")
+    parser.add_argument("--noise-rel", type=ct.real(0.0, 1000.0), default=1.0, help="noise std relative to w0^2 A_y")
+    parser.add_argument("--noise-cycles", type=ct.real(0.0, 1000.0, lo_open=True), default=1.0)
+    parser.add_argument("--settle-cycles", type=ct.real(0.0, 1000.0), default=2.0)
+    parser.add_argument("--after-cycles", type=ct.real(0.0, 1000.0, lo_open=True), default=3.0)
+    parser.add_argument("--oscillator", type=ct.integer(0, 63), default=1, help="which periodic oscillator gets the noise")
+    parser.add_argument("--dt", type=ct.real(0.0, 0.1, lo_open=True), default=1.0 / 60.0)
+    parser.add_argument("--seed", type=ct.seed, default=0)
 
 
 def phase_error(cpg) -> np.ndarray:

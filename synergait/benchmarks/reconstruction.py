@@ -15,19 +15,21 @@ import time
 
 import numpy as np
 
+from synergait import cli_types as ct
+
 NAME = "reconstruction"
 HELP = "offline vs online (oscillator + SVR) reconstruction error of the neutral walk, propagation speed"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--model", default=None,
+    parser.add_argument("--model", type=ct.input_file("model file"), default=None,
                         help="model artifact (.npz); default: fit the anechoic model on the shipped clips "
                              "(PCA stand-in if the anechoic fit is not available)")
     parser.add_argument("--style", default="walk", help="style / clip to compare against (default walk)")
-    parser.add_argument("--settle-cycles", type=float, default=8.0)
-    parser.add_argument("--ticks-per-sample", type=int, default=4)
-    parser.add_argument("--kinematic-cycles", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--settle-cycles", type=ct.real(0.0, 1000.0), default=8.0)
+    parser.add_argument("--ticks-per-sample", type=ct.integer(1, 100), default=4)
+    parser.add_argument("--kinematic-cycles", type=ct.integer(2, 1000), default=8)
+    parser.add_argument("--seed", type=ct.seed, default=0)
     parser.add_argument("--no-delay-correction", action="store_true",
                         help="use the anechoic fit without the delay-ambiguity correction of eq. 5.3")
 

@@ -16,17 +16,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from synergait import cli_types as ct
+
 NAME = "steer"
 HELP = "heading (90 deg left, then right) and speed (0.7x, 1.3x) commands for 60 s"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--gains", default=None, help="balance gains JSON (default: shipped)")
+    p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None, help="balance gains JSON (default: shipped)")
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait targets: the live synergy CPG (default) or the clips' splines")
-    p.add_argument("--seconds", type=float, default=60.0)
-    p.add_argument("--turn-left", default="turn_left0")
-    p.add_argument("--turn-right", default="turn_right1")
+    p.add_argument("--seconds", type=ct.seconds(), default=60.0)
+    p.add_argument("--turn-left", type=ct.clip(), default="turn_left0")
+    p.add_argument("--turn-right", type=ct.clip(), default="turn_right1")
     p.add_argument("--no-morph", action="store_true",
                    help="turn by the heading command alone (no turn clips), at the walker's max turn rate")
 

@@ -1,10 +1,13 @@
-"""``synergait bench NAME [--json]``: measured figures of one benchmark."""
+"""``synergait bench NAME [--json]``: measured figures of one benchmark.
+
+A benchmark's options are typed with :mod:`synergait.cli_types` in its ``add_arguments``; an
+optional ``check_args(args)`` of the module judges options together (UsageError, exit code 2).
+"""
 
 from __future__ import annotations
 
-import json
-
 from synergait.benchmarks import discover
+from synergait.output import to_json
 
 
 def register(sub) -> None:
@@ -14,15 +17,14 @@ def register(sub) -> None:
         p = bench_sub.add_parser(name, help=getattr(module, "HELP", ""))
         p.add_argument("--json", action="store_true", help="print the result as JSON")
         module.add_arguments(p)
-        p.set_defaults(func=lambda args, module=module: _run(module, args))
+        p.set_defaults(func=lambda args, module=module: _run(module, args),
+                       check=getattr(module, "check_args", None))
 
 
 def _run(module, args) -> int:
     result = module.run(args)
-    if args.json:
-        print(json.dumps(result, indent=2, sort_keys=False))
-    elif hasattr(module, "format_text"):
-        print(module.format_text(result))
+    if args.json or not hasattr(module, "format_text"):
+        print(to_json(result, what=f"bench {module.NAME}"))
     else:
-        print(json.dumps(result, indent=2))
+        print(module.format_text(result))
     return 0

@@ -19,24 +19,56 @@ without a physics mode, no offscreen GL / ffmpeg for ``--video``).
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 
+from synergait.output import to_json
+
 
 def register(sub) -> None:
+    from synergait import cli_types as ct
+
     p = sub.add_parser("crowd", help="run a many-character scenario (lock-step crowd, groups, soldiers, folk dance, "
                                      "PCA vs 3-source) and print its metrics")
-    p.add_argument("scenario", nargs="?", help="shipped scenario name or path to a scenario .toml")
+    p.add_argument("scenario", nargs="?", type=ct.named_or_file(_scenario_path, "scenario"),
+                   help="shipped scenario name or path to a scenario .toml")
     p.add_argument("--list", action="store_true", help="list the shipped scenarios")
-    p.add_argument("--seconds", type=float, default=None, help="duration [s] (default: the file's)")
+    p.add_argument("--seconds", type=ct.seconds(), default=None, help="duration [s] (default: the file's)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
-    p.add_argument("--video", default=None, metavar="OUT.mp4", help="render the run to an MP4 file")
-    p.add_argument("--fps", type=int, default=30, help="video frame rate (default: %(default)s)")
-    p.add_argument("--size", default="640x360", help="video size WxH (default: %(default)s)")
+    p.add_argument("--video", type=ct.output_file(".mp4"), default=None, metavar="OUT.mp4",
+                   help="render the run to an MP4 file")
+    p.add_argument("--fps", type=ct.integer(5, 120), default=None, help="video frame rate (default: 30)")
+    p.add_argument("--size", type=ct.size(1920, 1080), default=None, help="video size WxH (default: 640x360)")
     p.add_argument("--viewer", action="store_true", help="show the run in the interactive MuJoCo viewer")
     p.add_argument("--physics", action="store_true", help="physics characters instead of kinematic ones")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check_args)
+
+
+def _scenario_path(name):
+    from synergait.paths import DATA_DIR, resolve_bundled
+
+    return resolve_bundled(name, DATA_DIR / "scenarios", ".toml", "scenario")
+
+
+def check_args(args) -> None:
+    """Options that exclude each other or do nothing are refused (UsageError); defaults filled."""
+    from synergait.cli_types import refuse_together
+    from synergait.errors import UsageError
+
+    if args.list:
+        given = [f"--{n}" for n in ("seconds", "video", "fps", "size") if getattr(args, n) is not None]
+        given += [f"--{n}" for n in ("viewer", "physics") if getattr(args, n)]
+        if args.scenario or given:
+            raise UsageError(f"--list takes no scenario or run options (got {', '.join(given) or args.scenario})")
+        return
+    if not args.scenario:
+        raise UsageError("a SCENARIO is required (see --list)")
+    refuse_together(args, "viewer", "video")
+    for name in ("fps", "size"):
+        if getattr(args, name) is not None and not args.video:
+            raise UsageError(f"--{name} needs --video")
+    args.fps = 30 if args.fps is None else args.fps
+    args.size = "640x360" if args.size is None else args.size
 
 
 def _print_text(m: dict) -> None:
@@ -69,6 +101,13 @@ def run(args) -> int:
     except sc.ScenarioError as exc:
         print(f"synergait crowd: error: {exc}", file=sys.stderr)
         return 1
+    from synergait.controllers.scenario_checks import MIN_STEPS
+
+    if args.seconds is not None and args.seconds < MIN_STEPS * cfg["dt"]:
+        from synergait.errors import UsageError
+
+        raise UsageError(f"--seconds {args.seconds:g} gives fewer than {MIN_STEPS} steps of the scenario's "
+                         f"dt = {cfg['dt']:g} s")
     if args.physics:
         from synergait.controllers import crowd_physics as cp
 
@@ -82,7 +121,7 @@ def run(args) -> int:
         except sc.ScenarioError as exc:
             print(f"synergait crowd: error: {exc}", file=sys.stderr)
             return 1
-        print(json.dumps(metrics, indent=2, default=str)) if args.json else _print_text(metrics)
+        print(to_json(metrics)) if args.json else _print_text(metrics)
         return 0
     if args.viewer and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         print("synergait crowd: error: --viewer needs a display (DISPLAY is not set); use --video out.mp4",
@@ -100,7 +139,7 @@ def run(args) -> int:
 
         show_viewer(res)
     if args.json:
-        print(json.dumps(res.metrics, indent=2, default=str))
+        print(to_json(res.metrics))
     else:
         _print_text(res.metrics)
     return 0

@@ -10,35 +10,88 @@ or into a video.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 
+from synergait.output import to_json
+
 
 def register(sub) -> None:
+    from synergait import cli_types as ct
+
     p = sub.add_parser("play", help="play a gait on the MuJoCo humanoid (physics walker with --physics)")
     p.add_argument("--physics", action="store_true", help="simulate: reference + balance feedback on servos")
     p.add_argument("--kinematic", action="store_true",
                    help="the synergy CPG's poses moved over the ground by stance-foot pinning (no dynamics); "
                         "prints foot skate and propagation speed")
-    p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
+    p.add_argument("--clip", type=ct.clip(), default=None,
+                   help="looping clip for the gait reference (shipped name or file; default walk)")
     p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
                    help="gait targets: humanoid: 'cpg' (default; the live synergy CPG, shipped model, style = "
                         "--clip, phase reset at foot contact) or 'clip' (the clip's phase-indexed spline); "
                         "servo biped: 'cpg' (default; the same CPG retargeted) or 'pattern' (its own stepping pattern)")
-    p.add_argument("--robot", choices=("humanoid", "servo_biped"), default="humanoid",
-                   help="which character: the 45 kg humanoid or the servo biped's MuJoCo twin")
-    p.add_argument("--gains", default=None, help="balance gains JSON (default: the shipped tuned file)")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated time [s]")
-    p.add_argument("--seed", type=int, default=0, help="seed of the initial-state perturbation")
-    p.add_argument("--init-noise", type=float, default=0.0, help="hinge-velocity noise at start [rad/s]")
-    p.add_argument("--characters", type=int, default=1, help="number of characters side by side")
+    p.add_argument("--robot", choices=("humanoid", "servo_biped"), default=None,
+                   help="which character: the 45 kg humanoid (default) or the servo biped's MuJoCo twin")
+    p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
+                   help="balance gains JSON (default: the shipped tuned file)")
+    p.add_argument("--seconds", type=ct.seconds(), default=20.0, help="simulated time [s] (default: %(default)s)")
+    p.add_argument("--seed", type=ct.seed, default=0, help="seed of the initial-state perturbation")
+    p.add_argument("--init-noise", type=ct.real(0.0, MAX_INIT_NOISE), default=None,
+                   help="hinge-velocity noise at start [rad/s] (default 0)")
+    p.add_argument("--characters", type=ct.integer(1, MAX_CHARACTERS), default=None,
+                   help="number of characters side by side (default 1)")
     p.add_argument("--viewer", action="store_true", help="open the interactive MuJoCo viewer")
-    p.add_argument("--video", default=None, help="render offscreen to this MP4 file")
-    p.add_argument("--fps", type=int, default=30)
-    p.add_argument("--size", default="480x360", help="video WIDTHxHEIGHT")
+    p.add_argument("--video", type=ct.output_file(".mp4"), default=None, help="render offscreen to this MP4 file")
+    p.add_argument("--fps", type=ct.integer(MIN_FPS, MAX_FPS), default=None,
+                   help="video frame rate; with --kinematic also the CPG step 1/fps (default 30)")
+    p.add_argument("--size", type=ct.size(*FRAME_BUFFER), default=None, help="video WIDTHxHEIGHT (default 480x360)")
     p.add_argument("--json", action="store_true", help="print the measured figures as JSON")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check_args)
+
+
+#: Bounds of the options (the humanoid scene's offscreen frame buffer is 640x480).
+MAX_CHARACTERS = 100
+MAX_INIT_NOISE = 50.0  # [rad/s]
+MIN_FPS, MAX_FPS = 5, 240
+FRAME_BUFFER = (640, 480)
+_DEFAULTS = {"clip": "walk", "robot": "humanoid", "init_noise": 0.0, "characters": 1, "fps": 30, "size": "480x360"}
+
+
+def check_args(args) -> None:
+    """Refuse options that exclude each other or that the chosen mode would ignore; then fill the
+    defaults of the options left out (UsageError names the options)."""
+    from synergait.cli_types import refuse_together
+    from synergait.errors import UsageError
+
+    refuse_together(args, "viewer", "video")
+    refuse_together(args, "physics", "kinematic")
+    biped = args.robot == "servo_biped"
+    mode = ("servo biped physics" if biped else "physics") if args.physics else (
+        "--kinematic" if args.kinematic else "clip playback")
+    if biped and not args.physics:
+        raise UsageError("--robot servo_biped needs --physics")
+    used = {"physics": {"clip", "reference", "gains", "init_noise", "characters", "fps", "size"},
+            "servo biped physics": {"reference"},
+            "--kinematic": {"clip", "fps", "size"},
+            "clip playback": {"clip", "size"}}[mode]
+    for name in ("clip", "reference", "gains", "init_noise", "characters", "fps", "size"):
+        if getattr(args, name) is not None and name not in used:
+            raise UsageError(f"--{name.replace('_', '-')} has no effect in {mode} mode")
+    if args.reference == "pattern" and not biped:
+        raise UsageError("--reference pattern is for --robot servo_biped")
+    if args.reference == "clip" and biped:
+        raise UsageError("--reference clip is for the humanoid; the servo biped takes cpg or pattern")
+    if biped and (args.viewer or args.video):
+        raise UsageError("--viewer / --video are not available for --robot servo_biped yet")
+    if not (args.physics or args.kinematic or args.viewer or args.video):
+        raise UsageError("clip playback (neither --physics nor --kinematic) needs --viewer or --video")
+    if args.size is not None and not args.video:
+        raise UsageError("--size needs --video")
+    if args.fps is not None and not (args.video or args.kinematic):
+        raise UsageError("--fps needs --video (or --kinematic, where it sets the CPG step)")
+    for name, value in _DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
 
 
 def _walker(args):
@@ -98,7 +151,7 @@ def run(args) -> int:
     m["reference"] = args.reference or "cpg"
     if args.video:
         m["video"] = args.video
-    print(json.dumps(m, indent=2) if args.json else format_text(m))
+    print(to_json(m) if args.json else format_text(m))
     return 0
 
 
@@ -182,7 +235,7 @@ def _biped(args) -> int:
     m["robot"] = "servo_biped"
     m["reference"] = reference
     if args.json:
-        print(json.dumps(m, indent=2))
+        print(to_json(m))
     else:
         state = "FELL" if m["fell"] else "stayed up"
         print(f"servo biped twin: {state} over {m['seconds']:.1f} s, {m['distance_m']:.2f} m "
@@ -239,7 +292,7 @@ def _cpg_kinematic(args) -> int:
         if args.video:
             m["video"] = args.video
     if args.json:
-        print(json.dumps(m, indent=2))
+        print(to_json(m))
     else:
         print(f"kinematic CPG walk ({args.clip}): {m['distance_m']:.2f} m in {m['seconds']:.1f} s, propagation "
               f"{speed:.3f} m/s (clip {clip_speed:.3f} m/s), foot skate mean {m['foot_skate_mean_mps']:.3f} m/s")
@@ -274,7 +327,7 @@ def _kinematic(args) -> int:
 
     _show_poses(model, data, idx, pose, n, clip.dt, args, f"kinematic playback of {args.clip}")
     if args.video:
-        print(json.dumps({"clip": args.clip, "video": args.video, "frames": n}) if args.json else
+        print(to_json({"clip": args.clip, "video": args.video, "frames": n}, indent=None) if args.json else
               f"wrote {args.video} ({n} frames, kinematic playback of {args.clip})")
     return 0
 

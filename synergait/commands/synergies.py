@@ -11,47 +11,62 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import replace
 
 from synergait.learning import mocap
+from synergait.output import to_json
 
 
 def register(sub) -> None:
+    from synergait import cli_types as ct
+
     parser = sub.add_parser("synergies", help="learn, refit and compare movement synergies")
     ssub = parser.add_subparsers(dest="synergies_command", metavar="SUBCOMMAND", required=True)
 
     p = ssub.add_parser("learn", help="fit anechoic sources to clips and save the model")
-    p.add_argument("--clips", nargs="+", default=list(mocap.SHIPPED_GAITS), metavar="CLIP",
+    p.add_argument("--clips", nargs="+", type=ct.clip(), default=list(mocap.SHIPPED_GAITS), metavar="CLIP",
                    help="shipped clip names or clip files (default: the shipped gaits)")
-    p.add_argument("--sources", type=int, default=3, help="number of sources J (default 3)")
-    p.add_argument("--out", required=True, metavar="MODEL.npz", help="where to write the model artifact")
-    p.add_argument("--samples", type=int, default=None, help="common grid length N (default 64)")
-    p.add_argument("--harmonics", type=int, default=10, help="harmonics kept per periodic source (default 10)")
-    p.add_argument("--restarts", type=int, default=3, help="restarts (harmonic, PCA, random...; default 3)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random restarts")
+    p.add_argument("--sources", type=ct.integer(1, MAX_SOURCES), default=3, help="number of sources J (default 3)")
+    p.add_argument("--out", required=True, type=ct.output_file(".npz"), metavar="MODEL.npz", help="where to write the model artifact")
+    p.add_argument("--samples", type=ct.integer(MIN_SAMPLES, MAX_SAMPLES), default=None, help="common grid length N (default 64)")
+    p.add_argument("--harmonics", type=ct.integer(1, MAX_SAMPLES // 2 - 1), default=10, help="harmonics kept per periodic source (default 10)")
+    p.add_argument("--restarts", type=ct.integer(1, 100), default=3, help="restarts (harmonic, PCA, random...; default 3)")
+    p.add_argument("--seed", type=ct.seed, default=0, help="seed of the random restarts")
     p.add_argument("--no-ambiguity-correction", action="store_true",
                    help="keep the raw delays (skip the eq. 5.3 delay-ambiguity correction)")
     p.add_argument("--cpg-maps", action="store_true",
                    help="also fit the online CPG's phase-plane maps (SVR per source) into the artifact")
     p.add_argument("--json", action="store_true", help="print the fit summary as JSON")
-    p.set_defaults(func=_learn)
+    p.set_defaults(func=_learn, check=_check_learn)
 
     p = ssub.add_parser("refit", help="fit one clip's means, weights and delays to a model's sources")
-    p.add_argument("--model", required=True, metavar="MODEL.npz")
-    p.add_argument("--clip", required=True, metavar="CLIP", help="shipped clip name or clip file")
+    p.add_argument("--model", required=True, type=ct.input_file("model file"), metavar="MODEL.npz")
+    p.add_argument("--clip", required=True, type=ct.clip(), metavar="CLIP", help="shipped clip name or clip file")
     p.add_argument("--json", action="store_true", help="print {q, explained_variance} as JSON")
     p.set_defaults(func=_refit)
 
     p = ssub.add_parser("compare", help="Q vs number of sources: anechoic vs PCA / ICA / NMF")
-    p.add_argument("--clips", nargs="+", default=None, metavar="CLIP",
+    p.add_argument("--clips", nargs="+", type=ct.clip(), default=None, metavar="CLIP",
                    help="clips for one block 'clips' (default: blocks 'gaits' and 'with_one_shots')")
-    p.add_argument("--max-sources", type=int, default=6, help="largest J (default 6)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-sources", type=ct.integer(1, MAX_SOURCES), default=6, help="largest J (default 6)")
+    p.add_argument("--seed", type=ct.seed, default=0)
     p.add_argument("--json", action="store_true", help="print the table as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="write Q vs J per method, one panel per block")
+    p.add_argument("--plot", type=ct.output_file(".png", ".pdf", ".svg"), metavar="FILE.png", help="write Q vs J per method, one panel per block")
     p.set_defaults(func=_compare)
+
+
+MAX_SOURCES = 20
+MIN_SAMPLES, MAX_SAMPLES = 8, 4096
+
+
+def _check_learn(args) -> None:
+    """Harmonics below the grid's Nyquist limit (UsageError names both options)."""
+    from synergait.errors import UsageError
+
+    n = args.samples or 64
+    if args.harmonics > n // 2 - 1:
+        raise UsageError(f"--harmonics {args.harmonics} must be < {n // 2} (half of --samples {n})")
 
 
 def _learn(args) -> int:
@@ -86,7 +101,7 @@ def _learn(args) -> int:
     path = model.save(args.out)
     summary["out"] = str(path)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(to_json(summary))
     else:
         extra = (f" (before delay-ambiguity correction {summary['q_before_ambiguity_correction']:.4f})"
                  if "q_before_ambiguity_correction" in summary else "")
@@ -103,7 +118,7 @@ def _refit(args) -> int:
     clip = mocap.load_clip(args.clip)
     style, q, ev = refit(model, clip)
     if args.json:
-        print(json.dumps({"clip": clip.name, "q": q, "explained_variance": ev}))
+        print(to_json({"clip": clip.name, "q": q, "explained_variance": ev}, indent=None))
     else:
         print(f"{clip.name}: Q = {q:.4f}, explained variance = {ev:.4f}")
     return 0
@@ -118,7 +133,7 @@ def _compare(args) -> int:
     if args.plot:
         cmp.plot(result, args.plot)
     if args.json:
-        print(json.dumps(result, indent=2))
+        print(to_json(result))
     else:
         print(cmp.format_table(result), end="")
         if args.plot:
