@@ -94,9 +94,81 @@ class BalanceGains:
         return replace(self, **{n: float(v) for n, v in zip(names, x)})
 
 
+#: Bounds of the gains a file may set (JSON Schema keywords); the others only need to be finite.
+_NONNEGATIVE = ("torso_kp_pitch", "torso_kd_pitch", "torso_kp_roll", "torso_kd_roll", "torso_kp_yaw", "torso_kd_yaw",
+                "roll_scale", "vf_kv_sag", "vf_kd_lat", "vf_kv_lat", "vf_max_sag", "vf_max_lat", "stance_hip_kv",
+                "gravity_comp", "speed_scale", "yaw_scale", "swing_blend_s", "ip_sag", "ip_lat", "step_width",
+                "swing_track")
+_GAIN_BOUNDS = {**{n: {"minimum": 0} for n in _NONNEGATIVE},
+                "weight_support": {"minimum": 0, "maximum": 1}, "swing_foot_flat": {"minimum": 0, "maximum": 1},
+                "swing_yaw_world": {"minimum": 0, "maximum": 1}, "ip_placement": {"enum": [0, 1]}}
+
+
+def gains_schema() -> dict:
+    """JSON Schema of a balance-gains file: an object with a ``gains`` object naming every field of
+    :class:`BalanceGains` once, each a finite number (custom keyword ``finite``) within its bounds."""
+    names = [f.name for f in fields(BalanceGains)]
+    return {"type": "object", "required": ["gains"],
+            "properties": {"gains": {"type": "object", "required": names, "additionalProperties": False,
+                                     "properties": {n: {"type": "number", "finite": True, **_GAIN_BOUNDS.get(n, {})}
+                                                    for n in names}}}}
+
+
+def _gains_error(err, where: str, names: list[str]) -> GainsFileError:
+    import difflib
+
+    key = ".".join(str(k) for k in err.absolute_path)
+    if err.validator == "additionalProperties":
+        unknown = sorted(set(err.instance) - set(names))
+        hints = [f"{u!r} (did you mean {m[0]!r}?)" if (m := difflib.get_close_matches(u, names, 1)) else repr(u)
+                 for u in unknown]
+        return GainsFileError(f"{where}: unknown balance gain(s) {', '.join(hints)} in 'gains'")
+    if err.validator == "required" and key == "gains":
+        missing = [n for n in names if n not in err.instance]
+        return GainsFileError(f"{where}: 'gains' lacks {len(missing)} of {len(names)} balance gains: "
+                              f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''} (a gains file names "
+                              f"every gain; write one with BalanceGains().to_dict())")
+    if err.validator == "required":
+        return GainsFileError(f"{where}: no 'gains' object")
+    if err.validator == "finite":
+        return GainsFileError(f"{where}: key {key!r} = {err.instance} is not a finite number")
+    return GainsFileError(f"{where}: key {key or '<top level>'!r}: {err.message}")
+
+
+def read_gains_file(path: str | Path) -> dict[str, float]:
+    """The ``gains`` object of a gains JSON file, validated with :func:`gains_schema` (jsonschema);
+    GainsFileError names the file and the key (a NaN, a string, a typo, a missing gain)."""
+    import jsonschema
+
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise GainsFileError(f"{p}: not UTF-8 text (byte {exc.start}); a gains file is JSON") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GainsFileError(f"{p}: not valid JSON ({exc})") from None
+
+    def finite(validator, value, instance, schema):
+        if value and isinstance(instance, float) and not math.isfinite(instance):
+            yield jsonschema.ValidationError(f"{instance} is not a finite number")
+
+    schema = gains_schema()
+    cls = jsonschema.validators.extend(jsonschema.Draft202012Validator, {"finite": finite})
+    order = ("additionalProperties", "finite", "type", "enum", "minimum", "maximum", "required")
+    errors = sorted(cls(schema).iter_errors(doc), key=lambda e: (len(e.absolute_path) == 0 and e.validator != "type",
+                                                                 order.index(e.validator) if e.validator in order
+                                                                 else len(order)))
+    err = errors[0] if errors else None  # a typo first (it explains the missing gain), then bad values
+    if err is not None:
+        raise _gains_error(err, str(p), list(schema["properties"]["gains"]["required"]))
+    return doc["gains"]
+
+
 def load_gains(path: str | Path | None = None) -> BalanceGains:
     """The shipped tuned gains (``synergait/data/balance_gains.json``) or a user's file; defaults when
-    the shipped file is absent."""
+    the shipped file is absent. A user's file is checked by :func:`read_gains_file`."""
     from synergait.paths import DATA_DIR
 
     p = Path(path) if path is not None else DATA_DIR / "balance_gains.json"
@@ -104,10 +176,7 @@ def load_gains(path: str | Path | None = None) -> BalanceGains:
         if path is not None:
             raise FileNotFoundError(f"balance gains file {str(p)!r} does not exist")
         return BalanceGains()
-    doc = json.loads(p.read_text())
-    if "gains" not in doc:
-        raise GainsFileError(f"{p}: no 'gains' object")
-    return BalanceGains.from_dict(doc["gains"], str(p))
+    return BalanceGains.from_dict(read_gains_file(p), str(p))
 
 
 def heading_tilt(R: np.ndarray) -> tuple[float, float, float]:

@@ -134,6 +134,7 @@ class SynergyModel:
         path = Path(path)
         if not path.is_file():
             raise ModelArtifactError(f"{path}: no such model file")
+        _check_is_npz(path)
         try:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
@@ -166,8 +167,88 @@ class SynergyModel:
             )
         except KeyError as exc:
             raise ModelArtifactError(f"{path}: missing entry {exc.args[0]!r}") from None
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise ModelArtifactError(f"{path}: malformed metadata ({exc})") from None
+        _check_arrays(data, str(path))
         model.validate(str(path))
+        _check_against_metadata(model, str(path))
         if expect_channels is not None and tuple(expect_channels) != model.channels:
             raise ModelArtifactError(f"{path}: model channels {model.channels[:3]}... ({model.n_channels}) do not "
                                      f"match the expected {tuple(expect_channels)[:3]}... ({len(expect_channels)})")
         return model
+
+
+# -- load-time checks of an artifact (beyond :meth:`SynergyModel.validate`) ---------------------
+
+
+def _check_is_npz(path: Path) -> None:
+    """A .npz artifact is a zip archive; anything else gets a message that says what it is."""
+    if zipfile.is_zipfile(path):
+        return
+    with open(path, "rb") as fh:
+        head = fh.read(64)
+    if head.startswith(b"PK"):
+        kind = "a damaged or truncated zip archive"
+    elif head.startswith(b"\x93NUMPY"):
+        kind = "a single .npy array"
+    elif not head:
+        kind = "an empty file"
+    elif b"\x00" not in head and all(32 <= c < 127 or c in (9, 10, 13) for c in head):
+        kind = f"a text file (it starts with {head[:24].decode('ascii')!r})"
+    else:
+        kind = f"a binary file that is not a zip archive (it starts with {head[:8]!r})"
+    raise ModelArtifactError(f"{path}: not a readable .npz model artifact (a zip of arrays written by "
+                             f"SynergyModel.save): {kind}")
+
+
+def _check_arrays(data: dict, where: str) -> None:
+    """Every array but the metadata is numeric (or bool) and finite."""
+    for key, arr in data.items():
+        if key == "meta":
+            continue
+        if arr.dtype.kind not in "biuf":
+            raise ModelArtifactError(f"{where}: array {key!r} has dtype {arr.dtype}, expected numbers")
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+            bad = np.argwhere(~np.isfinite(arr))[0]
+            raise ModelArtifactError(f"{where}: array {key!r} has a non-finite value at index {tuple(bad.tolist())}")
+
+
+def _check_against_metadata(model: "SynergyModel", where: str) -> None:
+    """Shapes against what the metadata says: the grid length, periods, the CPG maps' inputs."""
+    J, N = model.sources.shape
+    n_meta = model.info.get("n_samples") if isinstance(model.info, dict) else None
+    if n_meta is not None and n_meta != N:
+        raise ModelArtifactError(f"{where}: array 'sources' has {N} samples per source, the metadata says "
+                                 f"n_samples = {n_meta}")
+    for s in model.styles.values():
+        if not (np.isfinite(s.period_s) and s.period_s > 0):
+            raise ModelArtifactError(f"{where}: style {s.name!r}: period_s = {s.period_s} must be a finite number > 0")
+    if any(not isinstance(c, str) for c in model.channels) or len(set(model.channels)) != len(model.channels):
+        raise ModelArtifactError(f"{where}: metadata 'channels' must be distinct names")
+    ex = model.extras
+    if "cpg_params" not in ex:
+        return
+    params, pidx = np.asarray(ex["cpg_params"]), np.asarray(ex.get("cpg_periodic_index", []))
+    if params.shape != (12,) or pidx.ndim != 1:
+        raise ModelArtifactError(f"{where}: extras 'cpg_params' {params.shape} / 'cpg_periodic_index' {pidx.shape}: "
+                                 f"expected (12,) and (P,)")
+    periodic = np.flatnonzero(model.source_periodic)
+    if pidx.dtype.kind not in "iu" or not set(pidx.tolist()) <= set(periodic.tolist()):
+        raise ModelArtifactError(f"{where}: extras 'cpg_periodic_index' {pidx.tolist()} must name periodic sources "
+                                 f"(periodic: {periodic.tolist()})")
+    one = int(params[11])
+    if one >= J or (one >= 0 and model.source_periodic[one]):
+        raise ModelArtifactError(f"{where}: extras 'cpg_params' names source {one} as the one-shot source "
+                                 f"(sources: {J}, periodic: {periodic.tolist()})")
+    dims = [2] * len(pidx) + ([1] if one >= 0 else [])  # phase plane (x, y) per periodic map; time for the one-shot
+    for k, d in enumerate(dims):
+        sup, dual, sc = (ex.get(f"cpg_svr{k}_{n}") for n in ("support", "dual", "scalars"))
+        if sup is None or dual is None or sc is None:
+            raise ModelArtifactError(f"{where}: extras of CPG map {k} (cpg_svr{k}_support, _dual, _scalars) missing")
+        if sup.ndim != 2 or sup.shape[1] != d or sup.shape[0] == 0:
+            raise ModelArtifactError(f"{where}: extras 'cpg_svr{k}_support' has shape {sup.shape}, expected (n_sv, {d})")
+        if dual.shape != (sup.shape[0],):
+            raise ModelArtifactError(f"{where}: extras 'cpg_svr{k}_dual' has shape {dual.shape}, expected "
+                                     f"({sup.shape[0]},) (one per support vector)")
+        if sc.shape != (2,) or not sc[0] > 0:
+            raise ModelArtifactError(f"{where}: extras 'cpg_svr{k}_scalars' must be (gamma > 0, intercept), got {sc}")
