@@ -102,19 +102,21 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from synergait.errors import SynergaitError, UsageError
 
-    check = getattr(args, "check", None)
-    if check is not None:
-        try:
-            check(args)
-        except UsageError as exc:  # reported as argparse reports its own errors
-            sub = getattr(args, "_parser", parser)
-            sub.print_usage(sys.stderr)
-            print(f"{sub.prog}: error: {exc}", file=sys.stderr)
-            return 2
     saved = warnings.formatwarning
     if not debug:
         warnings.formatwarning = _one_line_warning
     try:
+        check = getattr(args, "check", None)
+        if check is not None:
+            try:
+                check(args)
+            except UsageError as exc:  # reported as argparse reports its own errors
+                if debug:
+                    raise
+                sub = getattr(args, "_parser", parser)
+                sub.print_usage(sys.stderr)
+                print(f"{sub.prog}: error: {exc}", file=sys.stderr)
+                return 2
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("synergait: interrupted", file=sys.stderr)

@@ -30,6 +30,14 @@ def add_arguments(p) -> None:
     p.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=list(DIRECTIONS))
 
 
+def check_args(args) -> None:
+    """A bad gains file is reported before any rollout (GainsFileError names the file and key)."""
+    if args.gains:
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.gains)
+
+
 def survives(ref, gains, impulse: float, direction, before: float, after: float) -> bool:
     from synergait.controllers.physics import PhysicsWalker
 

@@ -25,13 +25,23 @@ def add_arguments(parser) -> None:
     parser.add_argument("--model", type=ct.input_file("model file"), default=None,
                         help="model artifact (.npz); default: fit the anechoic model on the shipped clips "
                              "(PCA stand-in if the anechoic fit is not available)")
-    parser.add_argument("--style", default="walk", help="style / clip to compare against (default walk)")
+    parser.add_argument("--style", type=_shipped_style, default="walk", help="style / clip to compare against (default walk)")
     parser.add_argument("--settle-cycles", type=ct.real(0.0, 1000.0), default=8.0)
     parser.add_argument("--ticks-per-sample", type=ct.integer(1, 100), default=4)
     parser.add_argument("--kinematic-cycles", type=ct.integer(2, 1000), default=8)
     parser.add_argument("--seed", type=ct.seed, default=0)
     parser.add_argument("--no-delay-correction", action="store_true",
                         help="use the anechoic fit without the delay-ambiguity correction of eq. 5.3")
+
+
+def _shipped_style(name: str) -> str:
+    import argparse
+
+    from synergait.learning import mocap
+
+    if name not in mocap.SHIPPED_GAITS:
+        raise argparse.ArgumentTypeError(f"{name!r} is not a shipped gait (one of {', '.join(mocap.SHIPPED_GAITS)})")
+    return name
 
 
 def load_or_fit_model(model_path=None, seed: int = 0, correct_delays: bool = True):

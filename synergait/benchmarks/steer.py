@@ -33,6 +33,14 @@ def add_arguments(p) -> None:
                    help="turn by the heading command alone (no turn clips), at the walker's max turn rate")
 
 
+def check_args(args) -> None:
+    """A bad gains file is reported before any rollout (GainsFileError names the file and key)."""
+    if args.gains:
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.gains)
+
+
 def schedule(t: float, T: float, v0: float):
     """(heading [rad], speed [m/s]) commanded at time t of a run of length T (60 s default layout)."""
     f = T / 60.0

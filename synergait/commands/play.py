@@ -92,6 +92,10 @@ def check_args(args) -> None:
     for name, value in _DEFAULTS.items():
         if getattr(args, name) is None:
             setattr(args, name, value)
+    if args.gains:  # a bad gains file is reported before the walker is built
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.gains)
 
 
 def _walker(args):
