@@ -371,8 +371,8 @@ def test_cli_learn_refit_compare(tmp_path, capsys):
     assert table["clips"]["anechoic"]["2"] > table["clips"]["pca"]["2"]
     assert png.stat().st_size > 1000
 
-    assert main(["synergies", "refit", "--model", str(tmp_path / "none.npz"), "--clip", "walk"]) == 1
-    assert "none.npz: no such model file" in capsys.readouterr().err
+    assert main(["synergies", "refit", "--model", str(tmp_path / "none.npz"), "--clip", "walk"]) == 2  # a usage error
+    assert "argument --model: model file" in capsys.readouterr().err
 
 
 def test_fit_benchmark_reports_its_figures():
