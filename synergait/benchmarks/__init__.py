@@ -2,7 +2,9 @@
 
 A benchmark module defines ``NAME`` (str), ``HELP`` (one line), ``add_arguments(parser)`` and
 ``run(args) -> dict`` (the measured figures; ``--json`` prints that dict as is) and optionally
-``format_text(result) -> str`` for the human-readable summary.
+``format_text(result) -> str`` for the human-readable summary, and ``check_args(args)`` for checks
+of several options together (raise :class:`synergait.errors.UsageError`). Options are typed with
+:mod:`synergait.cli_types` (ranges, finite numbers, files), so bad values stop at parse time.
 """
 
 import importlib

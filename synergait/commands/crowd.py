@@ -67,6 +67,10 @@ def check_args(args) -> None:
     for name in ("fps", "size"):
         if getattr(args, name) is not None and not args.video:
             raise UsageError(f"--{name} needs --video")
+    _fill_defaults(args)
+
+
+def _fill_defaults(args) -> None:
     args.fps = 30 if args.fps is None else args.fps
     args.size = "640x360" if args.size is None else args.size
 
@@ -85,6 +89,7 @@ def _print_text(m: dict) -> None:
 
 
 def run(args) -> int:
+    _fill_defaults(args)  # when called without the CLI's check_args
     if args.video:  # MuJoCo picks its GL backend when it is first imported: headless by default
         os.environ.setdefault("MUJOCO_GL", "osmesa")
     from synergait.controllers import scenarios as sc

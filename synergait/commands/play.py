@@ -89,13 +89,17 @@ def check_args(args) -> None:
         raise UsageError("--size needs --video")
     if args.fps is not None and not (args.video or args.kinematic):
         raise UsageError("--fps needs --video (or --kinematic, where it sets the CPG step)")
-    for name, value in _DEFAULTS.items():
-        if getattr(args, name) is None:
-            setattr(args, name, value)
+    _fill_defaults(args)
     if args.gains:  # a bad gains file is reported before the walker is built
         from synergait.controllers.balance import read_gains_file
 
         read_gains_file(args.gains)
+
+
+def _fill_defaults(args) -> None:
+    for name, value in _DEFAULTS.items():
+        if getattr(args, name, None) is None:
+            setattr(args, name, value)
 
 
 def _walker(args):
@@ -129,6 +133,7 @@ def format_text(m: dict) -> str:
 
 
 def run(args) -> int:
+    _fill_defaults(args)  # when called without the CLI's check_args
     if args.viewer and args.video:
         print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
         return 2
