@@ -101,9 +101,9 @@ def int_range(lo: int, hi: int | None = None) -> ArgType:
     return integer(lo, hi)
 
 
-def seconds(max_s: float = MAX_SECONDS) -> ArgType:
-    """A duration [s]: finite, > 0, at most ``max_s``."""
-    return _named(real(0.0, max_s, lo_open=True), "seconds")
+def seconds(min_s: float = 0.0, max_s: float = MAX_SECONDS) -> ArgType:
+    """A duration [s]: finite, at most ``max_s``, and > 0 (``min_s`` = 0) or >= ``min_s``."""
+    return _named(real(min_s, max_s, lo_open=min_s == 0.0), "seconds")
 
 
 _SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")

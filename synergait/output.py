@@ -45,7 +45,7 @@ def _clean(obj: Any, where: str, bad: list[str]) -> Any:
     return str(obj)
 
 
-def to_json(obj: Any, *, indent: int | None = 2, what: str = "output", **kwargs) -> str:
+def to_json(obj: Any, *, indent: int | None = 2, what: str = "JSON output", **kwargs) -> str:
     """``json.dumps(obj, allow_nan=False)`` after mapping NaN / inf to ``null`` (warning names the
     keys, ``what`` the document) and numpy values to plain ones."""
     bad: list[str] = []

@@ -33,12 +33,13 @@ def assert_one_line_error(err: str, *expected: str) -> str:
 # --- every case named in the issue, and the same kinds for every command ------------------------
 USAGE_CASES = [
     # play
-    (["play", "--physics", "--seconds", "0"], "argument --seconds: must be a finite number in (0, 86400], got '0'"),
-    (["play", "--physics", "--seconds", "-5"], "argument --seconds: must be a finite number in (0, 86400], got '-5'"),
+    (["play", "--physics", "--seconds", "0"], "argument --seconds: must be a finite number in [0.5, 86400], got '0'"),
+    (["play", "--physics", "--seconds", "-5"], "argument --seconds: must be a finite number in [0.5, 86400], got '-5'"),
+    (["play", "--kinematic", "--seconds", "0.01"], "argument --seconds: must be a finite number in [0.5, 86400]"),
     (["play", "--physics", "--seconds", "nan"], "argument --seconds: must be a finite number"),
     (["play", "--physics", "--seconds", "inf"], "argument --seconds: must be a finite number"),
-    (["play", "--physics", "--seconds", "1e9"], "argument --seconds: must be a finite number in (0, 86400]"),
-    (["play", "--physics", "--seconds", "ten"], "argument --seconds: must be a finite number in (0, 86400], got 'ten'"),
+    (["play", "--physics", "--seconds", "1e9"], "argument --seconds: must be a finite number in [0.5, 86400]"),
+    (["play", "--physics", "--seconds", "ten"], "argument --seconds: must be a finite number in [0.5, 86400], got 'ten'"),
     (["play", "--physics", "--characters", "0"], "argument --characters: must be an integer in [1, 100], got '0'"),
     (["play", "--physics", "--characters", "1.5"], "argument --characters: must be an integer"),
     (["play", "--kinematic", "--fps", "0"], "argument --fps: must be an integer in [5, 240], got '0'"),
@@ -94,7 +95,9 @@ USAGE_CASES = [
     (["bench", "push", "--iterations", "0"], "argument --iterations: must be an integer in [1, 30]"),
     (["bench", "push", "--before", "-1"], "argument --before: must be a finite number"),
     (["bench", "push", "--directions", "up"], "argument --directions: invalid choice: 'up'"),
-    (["bench", "steer", "--seconds", "0"], "argument --seconds: must be a finite number"),
+    (["bench", "steer", "--seconds", "0"], "argument --seconds: must be a finite number in [0.5, 86400]"),
+    (["bench", "biped", "--push-seconds", "0.1"], "argument --push-seconds: must be a finite number in [0.5, 86400]"),
+    (["bench", "perturbation", "--oscillator", "-1"], "argument --oscillator: must be an integer in [0, 63]"),
     (["bench", "steer", "--turn-left", "moonwalk"], "argument --turn-left: clip 'moonwalk'"),
     (["bench", "biped", "--seeds", "0"], "argument --seeds: must be an integer in [1, 100]"),
     (["bench", "biped", "--impulses", "0.1,abc"], "argument --impulses: item 'abc' of '0.1,abc'"),

@@ -258,7 +258,8 @@ def test_adjacency_matrix_errors_name_the_file(tmp_path, capsys, name, data, mes
 # --- strict JSON output --------------------------------------------------------------------------
 def test_json_output_has_no_nan_tokens(capsys):
     """A 1 s kinematic walk has no propagation speed (NaN): it is written as null, with a warning."""
-    with pytest.warns(UserWarning, match=r"non-finite value\(s\) written as null: propagation_speed_mps \(nan\)"):
+    with pytest.warns(UserWarning, match=r"JSON output: non-finite value\(s\) written as null: "
+                                         r"propagation_speed_mps \(nan\)"):
         code, out, err = run(capsys, ["play", "--kinematic", "--seconds", "1", "--json"])
     assert code == 0
 

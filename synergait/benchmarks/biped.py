@@ -21,13 +21,13 @@ DIRECTIONS = {"forward": (1.0, 0.0), "backward": (-1.0, 0.0), "left": (0.0, 1.0)
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--seconds", type=ct.seconds(), default=30.0, help="simulated time per walk [s]")
+    parser.add_argument("--seconds", type=ct.seconds(0.5), default=30.0, help="simulated time per walk [s]")
     parser.add_argument("--seeds", type=ct.integer(1, 100), default=3, help="seeds 0..N-1 per reference")
     parser.add_argument("--references", type=ct.choice_list(item=_reference_item), default="pattern,walk,cpg", help="comma-separated: pattern, clip names, cpg (the online synergy CPG, PCA stand-in model)")
     parser.add_argument("--impulses", type=ct.choice_list(item=ct.positive_float), default="0.1,0.2,0.3,0.4,0.6,0.8,1.0,1.5",
                         help="push impulses to try, ascending [N s] (force x 0.1 s)")
     parser.add_argument("--push-at", type=ct.nonneg_float, default=4.0, help="push start [s]")
-    parser.add_argument("--push-seconds", type=ct.seconds(), default=8.0, help="rollout length of a push trial [s]")
+    parser.add_argument("--push-seconds", type=ct.seconds(0.5), default=8.0, help="rollout length of a push trial [s]")
     parser.add_argument("--no-push", action="store_true", help="skip the push trials")
 
 

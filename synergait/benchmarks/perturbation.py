@@ -50,7 +50,7 @@ def simulate(model, k: float, noise_rel: float, noise_cycles: float, settle_cycl
 
     cpg = SynergyCPG(model, None, 2, dt, style=style, coupling_k=np.array([k, 0.0]))
     if not 0 <= oscillator < cpg.Jp:
-        raise ValueError(f"--oscillator {oscillator}: the model has {cpg.Jp} periodic oscillators")
+        raise ct.UsageError(f"--oscillator {oscillator}: the model has {cpg.Jp} periodic oscillators (0 .. {cpg.Jp - 1})")
     period = model.style(style).period_s
     n_settle = int(round(settle_cycles * period / dt))
     n_noise = int(round(noise_cycles * period / dt))

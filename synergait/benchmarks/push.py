@@ -23,8 +23,8 @@ def add_arguments(p) -> None:
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait targets: the live synergy CPG (default) or the clip spline")
     p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None, help="balance gains JSON (default: shipped)")
-    p.add_argument("--before", type=ct.seconds(), default=4.0, help="walking time before the push [s]")
-    p.add_argument("--after", type=ct.seconds(), default=4.0, help="time it must stay up after the push [s]")
+    p.add_argument("--before", type=ct.seconds(0.5), default=4.0, help="walking time before the push [s]")
+    p.add_argument("--after", type=ct.seconds(0.5), default=4.0, help="time it must stay up after the push [s]")
     p.add_argument("--max-impulse", type=ct.real(0.0, 10000.0, lo_open=True), default=100.0, help="search ceiling [N s]")
     p.add_argument("--iterations", type=ct.integer(1, 30), default=6, help="bisection steps per direction")
     p.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=list(DIRECTIONS))

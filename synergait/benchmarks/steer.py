@@ -26,7 +26,7 @@ def add_arguments(p) -> None:
     p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None, help="balance gains JSON (default: shipped)")
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait targets: the live synergy CPG (default) or the clips' splines")
-    p.add_argument("--seconds", type=ct.seconds(), default=60.0)
+    p.add_argument("--seconds", type=ct.seconds(0.5), default=60.0)
     p.add_argument("--turn-left", type=ct.clip(), default="turn_left0")
     p.add_argument("--turn-right", type=ct.clip(), default="turn_right1")
     p.add_argument("--no-morph", action="store_true",

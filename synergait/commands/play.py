@@ -34,7 +34,7 @@ def register(sub) -> None:
                    help="which character: the 45 kg humanoid (default) or the servo biped's MuJoCo twin")
     p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
                    help="balance gains JSON (default: the shipped tuned file)")
-    p.add_argument("--seconds", type=ct.seconds(), default=20.0, help="simulated time [s] (default: %(default)s)")
+    p.add_argument("--seconds", type=ct.seconds(MIN_SECONDS), default=20.0, help="simulated time [s] (default: %(default)s)")
     p.add_argument("--seed", type=ct.seed, default=0, help="seed of the initial-state perturbation")
     p.add_argument("--init-noise", type=ct.real(0.0, MAX_INIT_NOISE), default=None,
                    help="hinge-velocity noise at start [rad/s] (default 0)")
@@ -51,6 +51,7 @@ def register(sub) -> None:
 
 #: Bounds of the options (the humanoid scene's offscreen frame buffer is 640x480).
 MAX_CHARACTERS = 100
+MIN_SECONDS = 0.5  # [s]: a few control ticks and video frames
 MAX_INIT_NOISE = 50.0  # [rad/s]
 MIN_FPS, MAX_FPS = 5, 240
 FRAME_BUFFER = (640, 480)
