@@ -307,3 +307,13 @@ def requires(args: argparse.Namespace, option: str, needed: str, why: str = "") 
     """UsageError if ``option`` is set while ``needed`` is not."""
     if getattr(args, option, None) not in (None, False) and getattr(args, needed, None) in (None, False):
         raise UsageError(f"{_opt(option)} needs {_opt(needed)}" + (f" ({why})" if why else ""))
+
+
+def require_video_support(args: argparse.Namespace, option: str = "video") -> None:
+    """UsageError if ``--video`` is given but the optional MP4 writer (imageio-ffmpeg) is missing,
+    so a run does not end at its first frame."""
+    import importlib.util
+
+    if getattr(args, option, None) and importlib.util.find_spec("imageio_ffmpeg") is None:
+        raise UsageError(f"{_opt(option)} needs the optional package imageio-ffmpeg "
+                         f"(pip install 'synergait[video]')")

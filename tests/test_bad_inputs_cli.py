@@ -235,3 +235,15 @@ def test_every_numeric_option_refuses_non_finite_and_non_numbers(capsys, path, a
     code, _, err = run(capsys, path + [f"{action.option_strings[0]}={bad}"])
     assert code == 2
     assert_one_line_error(err, f"argument {'/'.join(action.option_strings)}: must be", repr(bad))
+
+
+@pytest.mark.parametrize("argv", [["play", "--physics", "--video", "walk.mp4"], ["crowd", "lockstep", "--video", "c.mp4"]])
+def test_video_without_the_mp4_writer_is_refused_before_the_run(capsys, monkeypatch, argv):
+    import importlib.util
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "imageio_ffmpeg" else real_find_spec(name, *a))
+    code, out, err = run(capsys, argv)
+    assert code == 2 and out == ""
+    assert_one_line_error(err, "--video needs the optional package imageio-ffmpeg (pip install 'synergait[video]')")

@@ -52,7 +52,7 @@ def _scenario_path(name):
 
 def check_args(args) -> None:
     """Options that exclude each other or do nothing are refused (UsageError); defaults filled."""
-    from synergait.cli_types import refuse_together
+    from synergait.cli_types import refuse_together, require_video_support
     from synergait.errors import UsageError
 
     if args.list:
@@ -67,6 +67,7 @@ def check_args(args) -> None:
     for name in ("fps", "size"):
         if getattr(args, name) is not None and not args.video:
             raise UsageError(f"--{name} needs --video")
+    require_video_support(args)
     _fill_defaults(args)
 
 

@@ -61,7 +61,7 @@ _DEFAULTS = {"clip": "walk", "robot": "humanoid", "init_noise": 0.0, "characters
 def check_args(args) -> None:
     """Refuse options that exclude each other or that the chosen mode would ignore; then fill the
     defaults of the options left out (UsageError names the options)."""
-    from synergait.cli_types import refuse_together
+    from synergait.cli_types import refuse_together, require_video_support
     from synergait.errors import UsageError
 
     refuse_together(args, "viewer", "video")
@@ -90,6 +90,7 @@ def check_args(args) -> None:
         raise UsageError("--size needs --video")
     if args.fps is not None and not (args.video or args.kinematic):
         raise UsageError("--fps needs --video (or --kinematic, where it sets the CPG step)")
+    require_video_support(args)
     _fill_defaults(args)
     if args.gains:  # a bad gains file is reported before the walker is built
         from synergait.controllers.balance import read_gains_file
