@@ -1,7 +1,8 @@
-"""Offline tuning of the balance gains over headless rollouts (CMA-ES, written here).
+"""Offline tuning of the balance gains over headless rollouts: CMA-ES (pycma) with the rollouts on Ray.
 
+    synergait tune --evals 400 --seconds 12 --out tune.jsonl --gains-out synergait/data/balance_gains.json
     nice -n 10 .venv/bin/python -m synergait.controllers.tuning --evals 400 --seconds 12 \\
-        --out synergait/data/balance_gains.json
+        --out synergait/data/balance_gains.json   # the same, --out naming the gains file
 
 Each candidate is a :class:`BalanceGains` (the parameters in :data:`SPACE`, searched in
 bound-normalised coordinates, starting from ``--start`` or the shipped file); its score is the mean
@@ -12,8 +13,11 @@ over ``--seeds`` rollouts (init noise on hinge velocities) of
 
 plus one rollout per ``--push`` (a pelvis push), ``--turn`` (heading commands; + 2 x the fraction of
 the last turn achieved) and ``--speed`` (a speed command; time upright - w x the relative speed
-error over the last 4 s), and the best candidate is written with the command that produced it and
-its score. ``--reference cpg`` (default) rolls out on the live synergy CPG, ``clip`` on the clip spline.
+error over the last 4 s). ``--reference cpg`` (default) rolls out on the live synergy CPG, ``clip`` on
+the clip spline. :class:`Objective` is the one adapter from parameters to :func:`evaluate`;
+:func:`tune` runs pycma's ask/tell over it, one Ray task per candidate (:mod:`.sweeps`), each
+evaluation a JSON line of the results file as it finishes, resumable with ``--resume``; the best
+candidate is written with the command that produced it and its score (``--gains-out``).
 """
 
 from __future__ import annotations
@@ -22,12 +26,15 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
+from synergait.controllers import sweeps
 from synergait.controllers.balance import BalanceGains, load_gains
+from synergait.controllers.sweeps import LocalBackend, Outcome, ResultsFile, ResultsFileError, Sweep, Task, make_backend
 
 # name: (low, high)
 SPACE: dict[str, tuple[float, float]] = {
@@ -166,64 +173,132 @@ def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip
 _ref_cache: dict = {}
 
 
-def cma_es(f, x0, sigma0, evals, rng, lam=None, log=None):
-    """Minimise f over R^n by CMA-ES (Hansen's standard parameter setting), clipped to [0, 1]^n."""
-    n = len(x0)
-    lam = lam or 4 + int(3 * np.log(n))
-    mu = lam // 2
-    w = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
-    w /= w.sum()
-    mueff = 1.0 / np.sum(w ** 2)
-    cc = (4 + mueff / n) / (n + 4 + 2 * mueff / n)
-    cs = (mueff + 2) / (n + mueff + 5)
-    c1 = 2 / ((n + 1.3) ** 2 + mueff)
-    cmu = min(1 - c1, 2 * (mueff - 2 + 1 / mueff) / ((n + 2) ** 2 + mueff))
-    damps = 1 + 2 * max(0, np.sqrt((mueff - 1) / (n + 1)) - 1) + cs
-    chin = np.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n * n))
-    mean = np.array(x0, float)
-    sigma = sigma0
-    C = np.eye(n)
-    pc = np.zeros(n)
-    ps = np.zeros(n)
-    best_x, best_f = mean.copy(), f(np.clip(mean, 0, 1))
-    used = 1
-    gen = 0
-    while used + lam <= evals:
-        gen += 1
-        eigval, B = np.linalg.eigh(C)
-        D = np.sqrt(np.maximum(eigval, 1e-20))
-        z = rng.standard_normal((lam, n))
-        y = z * D @ B.T
-        xs = mean + sigma * y
-        fs = np.array([f(np.clip(x, 0, 1)) for x in xs])
-        used += lam
-        order = np.argsort(fs)
-        if fs[order[0]] < best_f:
-            best_f, best_x = float(fs[order[0]]), np.clip(xs[order[0]], 0, 1)
-        ysel = y[order[:mu]]
-        yw = w @ ysel
-        mean = mean + sigma * yw
-        invsqrtC = B @ np.diag(1 / D) @ B.T
-        ps = (1 - cs) * ps + np.sqrt(cs * (2 - cs) * mueff) * invsqrtC @ yw
-        hsig = np.linalg.norm(ps) / np.sqrt(1 - (1 - cs) ** (2 * gen)) / chin < 1.4 + 2 / (n + 1)
-        pc = (1 - cc) * pc + hsig * np.sqrt(cc * (2 - cc) * mueff) * yw
-        C = (1 - c1 - cmu) * C + c1 * (np.outer(pc, pc) + (1 - hsig) * cc * (2 - cc) * C) \
-            + cmu * (ysel.T * w) @ ysel
-        sigma *= np.exp((cs / damps) * (np.linalg.norm(ps) / chin - 1))
-        if log:
-            log(gen, used, float(fs[order[0]]), best_f, sigma, best_x)
-    return best_x, best_f
+@dataclass(frozen=True)
+class RolloutSettings:
+    """How one candidate is rolled out and scored (the arguments of :func:`evaluate` besides the gains)."""
+
+    seconds: float = 10.0
+    seeds: tuple = (0,)
+    init_noise: float = 0.3
+    clip: str = "walk"
+    reference: str = "cpg"
+    pushes: tuple = ()
+    turns: tuple = ()
+    speeds: tuple = ()
+    speed_weight: float = 4.0
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m synergait.controllers.tuning", description=__doc__.split("\n")[0])
-    p.add_argument("--evals", type=int, default=300)
-    p.add_argument("--seconds", type=float, default=10.0)
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+@dataclass(frozen=True)
+class Objective:
+    """The adapter between the optimiser and the rollouts: ``params`` (gain name -> value, the tuned
+    subset) over the ``start`` gains (a :meth:`BalanceGains.to_dict`) -> ``(score, metrics)``.
+
+    Picklable (it travels to the Ray workers); each worker process keeps its gait references cached."""
+
+    start: dict
+    settings: RolloutSettings = RolloutSettings()
+
+    def gains(self, params: dict) -> BalanceGains:
+        return BalanceGains.from_dict({**self.start, **params}, "tuning parameters")
+
+    def __call__(self, params: dict, seed=None) -> Outcome:
+        st = self.settings
+        score, rollouts = evaluate(self.gains(params), st.seconds, st.seeds, st.init_noise, st.clip, st.pushes,
+                                   st.turns, st.speed_weight, st.reference, st.speeds)
+        return Outcome(score, {"rollouts": rollouts})
+
+
+class TuneResult(NamedTuple):
+    best: dict  # the best row (eval, params, seed, score, metrics, ...)
+    rows: list  # every row, in eval order
+    evaluated: int  # evaluations run by this call
+    resumed: int  # evaluations read back from the results file
+
+
+def default_names(start: BalanceGains) -> list[str]:
+    """The parameters tuned when ``--params`` is not given: those the start's placement mode uses."""
+    if start.ip_placement:
+        names = IP_PARAMS
+    else:
+        names = [k for k in SPACE if k not in IP_PARAMS or k in ("cd_sag",)] + \
+            [k for k in SPACE if k in IP_PARAMS and k not in ("ip_sag", "ip_lat", "sag_offset", "step_width",
+                                                              "swing_track")]
+    return list(dict.fromkeys(names))
+
+
+def optimiser_name() -> str:
+    import cma
+
+    return f"pycma {cma.__version__}"
+
+
+def tune(objective: Objective, names, evals: int, seed: int = 1, sigma0: float = 0.15, popsize: int = 12,
+         backend=None, results: ResultsFile | None = None, progress: bool = True) -> TuneResult:
+    """Maximise ``objective`` over the gains ``names`` by CMA-ES (pycma), ``evals`` evaluations in all.
+
+    Search space: each gain's :data:`SPACE` bounds mapped to [0, 1]; the optimiser samples freely,
+    every candidate is clipped to [0, 1] before it is rolled out and the unclipped sample is what the
+    optimiser is told (the bounds handling of the hand-written CMA-ES this replaces). Eval 0 is the
+    start point; generation g's candidate i is eval ``1 + g * popsize + i``; a generation is
+    evaluated in parallel on ``backend`` (default: this process) and told once all of it is in; a last
+    partial generation is evaluated but not told. Randomness: ``numpy.random.default_rng(seed)``
+    feeds pycma's sampler (pycma's own seeding of ``numpy.random`` is off), so the run depends on
+    ``seed`` and the scores only. With ``results`` resumed, recorded evaluations are replayed into
+    the optimiser's ask/tell instead of being run again: the resumed run continues the same sequence.
+    """
+    import cma
+
+    names = list(names)
+    if evals < 1:
+        raise ValueError(f"--evals {evals}: at least 1 evaluation (the start point)")
+    unknown = [n for n in names if n not in SPACE]
+    if unknown:
+        raise ValueError(f"--params: {', '.join(unknown)} not tunable (tunable: {', '.join(SPACE)})")
+    lo = np.array([SPACE[k][0] for k in names])
+    hi = np.array([SPACE[k][1] for k in names])
+    x0 = np.clip((np.array([objective.start[k] for k in names]) - lo) / (hi - lo), 0.0, 1.0)
+    rng = np.random.default_rng(seed)
+    es = cma.CMAEvolutionStrategy(x0, sigma0, {
+        "seed": np.nan, "randn": lambda *shape: rng.standard_normal(shape), "popsize": int(popsize),
+        "bounds": [None, None], "verbose": -9, "verb_log": 0, "verb_disp": 0, "maxfevals": np.inf})
+    lam = es.popsize
+    config = {"objective": objective, "names": names, "seed": seed, "sigma0": sigma0, "popsize": lam,
+              "optimiser": "pycma"}
+
+    def task(eid: int, x) -> Task:
+        xc = np.clip(x, 0.0, 1.0)
+        params = {k: float(v) for k, v in zip(names, lo + xc * (hi - lo))}
+        return Task(eid, params, list(objective.settings.seeds), {"x": [float(v) for v in x]})
+
+    backend = backend if backend is not None else LocalBackend()
+    with Sweep(objective, backend, results, config=config, total=evals, progress=progress, desc="tune") as sweep:
+        pending = [task(0, x0)]  # the start point rides along with the first generation
+        next_id = 1
+        while next_id < evals or pending:
+            X = es.ask() if next_id < evals else []
+            k = min(lam, evals - next_id) if next_id < evals else 0
+            gen = [task(next_id + i, X[i]) for i in range(k)]
+            rows = sweep.run(pending + gen)
+            pending = []
+            next_id += k
+            if k == lam:
+                es.tell(X, [-rows[t.eval]["score"] if rows[t.eval]["score"] is not None else 1e12 for t in gen])
+        rows = [sweep.rows[i] for i in range(evals)]
+        evaluated, resumed = sweep.evaluated, sweep.resumed
+    best = max(rows, key=lambda r: (r["score"] if r["score"] is not None else -np.inf, -r["eval"]))
+    return TuneResult(best, rows, evaluated, resumed)
+
+
+def add_arguments(p, out_is_results: bool = True) -> None:
+    """Options of ``synergait tune`` (and, with ``out_is_results=False``, of ``python -m ...tuning``,
+    whose ``--out`` is the best-gains file and ``--results`` the evaluations)."""
+    p.add_argument("--evals", type=int, default=300, help="evaluations in all, the start point included")
+    p.add_argument("--seconds", type=float, default=10.0, help="length of each rollout [s]")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="rollout seeds (init noise) per candidate")
     p.add_argument("--init-noise", type=float, default=0.3)
-    p.add_argument("--sigma", type=float, default=0.15)
+    p.add_argument("--sigma", type=float, default=0.15, help="CMA-ES step size in bound-normalised coordinates")
     p.add_argument("--popsize", type=int, default=12)
-    p.add_argument("--rng", type=int, default=1)
+    p.add_argument("--rng", type=int, default=1, help="CMA-ES seed")
     p.add_argument("--clip", default="walk")
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait reference of the rollouts: the clip's spline or the live synergy CPG")
@@ -242,66 +317,74 @@ def main(argv=None) -> int:
                    help="score penalty per unit of |mean speed / reference speed - 1|")
     p.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
                    help="override start gains (applied after --start)")
-    p.add_argument("--out", default=None)
-    args = p.parse_args(argv)
+    sweeps.add_arguments(p, out_help="JSON-lines file of the evaluations" if out_is_results else
+                         "best gains JSON file")
+    if out_is_results:
+        p.add_argument("--gains-out", default=None, metavar="GAINS.json",
+                       help="also write the best gains, with the command and its rollouts (loadable by --gains)")
+    else:
+        p.add_argument("--results", default=None, metavar="FILE.jsonl", help="JSON-lines file of the evaluations")
+
+
+def _floats(items) -> tuple:
+    return tuple(tuple(float(v) for v in s.split(":")) for s in items)
+
+
+def run_args(args, command: str) -> dict:
+    """Run the tune the parsed ``args`` describe; returns the JSON-ready summary (see ``synergait tune``)."""
     start = load_gains(args.start)
     if args.set:
         start = BalanceGains.from_dict({**start.to_dict(), **dict(kv.split("=", 1) for kv in args.set)}, "--set")
-    history = []
-    if args.start:
-        prev = json.loads(Path(args.start).read_text())
-        history = list(prev.get("history", [])) + ([prev["command"]] if "command" in prev else [])
-    names = list(args.params) if args.params else (IP_PARAMS if start.ip_placement else
-                                                    [k for k in SPACE if k not in IP_PARAMS or k in
-                                                     ("cd_sag",)] + [k for k in SPACE if k in IP_PARAMS
-                                                                     and k not in ("ip_sag", "ip_lat", "sag_offset",
-                                                                                   "step_width", "swing_track")])
-    names = list(dict.fromkeys(names))
-    lo = np.array([SPACE[k][0] for k in names])
-    hi = np.array([SPACE[k][1] for k in names])
-    x0 = np.clip((np.array([getattr(start, k) for k in names]) - lo) / (hi - lo), 0, 1)
-    cache = {}
-    pushes = [tuple(float(v) for v in p.split(":")) for p in args.push]
-    turns = [tuple(float(v) for v in t.split(":")) for t in args.turn]
-    speeds = [tuple(float(v) for v in t.split(":")) for t in args.speed]
+    names = list(dict.fromkeys(args.params)) if args.params else default_names(start)
+    settings = RolloutSettings(seconds=float(args.seconds), seeds=tuple(int(s) for s in args.seeds),
+                               init_noise=float(args.init_noise), clip=args.clip, reference=args.reference,
+                               pushes=_floats(args.push), turns=_floats(args.turn), speeds=_floats(args.speed),
+                               speed_weight=float(args.speed_weight))
+    objective = Objective(start.to_dict(), settings)
+    if hasattr(args, "gains_out"):  # synergait tune: --out is the evaluations
+        results_path, gains_out = args.out, args.gains_out
+    else:  # python -m synergait.controllers.tuning: --out is the gains file
+        results_path, gains_out = args.results, args.out
+    if args.resume and not results_path:
+        raise ResultsFileError("--resume needs the results file to continue (--out FILE.jsonl)")
+    results = ResultsFile(results_path, resume=args.resume) if results_path else None
+    t0 = time.perf_counter()
+    try:
+        with make_backend(args.workers, args.address) as backend:
+            res = tune(objective, names, args.evals, seed=args.rng, sigma0=args.sigma, popsize=args.popsize,
+                       backend=backend, results=results, progress=not args.no_progress)
+            info = {"backend": backend.name, "workers": backend.workers, "address": backend.address}
+    finally:
+        if results is not None:
+            results.close()
+    best = res.best
+    summary = {**info, "optimiser": optimiser_name(), "evals": len(res.rows), "evaluated": res.evaluated,
+               "resumed": res.resumed, "seconds": settings.seconds, "wall_s": round(time.perf_counter() - t0, 3),
+               "out": results_path, "tuned": names,
+               "best": {"eval": best["eval"], "score": best["score"], "params": best["params"]}}
+    if gains_out:
+        history = []
+        if args.start:
+            prev = json.loads(Path(args.start).read_text())
+            history = list(prev.get("history", [])) + ([prev["command"]] if "command" in prev else [])
+        doc = {"command": command, "history": history, "optimiser": summary["optimiser"], "results": results_path,
+               "eval": best["eval"], "score": best["score"], "rollouts": best["metrics"]["rollouts"],
+               "clip": settings.clip, "reference": settings.reference, "seconds": settings.seconds, "tuned": names,
+               "gains": objective.gains(best["params"]).to_dict()}
+        Path(gains_out).write_text(json.dumps(doc, indent=2) + "\n")
+        summary["gains_out"] = str(gains_out)
+    return summary
 
-    def f(x):
-        g = start.with_vector(names, lo + x * (hi - lo))
-        s, m = evaluate(g, args.seconds, args.seeds, args.init_noise, args.clip, pushes, turns, args.speed_weight,
-                        args.reference, speeds)
-        cache[tuple(np.round(x, 12))] = (s, m)
-        return -s
 
-    t0 = time.time()
-
-    def log(gen, used, fbest_gen, fbest, sigma, best_x):
-        print(f"gen {gen:3d} evals {used:4d} best-of-gen {-fbest_gen:7.3f} best {-fbest:7.3f} sigma {sigma:.3f} "
-              f"[{time.time() - t0:6.0f} s]", flush=True)
-        if args.out:  # checkpoint: the best so far (no final re-evaluation yet)
-            g = start.with_vector(names, lo + best_x * (hi - lo))
-            Path(str(args.out) + ".partial").write_text(json.dumps({"gen": gen, "evals": used, "score": -fbest,
-                                                                      "gains": g.to_dict()}, indent=2))
-
-    xb, fb = cma_es(f, x0, args.sigma, args.evals, np.random.default_rng(args.rng), lam=args.popsize, log=log)
-    best = start.with_vector(names, lo + xb * (hi - lo))
-    score, metrics = evaluate(best, args.seconds, args.seeds, args.init_noise, args.clip, pushes, turns, args.speed_weight,
-                              args.reference, speeds)
-    doc = {
-        "command": "nice -n 10 .venv/bin/python -m synergait.controllers.tuning " + " ".join(
-            a if " " not in a else repr(a) for a in (argv if argv is not None else sys.argv[1:])),
-        "history": history,
-        "score": score,
-        "rollouts": metrics,
-        "clip": args.clip,
-        "reference": args.reference,
-        "seconds": args.seconds,
-        "tuned": names,
-        "gains": best.to_dict(),
-    }
-    text = json.dumps(doc, indent=2)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
+def main(argv=None) -> int:
+    """``python -m synergait.controllers.tuning``: ``synergait tune`` with ``--out`` naming the best-gains file."""
+    p = argparse.ArgumentParser(prog="python -m synergait.controllers.tuning", description=__doc__.split("\n")[0])
+    add_arguments(p, out_is_results=False)
+    args = p.parse_args(argv)
+    argv = argv if argv is not None else sys.argv[1:]
+    command = "nice -n 10 .venv/bin/python -m synergait.controllers.tuning " + " ".join(
+        a if " " not in a else repr(a) for a in argv)
+    print(json.dumps(run_args(args, command), indent=2))
     return 0
 
 

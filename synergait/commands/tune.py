@@ -1,0 +1,57 @@
+"""``synergait tune``: CMA-ES (pycma) over the balance gains, one Ray task per rollout evaluation.
+
+    synergait tune --evals 300 --workers 2 --seconds 10 --out tune.jsonl [--resume] [--json]
+
+Ray starts on this machine by default (``--workers`` CPUs, default all of them); ``--address`` joins
+a running cluster instead; ``--workers 0`` evaluates everything in this process without Ray. Each
+finished evaluation is appended to ``--out`` as one JSON line (``eval``, ``params``, ``seed``,
+``score``, ``metrics``, ...); ``--resume`` continues that file, replaying its evaluations into the
+optimiser, so an interrupted run ends with the same ``--evals`` rows it would have had. Progress on
+stderr; ``--json`` prints the summary (``backend``, ``workers``, ``evals``, ``evaluated``,
+``resumed``, ``best``, ...). ``--gains-out`` writes the best gains for ``--gains`` / ``play``.
+Exit codes: 0 ok, 1 bad results file or options, 2 the Ray backend could not start, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+
+
+def register(sub) -> None:
+    from synergait.controllers import tuning
+
+    p = sub.add_parser("tune", help="tune the balance gains by CMA-ES over headless rollouts on Ray "
+                                    "(resumable JSON-lines results)")
+    tuning.add_arguments(p, out_is_results=True)
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from synergait.controllers import sweeps, tuning
+
+    command = "synergait " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["tune"] else \
+        "synergait tune"
+    try:
+        summary = tuning.run_args(args, command)
+    except sweeps.BackendError as exc:
+        print(f"synergait tune: error: {exc}", file=sys.stderr)
+        return 2
+    except (sweeps.ResultsFileError, ValueError) as exc:
+        print(f"synergait tune: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        b = summary["best"]
+        print(f"tuned {len(summary['tuned'])} gains with {summary['optimiser']} on {summary['backend']} "
+              f"({summary['workers']} workers): {summary['evals']} evaluations ({summary['evaluated']} run now, "
+              f"{summary['resumed']} resumed) in {summary['wall_s']:.1f} s")
+        print(f"  best: eval {b['eval']}, score {b['score']:.3f}")
+        if summary.get("out"):
+            print(f"  evaluations: {summary['out']}")
+        if summary.get("gains_out"):
+            print(f"  gains: {summary['gains_out']}")
+    return 0
