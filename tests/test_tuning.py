@@ -1,0 +1,104 @@
+"""Gain tuning: pycma's CMA-ES over the rollout objective, on a local Ray instance and in one process
+(equal rows for a seeded run), the bounds handling, replay of a results file into ask/tell, and
+the tune command (its SIGINT-and-resume test is in test_tuning_resume.py)."""
+
+import json
+import numpy as np
+import pytest
+
+from synergait import cli
+from synergait.controllers import balance, sweeps, tuning
+from synergait.controllers.sweeps import ResultsFile, ResultsFileError
+
+SETTINGS = tuning.RolloutSettings(seconds=1.0)
+NAMES = ["torso_kp_pitch", "lean", "vf_kv_sag", "swing_knee_lift", "ip_sag"]
+
+
+def objective():
+    return tuning.Objective(balance.load_gains().to_dict(), SETTINGS)
+
+
+def strip(row):
+    return {k: v for k, v in row.items() if k not in ("wall_s", "worker")}
+
+
+@pytest.fixture(scope="module")
+def local_run():
+    return tuning.tune(objective(), NAMES, evals=7, seed=3, sigma0=0.3, popsize=3, progress=False)
+
+
+def test_local_ray_rows_equal_the_single_process_rows(local_run, tmp_path):
+    pytest.importorskip("ray")
+    with sweeps.RayBackend(workers=2) as backend, ResultsFile(tmp_path / "r.jsonl") as res:
+        remote = tuning.tune(objective(), NAMES, evals=7, seed=3, sigma0=0.3, popsize=3, backend=backend,
+                             results=res, progress=False)
+    assert [strip(r) for r in remote.rows] == [strip(r) for r in local_run.rows]
+    assert remote.best["eval"] == local_run.best["eval"]
+    assert (remote.evaluated, remote.resumed) == (7, 0)
+    assert sorted(json.loads(s)["eval"] for s in (tmp_path / "r.jsonl").read_text().splitlines()) == list(range(7))
+
+
+def test_seeded_run_repeats_and_seed_matters(local_run):
+    again = tuning.tune(objective(), NAMES, evals=4, seed=3, sigma0=0.3, popsize=3, progress=False)
+    assert [strip(r) for r in again.rows] == [strip(r) for r in local_run.rows[:4]]
+    other = tuning.tune(objective(), NAMES, evals=4, seed=4, sigma0=0.3, popsize=3, progress=False)
+    assert other.rows[0]["params"] == local_run.rows[0]["params"]  # eval 0: the start point
+    assert other.rows[1]["x"] != local_run.rows[1]["x"]
+
+
+def test_candidates_are_clipped_to_the_bounds_and_the_sample_is_what_is_told(local_run):
+    lo = np.array([tuning.SPACE[k][0] for k in NAMES])
+    hi = np.array([tuning.SPACE[k][1] for k in NAMES])
+    outside = 0
+    for row in local_run.rows[1:]:
+        x = np.array(row["x"])
+        p = np.array([row["params"][k] for k in NAMES])
+        np.testing.assert_allclose(p, lo + np.clip(x, 0, 1) * (hi - lo), rtol=0, atol=1e-12)
+        assert np.all((p >= lo) & (p <= hi))
+        outside += int(np.sum((x < 0) | (x > 1)))
+    assert outside > 0  # vf_kv_sag starts on its lower bound: sigma 0.3 samples past it
+    assert local_run.best["score"] == max(r["score"] for r in local_run.rows)
+
+
+def test_resume_replays_the_file_into_ask_tell(local_run, tmp_path):
+    path = tmp_path / "r.jsonl"
+    with ResultsFile(path) as res:  # first 5 of 7: the start point, one generation of 3, one of the next
+        part = tuning.tune(objective(), NAMES, evals=5, seed=3, sigma0=0.3, popsize=3, results=res, progress=False)
+    assert [strip(r) for r in part.rows] == [strip(r) for r in local_run.rows[:5]]
+    with ResultsFile(path, resume=True) as res:
+        full = tuning.tune(objective(), NAMES, evals=7, seed=3, sigma0=0.3, popsize=3, results=res, progress=False)
+    assert (full.resumed, full.evaluated) == (5, 2)
+    assert [strip(r) for r in full.rows] == [strip(r) for r in local_run.rows]
+    with ResultsFile(path, resume=True) as res:
+        with pytest.raises(ResultsFileError, match=r"r\.jsonl line 1 \(eval 0\): written by another sweep"):
+            tuning.tune(objective(), NAMES, evals=7, seed=3, sigma0=0.2, popsize=3, results=res, progress=False)
+
+
+def test_unknown_parameter_is_named():
+    with pytest.raises(ValueError, match="--params: no_such_gain not tunable"):
+        tuning.tune(objective(), ["no_such_gain"], evals=1, progress=False)
+
+
+def test_tune_command_json_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "t.jsonl"
+    gains = tmp_path / "g.json"
+    argv = ["tune", "--evals", "3", "--popsize", "2", "--workers", "0", "--seconds", "0.5", "--params", *NAMES[:2],
+            "--out", str(out), "--gains-out", str(gains), "--no-progress", "--json"]
+    assert cli.main(argv) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert (s["backend"], s["workers"], s["evals"], s["evaluated"]) == ("local", 0, 3, 3)
+    assert s["optimiser"].startswith("pycma ")
+    assert len(out.read_text().splitlines()) == 3
+    doc = json.loads(gains.read_text())
+    assert doc["eval"] == s["best"]["eval"] and doc["score"] == s["best"]["score"]
+    assert balance.load_gains(gains).lean == pytest.approx(s["best"]["params"]["lean"], abs=0)
+    assert cli.main(argv) == 1
+    assert "already holds evaluations; pass --resume" in capsys.readouterr().err
+
+
+def test_module_entry_writes_the_gains_file(tmp_path, capsys):
+    g = tmp_path / "g.json"
+    assert tuning.main(["--evals", "1", "--workers", "0", "--seconds", "0.5", "--out", str(g), "--no-progress"]) == 0
+    doc = json.loads(g.read_text())
+    assert doc["command"].startswith("nice -n 10 .venv/bin/python -m synergait.controllers.tuning --evals 1")
+    assert doc["eval"] == 0 and json.loads(capsys.readouterr().out)["evals"] == 1

@@ -1,0 +1,55 @@
+"""`synergait tune` on a local Ray instance, interrupted with SIGINT part-way and rerun with --resume:
+the file ends with every evaluation once, equal to an uninterrupted single-process run."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from synergait.controllers import balance, tuning
+
+NAMES = ["torso_kp_pitch", "lean", "vf_kv_sag", "swing_knee_lift", "ip_sag"]
+
+
+def strip(row):
+    return {k: v for k, v in row.items() if k not in ("wall_s", "worker")}
+
+
+def _rows(path):
+    return [json.loads(s) for s in Path(path).read_text().splitlines()]
+
+
+def test_sigint_then_resume_ends_with_every_evaluation_once(tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "t.jsonl"
+    n = 10  # the start point and three generations of 3
+    local = tuning.tune(tuning.Objective(balance.load_gains().to_dict(), tuning.RolloutSettings(seconds=2.0)), NAMES,
+                        evals=n, seed=3, sigma0=0.3, popsize=3, progress=False)
+    cmd = [sys.executable, "-m", "synergait.cli", "tune", "--evals", str(n), "--popsize", "3", "--rng", "3",
+           "--sigma", "0.3", "--params", *NAMES, "--seconds", "2.0", "--workers", "2", "--out", str(out),
+           "--no-progress", "--json"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.is_file() and len(out.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()[-2000:]
+    before = _rows(out)
+    assert 2 <= len(before) < n
+    done = subprocess.run(cmd + ["--resume"], capture_output=True, env=env, cwd=tmp_path, timeout=120)
+    assert done.returncode == 0, done.stderr.decode()[-2000:]
+    summary = json.loads(done.stdout)
+    assert (summary["backend"], summary["resumed"], summary["evaluated"]) == ("ray", len(before), n - len(before))
+    rows = _rows(out)
+    assert len(rows) == n and sorted(r["eval"] for r in rows) == list(range(n))
+    by_id = {r["eval"]: strip(r) for r in rows}
+    assert [by_id[i] for i in range(n)] == [strip(r) for r in local.rows]  # = the uninterrupted run
