@@ -3,6 +3,7 @@
 the tune command (its SIGINT-and-resume test is in test_tuning_resume.py)."""
 
 import json
+
 import numpy as np
 import pytest
 
@@ -102,3 +103,4 @@ def test_module_entry_writes_the_gains_file(tmp_path, capsys):
     doc = json.loads(g.read_text())
     assert doc["command"].startswith("nice -n 10 .venv/bin/python -m synergait.controllers.tuning --evals 1")
     assert doc["eval"] == 0 and json.loads(capsys.readouterr().out)["evals"] == 1
+

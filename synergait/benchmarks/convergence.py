@@ -13,6 +13,12 @@ The coupling strengths are chosen per (graph, N) as multiples of the contraction
 the rates of all cases fall in the same range). The slope d(rate)/dk per N is fitted over
 these k and set next to the theoretical slope lambda_L+ (the bound's rate k lambda_L+ - 1 has
 slope lambda_L+ in k).
+
+By default every case runs in one state array in this process (vectorised: on one machine nothing
+beats it). ``--seeds S1 S2 ...`` or ``--workers W`` / ``--address`` split the sweep into one task per
+(graph, N, seed) on Ray (``--workers 0``: the same tasks in this process), one JSON line per task
+in ``--out`` (resumable); each task draws its own initial conditions from its seed (so the figures
+differ from the one-array run within sampling noise), and the rates are averaged over the seeds.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import csv
 import json
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +54,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quick", action="store_true", help="20 runs, three k factors (a smoke test of the pipeline)")
     parser.add_argument("--out-dir", default="./out/convergence", help="where the JSON, CSV and plot go (default: %(default)s)")
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="sweep these seeds as (graph, N, seed) tasks on Ray; rates averaged over seeds")
+    from synergait.controllers import sweeps
+
+    sweeps.add_arguments(parser, workers_default=None, out_help="JSON-lines file of the (graph, N, seed) tasks")
 
 
 def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0), runs: int = 100, seed: int = 0,
@@ -113,6 +125,26 @@ def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0)
                          "rate": fit["rate"], "offset_time": fit["offset"], "fit_points": fit["points"],
                          "theory_phase_rate": k * lam, "bound_rate": k * lam - c, "R0": float(rbar[0, i]),
                          "R_end": float(rbar[-1, i])})
+    slopes, trends = summarise(graphs, ns, per_case)
+    return {
+        "oscillator": "Andronov-Hopf, zeta = a = 1, omega = 2 pi (time in gait cycles)",
+        "jacobian_bound": c,
+        "runs": runs, "seed": seed, "dt": dt, "t_end": t_end, "N": list(ns), "k_factors": None if k_values is not None else list(k_factors),
+        "k_values": None if k_values is None else [float(k) for k in k_values],
+        "fit_window_R": [fit_low, fit_high],
+        "cases": per_case,
+        "slopes": slopes,
+        "trends": trends,
+        "all_within_25pct": all(v["within_25pct"] for g in slopes.values() for v in g.values()),
+        "simulation_wall_s": wall,
+        "nodes": n_nodes,
+    }
+
+
+def summarise(graphs, ns, per_case) -> tuple[dict, dict]:
+    """Slopes d(rate)/dk per (graph, N) against lambda_L+, and the trend over N per graph."""
+    from synergait.controllers import contraction
+
     slopes: dict = {}
     for g in graphs:
         slopes[g] = {}
@@ -134,19 +166,7 @@ def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0)
         theo = [slopes[g][str(n)]["theory"] for n in ns]
         trends[g] = {"expected": EXPECTED_TREND.get(g, "?"), "measured": _trend(meas), "theory": _trend(theo),
                      "follows_theory": _trend(meas) == _trend(theo)}
-    return {
-        "oscillator": "Andronov-Hopf, zeta = a = 1, omega = 2 pi (time in gait cycles)",
-        "jacobian_bound": c,
-        "runs": runs, "seed": seed, "dt": dt, "t_end": t_end, "N": list(ns), "k_factors": None if k_values is not None else list(k_factors),
-        "k_values": None if k_values is None else [float(k) for k in k_values],
-        "fit_window_R": [fit_low, fit_high],
-        "cases": per_case,
-        "slopes": slopes,
-        "trends": trends,
-        "all_within_25pct": all(v["within_25pct"] for g in slopes.values() for v in g.values()),
-        "simulation_wall_s": wall,
-        "nodes": n_nodes,
-    }
+    return slopes, trends
 
 
 def _trend(values) -> str:
@@ -185,6 +205,61 @@ def fit_decay(times: np.ndarray, r: np.ndarray, low: float, high: float) -> dict
     return {"rate": rate, "offset": offset, "points": int(len(sel))}
 
 
+@dataclass(frozen=True)
+class Case:
+    """Sweep task: :func:`measure` of one (``params["graph"]``, ``params["N"]``) with its ``seed``."""
+
+    k_factors: tuple
+    k_values: tuple | None
+    runs: int
+    dt: float
+    t_end: float
+
+    def __call__(self, params, seed):
+        r = measure((params["graph"],), (int(params["N"]),), self.k_factors, runs=self.runs, seed=int(seed), dt=self.dt,
+                    t_end=self.t_end, k_values=self.k_values)
+        return None, {"cases": r["cases"], "simulation_wall_s": r["simulation_wall_s"], "nodes": r["nodes"]}
+
+
+def measure_sweep(graphs, ns, k_factors, runs: int, seeds, dt: float, t_end: float | None, k_values, args) -> dict:
+    """:func:`measure` as one task per (graph, N, seed) on the sweep engine that ``args`` names
+    (--workers, --address, --out, --resume); per-case rates, offsets and R averaged over the seeds."""
+    from synergait.controllers import contraction, coupling, sweeps
+
+    ns = tuple(int(n) for n in ns)
+    if t_end is None:  # as measure() would choose it for all cases at once
+        c = contraction.hopf_symmetric_bound().value
+        slowest = min(float(f) for f in k_factors) if k_values is None else min(
+            float(k) * contraction.certify(coupling.make_graph(g, n, 1.0)).lambda_plus / c
+            for g in graphs for n in ns for k in k_values)
+        t_end = min(14.0 / max(slowest, 0.05) + 4.0, 200.0)
+    task = Case(tuple(float(f) for f in k_factors), None if k_values is None else tuple(float(k) for k in k_values),
+                int(runs), float(dt), float(t_end))
+    tasks = [sweeps.Task(f"{g}/{n}/{s}", {"graph": g, "N": n}, int(s)) for g in graphs for n in ns for s in seeds]
+    rows, info = sweeps.run_tasks(task, tasks, args, desc="convergence")
+    per_case = []
+    for g in graphs:
+        for n in ns:
+            runs_of = [rows[f"{g}/{n}/{s}"]["metrics"]["cases"] for s in seeds]
+            for i, first in enumerate(runs_of[0]):
+                same = [cases[i] for cases in runs_of]
+                row = dict(first)
+                for key in ("rate", "offset_time", "R0", "R_end"):
+                    vals = [r[key] for r in same]
+                    row[key] = None if any(v is None for v in vals) else float(np.mean(vals))
+                row["fit_points"] = min(r["fit_points"] for r in same)
+                per_case.append(row)
+    slopes, trends = summarise(graphs, ns, per_case)
+    return {"oscillator": "Andronov-Hopf, zeta = a = 1, omega = 2 pi (time in gait cycles)",
+            "jacobian_bound": contraction.hopf_symmetric_bound().value, "runs": runs, "seed": None,
+            "seeds": [int(s) for s in seeds], "dt": dt, "t_end": t_end, "N": list(ns),
+            "k_factors": None if k_values is not None else list(task.k_factors), "k_values": task.k_values and list(task.k_values),
+            "cases": per_case, "slopes": slopes, "trends": trends,
+            "all_within_25pct": all(v["within_25pct"] for g in slopes.values() for v in g.values()),
+            "simulation_wall_s": sum(r["metrics"]["simulation_wall_s"] for r in rows.values()),
+            "nodes": sum(r["metrics"]["nodes"] for r in rows.values()), "sweep": info}
+
+
 def run(args) -> dict:
     graphs = [g.strip() for g in args.graphs.split(",") if g.strip()]
     factors = [float(f) for f in args.k_factors.split(",")]
@@ -193,8 +268,12 @@ def run(args) -> dict:
         runs = min(runs, 20)
         factors = [factors[0], factors[len(factors) // 2], factors[-1]]
     k_values = [float(k) for k in args.k_values.split(",")] if args.k_values else None
-    result = measure(graphs, range(args.n_min, args.n_max + 1), factors, runs=runs, seed=args.seed, dt=args.dt,
-                     t_end=args.t_end, k_values=k_values)
+    if args.seeds or args.workers is not None or args.address:
+        result = measure_sweep(graphs, range(args.n_min, args.n_max + 1), factors, runs, args.seeds or [args.seed],
+                               args.dt, args.t_end, k_values, args)
+    else:
+        result = measure(graphs, range(args.n_min, args.n_max + 1), factors, runs=runs, seed=args.seed, dt=args.dt,
+                         t_end=args.t_end, k_values=k_values)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "convergence.json").write_text(json.dumps(result, indent=2))

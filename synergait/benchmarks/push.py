@@ -3,12 +3,19 @@
 The character walks ``--before`` seconds, then a constant horizontal force acts on the pelvis for
 0.2 s (the benchmark's disturbance, applied through ``xfrc_applied``; the controller itself never
 touches the root), then it must stay up for ``--after`` seconds. The impulse [N s] is searched by
-bisection per direction (forward, backward, left, right in the heading frame).
+bisection per direction (forward, backward, left, right in the heading frame). The unpushed walk
+and each direction's bisection are one task each, run in parallel on Ray (``--workers``, default
+this machine's CPUs; ``--address`` joins a cluster; ``--workers 0`` runs them in this process) with
+one JSON line per task in ``--out`` (resumable with ``--resume``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from synergait.controllers import sweeps
 
 NAME = "push"
 HELP = "largest recovered pelvis impulse (0.2 s push) per direction"
@@ -26,6 +33,7 @@ def add_arguments(p) -> None:
     p.add_argument("--max-impulse", type=float, default=100.0, help="search ceiling [N s]")
     p.add_argument("--iterations", type=int, default=6, help="bisection steps per direction")
     p.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=list(DIRECTIONS))
+    sweeps.add_arguments(p, out_help="JSON-lines file of the per-direction results")
 
 
 def survives(ref, gains, impulse: float, direction, before: float, after: float) -> bool:
@@ -48,32 +56,75 @@ def survives(ref, gains, impulse: float, direction, before: float, after: float)
     return not bool(r.fell[0])
 
 
+def bisect(ref, gains, direction, before: float, after: float, max_impulse: float, iterations: int,
+           probes: list | None = None) -> float:
+    """Largest recovered impulse [N s] in ``direction`` (heading frame), by bisection over [0, max_impulse];
+    ``probes`` (a list) gets ``[impulse, survived]`` per rollout, appended in place."""
+    probes = [] if probes is None else probes
+
+    def ok(impulse):
+        probes.append([impulse, survives(ref, gains, impulse, direction, before, after)])
+        return probes[-1][1]
+
+    if ok(max_impulse):
+        return max_impulse
+    lo, hi = 0.0, max_impulse
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return round(lo, 2)
+
+
+@dataclass(frozen=True)
+class Probe:
+    """Sweep task: ``params["direction"]`` None -> 1.0 if the unpushed walk stays up else 0.0;
+    a direction name -> its bisected impulse [N s]."""
+
+    clip: str
+    reference: str
+    gains: dict
+    before: float
+    after: float
+    max_impulse: float
+    iterations: int
+
+    def __call__(self, params, seed=None):
+        from synergait.controllers.balance import BalanceGains
+        from synergait.controllers.cpg_reference import make_reference
+
+        key = (self.reference, self.clip)
+        if key not in _REFS:
+            _REFS[key] = make_reference(self.reference, self.clip)
+        gains = BalanceGains.from_dict(self.gains)
+        name = params["direction"]
+        if name is None:
+            return float(survives(_REFS[key], gains, 0.0, (1.0, 0.0), self.before, self.after)), {}
+        probes: list = []
+        best = bisect(_REFS[key], gains, DIRECTIONS[name], self.before, self.after, self.max_impulse, self.iterations,
+                      probes)
+        return best, {"probes": probes}
+
+
+_REFS: dict = {}  # per process (each Ray worker keeps its own)
+
+
 def run(args) -> dict:
     from synergait.controllers.balance import load_gains
-    from synergait.controllers.cpg_reference import make_reference
 
-    ref = make_reference(args.reference, args.clip)
-    gains = load_gains(args.gains)
+    probe = Probe(args.clip, args.reference, load_gains(args.gains).to_dict(), args.before, args.after,
+                  args.max_impulse, args.iterations)
+    tasks = [sweeps.Task("unpushed", {"direction": None}, 0)] + \
+        [sweeps.Task(name, {"direction": name}, 0) for name in args.directions]
+    rows, info = sweeps.run_tasks(probe, tasks, args, desc="push")
     out = {"clip": args.clip, "reference": args.reference, "push_s": PUSH_S, "before_s": args.before, "after_s": args.after,
-           "walks_unpushed": survives(ref, gains, 0.0, (1.0, 0.0), args.before, args.after),
-           "max_impulse_Ns": {}}
+           "walks_unpushed": rows["unpushed"]["score"] == 1.0, "max_impulse_Ns": {}}
     for name in args.directions:
-        d = DIRECTIONS[name]
-        if not out["walks_unpushed"]:
-            out["max_impulse_Ns"][name] = 0.0
-            continue
-        if survives(ref, gains, args.max_impulse, d, args.before, args.after):
-            out["max_impulse_Ns"][name] = args.max_impulse
-            continue
-        lo, hi = 0.0, args.max_impulse
-        for _ in range(args.iterations):
-            mid = 0.5 * (lo + hi)
-            if survives(ref, gains, mid, d, args.before, args.after):
-                lo = mid
-            else:
-                hi = mid
-        out["max_impulse_Ns"][name] = round(lo, 2)
+        out["max_impulse_Ns"][name] = rows[name]["score"] if out["walks_unpushed"] else 0.0
     out["min_over_directions_Ns"] = min(out["max_impulse_Ns"].values()) if out["max_impulse_Ns"] else 0.0
+    out["sweep"] = info
     return out
 
 

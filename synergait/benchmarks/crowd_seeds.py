@@ -1,0 +1,79 @@
+"""``synergait bench crowd_seeds``: a physics crowd scenario over several start seeds, one Ray task per seed.
+
+Each task runs :func:`synergait.controllers.crowd_physics.run_crowd` on the scenario with its
+``seed`` replaced (the start positions, phases and whatever else the scenario draws), headless and
+for ``--seconds``; its score is the fraction of characters still standing at the end, its metrics
+the run's metrics less the timing ones (wall time, real-time factor, shares: in ``wall_s`` of the
+row instead), so a seed's row is the same wherever it ran. The summary gives, over the seeds, how
+many runs kept everybody up, the mean and worst standing fraction, and each seed's figures.
+Engine options as for every sweep: ``--workers`` (Ray, default this machine's CPUs; 0 in this
+process), ``--address``, ``--out FILE.jsonl`` and ``--resume``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from synergait.controllers import sweeps
+
+NAME = "crowd_seeds"
+HELP = "a physics crowd scenario over several start seeds (one Ray task per seed): who stays standing"
+TIMING_KEYS = ("wall_s", "realtime_factor", "controller_share", "navigation_share")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--scenario", default="lockstep", help="shipped scenario name or .toml path (default: %(default)s)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3], help="start seeds (default: %(default)s)")
+    p.add_argument("--seconds", type=float, default=10.0, help="duration of each run [s] (default: %(default)s)")
+    sweeps.add_arguments(p, out_help="JSON-lines file of the per-seed runs")
+
+
+@dataclass(frozen=True)
+class CrowdRun:
+    """Sweep task: the scenario ``cfg`` (a validated config dict) run with ``seed`` for ``seconds``."""
+
+    cfg: dict
+    seconds: float
+
+    def __call__(self, params, seed):
+        from synergait.controllers import crowd_physics
+
+        m = crowd_physics.run_crowd({**self.cfg, "seed": int(seed)}, seconds=self.seconds, progress=False)
+        standing = 1.0 - m["fallen"] / max(m["characters"], 1)
+        return standing, _untimed(m)
+
+
+def _untimed(m):
+    """``m`` without its timing fields (at any depth)."""
+    if isinstance(m, dict):
+        return {k: _untimed(v) for k, v in m.items() if k not in TIMING_KEYS}
+    return m
+
+
+def run(args) -> dict:
+    from synergait.controllers import scenarios as sc
+
+    cfg = sc.load_scenario(args.scenario)
+    tasks = [sweeps.Task(int(s), {"scenario": cfg["name"], "seconds": args.seconds}, int(s)) for s in args.seeds]
+    rows, info = sweeps.run_tasks(CrowdRun(cfg, float(args.seconds)), tasks, args, desc=f"crowd {cfg['name']}")
+    per_seed = {str(s): {"standing_fraction": r["score"], "fallen": r["metrics"]["fallen"],
+                         "distance_m": r["metrics"]["distance_m"], "wall_s": r["wall_s"]}
+                for s, r in zip(args.seeds, rows.values())}
+    scores = np.array([r["score"] for r in rows.values()], dtype=float)
+    return {"scenario": cfg["name"], "kind": cfg["kind"], "seconds": args.seconds, "seeds": list(args.seeds),
+            "characters": next(iter(rows.values()))["metrics"]["characters"],
+            "all_standing_runs": int(sum(r["metrics"]["all_standing"] for r in rows.values())),
+            "standing_fraction_mean": float(scores.mean()), "standing_fraction_min": float(scores.min()),
+            "per_seed": per_seed, "sweep": info}
+
+
+def format_text(r: dict) -> str:
+    lines = [f"{r['scenario']} ({r['kind']}, {r['characters']} physics characters, {r['seconds']} s) over "
+             f"{len(r['seeds'])} seeds on {r['sweep']['backend']}: everybody up in {r['all_standing_runs']} runs, "
+             f"standing fraction mean {r['standing_fraction_mean']:.2f}, worst {r['standing_fraction_min']:.2f}"]
+    for s, v in r["per_seed"].items():
+        lines.append(f"  seed {s:>4}: standing {v['standing_fraction']:.2f} ({v['fallen']} fell), "
+                     f"distance {v['distance_m']:.2f} m, {v['wall_s']:.1f} s")
+    return "\n".join(lines)
