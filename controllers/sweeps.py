@@ -193,8 +193,9 @@ class RayBackend:
     address: a running cluster (``"auto"`` or ``"HOST:6379"``) to join instead of starting one;
     object_store_mb: object store of a Ray started here (tasks move only parameters and metrics);
     log_to_driver: forward the workers' stdout/stderr here (off: the progress bar stays readable; a
-    failing task still raises its exception here). A Ray already initialised in this process is
-    reused and left running by :meth:`close`."""
+    failing task still raises its exception here). Without ``address`` a new instance always starts
+    (``address="local"``: a cluster that ``ray start`` left running here is not joined by accident).
+    A Ray already initialised in this process is reused and left running by :meth:`close`."""
 
     name = "ray"
 
@@ -214,7 +215,7 @@ class RayBackend:
                 if address:
                     ray.init(address=address, **opts)
                 else:
-                    ray.init(num_cpus=int(workers or os.cpu_count() or 1),
+                    ray.init(address="local", num_cpus=int(workers or os.cpu_count() or 1),
                              object_store_memory=int(object_store_mb) * 2 ** 20, **opts)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 where = f"the cluster at --address {address}" if address else "a local Ray instance"
