@@ -290,6 +290,7 @@ class Sweep:
         self.rows: dict = dict(results.rows) if results else {}
         self.resumed = 0
         self.evaluated = 0
+        self._best = None  # highest score so far (progress bar)
         self._bar = tqdm(total=total, desc=desc, unit="eval", file=sys.stderr, disable=not progress,
                          dynamic_ncols=True, leave=True)
 
@@ -326,7 +327,8 @@ class Sweep:
             self.evaluated += 1
             self._bar.update(1)
             if row["score"] is not None:
-                self._bar.set_postfix_str(f"last {row['score']:.3f}", refresh=False)
+                self._best = row["score"] if self._best is None else max(self._best, row["score"])
+                self._bar.set_postfix_str(f"best {self._best:.3f}", refresh=False)
         return {t.eval: self.rows[t.eval] for t in tasks}
 
     def close(self) -> None:

@@ -203,8 +203,9 @@ class Objective:
 
     def __call__(self, params: dict, seed=None) -> Outcome:
         st = self.settings
-        score, rollouts = evaluate(self.gains(params), st.seconds, st.seeds, st.init_noise, st.clip, st.pushes,
-                                   st.turns, st.speed_weight, st.reference, st.speeds)
+        score, rollouts = evaluate(self.gains(params), st.seconds, st.seeds, st.init_noise, clip=st.clip,
+                                   pushes=st.pushes, turns=st.turns, speed_weight=st.speed_weight,
+                                   reference=st.reference, speeds=st.speeds)
         return Outcome(score, {"rollouts": rollouts})
 
 
@@ -346,7 +347,8 @@ def run_args(args, command: str) -> dict:
     else:  # python -m synergait.controllers.tuning: --out is the gains file
         results_path, gains_out = args.results, args.out
     if args.resume and not results_path:
-        raise ResultsFileError("--resume needs the results file to continue (--out FILE.jsonl)")
+        raise ResultsFileError("--resume needs the results file to continue (synergait tune: --out FILE.jsonl; "
+                               "python -m synergait.controllers.tuning: --results FILE.jsonl)")
     results = ResultsFile(results_path, resume=args.resume) if results_path else None
     t0 = time.perf_counter()
     try:
