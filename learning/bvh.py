@@ -10,8 +10,9 @@ Conventions and the choices made here (read these before feeding your own files)
 * **Rotations.** A joint's rotation channels, in the order the ``CHANNELS`` line lists them,
   are intrinsic Euler angles in degrees: ``Zrotation Xrotation Yrotation`` means
   ``R = Rz(a) Rx(b) Ry(c)`` (scipy ``from_euler("ZXY", ...)``). A joint with fewer than three
-  rotation channels uses just those; one without any has no rotation. Position channels on
-  non-root joints are ignored (their rotation still counts).
+  rotation channels uses just those; one without any has no rotation. Position channels (on
+  any joint) replace the matching components of its OFFSET: exporters write the joint's local
+  position there (the root's OFFSET is then its rest position, not added again).
 * **Frames.** The source's up axis (``up="y"``, the BVH default, or ``up="z"``) is turned into
   our Z-up world exactly as :mod:`mocap` does for the shipped clips (:data:`mocap.YUP_TO_ZUP`,
   rotations conjugated by it). ``forward`` says which source axis the character faces in the
@@ -20,7 +21,7 @@ Conventions and the choices made here (read these before feeding your own files)
   ``+z`` (their left is ``+x``). ``forward="auto"`` (default) reads it from the rest pose when
   the mapping names both hips (the lateral axis points from the right hip to the left hip,
   snapped to the nearest horizontal axis), else takes ``"x"``.
-* **Lengths.** Root positions are ``(root OFFSET + position channels) * scale`` [m]. The default
+* **Lengths.** Root positions are ``position channels * scale`` [m] (OFFSET where a channel is missing). The default
   ``scale=0.01`` is for centimetre files (Mixamo, Truebones); metre files want ``1.0``;
   CMU's BVH conversions are in units of ``1/0.45`` inch: ``scale=CMU_SCALE`` (0.0564 m).
 * **Raw channels** (``mapping=None``): every non-root BVH joint becomes a spherical joint named
@@ -388,26 +389,28 @@ def _axis_vector(axis: str, up: str) -> np.ndarray:
     """A source axis name ("x", "-z", ...) as a vector in the source frame."""
     sign = -1.0 if axis.startswith("-") else 1.0
     letter = axis.lstrip("+-")
-    if letter not in ("x", "y", "z") or letter == up:
+    if letter not in ("x", "y", "z") or letter == up.lstrip("+-"):
         raise ValueError(f"forward axis {axis!r}: expected a horizontal axis (not the up axis {up!r}), "
-                         f"e.g. 'x', '-x', {'z' if up == 'y' else 'y'!r}")
+                         f"e.g. 'x', '-x', {'z' if up.lstrip('+-') == 'y' else 'y'!r}")
     v = np.zeros(3)
     v["xyz".index(letter)] = sign
     return v
 
 
+UP_AXES = ("y", "z", "x", "-y", "-z", "-x")
+
+
 def source_to_zup(up: str = "y", forward: str = "x") -> np.ndarray:
     """Rotation matrix (3, 3) taking source vectors to our Z-up frame (x forward, y left, z up).
 
-    ``up="y", forward="x"`` is :data:`mocap.YUP_TO_ZUP`; other forward axes add a yaw."""
-    if up not in ("y", "z"):
-        raise ValueError(f"up must be 'y' or 'z', got {up!r}")
-    base = mocap.YUP_TO_ZUP if up == "y" else np.eye(3)
-    f = base @ _axis_vector(forward, up)
-    yaw = -math.atan2(f[1], f[0])
-    c, s = math.cos(yaw), math.sin(yaw)
-    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return np.round(turn, 15) @ base
+    up: the source's up axis ("y", "z", "x" or with a "-"), forward: the horizontal source axis
+    the character faces. Rows are (forward, left = up x forward, up), so ``up="y", forward="x"``
+    is :data:`mocap.YUP_TO_ZUP`."""
+    if up not in UP_AXES:
+        raise ValueError(f"up must be one of {', '.join(UP_AXES)}, got {up!r}")
+    u = _axis_vector(up, "q")
+    f = _axis_vector(forward, up)
+    return np.stack([f, np.cross(u, f), u]) + 0.0
 
 
 def local_rotations(data: BvhData, convert: np.ndarray | None = None) -> list[Rotation]:
@@ -432,8 +435,9 @@ def local_rotations(data: BvhData, convert: np.ndarray | None = None) -> list[Ro
 def forward_kinematics(data: BvhData, convert: np.ndarray | None = None, scale: float = 1.0,
                        local: list[Rotation] | None = None) -> tuple[list[Rotation], np.ndarray]:
     """Global joint rotations (list of Rotation of T) and positions (T, J, 3) [scale * file units],
-    in the ``convert`` frame. Position channels of the root add to its OFFSET; on other joints
-    they are ignored. ``local``: :func:`local_rotations` of the same frame, if already known."""
+    in the ``convert`` frame. A joint's position channels replace the matching components of its
+    OFFSET (exporters that write them, e.g. MotionBuilder, PyMO, Bandai-Namco, write the joint's
+    local position there). ``local``: :func:`local_rotations` of the same frame, if already known."""
     conv = np.eye(3) if convert is None else np.asarray(convert)
     if local is None:
         local = local_rotations(data, conv)
@@ -442,10 +446,10 @@ def forward_kinematics(data: BvhData, convert: np.ndarray | None = None, scale: 
     pos = np.zeros((T, len(data.joints), 3))
     for k, (j, start) in enumerate(zip(data.joints, data.channel_start)):
         offset = np.broadcast_to(j.offset, (T, 3)).copy()
+        for c, ch in enumerate(j.channels):  # position channels give the local translation
+            if ch in _POSITION_CHANNELS:
+                offset[:, _POSITION_CHANNELS[ch]] = data.frames[:, start + c]
         if j.parent < 0:
-            for c, ch in enumerate(j.channels):
-                if ch in _POSITION_CHANNELS:
-                    offset[:, _POSITION_CHANNELS[ch]] += data.frames[:, start + c]
             pos[:, k] = scale * offset @ conv.T
             glob.append(local[k])
         else:
@@ -547,74 +551,262 @@ def _mapped_parent(ours: str, resolved: dict[str, int | None], root: int) -> int
 
 
 def _auto_forward(data: BvhData, resolved: dict[str, int | None] | None, up: str) -> str:
+    """The horizontal source axis the character faces at rest, from the hips (right -> left)."""
     if not resolved or resolved.get("left_hip") is None or resolved.get("right_hip") is None:
-        return "x"
+        return "x" if up.lstrip("+-") != "x" else "z"
     rest = rest_positions(data)
-    lateral = rest[resolved["left_hip"]] - rest[resolved["right_hip"]]
-    horizontal = [a for a in "xyz" if a != up]
-    comps = [lateral["xyz".index(a)] for a in horizontal]
-    k = int(np.argmax(np.abs(comps)))
-    if abs(comps[k]) < 1e-9:
-        return "x"
-    left = np.zeros(3)
-    left["xyz".index(horizontal[k])] = math.copysign(1.0, comps[k])
-    up_vec = np.zeros(3)
-    up_vec["xyz".index(up)] = 1.0
-    fwd = np.cross(left, up_vec)  # x = y cross z in (forward, left, up)
+    return _forward_from_lateral(rest[resolved["left_hip"]] - rest[resolved["right_hip"]], up)
+
+
+def _forward_from_lateral(lateral: np.ndarray, up: str) -> str:
+    u = _axis_vector(up, "q")
+    lateral = lateral - np.dot(lateral, u) * u
+    fallback = "x" if up.lstrip("+-") != "x" else "z"
+    if np.linalg.norm(lateral) < 1e-9:
+        return fallback
+    fwd = np.cross(lateral, u)  # forward = left x up
     a = int(np.argmax(np.abs(fwd)))
     return ("-" if fwd[a] < 0 else "") + "xyz"[a]
 
 
-def load_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = None, name: str | None = None,
-             loops: bool | None = None, up: str = "y", scale: float = 0.01, forward: str = "auto",
-             align_rest: bool = True) -> mocap.Clip:
-    """Load a BVH file as a :class:`~synergait.learning.mocap.Clip` (see the module notes).
+# ---------------------------------------------------------------------------------------------
+# units, up axis, analysis
 
-    mapping: None (raw channels: every non-root BVH joint spherical), a dict
-        ``{our_joint: bvh_joint_or_None}`` covering all of :data:`mocap.JOINTS` (optional
-        ``"root"``), or a preset name ("cmu", "mixamo").
-    up: the source's up axis, "y" or "z".  forward: the source axis the character faces at rest,
-        or "auto".  scale: metres per file length unit (0.01 for cm; :data:`CMU_SCALE` for CMU).
-    loops: True if the frames are one cycle with the last frame repeating the first.
-    align_rest: mapped mode only, correct for the BVH rest pose (T-pose) vs ours.
-    Raises the :mod:`errors` classes with the file, line, frame or joint at fault.
-    """
-    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
-        raise ValueError(f"{path}: scale must be a positive number of metres per file unit, got {scale!r}")
-    if up not in ("y", "z"):
-        raise ValueError(f"{path}: up must be 'y' or 'z', got {up!r}")
-    data = parse_bvh(path)
-    path = data.path
-    loops = bool(loops) if loops is not None else False
-    T = data.frames.shape[0]
-    min_frames = 3 if loops else 2
-    if T < min_frames:
-        raise EmptyClipError(f"{path}: {T} frame(s); a {'looping' if loops else 'one-shot'} clip "
-                             f"needs at least {min_frames}")
-    root, resolved = (0, None) if mapping is None else _resolve_mapping(data, mapping)
-    fwd = _auto_forward(data, resolved, up) if forward == "auto" else forward
-    conv = source_to_zup(up, fwd)
-    local = local_rotations(data, conv)
-    glob, pos = forward_kinematics(data, conv, scale, local)
-    root_pos = pos[:, root]
-    root_quat = mocap.continuous_quaternions(_wxyz(glob[root]))
-    clip_name = name or Path(path).stem
+UNITS: dict[str, float] = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": CMU_SCALE,
+                           "ft": 0.3048}
+TYPICAL_LEG_M = 0.85  # hip joint to ankle joint of an adult [m]; picks the unit of a file
 
-    if resolved is None:
-        joints = tuple((j.name, "spherical") for j in data.joints[1:])
-        if not joints:
-            raise EmptyClipError(f"{path}: the hierarchy has only its root joint {data.joints[0].name!r}; "
-                                 f"no joint channels to load")
-        angles = np.concatenate([mocap.quat_to_axis_angle(_wxyz(r)) for r in local[1:]], axis=1)
-        return mocap._finish_clip(clip_name, data.frame_time, joints, angles, root_pos, root_quat, loops, path)
 
+def leg_length(data: BvhData, resolved: dict[str, int | None]) -> float:
+    """Mean length of the two legs (hip joint -> ankle joint along the hierarchy) [file units]."""
+    lengths = []
+    for side in ("right", "left"):
+        hip, ankle = resolved.get(f"{side}_hip"), resolved.get(f"{side}_ankle")
+        if hip is None or ankle is None:
+            continue
+        total, k = 0.0, ankle
+        while k >= 0 and k != hip:
+            total += float(np.linalg.norm(data.joints[k].offset))
+            k = data.joints[k].parent
+        if k == hip:
+            lengths.append(total)
+    if not lengths:
+        raise UnknownJointError(f"{data.path}: no hip -> ankle chain to measure the leg length (pass scale=)")
+    return float(np.mean(lengths))
+
+
+def detect_unit(leg: float) -> tuple[str, float]:
+    """(unit name, metres per file unit) that makes a leg of ``leg`` file units closest to an adult's."""
+    if not leg > 0:
+        raise ValueError(f"leg length {leg} is not positive")
+    name = min(UNITS, key=lambda u: abs(math.log(leg * UNITS[u] / TYPICAL_LEG_M)))
+    return name, UNITS[name]
+
+
+def detect_up(data: BvhData, resolved: dict[str, int | None], frames: int = 200) -> str:
+    """The source up axis ("y", "-z", ...): the axis along which the head stands above the
+    ankles, averaged over (up to) ``frames`` frames of the motion (not the rest pose, which
+    some rigs define lying down)."""
+    head = resolved.get("neck") or resolved.get("chest")
+    feet = [resolved.get("right_ankle"), resolved.get("left_ankle")]
+    if head is None or None in feet:
+        return "y"
+    step = max(1, data.frames.shape[0] // frames)
+    sub = BvhData(data.path, data.joints, data.frames[::step], data.frame_time, data.channel_start)
+    _, pos = forward_kinematics(sub)
+    v = (pos[:, head] - 0.5 * (pos[:, feet[0]] + pos[:, feet[1]])).mean(axis=0)
+    a = int(np.argmax(np.abs(v)))
+    return ("-" if v[a] < 0 else "") + "xyz"[a]
+
+
+@dataclass(frozen=True)
+class BvhReport:
+    """What :func:`analyse_bvh` found out about a file besides the clip.
+
+    rig: family name (see :mod:`rigs`) or "mapping" for a user mapping. mapping: their joint ->
+    our joint. unit, scale [m per file unit], up: source up axis, forward: source axis faced at
+    the first frame, height_m: standing height [m] (head top over the lowest point of the
+    feet), floor_m: height of the ground in the clip's root_pos [m] (lowest point of the feet),
+    leg_m: hip -> ankle [m], align: how segments were aligned ("motion", "rest", "none")."""
+
+    rig: str
+    mapping: dict[str, str]
+    unit: str
+    scale: float
+    up: str
+    forward: str
+    height_m: float
+    floor_m: float
+    leg_m: float
+    align: str
+
+
+def _mapping_arg(data: BvhData, mapping) -> tuple[dict | str | None, str]:
+    """Turn "auto" / a TOML path / a family name / a dict into what _resolve_mapping takes."""
+    from . import rigs
+
+    if mapping is None:
+        return None, "raw"
+    if isinstance(mapping, (str, Path)) and (str(mapping).lower().endswith(".toml") or Path(str(mapping)).is_file()):
+        return rigs.load_mapping_file(mapping), "mapping"
+    if isinstance(mapping, str) and mapping.lower() in ("auto", *rigs.FAMILIES):
+        match = rigs.detect_rig(data.joint_names, [j.parent for j in data.joints], where=data.path)
+        if mapping.lower() not in ("auto", match.family):
+            raise rigs.UnknownRigError(f"{data.path}: asked for rig {mapping!r}, but the joint names are those of "
+                                       f"{match.family!r}")
+        return match.mapping, match.family
+    if isinstance(mapping, str):
+        return mapping, mapping.lower()
+    return mapping, "mapping"
+
+
+# ---------------------------------------------------------------------------------------------
+# segment frames
+
+# which of our joints' positions span each segment and fix its frame: (primary axis, secondary axis)
+_REST_FOOT_SLOPE = 0.35  # ankle -> toe slope below horizontal of our humanoid's foot [rad] (fallback)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, 1e-12)
+
+
+def _two_axis_frame(primary: np.ndarray, secondary: np.ndarray, order: str) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) whose ``order[0]`` column is ``primary`` (normalised) and whose
+    ``order[1]`` column is ``secondary`` made orthogonal to it (right-handed)."""
+    a = _unit(primary)
+    b = _unit(secondary - np.sum(secondary * a, axis=-1, keepdims=True) * a)
+    cols = {order[0]: a, order[1]: b}
+    third = ({"x", "y", "z"} - set(order)).pop()
+    # x = y cross z, y = z cross x, z = x cross y
+    if third == "x":
+        cols["x"] = np.cross(cols["y"], cols["z"])
+    elif third == "y":
+        cols["y"] = np.cross(cols["z"], cols["x"])
+    else:
+        cols["z"] = np.cross(cols["x"], cols["y"])
+    return np.stack([cols["x"], cols["y"], cols["z"]], axis=-1)
+
+
+def _end_point(data: BvhData, b: int, pos: np.ndarray, glob: list[Rotation], scale: float, conv: np.ndarray,
+               prefer: int | None = None) -> np.ndarray | None:
+    """Position (T, 3) of the far end of BVH joint b's bone: ``prefer`` (a mapped child), else its
+    longest child joint, else its first End Site."""
+    if prefer is not None:
+        return pos[:, prefer]
+    kids = [k for k, j in enumerate(data.joints) if j.parent == b]
+    kids = [k for k in kids if np.linalg.norm(data.joints[k].offset) > 1e-9]
+    if kids:
+        k = max(kids, key=lambda k: np.linalg.norm(data.joints[k].offset))
+        return pos[:, k]
+    sites = [e for e in data.joints[b].end_sites if np.linalg.norm(e) > 1e-9]
+    if sites:
+        off = scale * (conv @ sites[0])
+        return pos[:, b] + glob[b].apply(np.tile(off, (pos.shape[0], 1)))
+    return None
+
+
+def _hinge(upper: np.ndarray, mid: np.ndarray, lower: np.ndarray, sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """Hinge axis (T, 3) of a limb from three joint positions, and where it is defined (bend > 15 deg)."""
+    cross = np.cross(mid - upper, lower - mid) * sign
+    s = np.linalg.norm(cross, axis=1) / np.maximum(
+        np.linalg.norm(mid - upper, axis=1) * np.linalg.norm(lower - mid, axis=1), 1e-12)
+    return _unit(cross), s > math.sin(math.radians(15.0))
+
+
+def _foot_slope(ankle: np.ndarray, toe: np.ndarray) -> float:
+    """Slope of ankle -> toe below horizontal in stance [rad]: median over the frames where the
+    ankle is within 2 cm of its lowest height (the foot flat on the ground)."""
+    low = ankle[:, 2] <= ankle[:, 2].min() + 0.02
+    d = toe[low] - ankle[low]
+    slope = np.arctan2(-d[:, 2], np.linalg.norm(d[:, :2], axis=1))
+    return float(np.median(slope)) if len(slope) else _REST_FOOT_SLOPE
+
+
+def _motion_alignment(data, resolved, root, pos, glob, scale, conv) -> dict[str, Rotation]:
+    """Per segment the constant rotation C with (segment frame) = G_bvh(t) C, estimated from the
+    joint positions of the motion (rig-convention free; see load_bvh's notes)."""
+    J = resolved
+    P = {k: (pos[:, v] if v is not None else None) for k, v in J.items()}
+    out: dict[str, Rotation] = {}
+
+    def fit(ours: str, b: int, frames: np.ndarray, valid: np.ndarray, ours_frame: np.ndarray) -> None:
+        if valid.sum() < 3:
+            return
+        g = glob[b][np.flatnonzero(valid)]
+        target = Rotation.from_matrix(frames[valid] @ ours_frame.T)
+        out[ours] = (g.inv() * target).mean()
+
+    T = pos.shape[0]
+    every = np.ones(T, dtype=bool)
+    if P["left_hip"] is not None and P["right_hip"] is not None:
+        lateral = P["left_hip"] - P["right_hip"]
+        mid = 0.5 * (P["left_hip"] + P["right_hip"])
+        top = P["chest"] if P["chest"] is not None else pos[:, root] + np.array([0.0, 0.0, 1.0])
+        fit("root", root, _two_axis_frame(lateral, top - mid, "yz"), every, np.eye(3))
+    else:
+        lateral = None
+    shoulders = (P["left_shoulder"] - P["right_shoulder"]) if (P["left_shoulder"] is not None and
+                                                               P["right_shoulder"] is not None) else lateral
+    if J["chest"] is not None and shoulders is not None:
+        up_end = P["neck"] if P["neck"] is not None else _end_point(data, J["chest"], pos, glob, scale, conv)
+        if up_end is not None:
+            fit("chest", J["chest"], _two_axis_frame(up_end - P["chest"], shoulders, "zy"), every, np.eye(3))
+    if J["neck"] is not None and shoulders is not None:
+        top = _end_point(data, J["neck"], pos, glob, scale, conv)
+        below = data.joints[J["neck"]].parent
+        bone = (top - P["neck"]) if top is not None else (P["neck"] - pos[:, below] if below >= 0 else None)
+        if bone is not None and np.linalg.norm(bone, axis=1).min() > 1e-9:
+            fit("neck", J["neck"], _two_axis_frame(bone, shoulders, "zy"), every, np.eye(3))
+    for side in ("right", "left"):
+        hip, knee, ankle = (f"{side}_{p}" for p in ("hip", "knee", "ankle"))
+        if None not in (J[hip], J[knee], J[ankle]):
+            axis, ok = _hinge(P[hip], P[knee], P[ankle], 1.0)
+            fit(hip, J[hip], _two_axis_frame(P[hip] - P[knee], axis, "zy"), ok, np.eye(3))
+            fit(knee, J[knee], _two_axis_frame(P[knee] - P[ankle], axis, "zy"), ok, np.eye(3))
+            toe = _end_point(data, J[ankle], pos, glob, scale, conv)
+            if toe is not None:
+                slope = _foot_slope(P[ankle], toe)
+                ours_frame = _two_axis_frame(np.array([math.cos(slope), 0.0, -math.sin(slope)]),
+                                             np.array([0.0, 1.0, 0.0]), "xy")
+                fit(ankle, J[ankle], _two_axis_frame(toe - P[ankle], axis, "xy"), ok, ours_frame)
+        sh, el = f"{side}_shoulder", f"{side}_elbow"
+        if None not in (J[sh], J[el]):
+            wrist = _end_point(data, J[el], pos, glob, scale, conv)
+            if wrist is None:
+                continue
+            axis, ok = _hinge(P[sh], P[el], wrist, -1.0)
+            if ok.sum() < max(10, T // 20) and shoulders is not None:  # straight arms: the chest's lateral axis
+                axis, ok = _unit(shoulders), every
+            fit(sh, J[sh], _two_axis_frame(P[sh] - P[el], axis, "zy"), ok, np.eye(3))
+            fit(el, J[el], _two_axis_frame(P[el] - wrist, axis, "zy"), ok, np.eye(3))
+    return out
+
+
+def _rest_alignment(data, resolved, conv) -> dict[str, Rotation]:
+    """Per segment the rotation taking our rest bone to the BVH rest bone (smallest rotation),
+    the feet following their shank: their frame has z along the rest shank and x towards the toe."""
     rest = rest_positions(data, conv)
     align: dict[str, Rotation] = {}
     for ours in mocap.JOINTS:
         b = resolved[ours]
+        if b is None:
+            continue
+        if ours.endswith("_ankle"):
+            knee = resolved[ours.replace("ankle", "knee")]
+            kids = [k for k, j in enumerate(data.joints) if j.parent == b and np.linalg.norm(j.offset) > 1e-9]
+            toe = (rest[kids[0]] - rest[b]) if kids else (conv @ data.joints[b].end_sites[0]
+                                                          if data.joints[b].end_sites else None)
+            if knee is None or toe is None:
+                continue
+            shank = rest[knee] - rest[b]
+            if np.linalg.norm(np.cross(shank, toe)) < 1e-9:
+                continue
+            align[ours] = Rotation.from_matrix(_two_axis_frame(shank, toe, "zx"))
+            continue
         bone = REST_BONES[ours]
-        align[ours] = Rotation.identity()
-        if not align_rest or b is None or bone is None:
+        if bone is None:
             continue
         child, ours_dir = bone
         if child is not None and resolved.get(child) is not None:
@@ -629,7 +821,77 @@ def load_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = Non
                 continue
         if np.linalg.norm(d) > 1e-9:
             align[ours] = _min_rotation(np.asarray(ours_dir), d)
+    return align
 
+
+def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = "auto", name: str | None = None,
+                loops: bool | None = None, up: str = "auto", scale: float | str = "auto", forward: str = "auto",
+                align: str = "auto", align_rest: bool = True) -> tuple[mocap.Clip, BvhReport | None]:
+    """Load a BVH file as a Clip and report what was detected (see :func:`load_bvh`)."""
+    data = parse_bvh(path)
+    path = data.path
+    loops = bool(loops) if loops is not None else False
+    T = data.frames.shape[0]
+    min_frames = 3 if loops else 2
+    if T < min_frames:
+        raise EmptyClipError(f"{path}: {T} frame(s); a {'looping' if loops else 'one-shot'} clip "
+                             f"needs at least {min_frames}")
+    mapping_value, rig = _mapping_arg(data, mapping)
+    root, resolved = (0, None) if mapping_value is None else _resolve_mapping(data, mapping_value)
+    if up == "auto":
+        up = detect_up(data, resolved) if resolved else "y"
+    if up not in UP_AXES:
+        raise ValueError(f"{path}: up must be 'auto' or one of {', '.join(UP_AXES)}, got {up!r}")
+    unit = "given"
+    if scale == "auto":
+        if resolved is None:
+            unit, scale = "cm", 0.01
+        else:
+            unit, scale = detect_unit(leg_length(data, resolved))
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise ValueError(f"{path}: scale must be a positive number of metres per file unit, got {scale!r}")
+    if forward == "auto":
+        if resolved and resolved.get("left_hip") is not None and resolved.get("right_hip") is not None:
+            _, pos0 = forward_kinematics(BvhData(path, data.joints, data.frames[:1], data.frame_time,
+                                                 data.channel_start))
+            fwd = _forward_from_lateral(pos0[0, resolved["left_hip"]] - pos0[0, resolved["right_hip"]], up)
+        else:
+            fwd = _auto_forward(data, resolved, up)
+    else:
+        fwd = forward
+    conv = source_to_zup(up, fwd)
+    local = local_rotations(data, conv)
+    glob, pos = forward_kinematics(data, conv, scale, local)
+    clip_name = name or Path(path).stem
+
+    if resolved is None:
+        root_pos = pos[:, root]
+        root_quat = mocap.continuous_quaternions(_wxyz(glob[root]))
+        joints = tuple((j.name, "spherical") for j in data.joints[1:])
+        if not joints:
+            raise EmptyClipError(f"{path}: the hierarchy has only its root joint {data.joints[0].name!r}; "
+                                 f"no joint channels to load")
+        angles = np.concatenate([mocap.quat_to_axis_angle(_wxyz(r)) for r in local[1:]], axis=1)
+        clip = mocap._finish_clip(clip_name, data.frame_time, joints, angles, root_pos, root_quat, loops, path)
+        return clip, None
+
+    if align == "auto":
+        align = "none" if (rig == "synergait" or not align_rest) else ("motion" if T >= 30 else "rest")
+    if align not in ("motion", "rest", "none"):
+        raise ValueError(f"{path}: align must be 'auto', 'motion', 'rest' or 'none', got {align!r}")
+    C: dict[str, Rotation] = {}
+    if align == "rest":
+        C = _rest_alignment(data, resolved, conv)
+    elif align == "motion":
+        C = _motion_alignment(data, resolved, root, pos, glob, scale, conv)
+        fallback = _rest_alignment(data, resolved, conv)
+        for ours in mocap.JOINTS:
+            if ours not in C and ours in fallback:
+                C[ours] = fallback[ours]
+    ident = Rotation.identity()
+    root_frame = glob[root] * C.get("root", ident)
+    root_pos = pos[:, root]
+    root_quat = mocap.continuous_quaternions(_wxyz(root_frame))
     columns = []
     for ours, kind in mocap.SKELETON:
         b = resolved[ours]
@@ -639,13 +901,67 @@ def load_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = Non
         parent = PARENTS[ours]
         while parent is not None and resolved[parent] is None:
             parent = PARENTS[parent]
-        p = root if parent is None else resolved[parent]
-        parent_align = Rotation.identity() if parent is None else align[parent]
-        rel = parent_align.inv() * glob[p].inv() * glob[b] * align[ours]
+        if parent is None:
+            parent_frame = root_frame
+        else:
+            parent_frame = glob[resolved[parent]] * C.get(parent, ident)
+        rel = parent_frame.inv() * glob[b] * C.get(ours, ident)
         q = _wxyz(rel)
         if kind == "spherical":
             columns.append(mocap.quat_to_axis_angle(q))
         else:
             columns.append(twist_angle(q, mocap.REVOLUTE_AXIS_ZUP)[:, None])
     angles = np.concatenate(columns, axis=1)
-    return mocap._finish_clip(clip_name, data.frame_time, mocap.SKELETON, angles, root_pos, root_quat, loops, path)
+    clip = mocap._finish_clip(clip_name, data.frame_time, mocap.SKELETON, angles, root_pos, root_quat, loops, path)
+    names = data.joint_names
+    height, floor = _height(data, pos, glob, scale, conv, resolved)
+    report = BvhReport(rig=rig, mapping={names[b]: ours for ours, b in [("root", root), *resolved.items()]
+                                         if b is not None},
+                       unit=unit, scale=float(scale), up=up, forward=fwd,
+                       height_m=height, floor_m=floor, leg_m=leg_length(data, resolved) * float(scale),
+                       align=align)
+    return clip, report
+
+
+def _height(data, pos, glob, scale, conv, resolved) -> tuple[float, float]:
+    """(standing height [m]: median over frames of the highest point (joints and End Sites) above
+    the lowest; floor height [m]: 2nd percentile of the lowest point)."""
+    pts = [pos]
+    for k, j in enumerate(data.joints):
+        for e in j.end_sites:
+            off = scale * (conv @ e)
+            pts.append((pos[:, k] + glob[k].apply(np.tile(off, (pos.shape[0], 1))))[:, None])
+    allp = np.concatenate(pts, axis=1)
+    low = allp[:, :, 2].min(axis=1)
+    return float(np.median(allp[:, :, 2].max(axis=1) - low)), float(np.percentile(low, 2))
+
+
+def load_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = None, name: str | None = None,
+             loops: bool | None = None, up: str = "y", scale: float | str = 0.01, forward: str = "auto",
+             align_rest: bool = True, align: str | None = None) -> mocap.Clip:
+    """Load a BVH file as a :class:`~synergait.learning.mocap.Clip` (see the module notes).
+
+    mapping: None (raw channels: every non-root BVH joint spherical); "auto" (detect the rig,
+        :func:`rigs.detect_rig`) or a rig family name; a path to a TOML mapping file
+        (:func:`rigs.load_mapping_file`); a dict ``{our_joint: bvh_joint_or_None}`` covering all
+        of :data:`mocap.JOINTS` (optional ``"root"``); or a preset name ("cmu", "mixamo").
+    up: the source's up axis ("y", "z", "x", "-y", ...) or "auto" (from the motion: the head
+        above the ankles). forward: the source axis the character faces, or "auto" (from the
+        hips at the first frame).
+    scale: metres per file length unit, or "auto" (the unit of :data:`UNITS` that gives an
+        adult's leg, :func:`detect_unit`).
+    loops: True if the frames are one cycle with the last frame repeating the first.
+    align: mapped mode only: "rest" (our rest bones onto the BVH rest bones, feet following
+        their shank), "motion" (each segment's frame fitted to the joint positions of the
+        motion: thighs and shanks by the knee's hinge axis, feet by ankle -> toe and that axis,
+        arms by the elbow's axis, chest and head by the shoulder line, pelvis by the hip line;
+        works whatever the rig's rest pose and joint-axis conventions), "none", or None (from
+        ``align_rest``: "rest" or "none"). :func:`analyse_bvh` defaults to "auto" ("motion"
+        for clips of 30 frames or more).
+    Raises the :mod:`errors` classes with the file, line, frame or joint at fault.
+    """
+    if align is None:
+        align = "rest" if align_rest else "none"
+    clip, _ = analyse_bvh(path, mapping=mapping, name=name, loops=loops, up=up, scale=scale, forward=forward,
+                          align=align, align_rest=align_rest)
+    return clip

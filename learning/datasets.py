@@ -20,6 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
+from . import clips as clip_files
 from . import mocap
 from .errors import ShapeError
 from .mocap import Clip
@@ -111,9 +112,10 @@ def build_matrix(clips: Sequence[Clip], n_samples: int = DEFAULT_N_SAMPLES) -> D
     )
 
 
-def load_clips(names_or_paths: Sequence[str]) -> list[Clip]:
-    """Shipped clip names or clip files -> clips (mocap.load_clip)."""
-    return [mocap.load_clip(n) for n in names_or_paths]
+def load_clips(names_or_paths: Sequence[str], *, mapping=None, cycle: str | None = None) -> list[Clip]:
+    """Shipped clip names or clip files -> clips (:func:`clips.resolve_clip`; a BVH file is
+    used as a gait: its best cycle unless ``cycle`` says otherwise)."""
+    return clip_files.resolve_clips(names_or_paths, mapping=mapping, cycle=cycle, gait=True)
 
 
 def quality(X: np.ndarray, O: np.ndarray) -> tuple[float, float]:

@@ -321,18 +321,16 @@ def _finish_clip(name, dt, joints, angles, root_pos, root_quat, loops, source) -
 
 
 def load_clip(path: str | Path, **kwargs) -> Clip:
-    """Load a clip by extension: ``.bvh`` -> :func:`synergait.learning.bvh.load_bvh`, else DeepMimic JSON.
+    """Load a shipped clip by name (``"walk"``) or a DeepMimic JSON file.
 
-    ``path`` may also be a shipped clip's name (``"walk"``).
-    """
+    BVH files go through :func:`synergait.learning.clips.resolve_clip` (rig detection, units,
+    cycles); this module stays below :mod:`bvh` in the import graph."""
     from synergait.paths import resolve_clip
 
-    resolved = resolve_clip(path)
-    if resolved.suffix.lower() == ".bvh":
-        from .bvh import load_bvh
-
-        return load_bvh(resolved, **kwargs)
-    return load_deepmimic(resolved, **kwargs)
+    if str(path).lower().endswith(".bvh"):
+        raise MalformedClipError(f"{path}: a BVH file; load it with synergait.learning.clips.resolve_clip "
+                                 f"(or learning.bvh.load_bvh)")
+    return load_deepmimic(resolve_clip(path), **kwargs)
 
 
 def shipped_clip(name: str) -> Clip:

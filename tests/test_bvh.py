@@ -179,8 +179,8 @@ def test_loops_flag_and_scale(tmp_path):
     np.testing.assert_allclose(cyc.cycle_root_delta, [0.0, -2.0, 0.0], atol=1e-12)  # YUP_TO_ZUP: z -> -y
     assert cyc.loop_residual_rad < 1e-9
     assert cyc.mean_speed == pytest.approx(2.0 / (5 / 30.0), rel=1e-12)
-    via_load_clip = mocap.load_clip(path, loops=True, scale=0.02)
-    np.testing.assert_array_equal(via_load_clip.angles, cyc.angles)
+    with pytest.raises(MalformedClipError, match="a BVH file; load it with synergait.learning.clips.resolve_clip"):
+        mocap.load_clip(path)
 
 
 def test_forward_axis_option(tmp_path):
@@ -192,8 +192,8 @@ def test_forward_axis_option(tmp_path):
     np.testing.assert_allclose(facing_z.root_pos[1] - facing_z.root_pos[0], [1.0, 0.0, 0.0], atol=1e-12)
     with pytest.raises(ValueError, match="forward axis 'y'"):
         bvh.load_bvh(path, forward="y")
-    with pytest.raises(ValueError, match="up must be 'y' or 'z', got 'x'"):
-        bvh.load_bvh(path, up="x")
+    with pytest.raises(ValueError, match="up must be 'auto' or one of y, z, x, -y, -z, -x, got 'w'"):
+        bvh.load_bvh(path, up="w")
     with pytest.raises(ValueError, match="scale must be a positive number"):
         bvh.load_bvh(path, scale=0.0)
 
