@@ -850,15 +850,7 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
             unit, scale = detect_unit(leg_length(data, resolved))
     if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
         raise ValueError(f"{path}: scale must be a positive number of metres per file unit, got {scale!r}")
-    if forward == "auto":
-        if resolved and resolved.get("left_hip") is not None and resolved.get("right_hip") is not None:
-            _, pos0 = forward_kinematics(BvhData(path, data.joints, data.frames[:1], data.frame_time,
-                                                 data.channel_start))
-            fwd = _forward_from_lateral(pos0[0, resolved["left_hip"]] - pos0[0, resolved["right_hip"]], up)
-        else:
-            fwd = _auto_forward(data, resolved, up)
-    else:
-        fwd = forward
+    fwd = _auto_forward(data, resolved, up) if forward == "auto" else forward
     conv = source_to_zup(up, fwd)
     local = local_rotations(data, conv)
     glob, pos = forward_kinematics(data, conv, scale, local)

@@ -3,8 +3,13 @@
 * ``learn --clips CLIP... --sources N --out MODEL.npz``: fit shared sources (default clips: the
   shipped gaits; a clip is a shipped name or a file), correct the delay ambiguity (eq. 5.3) unless
   ``--no-ambiguity-correction``, and save the model artifact.
-* ``refit --model MODEL.npz --clip CLIP [--json]``: fit means, weights and delays of one clip to
-  the model's sources; prints Q and the explained variance.
+* ``refit [--model MODEL.npz] --clip CLIP [--json]``: fit means, weights and delays of one clip to
+  the model's sources (default: the shipped model); prints Q and the explained variance.
+
+A clip is a shipped name, a DeepMimic file or a BVH file (rig, units and up axis detected;
+``--mapping FILE.toml`` for other rigs). A BVH walk is used as a gait: its best loop
+(``--cycle auto``), or ``--cycle auto:N`` (N loops averaged), ``--cycle START:END`` (frames or
+seconds, ``1.2s:2.3s``), ``--cycle none`` (the whole file as a one-shot clip).
 * ``compare [--clips CLIP...] [--max-sources N] [--json] [--plot FILE.png]``: Q vs the number of
   sources for anechoic, PCA, ICA, NMF on the same matrix.
 """
@@ -16,6 +21,14 @@ import sys
 from dataclasses import replace
 
 from synergait.learning import mocap
+
+
+def _clip_options(p) -> None:
+    p.add_argument("--mapping", default=None, metavar="FILE.toml",
+                   help="joint mapping for BVH rigs that are not recognised (default: detect the rig)")
+    p.add_argument("--cycle", default=None, metavar="SPEC",
+                   help="which part of a BVH file is the gait: auto (default: the best loop), auto:N (N loops "
+                        "averaged), START:END[,...] in frames or seconds (1.2s:2.3s), none (the whole file)")
 
 
 def register(sub) -> None:
@@ -36,12 +49,14 @@ def register(sub) -> None:
     p.add_argument("--cpg-maps", action="store_true",
                    help="also fit the online CPG's phase-plane maps (SVR per source) into the artifact")
     p.add_argument("--json", action="store_true", help="print the fit summary as JSON")
+    _clip_options(p)
     p.set_defaults(func=_learn)
 
     p = ssub.add_parser("refit", help="fit one clip's means, weights and delays to a model's sources")
-    p.add_argument("--model", required=True, metavar="MODEL.npz")
-    p.add_argument("--clip", required=True, metavar="CLIP", help="shipped clip name or clip file")
+    p.add_argument("--model", default=None, metavar="MODEL.npz", help="model artifact (default: the shipped model)")
+    p.add_argument("--clip", required=True, metavar="CLIP", help="shipped clip name or clip file (.txt, .bvh)")
     p.add_argument("--json", action="store_true", help="print {q, explained_variance} as JSON")
+    _clip_options(p)
     p.set_defaults(func=_refit)
 
     p = ssub.add_parser("compare", help="Q vs number of sources: anechoic vs PCA / ICA / NMF")
@@ -51,6 +66,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the table as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="write Q vs J per method, one panel per block")
+    _clip_options(p)
     p.set_defaults(func=_compare)
 
 
@@ -58,7 +74,7 @@ def _learn(args) -> int:
     from synergait.learning.anechoic import AnechoicSettings, correct_delay_ambiguity, fit_anechoic
     from synergait.learning.datasets import DEFAULT_N_SAMPLES, build_matrix, load_clips
 
-    clips = load_clips(args.clips)
+    clips = load_clips(args.clips, mapping=args.mapping, cycle=args.cycle)
     data = build_matrix(clips, args.samples or DEFAULT_N_SAMPLES)
     settings = AnechoicSettings(n_harmonics=args.harmonics, restarts=args.restarts)
     print(f"fitting {args.sources} sources to {len(clips)} clips ({data.values.shape[0]} rows x "
@@ -82,6 +98,8 @@ def _learn(args) -> int:
     command += ["--samples", str(args.samples)] if args.samples else []
     command += ["--no-ambiguity-correction"] if args.no_ambiguity_correction else []
     command += ["--cpg-maps"] if args.cpg_maps else []
+    command += ["--mapping", str(args.mapping)] if args.mapping else []
+    command += ["--cycle", str(args.cycle)] if args.cycle else []
     model = replace(model, info={**model.info, "command": " ".join(command)})
     path = model.save(args.out)
     summary["out"] = str(path)
@@ -97,10 +115,15 @@ def _learn(args) -> int:
 
 def _refit(args) -> int:
     from synergait.learning.anechoic import refit
+    from synergait.learning.clips import resolve_clip
     from synergait.learning.synergy_model import SynergyModel
 
+    if args.model is None:
+        from synergait.controllers.cpg_reference import default_model_path
+
+        args.model = default_model_path()
     model = SynergyModel.load(args.model)
-    clip = mocap.load_clip(args.clip)
+    clip = resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle, gait=True)
     style, q, ev = refit(model, clip)
     if args.json:
         print(json.dumps({"clip": clip.name, "q": q, "explained_variance": ev}))
@@ -113,7 +136,7 @@ def _compare(args) -> int:
     from synergait.learning import compare as cmp
     from synergait.learning.datasets import load_clips
 
-    blocks = None if args.clips is None else {"clips": load_clips(args.clips)}
+    blocks = None if args.clips is None else {"clips": load_clips(args.clips, mapping=args.mapping, cycle=args.cycle)}
     result = cmp.compare(blocks, max_sources=args.max_sources, seed=args.seed, show_progress=sys.stderr.isatty())
     if args.plot:
         cmp.plot(result, args.plot)
