@@ -16,8 +16,6 @@ import re
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 from . import bvh, cycles, mocap
 
 # hip joint -> ankle joint of the MuJoCo humanoid (mjcf/humanoid.xml: thigh 0.421 + shin 0.410) [m]

@@ -3,6 +3,12 @@
     synergait play --physics --seconds 60 --json        # headless, measured figures as JSON
     synergait play --physics --video walk.mp4 --seconds 10
     synergait play --physics --viewer                    # interactive (needs a display)
+    synergait play --kinematic --clip walk.bvh --seconds 10 --json --bvh out.bvh   # a BVH gait, exported
+
+``--clip`` takes a shipped name or a clip file, BVH included (rig, units and up axis detected;
+``--mapping FILE.toml`` for other rigs; ``--cycle`` picks the loop). ``--bvh OUT.bvh`` writes
+the generated motion on our skeleton (one file per character: ``OUT_c0.bvh``, ...; frame time =
+the control period with --physics, the render period 1/fps with --kinematic).
 
 Without ``--physics`` the clip is played kinematically (poses set, no dynamics) in the viewer
 or into a video.
@@ -11,7 +17,6 @@ or into a video.
 from __future__ import annotations
 
 import json
-import os
 import sys
 
 
@@ -21,7 +26,15 @@ def register(sub) -> None:
     p.add_argument("--kinematic", action="store_true",
                    help="the synergy CPG's poses moved over the ground by stance-foot pinning (no dynamics); "
                         "prints foot skate and propagation speed")
-    p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
+    p.add_argument("--clip", default="walk", help="looping clip for the gait reference (shipped name or file, "
+                                                  ".bvh included)")
+    p.add_argument("--mapping", default=None, metavar="FILE.toml",
+                   help="joint mapping for BVH rigs that are not recognised (default: detect the rig)")
+    p.add_argument("--cycle", default=None, metavar="SPEC",
+                   help="which part of a BVH clip is the gait: auto (default for gaits), auto:N, START:END "
+                        "(frames or seconds, 1.2s:2.3s), none")
+    p.add_argument("--bvh", default=None, metavar="OUT.bvh",
+                   help="write the generated motion as BVH on our skeleton (one file per character)")
     p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
                    help="gait targets: humanoid: 'cpg' (default; the live synergy CPG, shipped model, style = "
                         "--clip, phase reset at foot contact) or 'clip' (the clip's phase-indexed spline); "
@@ -48,9 +61,52 @@ def _walker(args):
 
     if args.reference == "pattern":
         raise SystemExit("synergait: error: --reference pattern is for --robot servo_biped")
-    ref = make_reference(args.reference or "cpg", args.clip)
+    ref = _file_reference(args) if _is_bvh(args.clip) else make_reference(args.reference or "cpg", args.clip)
     return PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
                          init_noise=args.init_noise)
+
+
+def _is_bvh(clip: str) -> bool:
+    return str(clip).lower().endswith(".bvh")
+
+
+def _gait_clip(args):
+    from synergait.learning.clips import resolve_clip
+
+    return resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle, gait=True)
+
+
+def _bvh_style(args):
+    """(shipped model with the BVH gait refitted as a style, style name, the clip)."""
+    from synergait.controllers.cpg_reference import load_default_model
+    from synergait.learning.clip_styles import with_style
+
+    clip = _gait_clip(args)
+    model, name, _, _ = with_style(load_default_model(), clip)
+    return model, name, clip
+
+
+def _file_reference(args):
+    """The walker's reference for a BVH gait: its spline (--reference clip) or the CPG in its refitted style."""
+    from synergait.controllers.cpg_reference import CPGReference
+    from synergait.controllers.reference import ClipReference
+
+    if (args.reference or "cpg") == "clip":
+        return ClipReference(_gait_clip(args))
+    model, name, _ = _bvh_style(args)
+    return CPGReference(model=model, style=name)
+
+
+def _export(args, frames, dt) -> list[str]:
+    """Write recorded (hinges, root_pos, root_quat) per character to --bvh files."""
+    import numpy as np
+
+    from synergait.learning.export import crowd_paths, write_bvh
+
+    paths = crowd_paths(args.bvh, len(frames))
+    for path, (h, p, q) in zip(paths, frames):
+        write_bvh(path, np.asarray(h), np.asarray(p), np.asarray(q), dt)
+    return [str(p) for p in paths]
 
 
 _REFERENCE_NAMES = {"cpg": "live synergy CPG", "clip": "clip spline"}
@@ -75,8 +131,18 @@ def run(args) -> int:
     if args.viewer and args.video:
         print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
         return 2
-    if args.video:  # before mujoco is imported: the GL backend is chosen at import
-        os.environ.setdefault("MUJOCO_GL", "osmesa")
+    if args.video or args.viewer:  # before mujoco is imported: the GL backend is chosen at import
+        from synergait.render import RenderError, check_display, ensure_backend, ensure_ffmpeg
+
+        try:
+            if args.viewer:
+                check_display()
+            else:
+                ensure_backend()
+                ensure_ffmpeg()
+        except RenderError as exc:
+            print(f"synergait: error: {exc}", file=sys.stderr)
+            return 2
     if args.physics and args.kinematic:
         print("synergait: error: choose --physics or --kinematic, not both", file=sys.stderr)
         return 2
@@ -89,15 +155,18 @@ def run(args) -> int:
     walker = _walker(args)
     if args.viewer:
         return _view(walker, args)
+    record = _recorder(walker) if args.bvh else None
     if args.video:
-        result = _render(walker, args)
+        result = _render(walker, args, record)
     else:
-        result = walker.run(args.seconds, stop_on_fall=True)
+        result = walker.run(args.seconds, stop_on_fall=not args.bvh, callback=record)
     m = dict(result.metrics)
     m["clip"] = args.clip
     m["reference"] = args.reference or "cpg"
     if args.video:
         m["video"] = args.video
+    if record is not None:
+        m["bvh"] = _export(args, record.frames, walker.dt)
     print(json.dumps(m, indent=2) if args.json else format_text(m))
     return 0
 
@@ -114,40 +183,46 @@ def _camera(model, data, body_id):
     return cam
 
 
-def _render(walker, args):
+def _recorder(walker):
+    """A per-tick callback recording each character's hinges and root (for --bvh)."""
+    idx = walker.idx
+    frames = [([], [], []) for _ in idx]
+
+    def record(wk):
+        q = walker.data.qpos
+        for (h, p, r), ix in zip(frames, idx):
+            h.append(q[ix.qpos].copy())
+            p.append(q[ix.qpos_root:ix.qpos_root + 3].copy())
+            r.append(q[ix.qpos_root + 3:ix.qpos_root + 7].copy())
+
+    record.frames = frames
+    return record
+
+
+def _render(walker, args, record=None):
     """Roll out while rendering offscreen frames to an MP4 (imageio-ffmpeg), with a progress bar."""
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
-    import imageio_ffmpeg
-    import mujoco
     from tqdm import tqdm
 
-    w, h = (int(v) for v in args.size.lower().split("x"))
-    m, d = walker.model, walker.data
+    from synergait.render import FrameRenderer, VideoWriter, parse_size
+
+    size = parse_size(args.size)
     pelvis = walker.idx[0].body["pelvis"]
     every = max(1, int(round(1.0 / (args.fps * walker.dt))))
-    writer = imageio_ffmpeg.write_frames(args.video, (w, h), fps=args.fps, macro_block_size=8, quality=7)
-    writer.send(None)
     n_ticks = int(round(args.seconds / walker.dt))
-    bar = tqdm(total=n_ticks, desc=f"rendering {args.video}", unit="tick", file=sys.stderr)
-    renderer = mujoco.Renderer(m, height=h, width=w)
-    try:
-        cam = _camera(m, d, pelvis)
+    with VideoWriter(args.video, size, args.fps) as video, \
+            FrameRenderer(walker.model, walker.data, pelvis, size) as frames, \
+            tqdm(total=n_ticks, desc=f"rendering {args.video}", unit="tick", file=sys.stderr) as bar:
         state = {"k": 0}
 
         def frame(wk):
             bar.update(1)
+            if record is not None:
+                record(wk)
             if state["k"] % every == 0:
-                cam.lookat[:] = d.xpos[pelvis]
-                cam.lookat[2] = 0.8
-                renderer.update_scene(d, camera=cam)
-                writer.send(renderer.render().tobytes())
+                video.send(frames.render())
             state["k"] += 1
 
         result = walker.run(args.seconds, stop_on_fall=False, callback=frame)
-    finally:
-        renderer.close()
-        writer.close()
-        bar.close()
     return result
 
 
@@ -201,10 +276,15 @@ def _cpg_kinematic(args) -> int:
     from synergait.controllers.kinematic import KinematicCharacters, foot_skate, propagation_speed
     from synergait.learning import mocap
 
-    model = load_default_model()
-    style = model.style(args.clip)
+    if _is_bvh(args.clip):
+        model, style_name, gait = _bvh_style(args)
+        clip_speed = gait.mean_speed
+    else:
+        model, style_name = load_default_model(), args.clip
+        clip_speed = mocap.shipped_clip(args.clip).mean_speed if args.clip in mocap.SHIPPED_GAITS else float("nan")
+    style = model.style(style_name)
     dt = 1.0 / args.fps
-    cpg = SynergyCPG(model, n_chars=1, dt=dt, style=args.clip)
+    cpg = SynergyCPG(model, n_chars=1, dt=dt, style=style_name)
     chars = KinematicCharacters(1)
     n = int(round(args.seconds / dt))
     roots, points, hinges, yaws = [], [], [], []
@@ -215,13 +295,15 @@ def _cpg_kinematic(args) -> int:
         hinges.append(cpg.hinge_targets()[0].copy())
     roots = np.array(roots)
     skate = foot_skate(np.array(points), dt)
-    clip_speed = mocap.shipped_clip(args.clip).mean_speed if args.clip in mocap.SHIPPED_GAITS else float("nan")
     speed = float(propagation_speed(roots, dt, style.period_s)) if args.seconds > 1.5 * style.period_s else float("nan")
     m = {"mode": "kinematic", "style": args.clip, "seconds": n * dt, "dt_s": dt,
          "distance_m": float(np.linalg.norm(roots[-1, :2] - roots[0, :2])),
          "propagation_speed_mps": speed, "clip_speed_mps": clip_speed,
          "speed_error": abs(speed - clip_speed) / clip_speed if clip_speed == clip_speed else None,
          "foot_skate_mean_mps": skate["mean_m_s"], "foot_skate_max_mps": skate["max_m_s"]}
+    if args.bvh:
+        quats = [[np.cos(y / 2), 0.0, 0.0, np.sin(y / 2)] for y in yaws]
+        m["bvh"] = _export(args, [(hinges, roots, quats)], dt)
     if args.viewer or args.video:
         from synergait.mjcf.scene import build_scene, character_indices
 
@@ -249,7 +331,6 @@ def _cpg_kinematic(args) -> int:
 def _kinematic(args) -> int:
     """The clip's poses on the model without dynamics (viewer or video)."""
     import mujoco
-    import numpy as np
 
     from synergait.learning import mocap
     from synergait.mjcf.scene import build_scene, character_indices
@@ -257,7 +338,9 @@ def _kinematic(args) -> int:
     if not (args.viewer or args.video):
         print("synergait: error: clip playback (neither --physics nor --kinematic) needs --viewer or --video", file=sys.stderr)
         return 2
-    clip = mocap.load_clip(args.clip)
+    from synergait.learning.clips import resolve_clip
+
+    clip = resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle)
     q = mocap.hinge_targets(clip)
     model, (pfx,) = build_scene(1)
     data = mujoco.MjData(model)
@@ -282,7 +365,6 @@ def _kinematic(args) -> int:
 def _show_poses(model, data, idx, pose, n, dt, args, what) -> None:
     """Show poses ``pose(k)`` for k < n, every ``dt`` [s]: the viewer in real time, or an MP4."""
     import mujoco
-    import numpy as np
 
     if args.viewer:
         import time
@@ -297,22 +379,13 @@ def _show_poses(model, data, idx, pose, n, dt, args, what) -> None:
                 viewer.sync()
                 time.sleep(dt)
         return
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
-    import imageio_ffmpeg
     from tqdm import tqdm
 
-    w, h = (int(v) for v in args.size.lower().split("x"))
-    writer = imageio_ffmpeg.write_frames(args.video, (w, h), fps=int(round(1 / dt)), macro_block_size=8)
-    writer.send(None)
-    renderer = mujoco.Renderer(model, height=h, width=w)
-    try:
-        pelvis = idx.body["pelvis"]
-        cam = _camera(model, data, pelvis)
+    from synergait.render import FrameRenderer, VideoWriter, parse_size
+
+    size = parse_size(args.size)
+    with VideoWriter(args.video, size, 1.0 / dt) as video, \
+            FrameRenderer(model, data, idx.body["pelvis"], size) as frames:
         for k in tqdm(range(n), desc=f"rendering {args.video} ({what})", file=sys.stderr):
             pose(k)
-            cam.lookat[:] = np.array([data.xpos[pelvis][0], data.xpos[pelvis][1], 0.8])
-            renderer.update_scene(data, camera=cam)
-            writer.send(renderer.render().tobytes())
-    finally:
-        renderer.close()
-        writer.close()
+            video.send(frames.render())
