@@ -106,7 +106,7 @@ def _family(names: set[str], raw: list[str]) -> str:
         return "bandai"
     if "rightcollar" in names or ("rightknee" in names and "rightankle" in names):
         return "cmu_3dsmax"
-    if "spine2" in names and "lefttoebase" in names and "leftupleg" in names:
+    if "spine2" in names and "leftupleg" in names and "leftforearm" in names:
         return "mixamo"
     return "generic"
 
