@@ -45,6 +45,8 @@ class CPGReference(GaitReference):
     model: a SynergyModel with CPG maps in its extras (default: the shipped one).
     style: the style to walk in. styles: the morphable styles (default: every periodic style).
     table_size: samples per cycle of the static limit-cycle table behind :meth:`sample`.
+    clip: the style's looping clip when it is not a shipped gait (a user's BVH loop refitted as a
+        style); its spline gives the pelvis attitude and the strike phases.
     align_strikes: shift every other style in time so that its foot strikes fall on this style's
         (:meth:`_strike_alignment`); the walker resets the phase to this style's strikes.
     """
@@ -52,7 +54,7 @@ class CPGReference(GaitReference):
     live = True
 
     def __init__(self, model: SynergyModel | None = None, style: str = "walk", styles=None, table_size: int = 512,
-                 coupling_k: float = 1.0, cpg_every: int = 10, align_strikes: bool = True):
+                 coupling_k: float = 1.0, cpg_every: int = 10, align_strikes: bool = True, clip=None):
         self.model = load_default_model() if model is None else model
         if style not in self.model.styles or not self.model.styles[style].periodic:
             periodic = [s.name for s in self.model.styles.values() if s.periodic]
@@ -67,7 +69,10 @@ class CPGReference(GaitReference):
         self.name = f"cpg:{style}"
         self.period_s = float(self.model.style(style).period_s)
         self.hinges = mocap.HINGES
-        self._clip_ref = ClipReference(mocap.shipped_clip(style)) if style in mocap.SHIPPED_GAITS else None
+        if clip is not None:  # a user's gait (e.g. a BVH loop refitted as a style): its clip gives attitude and strikes
+            self._clip_ref = ClipReference(clip)
+        else:
+            self._clip_ref = ClipReference(mocap.shipped_clip(style)) if style in mocap.SHIPPED_GAITS else None
         if self._clip_ref is None:
             raise ReferenceError(f"style {style!r}: the physics walker needs the style's shipped clip for the "
                                  f"pelvis attitude and strike phases (shipped gaits: {', '.join(mocap.SHIPPED_GAITS)})")

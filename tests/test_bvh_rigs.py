@@ -190,3 +190,16 @@ def test_play_kinematic_with_a_bvh_clip_exports_5_seconds(tmp_path, capsys):
     assert main(["mocap", "inspect", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["rig"] == "synergait" and info["frames"] == container.FrameCount
+
+
+def test_play_physics_exports_the_control_period(tmp_path, capsys):
+    import bvhio
+
+    out = tmp_path / "phys.bvh"
+    assert main(["play", "--physics", "--seconds", "2", "--json", "--bvh", str(out)]) == 0
+    m = json.loads(capsys.readouterr().out)
+    container = bvhio.readAsBvh(m["bvh"][0])
+    assert container.FrameTime == pytest.approx(m["control_period_s"])
+    assert container.FrameCount * container.FrameTime == pytest.approx(2.0, abs=1e-6)
+    back = clips.resolve_clip(out)
+    assert back.n_frames == container.FrameCount and back.joints == mocap.SKELETON

@@ -93,8 +93,8 @@ def _file_reference(args):
 
     if (args.reference or "cpg") == "clip":
         return ClipReference(_gait_clip(args))
-    model, name, _ = _bvh_style(args)
-    return CPGReference(model=model, style=name)
+    model, name, clip = _bvh_style(args)
+    return CPGReference(model=model, style=name, clip=clip)
 
 
 def _export(args, frames, dt) -> list[str]:
