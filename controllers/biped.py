@@ -37,15 +37,13 @@ from typing import Callable, NamedTuple
 import mujoco
 import numpy as np
 
+from synergait.hardware.robot_config import OP3_JOINTS
+
 MODEL_NAME = "servo_biped"
 
-#: Joint order of the model's actuators and of every target array (the TOML's order).
-JOINTS: tuple[str, ...] = (
-    "head_pan", "head_tilt",
-    "l_shoulder_pitch", "l_shoulder_roll", "l_elbow", "r_shoulder_pitch", "r_shoulder_roll", "r_elbow",
-    "l_hip_yaw", "l_hip_roll", "l_hip_pitch", "l_knee", "l_ankle_pitch", "l_ankle_roll",
-    "r_hip_yaw", "r_hip_roll", "r_hip_pitch", "r_knee", "r_ankle_pitch", "r_ankle_roll",
-)
+#: Joint order of the model's actuators and of every target array (the TOML's order): the one list,
+#: defined in :mod:`synergait.hardware.robot_config` (``OP3_JOINTS``) and checked against the TOML there.
+JOINTS: tuple[str, ...] = OP3_JOINTS
 J = {name: i for i, name in enumerate(JOINTS)}
 SIDES = ("l", "r")
 #: Joint-space sign of the pitch joints per side: left +1, right -1 (mirrored axes).

@@ -145,7 +145,37 @@ def _fields_common(model_number: int, *, temperature_limit: int, max_voltage: in
         Field("present_temperature", 146, 1, RAM, False, 30),
         Field("backup_ready", 147, 1, RAM, False, 0),
     ]
+    f += _indirect_fields()
     return f
+
+
+#: Indirect address / data blocks of the X-series (e-Manual, XM430-W350 and XL430-W250 control tables):
+#: (first indirect address item, its address, first indirect data address, count). Indirect Address n
+#: (2 bytes, RAM, 64..661, default: the address of its own Indirect Data n) names the item that Indirect
+#: Data n (1 byte) reads and writes.
+INDIRECT_BLOCKS = ((1, 168, 224, 28), (29, 578, 634, 28))
+INDIRECT_TARGET_RANGE = (64, 661)
+
+
+def _indirect_fields() -> list[Field]:
+    out = []
+    for first, addr0, data0, count in INDIRECT_BLOCKS:  # in address order
+        for k in range(count):
+            out.append(Field(f"indirect_address_{first + k}", addr0 + 2 * k, 2, RAM, True, data0 + k,
+                             *INDIRECT_TARGET_RANGE))
+        for k in range(count):
+            out.append(Field(f"indirect_data_{first + k}", data0 + k, 1, RAM, True, 0, 0, 255))
+    return out
+
+
+def indirect_data_map(model: "ServoModel") -> dict[int, int]:
+    """Indirect Data address -> the address of its Indirect Address item (empty for models without)."""
+    out = {}
+    for first, addr0, data0, count in INDIRECT_BLOCKS:
+        if ("indirect_data_%d" % first) in model.by_name:
+            for k in range(count):
+                out[data0 + k] = addr0 + 2 * k
+    return out
 
 
 @dataclass(frozen=True)
@@ -166,7 +196,8 @@ class ServoModel:
     current_unit_a: float | None = 0.00269
     no_load_speed_rad_s: float = 46.0 * 2 * math.pi / 60  # at 12 V
     stall_torque_nm: float = 4.1
-    table_size: int = 148
+    stall_current_a: float | None = 2.3  # at 12 V (e-Manual): with the stall torque, the torque constant
+    table_size: int = 662
     by_name: Mapping[str, Field] = field(init=False, repr=False, compare=False)
     by_address: Mapping[int, Field] = field(init=False, repr=False, compare=False)
     _overlap_cache: dict = field(init=False, repr=False, compare=False, default_factory=dict)
@@ -174,6 +205,19 @@ class ServoModel:
     def __post_init__(self):
         object.__setattr__(self, "by_name", MappingProxyType({f.name: f for f in self.fields}))
         object.__setattr__(self, "by_address", MappingProxyType({f.address: f for f in self.fields}))
+
+    @property
+    def is_servo(self) -> bool:
+        """A servo (has a goal position), not a sub-controller."""
+        return "goal_position" in self.by_name
+
+    @property
+    def torque_constant(self) -> float | None:
+        """Output-shaft torque constant K_t [N m / A] = stall torque / stall current (None: no current
+        sensing). XM430-W350 at 12 V: 4.1 N m / 2.3 A = 1.78 N m/A."""
+        if self.current_unit_a is None or not self.stall_current_a:
+            return None
+        return self.stall_torque_nm / self.stall_current_a
 
     def field(self, name: str) -> Field:
         try:
@@ -210,10 +254,59 @@ XL430_W250 = ServoModel(
     "XL430-W250", 1060,
     tuple(_fields_common(1060, temperature_limit=72, max_voltage=140, min_voltage=60, velocity_limit=265,
                          pos_gains=(4000, 0, 640), has_current=False, modes=(1, 3, 4, 16))),
-    current_unit_a=None, no_load_speed_rad_s=57.0 * 2 * math.pi / 60, stall_torque_nm=1.4,
+    current_unit_a=None, no_load_speed_rad_s=57.0 * 2 * math.pi / 60, stall_torque_nm=1.4, stall_current_a=1.3,
 )
 
-MODELS: Mapping[str, ServoModel] = MappingProxyType({m.name: m for m in (XM430_W350, XL430_W250)})
+# ---- the OP3's sub-controller -----------------------------------------------------------------------
+#: ROBOTIS OP3 sub-controller (OpenCR running the ``opencr_op3`` firmware): ID 200, model number 0x7400,
+#: firmware 2, 2 Mbps (baud index 4). Control table as the firmware's ``dxl_mem_op3_t`` lays it out and
+#: the ROBOTIS framework's ``OPEN-CR.device`` file names it (the framework bulk-reads button,
+#: present_voltage, gyro, acc and roll/pitch/yaw each cycle). Units (firmware ``dxl_hw_op3``, ROBOTIS
+#: ``open_cr_module``): gyro +-2000 deg/s over +-32800 (16.4 LSB per deg/s), acc +-2 g over +-32768
+#: (16384 LSB per g), roll / pitch / yaw 0.1 deg (roll and pitch in -180..180, yaw 0..360), voltage 0.1 V.
+#: Gyro and acc are in the board's frame: the framework turns them into the robot frame as
+#: (-x, -y, z) (``open_cr_module.cpp``); roll / pitch / yaw are the robot's.
+OPENCR_MODEL_NUMBER = 0x7400
+OPENCR_ID = 200
+GYRO_LSB_PER_DPS = 32800 / 2000
+ACC_LSB_PER_G = 32768 / 2
+RPY_LSB_PER_DEG = 10.0
+
+OPENCR_OP3 = ServoModel(
+    "OpenCR-OP3", OPENCR_MODEL_NUMBER,
+    (
+        Field("model_number", 0, 2, EEPROM, False, OPENCR_MODEL_NUMBER),
+        Field("firmware_version", 2, 1, EEPROM, False, 2),
+        Field("id", 3, 1, EEPROM, True, OPENCR_ID, 0, 252),
+        Field("baud_rate", 4, 1, EEPROM, True, 4, 0, 7),
+        Field("return_delay_time", 5, 1, EEPROM, True, 0, 0, 254),
+        Field("status_return_level", 16, 1, EEPROM, True, 2, 0, 2),
+        Field("roll_offset", 18, 2, EEPROM, True, 0, -1800, 1800, signed=True),
+        Field("pitch_offset", 20, 2, EEPROM, True, 0, -1800, 1800, signed=True),
+        Field("yaw_offset", 22, 2, EEPROM, True, 0, -1800, 1800, signed=True),
+        Field("dynamixel_power", 24, 1, RAM, True, 1, 0, 1),
+        Field("led", 25, 1, RAM, True, 0, 0, 7),
+        Field("led_rgb", 26, 2, RAM, True, 0, 0, 32767),
+        Field("buzzer", 28, 2, RAM, True, 0, 0, 65535),
+        Field("button", 30, 1, RAM, False, 0),
+        Field("present_voltage", 31, 1, RAM, False, 120),
+        Field("gyro_x", 32, 2, RAM, False, 0, signed=True),
+        Field("gyro_y", 34, 2, RAM, False, 0, signed=True),
+        Field("gyro_z", 36, 2, RAM, False, 0, signed=True),
+        Field("acc_x", 38, 2, RAM, False, 0, signed=True),
+        Field("acc_y", 40, 2, RAM, False, 0, signed=True),
+        Field("acc_z", 42, 2, RAM, False, int(ACC_LSB_PER_G), signed=True),
+        Field("roll", 44, 2, RAM, False, 0, signed=True),
+        Field("pitch", 46, 2, RAM, False, 0, signed=True),
+        Field("yaw", 48, 2, RAM, False, 0, signed=True),
+        Field("imu_control", 50, 1, RAM, True, 0, 0, 255),
+    ),
+    current_unit_a=None, no_load_speed_rad_s=0.0, stall_torque_nm=0.0, stall_current_a=None, table_size=51,
+)
+#: the block the control loop bulk-reads from the sub-controller: gyro x y z, acc x y z, roll pitch yaw
+IMU_BLOCK = (32, 18)
+
+MODELS: Mapping[str, ServoModel] = MappingProxyType({m.name: m for m in (XM430_W350, XL430_W250, OPENCR_OP3)})
 MODELS_BY_NUMBER: Mapping[int, ServoModel] = MappingProxyType({m.model_number: m for m in MODELS.values()})
 
 
@@ -242,5 +335,9 @@ ADDR_GOAL_POSITION = 116
 ADDR_PRESENT_CURRENT = 126
 ADDR_PRESENT_VELOCITY = 128
 ADDR_PRESENT_POSITION = 132
+ADDR_REALTIME_TICK = 120
+ADDR_MOVING = 122
+ADDR_MOVING_STATUS = 123
+ADDR_ID = 7
 #: the block the control loop reads each cycle: present current (2), velocity (4), position (4)
 STATE_BLOCK = (ADDR_PRESENT_CURRENT, 10)

@@ -38,13 +38,88 @@ RESULT_NAMES = {0: "COMM_SUCCESS", -1000: "COMM_PORT_BUSY", -1001: "COMM_TX_FAIL
                 -3002: "COMM_RX_CORRUPT", -9000: "COMM_NOT_AVAILABLE"}
 
 
+class ImuState(NamedTuple):
+    """The sub-controller's IMU as read this cycle, robot frame (the board's x and y turned back, as the
+    ROBOTIS framework's ``open_cr_module`` does): gyro [rad/s] (3,), acc [m/s^2] (3,), roll / pitch / yaw
+    [rad] (3,) (0.1 deg resolution), ``raw`` the nine int16 registers, ``error`` its status error byte."""
+
+    gyro: np.ndarray
+    acc: np.ndarray
+    rpy: np.ndarray
+    raw: np.ndarray
+    error: int = 0
+
+    @property
+    def quat(self) -> np.ndarray:
+        """Orientation w x y z from roll, pitch, yaw (Z-Y-X)."""
+        from synergait.hardware.emulator import rpy_to_quat
+
+        return rpy_to_quat(*self.rpy)
+
+
+def decode_imu(raw: bytes | np.ndarray, error: int = 0) -> ImuState:
+    """The 18 bytes of :data:`~synergait.hardware.control_table.IMU_BLOCK` (gyro x y z, acc x y z, roll
+    pitch yaw, int16 little endian) -> :class:`ImuState`."""
+    b = np.asarray(bytearray(raw), dtype=np.uint8)
+    if b.size != ct.IMU_BLOCK[1]:
+        raise CommCorruptError(f"sub-controller IMU block: {b.size} bytes, expected {ct.IMU_BLOCK[1]}")
+    v = b.view("<i2").astype(np.int64)  # (9,)
+    board = np.array([-1.0, -1.0, 1.0])
+    gyro = board * np.radians(v[0:3] / ct.GYRO_LSB_PER_DPS)
+    acc = board * v[3:6] / ct.ACC_LSB_PER_G * 9.80665
+    rpy = np.radians(v[6:9] / ct.RPY_LSB_PER_DEG)
+    rpy[2] = (rpy[2] + np.pi) % (2 * np.pi) - np.pi  # yaw 0..360 deg -> -pi..pi
+    return ImuState(gyro, acc, rpy, v, int(error))
+
+
 class BusState(NamedTuple):
-    """One read of the bus, arrays in the config's joint order, shape (n_joints,)."""
+    """One read of the bus, arrays in the config's joint order, shape (n_joints,); ``imu`` the
+    sub-controller's IMU (None without one)."""
 
     position: np.ndarray  # present position [ticks], int64
     velocity: np.ndarray  # present velocity [raw LSB, signed]
     current: np.ndarray  # present current [raw LSB, signed]
     errors: np.ndarray  # status error byte per servo (bit 7: hardware alert)
+    imu: ImuState | None = None
+
+
+READ_MODES = ("sync", "fast")
+
+
+def read_instruction(config: RobotConfig, read_mode: str) -> str:
+    """The instruction of the per-cycle read: sync / fast sync read of the servos, or -- with a
+    sub-controller on the bus -- bulk / fast bulk read of the servos and the sub-controller together."""
+    if config.subcontroller is None:
+        return "sync read" if read_mode == "sync" else "fast sync read"
+    return "bulk read" if read_mode == "sync" else "fast bulk read"
+
+
+def cycle_bytes(config: RobotConfig, read_mode: str) -> tuple[int, int, int]:
+    """Bytes on the wire per cycle: (read instruction, read replies, goal sync write)."""
+    n = len(config.joints)
+    L = ct.STATE_BLOCK[1]
+    lengths = [L] * n
+    if config.subcontroller is not None:
+        lengths.append(ct.IMU_BLOCK[1])
+        tx_read = 10 + 5 * len(lengths)  # header(4) id len(2) inst [id addr(2) len(2)]... crc(2)
+    else:
+        tx_read = 14 + n  # header(4) id len(2) inst addr(2) len(2) ids... crc(2)
+    rx = 8 + sum(x + 4 for x in lengths) if read_mode == "fast" else sum(11 + x for x in lengths)
+    tx_write = 14 + n * 5
+    return tx_read, rx, tx_write
+
+
+def cycle_wire_time(config: RobotConfig, read_mode: str = "sync") -> float:
+    """Wire-time minimum [s] of one control cycle (the read, its replies with each device's return
+    delay, and the goal sync write) at the configured baud rate, 10 bits per byte."""
+    tx_read, rx, tx_write = cycle_bytes(config, read_mode)
+    devices = len(config.joints) + (config.subcontroller is not None)
+    return (tx_read + rx + tx_write) * 10.0 / config.baud_rate + devices * config.return_delay_us * 1e-6
+
+
+def bus_capacity_hz(config: RobotConfig, read_mode: str = "sync") -> float:
+    """The highest control rate [Hz] the bus can carry: 1 / :func:`cycle_wire_time`."""
+    return 1.0 / cycle_wire_time(config, read_mode)
 
 
 class BusBackend(Protocol):
@@ -83,7 +158,7 @@ class DynamixelDriver:
                  read_block_s: float = 0.002):
         import dynamixel_sdk as sdk  # imported here so that the rest of the package does not need it
 
-        if read_mode not in ("sync", "fast"):
+        if read_mode not in READ_MODES:
             raise ValueError(f"read_mode must be 'sync' or 'fast', got {read_mode!r}")
         self.sdk = sdk
         self.config = config
@@ -98,6 +173,14 @@ class DynamixelDriver:
         self._sync_read = sdk.GroupSyncRead(self.port, self.ph, self.state_address, self.state_length)
         for i in self.ids:
             self._sync_read.addParam(i)
+        self.sub = config.subcontroller
+        self._bulk_read = None
+        if self.sub is not None:  # servos and the sub-controller in one bulk read
+            self._bulk_read = sdk.GroupBulkRead(self.port, self.ph)
+            for i in self.ids:
+                self._bulk_read.addParam(i, self.state_address, self.state_length)
+            self._bulk_read.addParam(self.sub.device_id, *ct.IMU_BLOCK)
+        self.instruction = read_instruction(config, read_mode)
         self._goal_write = sdk.GroupSyncWrite(self.port, self.ph, ct.ADDR_GOAL_POSITION, 4)
         self._goal_params_added = False
         self.bytes_tx = 0
@@ -164,6 +247,13 @@ class DynamixelDriver:
                     f"{self.config.describe_servo(j.servo_id)}: model number {model}, config says "
                     f"{j.model.name} ({j.model.model_number})")
             found[j.servo_id] = model
+        if self.sub is not None:
+            model = self.ping(self.sub.device_id)
+            if model != self.sub.model.model_number:
+                raise ServoModelMismatchError(
+                    f"sub-controller ID {self.sub.device_id}: model number {model:#06x}, config says "
+                    f"{self.sub.model.name} ({self.sub.model.model_number:#06x})")
+            found[self.sub.device_id] = model
         return found
 
     def write_byte(self, servo_id: int, address: int, value: int, what: str) -> int:
@@ -199,6 +289,11 @@ class DynamixelDriver:
             value, _ = self.read_byte(j.servo_id, ct.ADDR_RETURN_DELAY, "read of return delay time")
             if value != delay:
                 self.write_byte(j.servo_id, ct.ADDR_RETURN_DELAY, delay, "write of return delay time")
+        if self.sub is not None:
+            a = self.sub.model.field("return_delay_time").address
+            value, _ = self.read_byte(self.sub.device_id, a, "read of the sub-controller's return delay time")
+            if value != delay:
+                self.write_byte(self.sub.device_id, a, delay, "write of the sub-controller's return delay time")
         self.set_watchdog(0)
 
     # -- group transfers (one instruction for all servos) ----------------------------------------
@@ -234,7 +329,10 @@ class DynamixelDriver:
             raise _result_error(self.config, None, result, "sync write of goal position")
 
     def read_state(self) -> BusState:
-        """Present current, velocity and position of every servo (raises CommError naming the servo)."""
+        """Present current, velocity and position of every servo -- and, with a sub-controller, its IMU
+        in the same bulk read (one read transaction per cycle). Raises CommError naming the device."""
+        if self._bulk_read is not None:
+            return self._read_bulk_fast() if self.read_mode == "fast" else self._read_bulk()
         if self.read_mode == "fast":
             return self._read_state_fast()
         L = self.state_length
@@ -279,6 +377,72 @@ class DynamixelDriver:
             errors[index[sid]] = error
         return self._decode(raw, errors)
 
+    def _read_bulk(self) -> BusState:
+        L = self.state_length
+        result = self._port_call(self._bulk_read.txPacket)
+        self.bytes_tx += 10 + 5 * (self.n + 1)
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, None, result, "bulk read")
+        raw = np.zeros((self.n, L), dtype=np.uint8)
+        errors = np.zeros(self.n, dtype=np.int64)
+        for k, sid in enumerate(self.ids):
+            data, result, error = self._port_call(self.ph.readRx, self.port, sid, L)
+            if result != COMM_SUCCESS:
+                raise _result_error(self.config, sid, result, "bulk read")
+            self.bytes_rx += 11 + L
+            raw[k] = data
+            errors[k] = error
+        sid = self.sub.device_id
+        data, result, error = self._port_call(self.ph.readRx, self.port, sid, ct.IMU_BLOCK[1])
+        if result != COMM_SUCCESS:
+            raise self._sub_error(result, "bulk read")
+        self.bytes_rx += 11 + ct.IMU_BLOCK[1]
+        state = self._decode(raw, errors)
+        return state._replace(imu=decode_imu(data, error))
+
+    def _sub_error(self, result: int, what: str) -> CommError:
+        name = RESULT_NAMES.get(result, str(result))
+        who = f"sub-controller ID {self.sub.device_id} ({self.sub.model.name})"
+        if result == COMM_RX_TIMEOUT:
+            return CommTimeoutError(f"{who}: no status packet for {what} ({name})", self.sub.device_id, result)
+        if result == COMM_RX_CORRUPT:
+            return CommCorruptError(f"{who}: corrupt status packet for {what} ({name})", self.sub.device_id, result)
+        return CommError(f"{who}: {what} failed ({name})", self.sub.device_id, result)
+
+    def _read_bulk_fast(self) -> BusState:
+        L = self.state_length
+        result = self._port_call(self._bulk_read.fastBulkReadTxPacket)
+        self.bytes_tx += 10 + 5 * (self.n + 1)
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, None, result, "fast bulk read")
+        packet, result = self._port_call(self.ph.rxPacket, self.port, True)
+        if result != COMM_SUCCESS:
+            raise _result_error(self.config, None, result, "fast bulk read")
+        lengths = [L] * self.n + [ct.IMU_BLOCK[1]]
+        order = list(self.ids) + [self.sub.device_id]
+        expected = 8 + sum(x + 4 for x in lengths)
+        if len(packet) != expected:
+            raise CommCorruptError(f"fast bulk read: frame of {len(packet)} bytes, expected {expected}", None,
+                                   COMM_RX_CORRUPT)
+        self.bytes_rx += expected
+        raw = np.zeros((self.n, L), dtype=np.uint8)
+        errors = np.zeros(self.n, dtype=np.int64)
+        imu = None
+        pos = 8
+        for slot, (sid_expected, length) in enumerate(zip(order, lengths)):
+            error, sid = packet[pos], packet[pos + 1]
+            if sid != sid_expected:
+                raise CommCorruptError(f"fast bulk read: slot {slot} names ID {sid}, expected {sid_expected}",
+                                       sid, COMM_RX_CORRUPT)
+            data = packet[pos + 2:pos + 2 + length]
+            if slot < self.n:
+                raw[slot] = data
+                errors[slot] = error
+            else:
+                imu = decode_imu(bytes(data), error)
+            pos += length + 4
+        return self._decode(raw, errors)._replace(imu=imu)
+
     @staticmethod
     def _decode(raw: np.ndarray, errors: np.ndarray) -> BusState:
         # raw (n, 10): current(2) velocity(4) position(4), little endian
@@ -289,19 +453,17 @@ class DynamixelDriver:
         return BusState(position, velocity, current, errors)
 
     # -- wire time --------------------------------------------------------------------------------
-    def _rx_bytes(self) -> int:
-        L = self.state_length
-        return 8 + (L + 4) * self.n if self.read_mode == "fast" else self.n * (11 + L)
-
     def cycle_wire_time(self) -> float:
-        """Wire-time minimum [s] of one cycle (sync read + sync write) at the bus baud rate."""
-        tx = (14 + self.n) + (14 + self.n * 5)
-        return (tx + self._rx_bytes()) * 10.0 / self.config.baud_rate + self.n * self.return_delay_s
+        """Wire-time minimum [s] of one cycle (the read + the goal sync write) at the bus baud rate
+        (:func:`cycle_wire_time`)."""
+        return cycle_wire_time(self.config, self.read_mode)
 
     def read_wire_time(self) -> float:
         """Wire-time minimum [s] of the read alone: what the host must wait for (a sync write has
         no reply, so writing returns as soon as the bytes are queued)."""
-        return (14 + self.n + self._rx_bytes()) * 10.0 / self.config.baud_rate + self.n * self.return_delay_s
+        tx_read, rx, _ = cycle_bytes(self.config, self.read_mode)
+        devices = self.n + (self.sub is not None)
+        return (tx_read + rx) * 10.0 / self.config.baud_rate + devices * self.return_delay_s
 
 
 def wait_for_port(path: str, timeout_s: float = 5.0) -> None:

@@ -41,6 +41,7 @@ lock-step with the bus clock. ``synergait.hardware.twin.ServoTwin`` (MuJoCo) plu
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import threading
@@ -54,7 +55,8 @@ import numpy as np
 from synergait.hardware import protocol as P
 from synergait.hardware.control_table import (
     BAUD_RATES, EEPROM, HW_OVERLOAD, MODE_CURRENT_POSITION, MODE_EXTENDED_POSITION, MODE_POSITION,
-    XM430_W350, ServoModel, baud_index,
+    ACC_LSB_PER_G, GYRO_LSB_PER_DPS, OPENCR_ID, OPENCR_OP3, RPY_LSB_PER_DEG, XM430_W350, ServoModel, baud_index,
+    indirect_data_map,
 )
 from synergait.hardware.errors import FaultSpecError, HardwareError
 
@@ -69,6 +71,13 @@ class TwinReading(NamedTuple):
 
 #: twin(dt [s], goals {id: goal ticks}, torque {id: bool}) -> {id: present ticks | TwinReading}
 TwinFn = Callable[[float, dict[int, int], dict[int, bool]], dict[int, "int | float | TwinReading"]]
+
+#: Coulomb friction torque [N m] at the output shaft the motor overcomes while the unloaded horn moves
+#: (built-in motion model's Present Current; a stand-in figure, not an e-Manual value).
+FRICTION_NM = 0.05
+#: |goal - present| [ticks] within which Moving Status reports In-Position (the e-Manual does not give
+#: the servo's window; 20 ticks = 1.76 deg).
+IN_POSITION_TICKS = 20
 
 FAULT_KINDS = ("drop", "corrupt", "late", "silent", "overload", "hwerror", "close")
 
@@ -141,7 +150,24 @@ def parse_faults(spec: str | None) -> list[Fault]:
 
 
 class EmulatedServo:
-    """One servo: control table image, motion model, hardware error and watchdog state."""
+    """One servo: control table image, motion model, hardware error and watchdog state.
+
+    Built-in motion model (no twin): the horn moves towards the goal at the profile velocity (or the
+    no-load speed), unloaded. Present Current then is the current of that unloaded motion: the motor
+    torque only overcomes the gearbox's friction, modelled as a Coulomb torque :data:`FRICTION_NM` at
+    the output while the horn moves, ``I = sign(v) FRICTION_NM / K_t`` with the model's torque constant
+    ``K_t = stall torque / stall current`` (XM430-W350: 1.78 N m/A -> 0.028 A, 10 LSB of 2.69 mA);
+    0 at rest or with torque off. With a twin the current comes from the twin's joint torque (same
+    ``K_t``, :mod:`synergait.hardware.twin`).
+
+    Realtime Tick (120) counts milliseconds of the bus clock modulo 32768 from power-up (and reboot).
+    Moving (122) is 1 while ``|present velocity| >`` Moving Threshold (24) or the servo is still
+    on its way to the goal; Moving Status (123): bit 0 In-Position (``|goal - present|`` within
+    :data:`IN_POSITION_TICKS`, torque on), bit 1 Profile Ongoing (torque on, not in position), bits
+    4-5 the velocity profile (00 step: profile velocity 0; 01 rectangular: acceleration 0; 11
+    trapezoidal). Clear Multi-Turn (0x10) in extended position mode, at rest, moves Present Position
+    into 0..4095 by whole turns (the goal moves with it, so the horn stays where it is).
+    """
 
     def __init__(self, servo_id: int, model: ServoModel = XM430_W350, *, baud: int = 1_000_000,
                  return_delay: int | None = None, present: int | None = None):
@@ -149,19 +175,32 @@ class EmulatedServo:
         self._slots: dict[str, tuple[int, int, bool, int]] = {}
         self.mem = model.defaults()
         self.factory = bytes(self.mem)
+        by = model.by_name
+        self.a_id = by["id"].address
+        self.a_baud = by["baud_rate"].address
+        self.a_delay = by["return_delay_time"].address
+        self.a_level = by["status_return_level"].address
+        self.a_fw = by["firmware_version"].address
+        self.a_torque = by["torque_enable"].address if "torque_enable" in by else None
+        self.a_hwerr = by["hardware_error_status"].address if "hardware_error_status" in by else None
+        self.a_registered = by["registered_instruction"].address if "registered_instruction" in by else None
+        self.indirect = indirect_data_map(model)  # indirect data address -> its indirect address item
         self._set("id", servo_id)
         self._set("baud_rate", baud_index(baud))
         if return_delay is not None:
             self._set("return_delay_time", return_delay)
-        start = model.center if present is None else int(present)
-        self.position = float(start)  # ticks, continuous
-        self._set("present_position", start)
-        self._set("goal_position", start)
-        self.velocity_raw = 0.0
+        self.turn_offset = 0  # ticks (whole turns) removed by Clear Multi-Turn: present = physical - offset
+        self.tick_ms = 0.0
         self.pending: tuple[int, bytes] | None = None  # reg write
         self.watchdog_tripped = False
         self.last_comm: float | None = None
         self.silent = False
+        self.velocity_raw = 0.0
+        if model.is_servo:
+            start = model.center if present is None else int(present)
+            self.position = float(start)  # ticks, continuous (physical)
+            self._set("present_position", start)
+            self._set("goal_position", start)
 
     # -- raw table access -------------------------------------------------------------------------
     def get(self, name: str) -> int:
@@ -182,43 +221,64 @@ class EmulatedServo:
 
     @property
     def id(self) -> int:
-        return self.mem[7]
+        return self.mem[self.a_id]
+
+    @property
+    def baud_index(self) -> int:
+        return self.mem[self.a_baud]
+
+    @property
+    def return_delay_s(self) -> float:
+        return self.mem[self.a_delay] * 2e-6
+
+    @property
+    def status_return_level(self) -> int:
+        return self.mem[self.a_level]
+
+    @property
+    def firmware(self) -> int:
+        return self.mem[self.a_fw]
 
     @property
     def torque(self) -> bool:
-        return self.mem[64] == 1
+        return self.a_torque is not None and self.mem[self.a_torque] == 1
 
     @property
     def hardware_error(self) -> int:
-        return self.mem[70]
+        return self.mem[self.a_hwerr] if self.a_hwerr is not None else 0
 
     def error_byte(self, error: int = 0) -> int:
         return error | (P.ERR_ALERT if self.hardware_error else 0)
 
     # -- behaviour --------------------------------------------------------------------------------
     def raise_hardware_error(self, bit: int) -> None:
-        self.mem[70] |= 1 << bit
-        self.mem[64] = 0
+        if self.a_hwerr is None:
+            return
+        self.mem[self.a_hwerr] |= 1 << bit
+        if self.a_torque is not None:
+            self.mem[self.a_torque] = 0
 
     def reboot(self) -> None:
-        """RAM back to defaults (hardware error cleared, torque off); EEPROM kept."""
+        """RAM back to defaults (hardware error cleared, torque off, realtime tick 0); EEPROM kept."""
         fresh = self.model.defaults()
         for f in self.model.fields:
             if f.area != EEPROM:
                 self.mem[f.address:f.end] = fresh[f.address:f.end]
-        pos = int(round(self.position))
-        self._set("present_position", pos)
-        self._set("goal_position", pos)
+        self.tick_ms = 0.0
         self.watchdog_tripped = False
         self.pending = None
         self.velocity_raw = 0.0
+        if self.model.is_servo:
+            pos = int(round(self.position - self.turn_offset))
+            self._set("present_position", pos)
+            self._set("goal_position", pos)
 
     def factory_reset(self, option: int) -> None:
-        keep_id, keep_baud = self.mem[7], self.mem[8]
+        keep_id, keep_baud = self.mem[self.a_id], self.mem[self.a_baud]
         self.mem[:] = self.factory
-        self.mem[7] = 1 if option == 0xFF else keep_id
+        self.mem[self.a_id] = 1 if option == 0xFF else keep_id
         if option == 0x02:
-            self.mem[8] = keep_baud
+            self.mem[self.a_baud] = keep_baud
         self.reboot()
 
     def touch(self, now: float) -> None:
@@ -230,7 +290,7 @@ class EmulatedServo:
         if value > 0 and self.torque and self.last_comm is not None and now - self.last_comm > value * 0.020:
             self.watchdog_tripped = True
             self._set("bus_watchdog", -1)
-            self._set("goal_position", int(round(self.position)))
+            self._set("goal_position", int(round(self.position - self.turn_offset)))
 
     def position_limits(self) -> tuple[int, int]:
         mode = self.mem[11]
@@ -240,21 +300,46 @@ class EmulatedServo:
             return -1048575, 1048575
         return -(1 << 31), (1 << 31) - 1
 
+    def physical_goal(self) -> int:
+        """Goal position [ticks] in the horn's physical frame (what a twin tracks)."""
+        return self.get("goal_position") + self.turn_offset
+
+    def clear_multi_turn(self) -> int:
+        """Clear (0x10) option 0x01: the error code (0: done; result fail while moving)."""
+        if self.mem[11] != MODE_EXTENDED_POSITION:
+            return 0  # nothing to clear: the position stays within one turn
+        if self.get("moving"):
+            return P.ERR_RESULT_FAIL
+        present = int(round(self.position - self.turn_offset))
+        turns = (present // self.model.ticks_per_rev) * self.model.ticks_per_rev
+        if turns:
+            self.turn_offset += turns
+            self._set("present_position", present - turns)
+            self._set("goal_position", self.get("goal_position") - turns)
+        return 0
+
+    def tick(self, dt: float) -> None:
+        """Realtime Tick: milliseconds modulo 32768."""
+        self.tick_ms = (self.tick_ms + dt * 1000.0) % 32768.0
+        self._set("realtime_tick", int(self.tick_ms))
+
     def step(self, dt: float, present: "int | float | TwinReading | None" = None) -> None:
         """Advance the motion by ``dt`` seconds; ``present`` (ticks, or a :class:`TwinReading`) comes
-        from a twin if given."""
+        from a twin if given (physical frame)."""
         if dt <= 0:
             return
+        self.tick(dt)
         if isinstance(present, TwinReading):
             self._twin_reading(present)
             return
         if present is None and not self.torque and self.velocity_raw == 0.0:
+            self._update_moving()
             return  # at rest, nothing changes
         old = self.position
         if present is not None:
             self.position = float(present)
         elif self.torque:
-            goal = self.get("goal_position")
+            goal = self.physical_goal()
             speed = self.get("profile_velocity")
             if speed <= 0:
                 speed_ticks = self.model.no_load_speed_rad_s * self.model.ticks_per_rev / (2 * np.pi)
@@ -266,32 +351,94 @@ class EmulatedServo:
         moved = self.position - old
         rpm = moved / dt / self.model.ticks_per_rev * 60.0
         self.velocity_raw = rpm / self.model.velocity_unit_rpm
-        self._set("present_position", int(round(self.position)))
+        self._set("present_position", int(round(self.position - self.turn_offset)))
         self._set("present_velocity", int(round(self.velocity_raw)))
-        if self.model.current_unit_a is not None:
-            err = (self.get("goal_position") - self.position) if self.torque else 0.0
-            limit = self.get("current_limit")
-            self._set("present_current", int(max(-limit, min(limit, 3.0 * err))))
-        self._set("moving", 1 if abs(self.velocity_raw) > 0.5 else 0)
+        kt = self.model.torque_constant
+        if kt is not None:
+            amps = FRICTION_NM / kt if (self.torque and moved != 0.0) else 0.0
+            self._set("present_current", int(round(np.sign(moved) * amps / self.model.current_unit_a)))
+        self._update_moving()
 
     def _twin_reading(self, r: TwinReading) -> None:
         self.position = float(r.position)
         self.velocity_raw = float(r.velocity)
-        self._set("present_position", int(round(self.position)))
+        self._set("present_position", int(round(self.position - self.turn_offset)))
         self._set("present_velocity", int(round(self.velocity_raw)))
         if self.model.current_unit_a is not None and r.current is not None:
             limit = self.get("current_limit")
             self._set("present_current", int(round(max(-limit, min(limit, r.current)))))
-        self._set("moving", 1 if abs(self.velocity_raw) > 0.5 else 0)
+        self._update_moving()
+
+    def _update_moving(self) -> None:
+        err = abs(self.physical_goal() - self.position)
+        on = self.torque
+        in_position = on and err <= IN_POSITION_TICKS
+        ongoing = on and not in_position
+        moving = abs(self.velocity_raw) > self.get("moving_threshold") or ongoing
+        if self.get("profile_velocity") == 0:
+            profile = 0b00  # step
+        elif self.get("profile_acceleration") == 0:
+            profile = 0b01  # rectangular
+        else:
+            profile = 0b11  # trapezoidal
+        self._set("moving", 1 if moving else 0)
+        self._set("moving_status", int(in_position) | (int(ongoing) << 1) | (profile << 4))
 
     # -- instructions -----------------------------------------------------------------------------
+    def set_registered(self, value: int) -> None:
+        if self.a_registered is not None:
+            self.mem[self.a_registered] = value
+
+    def _indirect_target(self, data_address: int) -> int:
+        a = self.indirect[data_address]
+        return self.mem[a] | (self.mem[a + 1] << 8)
+
+    def _resolve(self, address: int, length: int) -> list[int]:
+        """Per byte of ``[address, address + length)``: the table address it stands for (indirect data
+        bytes -> their indirect address's target; a target inside the indirect data itself is read
+        as plain memory)."""
+        if not self.indirect:
+            return list(range(address, address + length))
+        return [self._indirect_target(a) if a in self.indirect else a for a in range(address, address + length)]
+
+    def _touches_indirect(self, address: int, length: int) -> bool:
+        return bool(self.indirect) and any(a in self.indirect for a in range(address, address + length))
+
     def read(self, address: int, length: int) -> tuple[int, bytes]:
         if length <= 0 or address < 0 or address + length > len(self.mem):
             return P.ERR_DATA_RANGE if length > 0 else P.ERR_DATA_LENGTH, b""
+        if self._touches_indirect(address, length):
+            mem = self.mem
+            return 0, bytes(mem[a] if 0 <= a < len(mem) else 0 for a in self._resolve(address, length))
         return 0, bytes(self.mem[address:address + length])
 
+    def _write_runs(self, address: int, data: bytes) -> list[tuple[int, bytes]]:
+        """The write as runs of (table address, bytes): plain bytes where they are, indirect data bytes
+        at their targets (consecutive targets joined)."""
+        if not self._touches_indirect(address, len(data)):
+            return [(address, data)]
+        runs: list[tuple[int, bytearray]] = []
+        for offset, target in enumerate(self._resolve(address, len(data))):
+            if runs and runs[-1][0] + len(runs[-1][1]) == target:
+                runs[-1][1].append(data[offset])
+            else:
+                runs.append((target, bytearray((data[offset],))))
+        return [(a, bytes(b)) for a, b in runs]
+
     def check_write(self, address: int, data: bytes) -> int:
-        """The error code a write of ``data`` at ``address`` would get (0: allowed)."""
+        """The error code a write of ``data`` at ``address`` would get (0: allowed). Writes through
+        Indirect Data are checked against the items they land on."""
+        if len(data) == 0:
+            return P.ERR_DATA_LENGTH
+        if address < 0 or address + len(data) > len(self.mem):
+            return P.ERR_ACCESS
+        for a, chunk in self._write_runs(address, data):
+            error = self._check_plain(a, chunk)
+            if error:
+                return error
+        return 0
+
+    def _check_plain(self, address: int, data: bytes) -> int:
         length = len(data)
         if length == 0:
             return P.ERR_DATA_LENGTH
@@ -308,8 +455,12 @@ class EmulatedServo:
         if pos != address + length:
             return P.ERR_ACCESS
         for f in covered:
+            if f.address in self.indirect:
+                continue  # indirect data pointing at itself: plain memory
             if not f.writable:
                 return P.ERR_ACCESS
+            if self.torque and f.name.startswith("indirect_address"):
+                return P.ERR_ACCESS  # indirect addresses are set with torque off (as on the servo)
             if f.area == EEPROM and self.torque and f.name != "torque_enable":
                 return P.ERR_ACCESS
             value = int.from_bytes(data[f.address - address:f.end - address], "little", signed=f.signed)
@@ -340,10 +491,120 @@ class EmulatedServo:
         error = self.check_write(address, data)
         if error:
             return error
-        self.mem[address:address + len(data)] = data
-        if address <= 98 < address + len(data) and self.get("bus_watchdog") == 0:
-            self.watchdog_tripped = False
+        for a, chunk in self._write_runs(address, data):
+            self.mem[a:a + len(chunk)] = chunk
+            if self.model.is_servo and a <= 98 < a + len(chunk) and self.get("bus_watchdog") == 0:
+                self.watchdog_tripped = False
         return 0
+
+
+class ImuReading(NamedTuple):
+    """What the twin's IMU measures, robot (torso) frame: angular velocity [rad/s] (3,), specific
+    force [m/s^2] (3,) (+g up at rest), orientation quaternion w x y z (world from torso) (4,)."""
+
+    gyro: np.ndarray
+    acc: np.ndarray
+    quat: np.ndarray
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """Sensor imperfections of the emulated IMU: white noise (std per sample) and constant bias per
+    axis, robot frame. gyro [rad/s], acc [m/s^2]; orientation noise [rad] on roll, pitch and yaw."""
+
+    gyro_std: float = 0.0
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    acc_std: float = 0.0
+    acc_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy_std: float = 0.0
+
+    def __post_init__(self):
+        for name in ("gyro_std", "acc_std", "rpy_std"):
+            if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
+                raise HardwareError(f"IMU noise: {name} must be a finite number >= 0, got {getattr(self, name)}")
+        for name in ("gyro_bias", "acc_bias"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(math.isfinite(x) for x in v):
+                raise HardwareError(f"IMU noise: {name} must be 3 finite numbers, got {v}")
+
+
+G = 9.80665
+#: robot frame -> the OpenCR board frame of the gyro and accelerometer registers (the framework
+#: negates x and y back, ``open_cr_module.cpp``)
+BOARD_AXES = np.array([-1.0, -1.0, 1.0])
+
+
+def quat_to_rpy(q) -> tuple[float, float, float]:
+    """Roll, pitch, yaw [rad] (Z-Y-X Euler angles) of a w x y z quaternion."""
+    w, x, y, z = (float(v) for v in q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def rpy_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Inverse of :func:`quat_to_rpy`: w x y z."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+
+
+class EmulatedSubController(EmulatedServo):
+    """The OP3's OpenCR sub-controller (model 0x7400, ID 200, :data:`~synergait.hardware.control_table.OPENCR_OP3`):
+    answers ping, read, write, sync / bulk / fast reads like a servo; its IMU registers follow an
+    :class:`ImuReading` (the twin's, or at rest: level, still) plus :class:`ImuNoise` (seeded).
+
+    Registers, as the ``opencr_op3`` firmware writes them: gyro [16.4 LSB per deg/s] and acc [16384
+    LSB per g] in the board frame (robot x and y negated), int16, saturating; roll, pitch, yaw
+    [0.1 deg] minus the offset registers, roll and pitch in -180..180 deg, yaw 0..360 deg.
+    """
+
+    def __init__(self, device_id: int = OPENCR_ID, model: ServoModel = OPENCR_OP3, *, baud: int = 2_000_000,
+                 return_delay: int | None = None, noise: ImuNoise = ImuNoise(), seed: int = 0):
+        super().__init__(device_id, model, baud=baud, return_delay=return_delay)
+        self.noise = noise
+        self.rng = np.random.default_rng(seed)
+        self.last: ImuReading | None = None
+        self.update(ImuReading(np.zeros(3), np.array([0.0, 0.0, G]), np.array([1.0, 0.0, 0.0, 0.0])))
+
+    def check_watchdog(self, now: float) -> None:
+        return
+
+    def physical_goal(self) -> int:
+        return 0
+
+    def clear_multi_turn(self) -> int:
+        return P.ERR_INSTRUCTION
+
+    def step(self, dt: float, imu: "ImuReading | None" = None) -> None:
+        if dt <= 0:
+            return
+        self.update(imu if imu is not None else self.last)
+
+    def update(self, imu: ImuReading) -> None:
+        """Write the IMU registers from one reading (noise and bias added here)."""
+        self.last = imu
+        n = self.noise
+        gyro = np.asarray(imu.gyro, float) + np.asarray(n.gyro_bias)
+        acc = np.asarray(imu.acc, float) + np.asarray(n.acc_bias)
+        roll, pitch, yaw = quat_to_rpy(imu.quat)
+        if n.gyro_std:
+            gyro = gyro + n.gyro_std * self.rng.standard_normal(3)
+        if n.acc_std:
+            acc = acc + n.acc_std * self.rng.standard_normal(3)
+        if n.rpy_std:
+            roll, pitch, yaw = np.array([roll, pitch, yaw]) + n.rpy_std * self.rng.standard_normal(3)
+        g = np.clip(np.rint(BOARD_AXES * np.degrees(gyro) * GYRO_LSB_PER_DPS), -32768, 32767).astype(int)
+        a = np.clip(np.rint(BOARD_AXES * acc / G * ACC_LSB_PER_G), -32768, 32767).astype(int)
+        for name, v in zip(("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z"), (*g, *a)):
+            self._set(name, int(v))
+        for name, angle, wrap360 in (("roll", roll, False), ("pitch", pitch, False), ("yaw", yaw, True)):
+            deg = math.degrees(float(angle)) - self.get(f"{name}_offset") / RPY_LSB_PER_DEG
+            deg = deg % 360.0 if wrap360 else (deg + 180.0) % 360.0 - 180.0
+            self._set(name, int(round(deg * RPY_LSB_PER_DEG)) % 3600 if wrap360 else int(round(deg * RPY_LSB_PER_DEG)))
 
 
 @dataclass
@@ -384,6 +645,7 @@ class ServoBus:
         self.first_packet_time: float | None = None
         self.last_step: float | None = None
         self.close_requested = False
+        self.shadowed: list[EmulatedServo] = []  # devices whose ID another took by an ID change
 
     # -- time -------------------------------------------------------------------------------------
     def advance(self, now: float) -> None:
@@ -396,14 +658,21 @@ class ServoBus:
             return
         self.last_step = now
         listening = [s for s in self.servos.values() if not s.silent]
+        servos = [s for s in listening if s.model.is_servo]
         presents = None
         if self.twin is not None:
-            goals = {s.id: s.get("goal_position") for s in listening}
-            torque = {s.id: s.torque for s in listening}
+            goals = {s.id: s.physical_goal() for s in servos}
+            torque = {s.id: s.torque for s in servos}
             presents = self.twin(dt, goals, torque)
-        for s in listening:
+        for s in servos:
             s.check_watchdog(now)
             s.step(dt, None if presents is None else presents.get(s.id))
+        if len(servos) != len(listening):
+            reading = getattr(self.twin, "imu_reading", None)
+            imu = reading() if reading is not None else None
+            for s in listening:
+                if not s.model.is_servo:
+                    s.step(dt, imu)
 
     def elapsed(self, now: float) -> float | None:
         return None if self.first_packet_time is None else now - self.first_packet_time
@@ -453,16 +722,16 @@ class ServoBus:
     # -- packets ----------------------------------------------------------------------------------
     def _listening(self, servo_id: int) -> EmulatedServo | None:
         servo = self.servos.get(servo_id)
-        if servo is None or servo.silent or BAUD_RATES.get(servo.mem[8]) != self.baud:
+        if servo is None or servo.silent or BAUD_RATES.get(servo.baud_index) != self.baud:
             return None
         return servo
 
     def _status(self, servo: EmulatedServo, error: int = 0, params: bytes = b"", *, kind: str = "other",
                 now: float = 0.0) -> list[Reply]:
-        level = servo.mem[68]
+        level = servo.status_return_level
         if kind == "ping" or (kind == "read" and level >= 1) or level >= 2:
             reply = Reply(servo.id, P.status_packet(servo.id, servo.error_byte(error), params),
-                          servo.mem[9] * 2e-6)
+                          servo.return_delay_s)
             reply = self._reply_faults(reply, now)
             return [reply] if reply is not None else []
         return []
@@ -487,6 +756,25 @@ class ServoBus:
         self._trigger_state_faults(now)
         if self.close_requested:
             return []
+        replies = self._dispatch(packet, now)
+        self._refile()
+        return replies
+
+    def _refile(self) -> None:
+        """A servo whose ID (address 7) was written is filed under its new ID from now on (a second
+        device on the same ID shadows nothing: the later one wins the key, both stay on the bus)."""
+        if all(sid == s.id for sid, s in self.servos.items()):
+            return
+        moved = [(sid, s) for sid, s in self.servos.items() if sid != s.id]
+        for sid, s in moved:
+            del self.servos[sid]
+        for sid, s in moved:
+            if s.id in self.servos:
+                self.shadowed.append(self.servos[s.id])
+            self.servos[s.id] = s
+        self.servos = dict(sorted(self.servos.items()))
+
+    def _dispatch(self, packet: P.Packet, now: float) -> list[Reply]:
         inst, params, target = packet.instruction, packet.params, packet.servo_id
         broadcast = target == P.BROADCAST_ID
 
@@ -498,7 +786,7 @@ class ServoBus:
                 if servo is None:
                     continue
                 servo.touch(now)
-                out += self._status(servo, 0, P.le(servo.get("model_number"), 2) + bytes((servo.mem[6],)),
+                out += self._status(servo, 0, P.le(servo.get("model_number"), 2) + bytes((servo.firmware,)),
                                     kind="ping", now=now)
             return out
 
@@ -536,14 +824,14 @@ class ServoBus:
                 error = servo.check_write(address, data)
                 if not error:
                     servo.pending = (address, data)
-                    servo.mem[69] = 1
+                    servo.set_registered(1)
             return self._status(servo, error, now=now)
         if inst == P.ACTION:
             error = 0
             if servo.pending is not None:
                 error = servo.write(*servo.pending)
                 servo.pending = None
-                servo.mem[69] = 0
+                servo.set_registered(0)
             return self._status(servo, error, now=now)
         if inst == P.REBOOT:
             replies = self._status(servo, 0, now=now)
@@ -555,7 +843,10 @@ class ServoBus:
             servo.factory_reset(option)
             return replies
         if inst == P.CLEAR:
-            return self._status(servo, 0, now=now)
+            # option 0x01 + "DXL\"" (44 58 4C 22): clear multi-turn; anything else: instruction error
+            if bytes(params) != b"\x01\x44\x58\x4c\x22" or not servo.model.is_servo:
+                return self._status(servo, P.ERR_INSTRUCTION, now=now)
+            return self._status(servo, servo.clear_multi_turn(), now=now)
         return self._status(servo, P.ERR_INSTRUCTION, now=now)
 
     def _group(self, inst: int, params: bytes, now: float) -> list[Reply]:
@@ -603,12 +894,12 @@ class ServoBus:
             if servo is None:
                 continue
             servo.touch(now)
-            if servo.mem[68] < 1:
+            if servo.status_return_level < 1:
                 continue
             error, data = servo.read(address, length)
             if fast:
                 slots.append((sid, servo.error_byte(error), data if data else bytes(length)))
-                delay += servo.mem[9] * 2e-6
+                delay += servo.return_delay_s
             else:
                 out += self._status(servo, error, data, kind="read", now=now)
         if fast and slots:
@@ -826,20 +1117,30 @@ class ServoBusEmulator:
 
 def build_bus(servo_ids: Iterable[int] | dict[int, ServoModel], *, baud: int = 1_000_000,
               return_delay: int | None = None, faults: str | Iterable[Fault] | None = None,
-              twin: TwinFn | None = None, seed: int = 0, present: dict[int, int] | None = None) -> ServoBus:
-    """A bus of emulated servos. ``servo_ids``: IDs (all XM430-W350) or ``{id: model}``."""
+              twin: TwinFn | None = None, seed: int = 0, present: dict[int, int] | None = None,
+              imu_noise: ImuNoise = ImuNoise()) -> ServoBus:
+    """A bus of emulated devices. ``servo_ids``: IDs (all XM430-W350) or ``{id: model}``; a model that
+    is not a servo (:data:`~synergait.hardware.control_table.OPENCR_OP3`) becomes an
+    :class:`EmulatedSubController` with ``imu_noise`` (its noise seeded from ``seed``)."""
     models = servo_ids if isinstance(servo_ids, dict) else {i: XM430_W350 for i in servo_ids}
     present = present or {}
-    servos = [EmulatedServo(i, m, baud=baud, return_delay=return_delay, present=present.get(i))
-              for i, m in models.items()]
+    devices: list[EmulatedServo] = []
+    for i, m in models.items():
+        if m.is_servo:
+            devices.append(EmulatedServo(i, m, baud=baud, return_delay=return_delay, present=present.get(i)))
+        else:
+            devices.append(EmulatedSubController(i, m, baud=baud, return_delay=return_delay, noise=imu_noise,
+                                                 seed=seed + 1))
     fault_list = parse_faults(faults) if isinstance(faults, str) or faults is None else list(faults)
-    return ServoBus(servos, baud=baud, faults=fault_list, twin=twin, seed=seed)
+    return ServoBus(devices, baud=baud, faults=fault_list, twin=twin, seed=seed)
 
 
 def emulator_for_config(config, *, faults: str | None = None, wire_timing: bool = True, twin: TwinFn | None = None,
                         return_delay: int | None = None, seed: int = 0, pose: dict[str, float] | None = None,
-                        baud: int | None = None) -> ServoBusEmulator:
-    """An emulator holding one servo per joint of a :class:`~synergait.hardware.robot_config.RobotConfig`.
+                        baud: int | None = None, imu_noise: ImuNoise = ImuNoise(),
+                        clock: Callable[[], float] = time.monotonic) -> ServoBusEmulator:
+    """An emulator holding one servo per joint of a :class:`~synergait.hardware.robot_config.RobotConfig`
+    (and its sub-controller, if the config has one).
 
     Each servo's position limits are the joint's limits in ticks (as a configured robot would have
     them in EEPROM); the horn starts at ``pose`` (joint -> rad, default 0 clipped into the limits).
@@ -848,16 +1149,19 @@ def emulator_for_config(config, *, faults: str | None = None, wire_timing: bool 
 
     baud = baud or config.baud_rate
     models = {j.servo_id: j.model for j in config.joints}
+    sub = getattr(config, "subcontroller", None)
+    if sub is not None:
+        models[sub.device_id] = sub.model
     present = {}
     for j in config.joints:
         q = (pose or {}).get(j.name, 0.0)
         q = min(max(q, j.min_rad), j.max_rad)
         present[j.servo_id] = rad_to_ticks(q, j.model, j.zero_offset, j.direction)
     bus = build_bus(models, baud=baud, return_delay=return_delay, faults=faults, twin=twin, seed=seed,
-                    present=present)
+                    present=present, imu_noise=imu_noise)
     for j in config.joints:
         lo, hi = j.tick_limits
         servo = bus.servos[j.servo_id]
         servo._set("min_position_limit", max(0, lo))
         servo._set("max_position_limit", min(j.model.ticks_per_rev - 1, hi))
-    return ServoBusEmulator(bus, wire_timing=wire_timing)
+    return ServoBusEmulator(bus, wire_timing=wire_timing, clock=clock)

@@ -6,11 +6,16 @@ joint. Joint order is the file's order; the driver and the loop work on arrays i
 ```toml
 [robot]
 name = "servo_biped"
+kind = "op3"               # "op3": the 20 OP3 joints required; "generic": any joints
 [bus]
 port = "/dev/ttyUSB0"
-baud_rate = 1000000
+baud_rate = 2000000
 return_delay_us = 0        # written to every servo at start-up (EEPROM, torque off)
 watchdog_ms = 100          # bus watchdog armed while the loop runs (0: off)
+control_cycle_ms = 8       # the control loop's period (deploy --rate defaults to 1000 / this)
+[subcontroller]            # optional: the OpenCR at ID 200 with the IMU, read in the same bulk read
+id = 200
+model = "OpenCR-OP3"
 [defaults]
 model = "XM430-W350"
 [joints.r_knee]
@@ -37,7 +42,8 @@ from synergait.hardware.control_table import BAUD_RATES, ServoModel, servo_model
 from synergait.hardware.conversions import rad_to_ticks, ticks_to_rad
 from synergait.hardware.errors import RobotConfigError, UnknownServoModelError
 
-#: The 20 joints of an OP3-class servo biped, in the order of the shipped config.
+#: The 20 joints of an OP3-class servo biped, in the order of the shipped config -- the one definition
+#: (``controllers.biped.JOINTS`` is this tuple; a ``kind = "op3"`` TOML must have exactly these).
 OP3_JOINTS = (
     "head_pan", "head_tilt",
     "l_shoulder_pitch", "l_shoulder_roll", "l_elbow", "r_shoulder_pitch", "r_shoulder_roll", "r_elbow",
@@ -45,7 +51,22 @@ OP3_JOINTS = (
     "r_hip_yaw", "r_hip_roll", "r_hip_pitch", "r_knee", "r_ankle_pitch", "r_ankle_roll",
 )
 
+#: ``[robot] kind``: what each one requires of the joints
+KINDS = ("op3", "generic")
+_TOP_KEYS = {"robot", "bus", "defaults", "joints", "subcontroller"}
+_ROBOT_KEYS = {"name", "kind"}
+_BUS_KEYS = {"port", "baud_rate", "return_delay_us", "watchdog_ms", "control_cycle_ms"}
+_DEFAULTS_KEYS = {"model"}
+_SUB_KEYS = {"id", "model"}
 _JOINT_KEYS = {"id", "direction", "zero_offset", "min", "max", "model"}
+
+
+@dataclass(frozen=True)
+class SubControllerConfig:
+    """A non-servo device on the bus read each cycle (the OP3's OpenCR with its IMU)."""
+
+    device_id: int
+    model: ServoModel
 
 
 @dataclass(frozen=True)
@@ -81,6 +102,19 @@ class RobotConfig:
     return_delay_us: int = 0
     watchdog_ms: int = 100
     source: str = "<memory>"
+    control_cycle_ms: float = 8.0
+    subcontroller: SubControllerConfig | None = None
+    kind: str = "generic"
+
+    @property
+    def rate_hz(self) -> float:
+        """The configured control rate [Hz] (1000 / ``control_cycle_ms``)."""
+        return 1000.0 / self.control_cycle_ms
+
+    def with_port(self, port: str) -> "RobotConfig":
+        from dataclasses import replace
+
+        return replace(self, port=port)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -156,13 +190,40 @@ def _float(value, what: str, where: str) -> float:
     return float(value)
 
 
+def _table(data: dict, key: str, source: str, allowed: set[str], required: bool = False) -> dict:
+    value = data.get(key)
+    if value is None:
+        if required:
+            raise RobotConfigError(f"{source}: missing [{key}] table")
+        return {}
+    if not isinstance(value, dict):
+        raise RobotConfigError(f"{source}: [{key}] must be a table")
+    extra = set(value) - allowed
+    if extra:
+        raise RobotConfigError(f"{source}: unknown key(s) {', '.join(sorted(extra))} in [{key}] "
+                               f"(allowed: {', '.join(sorted(allowed))})")
+    return value
+
+
 def parse_config(data: dict, source: str = "<memory>", *, require: Sequence[str] | None = None) -> RobotConfig:
-    """Validate a decoded TOML document into a :class:`RobotConfig`."""
-    robot = data.get("robot", {})
-    bus = data.get("bus")
-    if not isinstance(bus, dict):
+    """Validate a decoded TOML document into a :class:`RobotConfig` (unknown keys and kinds refused)."""
+    extra = set(data) - _TOP_KEYS
+    if extra:
+        raise RobotConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(extra))} "
+                               f"(allowed: {', '.join(sorted(_TOP_KEYS))})")
+    robot = _table(data, "robot", source, _ROBOT_KEYS)
+    if "bus" not in data:
         raise RobotConfigError(f"{source}: missing [bus] table (port, baud_rate)")
+    bus = _table(data, "bus", source, _BUS_KEYS, required=True)
+    defaults = _table(data, "defaults", source, _DEFAULTS_KEYS)
+    sub_spec = _table(data, "subcontroller", source, _SUB_KEYS)
     name = str(robot.get("name", Path(source).stem))
+    kind = robot.get("kind", "generic")
+    if kind not in KINDS:
+        raise RobotConfigError(f"{source}: [robot] kind {kind!r} is not supported (known: {', '.join(KINDS)}; "
+                               "\"op3\" requires the 20 OP3 joints, \"generic\" takes any joints)")
+    if kind == "op3" and require is None:
+        require = OP3_JOINTS
     port = bus.get("port")
     if not isinstance(port, str) or not port:
         raise RobotConfigError(f"{source}: [bus] port must be a non-empty string")
@@ -176,7 +237,23 @@ def parse_config(data: dict, source: str = "<memory>", *, require: Sequence[str]
     watchdog_ms = _int(bus.get("watchdog_ms", 100), "[bus] watchdog_ms", source)
     if not 0 <= watchdog_ms <= 127 * 20 or watchdog_ms % 20:
         raise RobotConfigError(f"{source}: [bus] watchdog_ms {watchdog_ms} must be a multiple of 20, 0..2540")
-    default_model = data.get("defaults", {}).get("model", "XM430-W350")
+    cycle_ms = _float(bus.get("control_cycle_ms", 8.0), "[bus] control_cycle_ms", source)
+    if not 0.5 <= cycle_ms <= 1000.0:
+        raise RobotConfigError(f"{source}: [bus] control_cycle_ms {cycle_ms} must be within 0.5..1000")
+    subcontroller = None
+    if sub_spec:
+        where = f"{source}: [subcontroller]"
+        sid = _int(sub_spec.get("id", 200), "id", where)
+        if not 0 <= sid <= 252:
+            raise RobotConfigError(f"{where}: id {sid} outside 0..252")
+        try:
+            smodel = servo_model(sub_spec.get("model", "OpenCR-OP3"))
+        except UnknownServoModelError as exc:
+            raise RobotConfigError(f"{where}: {exc}") from None
+        if smodel.is_servo:
+            raise RobotConfigError(f"{where}: model {smodel.name} is a servo, not a sub-controller")
+        subcontroller = SubControllerConfig(sid, smodel)
+    default_model = defaults.get("model", "XM430-W350")
     joints_table = data.get("joints")
     if not isinstance(joints_table, dict) or not joints_table:
         raise RobotConfigError(f"{source}: no [joints.<name>] tables")
@@ -206,6 +283,8 @@ def parse_config(data: dict, source: str = "<memory>", *, require: Sequence[str]
             model = servo_model(spec.get("model", default_model))
         except UnknownServoModelError as exc:
             raise RobotConfigError(f"{where}: {exc}") from None
+        if not model.is_servo:
+            raise RobotConfigError(f"{where}: model {model.name} is not a servo")
         offset = _int(spec.get("zero_offset", 0), "zero_offset", where)
         if not -model.center < offset < model.ticks_per_rev - model.center:
             raise RobotConfigError(f"{where}: zero_offset {offset} ticks moves 0 rad off the servo's range")
@@ -221,11 +300,20 @@ def parse_config(data: dict, source: str = "<memory>", *, require: Sequence[str]
             raise RobotConfigError(f"{where}: limits [{lo}, {hi}] rad map to ticks [{tlo}, {thi}], outside the "
                                    f"servo's 0..{model.ticks_per_rev - 1}")
         joints.append(joint)
+    if subcontroller is not None and subcontroller.device_id in seen_ids:
+        raise RobotConfigError(f"{source}: [subcontroller] id {subcontroller.device_id} is already used by joint "
+                               f"{seen_ids[subcontroller.device_id]!r}")
     if require is not None:
         missing = [n for n in require if n not in joints_table]
         if missing:
             raise RobotConfigError(f"{source}: missing joint(s) {', '.join(missing)}")
-    return RobotConfig(name, port, baud, tuple(joints), return_delay_us, watchdog_ms, source)
+        if kind == "op3":
+            extra_joints = [n for n in joints_table if n not in require]
+            if extra_joints:
+                raise RobotConfigError(f"{source}: joint(s) {', '.join(extra_joints)} are not OP3 joints "
+                                       f"(kind = \"op3\": exactly {', '.join(require)})")
+    return RobotConfig(name, port, baud, tuple(joints), return_delay_us, watchdog_ms, source, cycle_ms,
+                       subcontroller, kind)
 
 
 def robots_dir() -> Path:
@@ -241,14 +329,24 @@ def resolve_robot(name_or_path: str | Path) -> Path:
 
 def load_robot(name_or_path: str | Path, *, port: str | None = None) -> RobotConfig:
     """Load and validate a robot config; ``port`` overrides ``[bus] port``."""
-    path = resolve_robot(name_or_path)
     try:
-        data = tomllib.loads(path.read_text())
+        path = resolve_robot(name_or_path)
+    except FileNotFoundError as exc:
+        raise RobotConfigError(str(exc)) from None
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RobotConfigError(f"{path}: not a text file (not UTF-8 at byte {exc.start}): a robot config "
+                               "is a TOML file") from None
+    except OSError as exc:
+        raise RobotConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if "\x00" in text:
+        raise RobotConfigError(f"{path}: not a text file (NUL bytes): a robot config is a TOML file")
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise RobotConfigError(f"{path}: not valid TOML: {exc}") from None
-    require = OP3_JOINTS if data.get("robot", {}).get("kind") == "op3" else None
-    config = parse_config(data, str(path), require=require)
+    config = parse_config(data, str(path))
     if port is not None:
-        config = RobotConfig(config.name, port, config.baud_rate, config.joints, config.return_delay_us,
-                             config.watchdog_ms, config.source)
+        config = config.with_port(port)
     return config

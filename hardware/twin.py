@@ -51,8 +51,6 @@ from synergait.hardware.emulator import TwinReading
 from synergait.hardware.errors import HardwareError
 from synergait.hardware.robot_config import RobotConfig
 
-#: XM430-W350 stall current at 12 V [A] (e-Manual); with the 4.1 N m stall torque: K_t = 1.78 N m/A.
-STALL_CURRENT_A = {"XM430-W350": 2.3}
 
 
 class TwinError(HardwareError):
@@ -60,11 +58,9 @@ class TwinError(HardwareError):
 
 
 def torque_constant(model) -> float | None:
-    """Output-shaft torque constant [N m / A] of a servo model (None: no current sensing / unknown)."""
-    amps = STALL_CURRENT_A.get(model.name)
-    if amps is None or model.current_unit_a is None:
-        return None
-    return model.stall_torque_nm / amps
+    """Output-shaft torque constant [N m / A] of a servo model (None: no current sensing): stall torque /
+    stall current (XM430-W350 at 12 V: 4.1 N m / 2.3 A = 1.78 N m/A), ``ServoModel.torque_constant``."""
+    return model.torque_constant
 
 
 class ServoTwin:
@@ -115,6 +111,13 @@ class ServoTwin:
         self.torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, torso)
         if self.torso < 0:
             raise TwinError(f"twin model has no body {torso!r}")
+        def sensor(name):
+            sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)
+            if sid < 0:
+                raise TwinError(f"twin model has no sensor {name!r} (the sub-controller's IMU reads it)")
+            return slice(int(m.sensor_adr[sid]), int(m.sensor_adr[sid] + m.sensor_dim[sid]))
+
+        self.s_gyro, self.s_acc, self.s_quat = sensor("imu_gyro"), sensor("imu_accel"), sensor("imu_quat")
         self._lock = threading.Lock()
         self._keyframe = keyframe
         self.reset()
@@ -265,6 +268,15 @@ class ServoTwin:
         cur = np.where(self.torque & self.has_current, self.direction * tau / self.kt / self.amp_unit, 0.0)
         return {int(s): TwinReading(float(p), float(w), float(c) if h else None)
                 for s, p, w, c, h in zip(self.ids, pos, vel, cur, self.has_current)}
+
+    def imu_reading(self):
+        """The torso IMU now (the emulated sub-controller's input): gyro [rad/s], specific force
+        [m/s^2] in the IMU site's frame, orientation w x y z (sensors ``imu_gyro``, ``imu_accel``,
+        ``imu_quat`` of the MJCF). Called by the emulator right after the hook, in its thread."""
+        from synergait.hardware.emulator import ImuReading
+
+        sd = self.data.sensordata
+        return ImuReading(sd[self.s_gyro].copy(), sd[self.s_acc].copy(), sd[self.s_quat].copy())
 
     # -- figures ----------------------------------------------------------------------------------
     def snapshot(self) -> dict:

@@ -173,7 +173,7 @@ def test_comm_errors_retry_then_safe_stop():
     result, bus, _ = run_fake(cycles=20, fail=lambda k: flaky.get(k))
     assert result.stopped_reason == "completed" and result.comm_retries == 1 and result.cycles == 20
 
-    dead = CommTimeoutError("servo ID 7 (r_hip_yaw): no status packet for sync read (COMM_RX_TIMEOUT)", 7, -3001)
+    dead = CommTimeoutError("servo ID 7 (r_hip_yaw): no status packet for bulk read (COMM_RX_TIMEOUT)", 7, -3001)
     result, bus, _ = run_fake(cycles=20, fail=lambda k: dead if k >= 8 else None,
                               safety=SafetyConfig(retries=2))
     assert result.stopped_reason == "comm_failure" and result.cycles == 8
@@ -207,7 +207,8 @@ def test_signals_stop_the_loop_with_torque_off(sig):
 
 
 # ---- each injected fault against the emulator, through the real SDK -----------------------------
-STARTUP = 20 + 1 + 20 + 20 + 1 + 1 + 1 + 1 + 1  # pings, torque off, delay reads+writes, wd, read, goal, torque, wd
+# pings (20 servos + the sub-controller), torque off, return delay reads + writes (21 each), wd, read, goal, torque, wd
+STARTUP = 21 + 1 + 21 + 21 + 1 + 1 + 1 + 1 + 1
 
 
 def run_emulated(tmp_path, faults, seconds=0.3, safety=SafetyConfig(ramp_s=0.2)):
@@ -246,8 +247,8 @@ def test_dropped_and_corrupt_replies_are_retried(tmp_path):
     out, lines, emu = run_emulated(tmp_path, f"drop:id=5:after={STARTUP + 6},corrupt:id=9:after={STARTUP + 12}")
     assert out["stopped_reason"] == "completed" and out["comm_retries"] == 2
     errors = [e for line in lines for e in line.get("comm_errors", [])]
-    assert errors == ["servo ID 5 (r_elbow): no status packet for sync read (COMM_RX_TIMEOUT)",
-                      "servo ID 9 (r_hip_roll): corrupt status packet for sync read (COMM_RX_CORRUPT)"]
+    assert errors == ["servo ID 5 (r_elbow): no status packet for bulk read (COMM_RX_TIMEOUT)",
+                      "servo ID 9 (r_hip_roll): corrupt status packet for bulk read (COMM_RX_CORRUPT)"]
 
 
 def test_late_reply_is_retried(tmp_path):
@@ -259,7 +260,7 @@ def test_late_reply_is_retried(tmp_path):
 def test_silent_servo_gives_a_safe_stop(tmp_path):
     out, lines, emu = run_emulated(tmp_path, f"silent:id=14:after={STARTUP + 10}")
     assert out["stopped_reason"] == "comm_failure"
-    assert out["stop_detail"] == ("servo ID 14 (l_knee): no status packet for sync read (COMM_RX_TIMEOUT); "
+    assert out["stop_detail"] == ("servo ID 14 (l_knee): no status packet for bulk read (COMM_RX_TIMEOUT); "
                                   "gave up after 3 tries")
     assert lines[-1]["event"] == "comm_failure" and len(lines[-1]["comm_errors"]) == 3
     assert not any(s.torque for i, s in emu.bus.servos.items() if i != 14)

@@ -1,13 +1,14 @@
 """Driver on dynamixel_sdk against the emulator; conversions; robot config validation."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from synergait.hardware import conversions as cv
 from synergait.hardware.control_table import XL430_W250, XM430_W350, hardware_error_names, servo_model
-from synergait.hardware.driver import DynamixelDriver
+from synergait.hardware.driver import DynamixelDriver, bus_capacity_hz, cycle_wire_time
 from synergait.hardware.emulator import emulator_for_config
 from synergait.hardware.errors import (
     CommTimeoutError, PortError, RobotConfigError, ServoModelMismatchError, UnknownServoModelError,
@@ -61,7 +62,8 @@ def test_velocity_current_and_signed_conversions():
 def test_shipped_servo_biped_has_the_20_op3_joints():
     config = load_robot("servo_biped")
     assert config.names == OP3_JOINTS and len(set(config.ids)) == 20
-    assert config.baud_rate == 1_000_000 and config.watchdog_ms == 100
+    assert config.baud_rate == 2_000_000 and config.watchdog_ms == 100 and config.rate_hz == 125.0
+    assert config.subcontroller.device_id == 200 and config.subcontroller.model.model_number == 0x7400
     assert all(j.model is XM430_W350 for j in config.joints)
     knee = config.joint("r_knee")
     assert (knee.servo_id, knee.direction) == (13, -1)
@@ -113,7 +115,7 @@ def biped():
 
 def test_driver_pings_configures_and_reads_signed_state(biped):
     config, emu, driver = biped
-    assert driver.ping_all() == {sid: 1020 for sid in config.ids}
+    assert driver.ping_all() == {**{sid: 1020 for sid in config.ids}, 200: 0x7400}
     driver.configure()
     assert {emu.servo(s).get("return_delay_time") for s in config.ids} == {0}
     servo = emu.servo(config.joint("l_knee").servo_id)
@@ -129,10 +131,14 @@ def test_driver_pings_configures_and_reads_signed_state(biped):
     assert not state.errors.any()
     servo._set("torque_enable", 0)
     fast = DynamixelDriver(config, emu.device, read_mode="fast")
-    fast.port, fast._sync_read = driver.port, driver._sync_read
+    fast.port, fast._bulk_read = driver.port, driver._bulk_read
     fs = fast.read_state()
     assert fs.position.tolist() == [emu.servo(s).get("present_position") for s in config.ids]
     assert fs.velocity[k] == 0
+    # the IMU came in the same bulk read: level and still, 1 g up (16384 LSB), in both read modes
+    for imu in (state.imu, fs.imu):
+        assert imu.raw.tolist() == [0, 0, 0, 0, 0, 16384, 0, 0, 0]
+        assert imu.acc[2] == pytest.approx(9.80665) and not imu.gyro.any() and not imu.rpy.any()
 
 
 def test_driver_writes_goals_torque_and_watchdog(biped):
@@ -165,7 +171,7 @@ def test_driver_reads_hardware_error_after_alert(biped):
 def test_driver_errors_name_servo_and_joint(biped):
     config, emu, driver = biped
     emu.servo(13).silent = True
-    with pytest.raises(CommTimeoutError, match=r"servo ID 13 \(r_knee\): no status packet for sync read"):
+    with pytest.raises(CommTimeoutError, match=r"servo ID 13 \(r_knee\): no status packet for bulk read"):
         driver.read_state()
     emu.servo(13).silent = False
     emu.servo(14).model = XL430_W250
@@ -188,8 +194,13 @@ def test_driver_cannot_open_missing_port():
 def test_wire_time_minimum_of_a_cycle():
     config = load_robot("servo_biped")
     driver = DynamixelDriver(config, "/dev/null")
-    # sync read: 34-byte instruction + 20 x 21-byte status; sync write: 14 + 20 x 5 bytes
-    assert driver.cycle_wire_time() == pytest.approx((34 + 420 + 114) * 10 / 1e6)
-    assert driver.read_wire_time() == pytest.approx((34 + 420) * 10 / 1e6)
+    # 2 Mbps; bulk read of 20 servos (10 bytes) + the sub-controller (18 bytes): 10 + 21 x 5 = 115-byte
+    # instruction, 20 x 21 + 29 bytes of status; sync write: 14 + 20 x 5 bytes
+    assert driver.cycle_wire_time() == pytest.approx((115 + 449 + 114) * 10 / 2e6)
+    assert driver.read_wire_time() == pytest.approx((115 + 449) * 10 / 2e6)
     fast = DynamixelDriver(config, "/dev/null", read_mode="fast")
-    assert fast.read_wire_time() == pytest.approx((34 + 8 + 20 * 14) * 10 / 1e6)
+    assert fast.read_wire_time() == pytest.approx((115 + 8 + 20 * 14 + 22) * 10 / 2e6)
+    assert bus_capacity_hz(config, "sync") == pytest.approx(2e6 / 10 / (115 + 449 + 114))
+    # without the sub-controller: the sync read of the servos alone
+    bare = replace(config, subcontroller=None)
+    assert cycle_wire_time(bare, "sync") == pytest.approx((34 + 420 + 114) * 10 / 2e6)
