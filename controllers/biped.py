@@ -332,6 +332,52 @@ def torso_roll_pitch(quat_wxyz: np.ndarray) -> tuple[float, float]:
     return float(math.atan2(-zy, zz)), float(math.atan2(zx, zz))
 
 
+class BalanceFeedback:
+    """The walker's sensor feedback on the joint targets -- one implementation for the MuJoCo walk
+    (:class:`BipedWalker`) and the deploy loop on the servo bus (``synergait.hardware.targets``, fed
+    from the OP3 sub-controller's IMU).
+
+    ``feedback(q, phase, gyro, quat, heading_d, ramp)``: targets (20,) [rad] ``q`` (the reference
+    faded in from the stance), the gait phase [cycles], torso angular velocity [rad/s] (3,) in the
+    torso frame, torso orientation w x y z (4,), the desired heading [rad] and the fade-in ramp 0..1
+    -> ``q + G @ gyro + Gt @ (roll, pitch) + ramp * u * stride(phase)`` on the hip yaws, clipped to
+    ``(lo, hi)`` (20,) each.
+    """
+
+    def __init__(self, gains: FeedbackGains, params: GaitParams, lo: np.ndarray, hi: np.ndarray):
+        self.gains = gains
+        self.G = gyro_matrix(gains)  # (20, 3)
+        self.Gt = tilt_matrix(gains)  # (20, 2)
+        self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
+        self._stride = StepPattern(params).stride
+        self._yaw = np.array([J["l_hip_yaw"], J["r_hip_yaw"]])
+
+    def __call__(self, q: np.ndarray, phase: float, gyro: np.ndarray, quat: np.ndarray, heading_d: float,
+                 ramp: float) -> np.ndarray:
+        q = np.asarray(q, dtype=float) + self.G @ np.asarray(gyro, dtype=float)
+        if self.Gt.any():
+            q = q + self.Gt @ np.array(torso_roll_pitch(quat))
+        if self.gains.heading:
+            # each stance foot turns from +u to -u under the torso: the torso yaws by +2u per step
+            u = float(np.clip(-self.gains.heading * _wrap(quat_heading(quat) - heading_d),
+                              -self.gains.heading_max, self.gains.heading_max))
+            prof, _ = self._stride(np.asarray(phase))
+            q[self._yaw] += ramp * u * np.array([prof["l"], prof["r"]])
+        return np.clip(q, self.lo, self.hi)
+
+
+def quat_heading(quat_wxyz: np.ndarray) -> float:
+    """Torso heading [rad]: yaw of the torso's x axis in the world, from a w x y z quaternion."""
+    w, x, y, z = quat_wxyz
+    return float(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+def fade_in(t: float, ramp_s: float) -> float:
+    """The gait's fade-in 0..1 at time ``t`` [s] (smoothstep over ``ramp_s``; 1 when ``ramp_s`` is 0)."""
+    r = min(1.0, t / ramp_s) if ramp_s > 0 else 1.0
+    return r * r * (3 - 2 * r)
+
+
 # ------------------------------------------------------------------------------------ walker
 @dataclass(frozen=True)
 class BipedConfig:
@@ -421,13 +467,11 @@ class BipedWalker:
         self.s_gyro = sensor("imu_gyro")
         self.s_quat = sensor("imu_quat")
         self.s_touch = np.array([sensor("l_foot_touch").start, sensor("r_foot_touch").start])
-        self.G = gyro_matrix(gains)  # (20, 3)
-        self.Gt = tilt_matrix(gains)  # (20, 2)
+        self.feedback = BalanceFeedback(gains, params, self.lo, self.hi)
+        self.G, self.Gt = self.feedback.G, self.feedback.Gt
         st = getattr(self.reference, "stance", None) if stance is None else stance
         self.stance = np.asarray(st if st is not None else self.reference(np.zeros(())), dtype=float)
         self._advance = getattr(self.reference, "advance", None)
-        # steering: hip yaw follows the stride profile of the gait phase (the StepPattern's timing)
-        self._stride = StepPattern(params).stride
         self.heading_d = 0.0
         self.rng = np.random.default_rng(seed)
         self.reset()
@@ -460,27 +504,16 @@ class BipedWalker:
 
     def heading(self) -> float:
         """Torso heading [rad] from the IMU quaternion: yaw of the torso's x axis in the world."""
-        w, x, y, z = self.data.sensordata[self.s_quat]
-        return float(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+        return quat_heading(self.data.sensordata[self.s_quat])
 
     def control(self) -> np.ndarray:
         """Targets (20,) [rad] for this tick (written to ``data.ctrl``)."""
         d, c = self.data, self.config
-        ramp = min(1.0, self.t / c.ramp_s) if c.ramp_s > 0 else 1.0
-        ramp = ramp * ramp * (3 - 2 * ramp)
+        ramp = fade_in(self.t, c.ramp_s)
         ref = np.asarray(self.reference(np.asarray(self.phase)), dtype=float)  # (20,)
         q = self.stance + ramp * (ref - self.stance)
         gyro = d.sensordata[self.s_gyro] + c.gyro_noise * self.rng.standard_normal(3)
-        q = q + self.G @ gyro
-        if self.Gt.any():
-            q = q + self.Gt @ np.array(torso_roll_pitch(d.sensordata[self.s_quat]))
-        if self.gains.heading:
-            # each stance foot turns from +u to -u under the torso: the torso yaws by +2u per step
-            u = float(np.clip(-self.gains.heading * _wrap(self.heading() - self.heading_d),
-                              -self.gains.heading_max, self.gains.heading_max))
-            prof, _ = self._stride(np.asarray(self.phase))
-            q[self._yaw] += ramp * u * np.array([prof["l"], prof["r"]])
-        q = np.clip(q, self.lo, self.hi)
+        q = self.feedback(q, self.phase, gyro, d.sensordata[self.s_quat], self.heading_d, ramp)
         d.ctrl[self.act] = q
         self.target = q
         return q

@@ -183,6 +183,7 @@ class DynamixelDriver:
         self.instruction = read_instruction(config, read_mode)
         self._goal_write = sdk.GroupSyncWrite(self.port, self.ph, ct.ADDR_GOAL_POSITION, 4)
         self._goal_params_added = False
+        self.requested = False  # a read instruction sent, its replies not collected yet
         self.bytes_tx = 0
         self.bytes_rx = 0
         self.is_open = False
@@ -258,6 +259,7 @@ class DynamixelDriver:
 
     def write_byte(self, servo_id: int, address: int, value: int, what: str) -> int:
         """Unicast 1-byte write with status; returns the status error byte (alert bit included)."""
+        self.cancel_request()
         result, error = self._port_call(self.ph.write1ByteTxRx, self.port, servo_id, address, value)
         self.bytes_tx += 13
         self.bytes_rx += 11 if result == COMM_SUCCESS else 0
@@ -265,6 +267,7 @@ class DynamixelDriver:
         return error
 
     def read_byte(self, servo_id: int, address: int, what: str) -> tuple[int, int]:
+        self.cancel_request()
         value, result, error = self._port_call(self.ph.read1ByteTxRx, self.port, servo_id, address)
         self.bytes_tx += 14
         self.bytes_rx += 12 if result == COMM_SUCCESS else 0
@@ -298,6 +301,7 @@ class DynamixelDriver:
 
     # -- group transfers (one instruction for all servos) ----------------------------------------
     def _sync_write(self, address: int, size: int, values) -> None:
+        self.cancel_request()
         group = self.sdk.GroupSyncWrite(self.port, self.ph, address, size)
         for sid, v in zip(self.ids, values):
             group.addParam(sid, list(int(v & ((1 << (8 * size)) - 1)).to_bytes(size, "little")))
@@ -315,6 +319,7 @@ class DynamixelDriver:
 
     def write_goals(self, ticks: np.ndarray) -> None:
         """Sync write of goal position, ``ticks`` (n_joints,) in joint order."""
+        self.cancel_request()
         g = self._goal_write
         for sid, v in zip(self.ids, ticks):
             param = list(int(v & 0xFFFFFFFF).to_bytes(4, "little"))
@@ -331,15 +336,46 @@ class DynamixelDriver:
     def read_state(self) -> BusState:
         """Present current, velocity and position of every servo -- and, with a sub-controller, its IMU
         in the same bulk read (one read transaction per cycle). Raises CommError naming the device."""
+        self.request_state()
+        return self.collect_state()
+
+    # pipelining (as the ROBOTIS framework does: the bulk read of the next cycle is sent right after
+    # this cycle's goals, its replies arrive while the host sleeps, the next cycle collects them)
+    def request_state(self) -> None:
+        """Send the read instruction only (the replies stay in the input buffer for :meth:`collect_state`)."""
+        what = self.instruction
         if self._bulk_read is not None:
-            return self._read_bulk_fast() if self.read_mode == "fast" else self._read_bulk()
-        if self.read_mode == "fast":
-            return self._read_state_fast()
-        L = self.state_length
-        result = self._port_call(self._sync_read.txPacket)
-        self.bytes_tx += 14 + self.n
+            fn = self._bulk_read.fastBulkReadTxPacket if self.read_mode == "fast" else self._bulk_read.txPacket
+            self.bytes_tx += 10 + 5 * (self.n + 1)
+        else:
+            fn = self._sync_read.fastSyncReadTxPacket if self.read_mode == "fast" else self._sync_read.txPacket
+            self.bytes_tx += 14 + self.n
+        result = self._port_call(fn)
         if result != COMM_SUCCESS:
-            raise _result_error(self.config, None, result, "sync read")
+            self.port.is_using = False
+            raise _result_error(self.config, None, result, what)
+        self.requested = True
+
+    def cancel_request(self) -> None:
+        """Forget an outstanding read (its replies are flushed by the next transmission)."""
+        if self.requested:
+            self.requested = False
+            self.port.is_using = False
+
+    def collect_state(self) -> BusState:
+        """The replies to the read :meth:`request_state` sent."""
+        if not self.requested:
+            raise CommError(f"{self.instruction}: collect without a request", None, None)
+        self.requested = False
+        try:
+            if self._bulk_read is not None:
+                return self._rx_bulk_fast() if self.read_mode == "fast" else self._rx_bulk()
+            return self._rx_sync_fast() if self.read_mode == "fast" else self._rx_sync()
+        finally:
+            self.port.is_using = False
+
+    def _rx_sync(self) -> BusState:
+        L = self.state_length
         raw = np.zeros((self.n, L), dtype=np.uint8)
         errors = np.zeros(self.n, dtype=np.int64)
         for k, sid in enumerate(self.ids):
@@ -351,12 +387,8 @@ class DynamixelDriver:
             errors[k] = error
         return self._decode(raw, errors)
 
-    def _read_state_fast(self) -> BusState:
+    def _rx_sync_fast(self) -> BusState:
         L = self.state_length
-        result = self._port_call(self._sync_read.fastSyncReadTxPacket)
-        self.bytes_tx += 14 + self.n
-        if result != COMM_SUCCESS:
-            raise _result_error(self.config, None, result, "fast sync read")
         data, result, _ = self._port_call(self.ph.fastSyncReadRx, self.port, self.sdk.BROADCAST_ID,
                                           (L + 4) * self.n)
         if result != COMM_SUCCESS:
@@ -377,12 +409,8 @@ class DynamixelDriver:
             errors[index[sid]] = error
         return self._decode(raw, errors)
 
-    def _read_bulk(self) -> BusState:
+    def _rx_bulk(self) -> BusState:
         L = self.state_length
-        result = self._port_call(self._bulk_read.txPacket)
-        self.bytes_tx += 10 + 5 * (self.n + 1)
-        if result != COMM_SUCCESS:
-            raise _result_error(self.config, None, result, "bulk read")
         raw = np.zeros((self.n, L), dtype=np.uint8)
         errors = np.zeros(self.n, dtype=np.int64)
         for k, sid in enumerate(self.ids):
@@ -409,12 +437,8 @@ class DynamixelDriver:
             return CommCorruptError(f"{who}: corrupt status packet for {what} ({name})", self.sub.device_id, result)
         return CommError(f"{who}: {what} failed ({name})", self.sub.device_id, result)
 
-    def _read_bulk_fast(self) -> BusState:
+    def _rx_bulk_fast(self) -> BusState:
         L = self.state_length
-        result = self._port_call(self._bulk_read.fastBulkReadTxPacket)
-        self.bytes_tx += 10 + 5 * (self.n + 1)
-        if result != COMM_SUCCESS:
-            raise _result_error(self.config, None, result, "fast bulk read")
         packet, result = self._port_call(self.ph.rxPacket, self.port, True)
         if result != COMM_SUCCESS:
             raise _result_error(self.config, None, result, "fast bulk read")

@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 import os
 import select
+import struct
 import threading
 import time
 import tty
@@ -59,6 +60,16 @@ from synergait.hardware.control_table import (
     indirect_data_map,
 )
 from synergait.hardware.errors import FaultSpecError, HardwareError
+
+#: the X-series layout the hot path packs directly (checked for every servo model at construction)
+_STATE = struct.Struct("<hii")  # present current / load (126), velocity (128), position (132)
+_I32 = struct.Struct("<i")
+_U16 = struct.Struct("<H")
+_PROFILE = struct.Struct("<II")  # profile acceleration (108), profile velocity (112)
+_FIXED = {"moving_threshold": 24, "profile_acceleration": 108, "profile_velocity": 112, "goal_position": 116,
+          "realtime_tick": 120, "moving": 122, "moving_status": 123, "present_velocity": 128,
+          "present_position": 132}
+
 
 class TwinReading(NamedTuple):
     """What a twin reports for one servo: present position [ticks] (continuous), velocity and current
@@ -189,6 +200,7 @@ class EmulatedServo:
         self._set("baud_rate", baud_index(baud))
         if return_delay is not None:
             self._set("return_delay_time", return_delay)
+        self.id_written = False  # set by a write of the ID item: the bus re-files this device
         self.turn_offset = 0  # ticks (whole turns) removed by Clear Multi-Turn: present = physical - offset
         self.tick_ms = 0.0
         self.pending: tuple[int, bytes] | None = None  # reg write
@@ -197,6 +209,10 @@ class EmulatedServo:
         self.silent = False
         self.velocity_raw = 0.0
         if model.is_servo:
+            for name, address in _FIXED.items():
+                if model.field(name).address != address:
+                    raise HardwareError(f"emulator: servo model {model.name}: {name} at {model.field(name).address}, "
+                                        f"the X-series layout has it at {address}")
             start = model.center if present is None else int(present)
             self.position = float(start)  # ticks, continuous (physical)
             self._set("present_position", start)
@@ -302,7 +318,7 @@ class EmulatedServo:
 
     def physical_goal(self) -> int:
         """Goal position [ticks] in the horn's physical frame (what a twin tracks)."""
-        return self.get("goal_position") + self.turn_offset
+        return _I32.unpack_from(self.mem, 116)[0] + self.turn_offset
 
     def clear_multi_turn(self) -> int:
         """Clear (0x10) option 0x01: the error code (0: done; result fail while moving)."""
@@ -321,7 +337,7 @@ class EmulatedServo:
     def tick(self, dt: float) -> None:
         """Realtime Tick: milliseconds modulo 32768."""
         self.tick_ms = (self.tick_ms + dt * 1000.0) % 32768.0
-        self._set("realtime_tick", int(self.tick_ms))
+        _U16.pack_into(self.mem, 120, int(self.tick_ms))
 
     def step(self, dt: float, present: "int | float | TwinReading | None" = None) -> None:
         """Advance the motion by ``dt`` seconds; ``present`` (ticks, or a :class:`TwinReading`) comes
@@ -362,27 +378,28 @@ class EmulatedServo:
     def _twin_reading(self, r: TwinReading) -> None:
         self.position = float(r.position)
         self.velocity_raw = float(r.velocity)
-        self._set("present_position", int(round(self.position - self.turn_offset)))
-        self._set("present_velocity", int(round(self.velocity_raw)))
+        mem = self.mem
         if self.model.current_unit_a is not None and r.current is not None:
-            limit = self.get("current_limit")
-            self._set("present_current", int(round(max(-limit, min(limit, r.current)))))
+            limit = mem[38] | (mem[39] << 8)  # current limit (38, 2 bytes)
+            current = int(round(max(-limit, min(limit, r.current))))
+        else:
+            current = _STATE.unpack_from(mem, 126)[0]
+        _STATE.pack_into(mem, 126, current, int(round(self.velocity_raw)),
+                         int(round(self.position - self.turn_offset)))
         self._update_moving()
 
     def _update_moving(self) -> None:
-        err = abs(self.physical_goal() - self.position)
-        on = self.torque
+        mem = self.mem
+        err = abs(_I32.unpack_from(mem, 116)[0] + self.turn_offset - self.position)
+        on = mem[64] == 1
         in_position = on and err <= IN_POSITION_TICKS
         ongoing = on and not in_position
-        moving = abs(self.velocity_raw) > self.get("moving_threshold") or ongoing
-        if self.get("profile_velocity") == 0:
-            profile = 0b00  # step
-        elif self.get("profile_acceleration") == 0:
-            profile = 0b01  # rectangular
-        else:
-            profile = 0b11  # trapezoidal
-        self._set("moving", 1 if moving else 0)
-        self._set("moving_status", int(in_position) | (int(ongoing) << 1) | (profile << 4))
+        threshold = _I32.unpack_from(mem, 24)[0]
+        moving = abs(self.velocity_raw) > threshold or ongoing
+        accel, velocity = _PROFILE.unpack_from(mem, 108)
+        profile = 0b00 if velocity == 0 else (0b01 if accel == 0 else 0b11)  # step / rectangular / trapezoidal
+        mem[122] = 1 if moving else 0
+        mem[123] = int(in_position) | (int(ongoing) << 1) | (profile << 4)
 
     # -- instructions -----------------------------------------------------------------------------
     def set_registered(self, value: int) -> None:
@@ -493,6 +510,8 @@ class EmulatedServo:
             return error
         for a, chunk in self._write_runs(address, data):
             self.mem[a:a + len(chunk)] = chunk
+            if a <= self.a_id < a + len(chunk):
+                self.id_written = True
             if self.model.is_servo and a <= 98 < a + len(chunk) and self.get("bus_watchdog") == 0:
                 self.watchdog_tripped = False
         return 0
@@ -763,8 +782,11 @@ class ServoBus:
     def _refile(self) -> None:
         """A servo whose ID (address 7) was written is filed under its new ID from now on (a second
         device on the same ID shadows nothing: the later one wins the key, both stay on the bus)."""
-        if all(sid == s.id for sid, s in self.servos.items()):
+        written = [s for s in self.servos.values() if s.id_written]
+        if not written:
             return
+        for s in written:
+            s.id_written = False
         moved = [(sid, s) for sid, s in self.servos.items() if sid != s.id]
         for sid, s in moved:
             del self.servos[sid]
@@ -919,18 +941,23 @@ class ServoBusEmulator:
     ``with ServoBusEmulator(bus, wire_timing=True) as emu: PortHandler(emu.device) ...``.
     ``clock`` is the time source of the bus logic (watchdog, motion) and of the wire timing.
 
-    Wire timing: an instruction is acted on when its last byte would have arrived (the bus is busy
-    until the previous transfer's last byte), each reply ends ``return delay + its bytes x 10 /
-    baud`` after the one before. No byte is ever delivered before its wire time. With ``coalesce``
+    Wire timing: an instruction is acted on at the bus time its last byte would have arrived (the bus
+    is busy until the previous transfer's last byte; the bus clock then runs up to that time, twin
+    included, without waiting for it), each reply ends ``return delay + its bytes x 10 / baud`` after
+    the one before. No byte is ever delivered before its wire time. With ``coalesce``
     (default) the status packets of one transaction (a sync or bulk read) are written together at
     the time the last one ends -- the host cannot finish the transaction earlier anyway -- which
     saves one wake-up per servo on both sides; ``coalesce=False`` writes each at its own time.
+    ``low_latency``: the bus thread asks the scheduler for a 0.5 ms slice
+    (:func:`synergait.hardware.realtime.request_short_slice`) so that it wakes on time on a loaded host.
     """
 
     def __init__(self, bus: ServoBus, *, wire_timing: bool = True, coalesce: bool = True,
                  clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
-                 poll_s: float = 0.01):
+                 poll_s: float = 0.01, low_latency: bool = True):
         self.bus = bus
+        self.low_latency = low_latency
+        self.short_slice = False  # whether the bus thread got its short scheduler slice
         self.wire_timing = wire_timing
         self.coalesce = coalesce
         self.clock = clock
@@ -1023,6 +1050,10 @@ class ServoBusEmulator:
         self.bus.stats.bytes_out += len(data)
 
     def _serve(self) -> None:
+        if self.low_latency:
+            from synergait.hardware.realtime import request_short_slice
+
+            self.short_slice = request_short_slice(0.0005)
         try:
             while not self._stop.is_set():
                 readable, _, _ = select.select([self._master, self._wake_r], [], [], self.poll_s)
@@ -1075,9 +1106,9 @@ class ServoBusEmulator:
         for item in self.parser.packets():
             raw = item.raw  # type: ignore[union-attr]
             end_rx = start + len(raw) * self.byte_time
-            if self.wire_timing:
-                self._sleep_until(end_rx)
-            t = self.clock()
+            # acted on at the bus time its last byte arrives (no wake-up just for that: the replies'
+            # deadline below is the one sleep; a loaded host pays every extra wake-up in latency)
+            t = max(end_rx, self.clock()) if self.wire_timing else self.clock()
             with self.lock:
                 if isinstance(item, P.CrcError):
                     replies = self.bus.handle_crc_error(raw, t)

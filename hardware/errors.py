@@ -94,3 +94,7 @@ class FaultSpecError(HardwareError):
 
 class DeployError(HardwareError):
     """A deployment that cannot start (bad provider output, unknown joint, ...)."""
+
+
+class BusCapacityError(DeployError):
+    """A control rate above what the bus can carry (the message names the option and the capacity)."""

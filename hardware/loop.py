@@ -2,8 +2,12 @@
 
 Each cycle k (release time r_k, deadline r_k + period):
 
-1. read present position / velocity / current of every servo (bounded retries on communication
-   errors; after the last retry a safe stop),
+1. read present position / velocity / current of every servo, and the sub-controller's IMU when the
+   bus has one (bounded retries on communication errors; after the last retry a safe stop). With a
+   backend that can split the read (``request_state`` / ``collect_state``: the driver) the read is
+   *pipelined* as in the ROBOTIS framework: cycle k-1 sends it right after its goals, the replies
+   arrive while the host sleeps, cycle k collects them -- the state is then sampled about one
+   period before it is used, and the bus latency is off the critical path,
 2. any status with the hardware alert bit -> read Hardware Error Status of that servo, stop, report
    the servo, its joint and the bit,
 3. target = provider(k * period) (nominal time), blended in from the start pose during the ramp,
@@ -131,7 +135,7 @@ class ControlLoop:
     def __init__(self, bus: BusBackend, config: RobotConfig, provider: TargetProvider, *, rate_hz: float = 100.0,
                  safety: SafetyConfig = SafetyConfig(), log: IO[str] | None = None,
                  clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
-                 handle_signals: bool = True):
+                 handle_signals: bool = True, pipeline: bool = True):
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
         self.bus, self.config, self.provider = bus, config, provider
@@ -149,6 +153,9 @@ class ControlLoop:
         self.max_step = safety.max_speed * self.period
         self.stop_signal: int | None = None
         self.log_lines = 0
+        self.duration_s: float | None = None
+        self.pipelined = bool(pipeline) and hasattr(bus, "request_state") and hasattr(bus, "collect_state")
+        self._requested = False
 
     # -- signals ----------------------------------------------------------------------------------
     def _on_signal(self, signum, frame) -> None:
@@ -160,6 +167,17 @@ class ControlLoop:
     # -- pieces -----------------------------------------------------------------------------------
     def _read(self, events: list[str]) -> tuple[BusState, int]:
         tries = 0
+        if self._requested:  # pipelined: the read went out at the end of the last cycle
+            self._requested = False
+            try:
+                return self.bus.collect_state(), 0
+            except CommError as exc:
+                events.append(str(exc))
+                if tries >= self.safety.retries:
+                    raise _Stop(STOP_COMM_FAILURE, f"{exc}; gave up after {tries + 1} tries",
+                                {"servo_id": exc.servo_id, "joint": self.config.joint_of_servo(exc.servo_id)
+                                 if exc.servo_id is not None else None, "result": exc.result}) from exc
+                tries += 1
         while True:
             try:
                 return self.bus.read_state(), tries
@@ -192,8 +210,11 @@ class ControlLoop:
                                                    "hardware_error_status": status, "bits": bits,
                                                    "also_alerting": others})
 
-    def _target(self, t: float) -> np.ndarray:
-        value = self.provider(t)
+    def _target(self, t: float, state: BusState | None = None) -> np.ndarray:
+        if getattr(self.provider, "uses_imu", False):
+            value = self.provider(t, None if state is None else state.imu)
+        else:
+            value = self.provider(t)
         if isinstance(value, dict) or hasattr(value, "keys"):
             q = self.config.vector(dict(value), default=self._last_target)
         else:
@@ -216,10 +237,16 @@ class ControlLoop:
 
     # -- run --------------------------------------------------------------------------------------
     def run(self, seconds: float | None = None, cycles: int | None = None) -> RunResult:
-        """Run ``cycles`` cycles (or ``round(seconds * rate_hz)``); torque off at the end."""
+        """Run ``cycles`` cycles (or ``round(seconds * rate_hz)``); torque off at the end. With
+        ``seconds`` the run is also bounded by its duration: no cycle starts later than ``seconds`` plus
+        the tolerated lag (``max_lag`` periods) after the first -- a run that fell behind ends with
+        fewer cycles (the stop detail says so), it never runs long."""
+        self.duration_s = seconds
         if cycles is None:
             if seconds is None:
                 raise ValueError("give seconds or cycles")
+            if not seconds > 0 or not np.isfinite(seconds):
+                raise ValueError(f"seconds must be a positive finite number, got {seconds}")
             cycles = int(round(seconds * self.rate_hz))
         old_handlers = {}
         if self.handle_signals and threading.current_thread() is threading.main_thread():
@@ -261,9 +288,15 @@ class ControlLoop:
             if watchdog:
                 self.bus.set_watchdog(watchdog)
             anchor, k_anchor = self.clock(), 0
+            first_release = anchor
+            duration = getattr(self, "duration_s", None)
             last_contact = anchor
             for k in range(n_cycles):
                 release = anchor + (k - k_anchor) * self.period
+                if duration is not None and self.clock() >= first_release + duration + self.safety.max_lag * self.period:
+                    detail = (f"ran {k} of {n_cycles} cycles: the {duration} s duration (plus the tolerated lag of "
+                              f"{self.safety.max_lag} periods) was reached")
+                    break
                 if self.stop_signal is not None:
                     name = signal.Signals(self.stop_signal).name
                     raise _Stop(STOP_SIGNAL, f"{name} received before cycle {k}")
@@ -297,7 +330,7 @@ class ControlLoop:
                         record["watchdog_rearm"] = round(gap * 1e3, 3)
                     last_present = state.position.copy()
                     self._check_alerts(state, k)
-                    target = self._target(t_nom)
+                    target = self._target(t_nom, state)
                     self._last_target = target
                     ramp = _smoothstep(t_nom / self.safety.ramp_s) if self.safety.ramp_s > 0 else 1.0
                     desired = q_start + ramp * (target - q_start)
@@ -313,11 +346,19 @@ class ControlLoop:
                     t0 = self.clock()
                     self.bus.write_goals(ticks)
                     last_contact = self.clock()
-                    bus_s += last_contact - t0
+                    if self.pipelined and k + 1 < n_cycles:
+                        try:
+                            self.bus.request_state()
+                            self._requested = True
+                        except CommError as exc:  # the next cycle reads afresh
+                            events.append(str(exc))
+                    bus_s += self.clock() - t0
                     prev_cmd = cmd
                     counts["clamped"] += n_clamped
                     counts["rate_limited"] += n_limited
                     counts["out_of_limit"] += n_out
+                    if state.imu is not None:
+                        record.update(gyro=np.round(state.imu.gyro, 5).tolist(), rpy=np.round(state.imu.rpy, 5).tolist())
                     record.update(target=np.round(target, 5).tolist(), command=ticks.tolist(),
                                   present=state.position.tolist(), velocity=state.velocity.tolist(),
                                   current=state.current.tolist(), status=state.errors.tolist(),
@@ -375,6 +416,9 @@ class ControlLoop:
 
     def _shutdown(self, reason: str, present: np.ndarray | None, torque_on: bool) -> bool:
         """Safe stop; returns whether torque is left on."""
+        if self._requested:
+            self._requested = False
+            getattr(self.bus, "cancel_request", lambda: None)()
         if reason == STOP_PORT_ERROR:
             return torque_on  # nothing can reach the servos; the watchdog stops them
         try:

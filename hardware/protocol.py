@@ -111,6 +111,8 @@ def stuff(body: bytes, prefix: bytes = b"") -> bytes:
     back across the INST boundary, so a body starting ``FD`` after ``... FF FF`` would count. In a
     real packet the byte before INST is LEN_H, so the look-back only matters for LEN_H == 0xFF.
     """
+    if b"\xff\xff\xfd" not in bytes(prefix[-2:]) + bytes(body):
+        return bytes(body)  # nothing to stuff (the common case): no per-byte loop
     out = bytearray()
     prev2, prev1 = (prefix[-2], prefix[-1]) if len(prefix) >= 2 else (-1, -1)
     for byte in body:
@@ -126,6 +128,8 @@ def stuff(body: bytes, prefix: bytes = b"") -> bytes:
 
 def unstuff(body: bytes, prefix: bytes = b"") -> bytes:
     """Remove the ``FD`` that :func:`stuff` inserted after every ``FF FF FD``."""
+    if b"\xff\xff\xfd" not in bytes(prefix[-2:]) + bytes(body):
+        return bytes(body)
     out = bytearray()
     prev2, prev1 = (prefix[-2], prefix[-1]) if len(prefix) >= 2 else (-1, -1)
     i = 0

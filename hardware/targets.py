@@ -1,11 +1,13 @@
 """Target providers for the control loop: callables ``t [s] -> joint angles`` (dict name -> rad, or an
 array (n_joints,) in the robot config's joint order).
 
-* :func:`synergy_cpg_gait` -- the humanoid synergy CPG retargeted to the biped
+* :class:`ClosedLoopCPGGait` -- the humanoid synergy CPG retargeted to the biped
   (:class:`synergait.controllers.retarget.CPGReference`, the reference the MuJoCo walker runs in
-  ``controllers/biped.py``), stepped once per control cycle: ``synergait deploy --gait cpg``.
-  Open loop: the servo bus carries no IMU, so the walker's gyro / tilt feedback and heading
-  steering are not part of it.
+  ``controllers/biped.py``), stepped once per control cycle, with the walker's own gyro / tilt
+  feedback and heading steering (:class:`synergait.controllers.biped.BalanceFeedback`) fed from the
+  IMU the loop bulk-reads from the OP3 sub-controller each cycle: ``synergait deploy --gait cpg``
+  (the default).
+* :func:`synergy_cpg_gait` -- the same CPG open loop (no IMU): ``--gait cpg-open``.
 * :func:`op3_stepping_gait` -- a smooth sinusoidal stepping pattern in the OP3 style (period 600 ms,
   bent-knee stance, alternating foot lift that keeps the foot parallel to the ground, lateral sway
   on hip and ankle roll, counter-swinging arms): ``--gait stepping``.
@@ -135,3 +137,78 @@ def synergy_cpg_gait(config: RobotConfig, rate_hz: float = 100.0, *, reference=N
     provider.joint_names = config.names  # type: ignore[attr-defined]
     provider.reference = reference  # type: ignore[attr-defined]
     return provider
+
+
+class ClosedLoopCPGGait:
+    """The retargeted synergy CPG with the twin walk's balance feedback, as a control-loop provider that
+    takes the IMU: ``provider(t, imu) -> (n_joints,)`` [rad] in the config's joint order.
+
+    Per call (cycle ``k``, ``t = k / rate_hz``): the CPG advances to tick ``k``; ``q = stance +
+    fade_in(t) (reference - stance)``; then :class:`~synergait.controllers.biped.BalanceFeedback` adds
+    ``G @ gyro + Gt @ (roll, pitch)`` and the heading steering on the hip yaws -- exactly what
+    :class:`~synergait.controllers.biped.BipedWalker` does in MuJoCo, with the gyro and orientation
+    from the bus (:class:`~synergait.hardware.driver.ImuState`: the sub-controller's registers) instead
+    of the simulator's sensors. The desired heading is the first reading's yaw. ``imu`` None (a bus
+    without the sub-controller) raises :class:`DeployError`. Stateful: one per run.
+
+    reference: a :class:`~synergait.controllers.retarget.CPGReference` ticking every ``1 / rate_hz``
+    (default: :func:`~synergait.controllers.retarget.synergy_cpg_reference`, the shipped synergy model,
+    as ``play --robot servo_biped --physics``).
+    """
+
+    uses_imu = True
+
+    def __init__(self, config: RobotConfig, rate_hz: float, *, reference=None, gains=None, params=None,
+                 ramp_s: float | None = None):
+        from synergait.controllers.biped import (
+            JOINTS, BalanceFeedback, BipedConfig, FeedbackGains, GaitParams, fade_in, joint_limits, load_model,
+        )
+
+        if rate_hz <= 0:
+            raise DeployError(f"closed-loop CPG gait: rate {rate_hz} Hz must be positive")
+        missing = [n for n in config.names if n not in JOINTS]
+        if missing:
+            raise DeployError(f"{config.source}: the synergy CPG gait drives the servo biped's joints; no retargeted "
+                              f"target for joint(s) {', '.join(missing)}")
+        self.dt = 1.0 / rate_hz
+        self.rate_hz = float(rate_hz)
+        params = params or GaitParams()
+        if reference is None:
+            from synergait.controllers.retarget import synergy_cpg_reference
+
+            reference = synergy_cpg_reference(params, self.dt)
+        if abs(reference.dt - self.dt) > 1e-12:
+            raise DeployError(f"closed-loop CPG gait: the CPG ticks every {reference.dt} s, the loop every {self.dt} s")
+        self.reference = reference
+        lo, hi = joint_limits(load_model())
+        self.feedback = BalanceFeedback(gains or FeedbackGains(), params, lo, hi)
+        self.ramp_s = BipedConfig.ramp_s if ramp_s is None else float(ramp_s)
+        self._fade = fade_in
+        self.stance = np.asarray(reference.stance, dtype=float)
+        self.order = np.array([JOINTS.index(n) for n in config.names])  # config order -> JOINTS columns
+        self.tick = 0
+        self.phase = 0.0
+        self.heading_d: float | None = None
+        self.joint_names = config.names
+
+    def __call__(self, t: float, imu=None) -> np.ndarray:
+        if imu is None:
+            raise DeployError("closed-loop CPG gait: no IMU reading (the robot config has no [subcontroller], or "
+                              "the bus read did not include it); use --gait cpg-open for the open-loop CPG")
+        n = int(round(t * self.rate_hz))
+        if n < self.tick:
+            raise DeployError(f"closed-loop CPG gait: asked for t = {t:.4f} s after t = {self.tick * self.dt:.4f} s "
+                              "(the CPG cannot run backwards)")
+        while self.tick < n:
+            self.phase = float(self.reference.advance(self.dt))
+            self.tick += 1
+        quat = imu.quat
+        if self.heading_d is None:
+            from synergait.controllers.biped import quat_heading
+
+            self.heading_d = quat_heading(quat)
+        ramp = self._fade(t, self.ramp_s)
+        ref = np.asarray(self.reference(np.asarray(self.phase)), dtype=float)
+        q = self.stance + ramp * (ref - self.stance)
+        q = self.feedback(q, self.phase, imu.gyro, quat, self.heading_d, ramp)
+        return q[self.order]

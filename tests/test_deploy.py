@@ -3,6 +3,7 @@
 import json
 import os
 import signal
+from dataclasses import replace
 import subprocess
 import sys
 
@@ -216,7 +217,8 @@ def run_emulated(tmp_path, faults, seconds=0.3, safety=SafetyConfig(ramp_s=0.2))
     device = emu.start()
     log = tmp_path / "run.jsonl"
     try:
-        out = deploy(CONFIG, device, seconds=seconds, log_path=str(log), safety=safety, handle_signals=False)
+        out = deploy(CONFIG, device, seconds=seconds, rate_hz=100.0, log_path=str(log), safety=safety,
+                     handle_signals=False)
     finally:
         emu.stop()
     assert not emu.running
@@ -273,6 +275,7 @@ def test_port_closing_is_reported(tmp_path):
 
 
 # ---- the CLI, wire timing on ---------------------------------------------------------------------
+@pytest.mark.integration
 def test_cli_emulate_and_deploy_with_wire_timing(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     emu = subprocess.Popen([sys.executable, "-m", "synergait", "emulate", "--robot", "servo_biped"],
@@ -282,17 +285,20 @@ def test_cli_emulate_and_deploy_with_wire_timing(tmp_path):
         assert device.startswith("/dev/pts/")
         log = tmp_path / "run.jsonl"
         run = subprocess.run([sys.executable, "-m", "synergait", "deploy", "--robot", "servo_biped", "--port", device,
-                              "--seconds", "0.5", "--log", str(log), "--json"],
+                              "--gait", "stepping", "--rate", "50", "--seconds", "1", "--log", str(log), "--json"],
                              capture_output=True, text=True, timeout=60, env=env)
         assert run.returncode == 0, run.stderr
         out = json.loads(run.stdout)
         assert out["cycles"] == 50 == out["log_lines"] == len(log.read_text().splitlines())
         assert out["out_of_limit_commands"] == 0 and out["stopped_reason"] == "completed"
-        assert out["wire_min_ms"] == pytest.approx(5.68)
-        assert out["wire_min_read_ms"] == pytest.approx(4.54)
-        assert out["bus_ms_mean"] > 4.54  # the sync read alone cannot beat its wire time
-        for key in ("rate_hz", "late_cycles", "bus_ms_max", "bytes_per_cycle"):
-            assert key in out
+        # 2 Mbps, bulk read of 20 servos + the sub-controller (115 + 449 bytes), goal sync write (114 bytes)
+        assert out["read_instruction"] == "bulk read" and out["pipelined"] is True
+        assert out["wire_min_ms"] == pytest.approx(3.39)
+        assert out["wire_min_read_ms"] == pytest.approx(2.82)
+        assert out["bus_capacity_hz"] == pytest.approx(295.0)
+        assert 678 <= out["bytes_per_cycle"] < 678 + 40  # + start-up and shut-down packets spread over 50 cycles
+        first = json.loads(log.read_text().splitlines()[0])
+        assert first["gyro"] == [0.0, 0.0, 0.0] and first["rpy"] == [0.0, 0.0, 0.0]  # the IMU at rest, logged
     finally:
         emu.send_signal(signal.SIGINT)
         rc = emu.wait(timeout=10)
@@ -330,11 +336,15 @@ def test_gait_choice_and_twin_report_needs_twin():
     from synergait.commands.hardware import DEFAULT_GAIT, GAITS, make_gait
     from synergait.hardware.errors import DeployError
 
-    assert GAITS == ("cpg", "stepping") and DEFAULT_GAIT == "stepping"
+    assert GAITS == ("cpg", "cpg-open", "stepping") and DEFAULT_GAIT == "cpg"
     q = make_gait(CONFIG, "stepping")(0.15)
     assert np.array_equal(q, op3_stepping_gait(CONFIG)(0.15))
-    with pytest.raises(DeployError, match=r"unknown gait 'trot' \(known: cpg, stepping\)"):
+    with pytest.raises(DeployError, match=r"unknown gait 'trot' \(known: cpg, cpg-open, stepping\)"):
         make_gait(CONFIG, "trot")
+    bare = replace(CONFIG, subcontroller=None)
+    with pytest.raises(DeployError, match=r"--gait cpg runs closed loop on the IMU of a sub-controller; the config "
+                                          r"has no \[subcontroller\] \(use --gait cpg-open\)"):
+        make_gait(bare, "cpg")
     run = subprocess.run([sys.executable, "-m", "synergait", "emulate", "--twin-report", "x.json"],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 1 and run.stderr.strip() == "synergait: error: --twin-report needs --twin"
