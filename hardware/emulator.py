@@ -746,11 +746,11 @@ class ServoBus:
         return servo
 
     def _status(self, servo: EmulatedServo, error: int = 0, params: bytes = b"", *, kind: str = "other",
-                now: float = 0.0) -> list[Reply]:
+                now: float = 0.0, reply_id: int | None = None) -> list[Reply]:
         level = servo.status_return_level
         if kind == "ping" or (kind == "read" and level >= 1) or level >= 2:
-            reply = Reply(servo.id, P.status_packet(servo.id, servo.error_byte(error), params),
-                          servo.return_delay_s)
+            sid = servo.id if reply_id is None else reply_id
+            reply = Reply(sid, P.status_packet(sid, servo.error_byte(error), params), servo.return_delay_s)
             reply = self._reply_faults(reply, now)
             return [reply] if reply is not None else []
         return []
@@ -841,7 +841,10 @@ class ServoBus:
                 return self._status(servo, P.ERR_DATA_LENGTH, now=now)
             address, data = P.from_le(params[:2]), bytes(params[2:])
             if inst == P.WRITE:
+                old_id = servo.id
                 error = servo.write(address, data)
+                if servo.id != old_id:  # the status of an ID change still comes from the old ID
+                    return self._status(servo, error, now=now, reply_id=old_id)
             else:
                 error = servo.check_write(address, data)
                 if not error:
@@ -969,6 +972,7 @@ class ServoBusEmulator:
         self._wake_r = self._wake_w = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self.stopped = threading.Event()  # set when the bus thread has ended (stop, a close fault, an error)
         self.lock = threading.Lock()
         self.parser = P.StreamParser()
         self.closed_by_fault = False
@@ -985,6 +989,7 @@ class ServoBusEmulator:
         self.device = os.ttyname(self._slave)
         self._wake_r, self._wake_w = os.pipe()
         self._stop.clear()
+        self.stopped.clear()
         self._thread = threading.Thread(target=self._serve, name="servo-bus-emulator", daemon=True)
         self._thread.start()
         return self.device
@@ -1077,6 +1082,8 @@ class ServoBusEmulator:
                     self._drain()
         except BaseException as exc:  # surfaced to the owner, never swallowed
             self.error = exc
+        finally:
+            self.stopped.set()
 
     def _drain(self) -> None:
         """On stop: act on what the host already wrote (a last torque-off), replies dropped."""

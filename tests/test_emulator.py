@@ -1,15 +1,20 @@
 """The Protocol 2.0 bus emulator: control table rules, broadcast rules, faults, and the real SDK on its pty."""
 
+import inspect
+import math
+import sys
+import threading
 import time
 
 import dynamixel_sdk as sdk
+import numpy as np
 import pytest
 import serial
 
 from synergait.hardware import protocol as P
 from synergait.hardware.control_table import XL430_W250, XM430_W350
 from synergait.hardware.emulator import ServoBusEmulator, build_bus, parse_faults
-from synergait.hardware.errors import FaultSpecError
+from synergait.hardware.errors import FaultSpecError, HardwareError
 
 
 def ask(bus, raw, now=0.0):
@@ -166,8 +171,10 @@ def test_fault_spec_errors_name_the_item():
 def emulator():
     emus = []
 
-    def make(ids=range(1, 5), wire_timing=False, **kw):
-        emu = ServoBusEmulator(build_bus(list(ids), return_delay=0, **kw), wire_timing=wire_timing)
+    def make(ids=range(1, 5), wire_timing=False, clock=None, **kw):
+        ids = ids if isinstance(ids, dict) else list(ids)
+        extra = {} if clock is None else {"clock": clock}
+        emu = ServoBusEmulator(build_bus(ids, return_delay=0, **kw), wire_timing=wire_timing, **extra)
         emu.start()
         emus.append(emu)
         port = sdk.PortHandler(emu.device)
@@ -175,7 +182,12 @@ def emulator():
         emus.append(port)
         return emu, port, sdk.PacketHandler(2.0)
 
+    # the SDK busy-waits for replies holding the GIL; a short switch interval lets the emulator's
+    # thread in this same process answer within the SDK's packet timeout on a loaded machine
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
     yield make
+    sys.setswitchinterval(interval)
     for obj in reversed(emus):
         if isinstance(obj, sdk.PortHandler):
             obj.closePort()
@@ -252,9 +264,7 @@ def test_port_close_fault_makes_the_device_vanish(emulator):
     emu, port, ph = emulator([1], faults="close:after=1")
     with pytest.raises(serial.SerialException, match="device disconnected"):
         ph.ping(port, 1)
-    deadline = time.monotonic() + 2
-    while emu.running and time.monotonic() < deadline:
-        time.sleep(0.01)
+    assert emu.stopped.wait(2.0)
     assert emu.closed_by_fault and not emu.running
 
 
@@ -280,3 +290,184 @@ def test_instruction_with_bad_crc_gets_a_crc_error_status(emulator):
     reply = P.decode(buf)
     assert (reply.servo_id, reply.error) == (1, P.ERR_CRC)
     assert emu.bus.stats.crc_errors == 1
+
+
+# ---- fidelity (issue 14), through the SDK as users call it, on an injected bus clock -------------
+class BusClock:
+    """The emulator's injected clock: the bus time moves only when the test moves it."""
+
+    def __init__(self, t=10.0):
+        self.t = t
+        self.lock = threading.Lock()
+
+    def __call__(self):
+        with self.lock:
+            return self.t
+
+    def advance(self, dt):
+        with self.lock:
+            self.t += dt
+
+
+def test_sdk_id_change_refiles_the_servo(emulator):
+    emu, port, ph = emulator([1, 3])
+    assert ph.write1ByteTxRx(port, 3, 7, 9) == (sdk.COMM_SUCCESS, 0)  # ID (EEPROM, torque off)
+    assert ph.ping(port, 9) == (1020, sdk.COMM_SUCCESS, 0)
+    assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT
+    assert sorted(emu.bus.servos) == [1, 9] and emu.servo(9).id == 9
+    found, result = ph.broadcastPing(port)
+    assert result == sdk.COMM_SUCCESS and sorted(found) == [1, 9] and found[9][0] == 1020
+    # reads and writes reach it under the new ID
+    assert ph.write1ByteTxRx(port, 9, 65, 1) == (sdk.COMM_SUCCESS, 0)
+    assert emu.servo(9).get("led") == 1
+
+
+def test_sdk_clear_multi_turn_in_extended_position_mode(emulator):
+    clock = BusClock()
+    emu, port, ph = emulator([1], clock=clock)
+    assert ph.write1ByteTxRx(port, 1, 11, 4) == (sdk.COMM_SUCCESS, 0)  # extended position mode
+    assert ph.write1ByteTxRx(port, 1, 64, 1) == (sdk.COMM_SUCCESS, 0)
+    assert ph.write4ByteTxRx(port, 1, 116, 4734) == (sdk.COMM_SUCCESS, 0)
+    clock.advance(2.0)  # 2686 ticks at the no-load speed (3140 ticks/s) take 0.86 s
+    ph.read1ByteTxRx(port, 1, 122)  # a packet: the bus time moves to the new clock
+    clock.advance(0.05)
+    assert ph.read1ByteTxRx(port, 1, 122) == (0, sdk.COMM_SUCCESS, 0)  # at rest
+    assert ph.read4ByteTxRx(port, 1, 132) == (4734, sdk.COMM_SUCCESS, 0)
+    assert ph.clearMultiTurn(port, 1) == (sdk.COMM_SUCCESS, 0)
+    present, result, _ = ph.read4ByteTxRx(port, 1, 132)
+    assert result == sdk.COMM_SUCCESS and present == 4734 - 4096 and 0 <= present <= 4095
+    assert ph.read4ByteTxRx(port, 1, 116)[0] == 638  # the goal moved with it: the horn stays
+    clock.advance(0.5)
+    assert ph.read4ByteTxRx(port, 1, 132)[0] == 638
+
+
+def test_sdk_clear_multi_turn_while_moving_fails(emulator):
+    clock = BusClock()
+    emu, port, ph = emulator([1], clock=clock)
+    ph.write1ByteTxRx(port, 1, 11, 4)
+    ph.write1ByteTxRx(port, 1, 64, 1)
+    ph.write4ByteTxRx(port, 1, 116, 9000)
+    clock.advance(0.1)
+    assert ph.read1ByteTxRx(port, 1, 122)[0] == 1
+    assert ph.clearMultiTurn(port, 1) == (sdk.COMM_SUCCESS, P.ERR_RESULT_FAIL)
+
+
+def test_sdk_indirect_address_mirrors_present_position_and_writes_land(emulator):
+    clock = BusClock()
+    emu, port, ph = emulator([1], clock=clock)
+    # Indirect Address 1..4 (168..174) -> Present Position (132..135); 5..8 -> Goal Position (116..119)
+    for k in range(4):
+        assert ph.write2ByteTxRx(port, 1, 168 + 2 * k, 132 + k) == (sdk.COMM_SUCCESS, 0)
+        assert ph.write2ByteTxRx(port, 1, 176 + 2 * k, 116 + k) == (sdk.COMM_SUCCESS, 0)
+    # the second block: Indirect Address 29 (578) -> Moving (122), its data at 634
+    assert ph.write2ByteTxRx(port, 1, 578, 122) == (sdk.COMM_SUCCESS, 0)
+    assert ph.read4ByteTxRx(port, 1, 224) == (2048, sdk.COMM_SUCCESS, 0)
+    assert ph.write1ByteTxRx(port, 1, 64, 1) == (sdk.COMM_SUCCESS, 0)
+    assert ph.write2ByteTxRx(port, 1, 168, 140)[1] == P.ERR_ACCESS  # indirect addresses: torque off only
+    assert ph.write4ByteTxRx(port, 1, 228, 2548) == (sdk.COMM_SUCCESS, 0)  # goal through indirect data
+    assert emu.servo(1).get("goal_position") == 2548
+    clock.advance(0.05)
+    assert ph.read1ByteTxRx(port, 1, 634) == (1, sdk.COMM_SUCCESS, 0)  # moving, seen through 634
+    present = ph.read4ByteTxRx(port, 1, 224)[0]
+    assert present == ph.read4ByteTxRx(port, 1, 132)[0] == emu.servo(1).get("present_position")
+    assert 2048 < present < 2548
+    # the SDK's indirect-address example reads both in one go: data 1..4 and 5..8 -> 8 bytes
+    data, result, _ = ph.readTxRx(port, 1, 224, 8)
+    assert result == sdk.COMM_SUCCESS and P.from_le(bytes(data[4:])) == 2548
+    # a write through indirect data obeys the target's rules: past the max position limit
+    assert ph.write4ByteTxRx(port, 1, 228, 5000)[1] == P.ERR_DATA_LIMIT
+
+
+def test_sdk_realtime_tick_advances_with_the_bus_clock(emulator):
+    clock = BusClock()
+    emu, port, ph = emulator([1], clock=clock)
+    t0, result, _ = ph.read2ByteTxRx(port, 1, 120)
+    assert result == sdk.COMM_SUCCESS
+    clock.advance(0.250)
+    assert ph.read2ByteTxRx(port, 1, 120)[0] == (t0 + 250) % 32768
+    clock.advance(40.0)  # wraps at 32768 ms
+    assert ph.read2ByteTxRx(port, 1, 120)[0] == (t0 + 40250) % 32768
+
+
+def test_sdk_moving_goes_one_then_zero_with_in_position(emulator):
+    clock = BusClock()
+    emu, port, ph = emulator([1], clock=clock)
+    assert ph.read1ByteTxRx(port, 1, 122)[0] == 0
+    ph.write1ByteTxRx(port, 1, 64, 1)
+    ph.write4ByteTxRx(port, 1, 116, 3048)  # 1000 ticks away: 0.32 s at the no-load speed
+    clock.advance(0.1)
+    assert ph.read1ByteTxRx(port, 1, 122)[0] == 1
+    status = ph.read1ByteTxRx(port, 1, 123)[0]
+    assert status & 0x01 == 0 and status & 0x02  # not in position, profile ongoing
+    current = P.from_le(bytes(ph.readTxRx(port, 1, 126, 2)[0]))
+    # unloaded: friction only, I = 0.05 N m / (4.1 N m / 2.3 A) = 28 mA = 10 LSB, not the 1193 LSB limit
+    assert current == round(0.05 / (4.1 / 2.3) / 0.00269) == 10
+    clock.advance(0.5)
+    ph.read1ByteTxRx(port, 1, 122)
+    clock.advance(0.05)
+    assert ph.read1ByteTxRx(port, 1, 122)[0] == 0
+    status = ph.read1ByteTxRx(port, 1, 123)[0]
+    assert status & 0x01 == 1 and status & 0x02 == 0  # In-Position, profile done
+    assert ph.read4ByteTxRx(port, 1, 132)[0] == 3048
+    assert P.from_le(bytes(ph.readTxRx(port, 1, 126, 2)[0])) == 0  # at rest: no current
+
+
+def test_sdk_opencr_subcontroller_answers_at_200_with_its_control_table(emulator):
+    from synergait.hardware.control_table import OPENCR_OP3
+    from synergait.hardware.emulator import ImuReading, quat_to_rpy, rpy_to_quat
+
+    emu, port, ph = emulator({1: XM430_W350, 200: OPENCR_OP3}, baud=2_000_000)
+    assert port.setBaudRate(2_000_000)
+    assert ph.ping(port, 200) == (0x7400, sdk.COMM_SUCCESS, 0)
+    assert ph.read1ByteTxRx(port, 200, 2) == (2, sdk.COMM_SUCCESS, 0)  # firmware version
+    assert ph.read1ByteTxRx(port, 200, 3) == (200, sdk.COMM_SUCCESS, 0)  # its ID lives at 3
+    sub = emu.servo(200)
+    q = rpy_to_quat(0.1, -0.2, 2.0)
+    assert quat_to_rpy(q) == pytest.approx((0.1, -0.2, 2.0))
+    sub.update(ImuReading([0.5, -1.0, 0.25], [1.0, -2.0, 9.0], q))
+    data, result, _ = ph.readTxRx(port, 200, 32, 18)
+    assert result == sdk.COMM_SUCCESS
+    regs = [int.from_bytes(bytes(data[i:i + 2]), "little", signed=True) for i in range(0, 18, 2)]
+    dps = [math.degrees(w) for w in (0.5, -1.0, 0.25)]
+    # board frame: robot x and y negated; 16.4 LSB per deg/s, 16384 LSB per g, 0.1 deg
+    assert regs[:3] == [round(-dps[0] * 16.4), round(-dps[1] * 16.4), round(dps[2] * 16.4)]
+    assert regs[3:6] == [round(-1.0 / 9.80665 * 16384), round(2.0 / 9.80665 * 16384), round(9.0 / 9.80665 * 16384)]
+    assert regs[6:] == [round(math.degrees(0.1) * 10), round(math.degrees(-0.2) * 10), round(math.degrees(2.0) * 10)]
+    # LEDs and buzzer are writable, the IMU registers read-only
+    assert ph.write2ByteTxRx(port, 200, 26, 0x7C00) == (sdk.COMM_SUCCESS, 0)
+    assert ph.write2ByteTxRx(port, 200, 32, 5)[1] == P.ERR_ACCESS
+    # one bulk read: the servo's state block and the IMU block
+    bulk = sdk.GroupBulkRead(port, ph)
+    assert bulk.addParam(1, 132, 4) and bulk.addParam(200, 32, 18)
+    assert bulk.txRxPacket() == sdk.COMM_SUCCESS
+    assert bulk.getData(1, 132, 4) == 2048 and bulk.getData(200, 42, 2) == round(9.0 / 9.80665 * 16384)
+
+
+def test_imu_noise_and_bias_are_seeded_and_measured():
+    from synergait.hardware.emulator import EmulatedSubController, ImuNoise, ImuReading
+
+    still = ImuReading([0.0, 0.0, 0.0], [0.0, 0.0, 9.80665], [1.0, 0.0, 0.0, 0.0])
+    noise = ImuNoise(gyro_std=0.02, gyro_bias=(0.05, 0.0, -0.05), acc_std=0.1)
+    a = EmulatedSubController(noise=noise, seed=3)
+    b = EmulatedSubController(noise=noise, seed=3)
+    gx, gz, az = [], [], []
+    for _ in range(2000):
+        a.update(still)
+        b.update(still)
+        assert a.mem == b.mem  # same seed, same samples
+        gx.append(-a.get("gyro_x") / 16.4)  # back to the robot frame, deg/s
+        gz.append(a.get("gyro_z") / 16.4)
+        az.append(a.get("acc_z") / 16384 * 9.80665)
+    gx, gz, az = (np.array(v) for v in (gx, gz, az))
+    assert np.mean(gx) == pytest.approx(math.degrees(0.05), abs=0.06)
+    assert np.mean(gz) == pytest.approx(math.degrees(-0.05), abs=0.06)
+    assert np.std(gx) == pytest.approx(math.degrees(0.02), rel=0.1)
+    assert np.std(az) == pytest.approx(0.1, rel=0.1) and np.mean(az) == pytest.approx(9.80665, abs=0.01)
+    with pytest.raises(HardwareError, match="IMU noise: gyro_std must be a finite number >= 0, got -1"):
+        ImuNoise(gyro_std=-1)
+
+
+# the tests that open a pseudo-terminal (the emulator fixture) are integration tests
+for _name, _fn in list(globals().items()):
+    if _name.startswith("test_") and "emulator" in inspect.signature(_fn).parameters:
+        globals()[_name] = pytest.mark.integration(_fn)
