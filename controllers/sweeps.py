@@ -33,8 +33,10 @@ from typing import Any, Callable, Iterable, Iterator, NamedTuple
 
 import numpy as np
 
+from .errors import ControllerError
 
-class SweepError(RuntimeError):
+
+class SweepError(ControllerError, RuntimeError):
     """A sweep could not run (backend, results file)."""
 
 

@@ -317,3 +317,89 @@ def require_video_support(args: argparse.Namespace, option: str = "video") -> No
     if getattr(args, option, None) and importlib.util.find_spec("imageio_ffmpeg") is None:
         raise UsageError(f"{_opt(option)} needs the optional package imageio-ffmpeg "
                          f"(pip install 'synergait[video]')")
+
+
+def text(what: str = "value") -> ArgType:
+    """Free text that must not be empty or blank (a Ray address, a name)."""
+
+    def parse(value: str) -> str:
+        if not value.strip():
+            raise argparse.ArgumentTypeError(f"an empty {what}")
+        return value
+
+    return _named(parse, what)
+
+
+def colon_numbers(n_min: int, n_max: int | None = None, *, even: bool = False) -> ArgType:
+    """``"T:A:B"``: ``n_min`` .. ``n_max`` finite numbers separated by colons (an even count with
+    ``even``); returned as the original string."""
+
+    def parse(value: str) -> str:
+        parts = value.split(":")
+        count_ok = n_min <= len(parts) <= (n_max or len(parts)) and not (even and len(parts) % 2)
+        try:
+            numbers = [float(p) for p in parts]
+        except ValueError:
+            numbers = None
+        if not count_ok or numbers is None or not all(math.isfinite(v) for v in numbers):
+            shape = f"{n_min}" + (f" to {n_max}" if n_max and n_max != n_min else "" if n_max else " or more")
+            raise argparse.ArgumentTypeError(f"must be {shape} finite numbers separated by ':'"
+                                             f"{' (an even count)' if even else ''}, got {value!r}")
+        return value
+
+    return _named(parse, "numbers")
+
+
+def assignment(keys: Iterable[str] | None = None) -> ArgType:
+    """``NAME=VALUE`` with a finite number VALUE (and NAME one of ``keys`` when given)."""
+    known = None if keys is None else tuple(keys)
+
+    def parse(value: str) -> str:
+        name, sep, number = value.partition("=")
+        if not sep or not name:
+            raise argparse.ArgumentTypeError(f"must be NAME=VALUE, got {value!r}")
+        if known is not None and name not in known:
+            import difflib
+
+            hint = difflib.get_close_matches(name, known, 1)
+            raise argparse.ArgumentTypeError(f"unknown name {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+        finite_float(number)
+        return value
+
+    return _named(parse, "assignment")
+
+
+def cycle_spec() -> ArgType:
+    """A BVH ``--cycle`` SPEC (auto, auto:N, none, START:END in frames or seconds), checked by the
+    parser of :mod:`synergait.learning.cycles`."""
+
+    def parse(value: str) -> str:
+        from synergait.learning.cycles import parse_cycle_spec
+        from synergait.learning.errors import LearningError
+
+        try:
+            parse_cycle_spec(value)
+        except LearningError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"--cycle {value!r}: ")
+                                             + f" (got {value!r})") from None
+        return value
+
+    return _named(parse, "cycle")
+
+
+def retype(parser: argparse.ArgumentParser, **types: ArgType) -> None:
+    """Give existing options of ``parser`` a type (``retype(p, evals=integer(1))`` for ``--evals``):
+    for options that a library module adds to the parser without the CLI's types."""
+    actions = {a.dest: a for a in parser._actions}
+    for dest, fn in types.items():
+        if dest not in actions:
+            raise KeyError(f"retype: {parser.prog} has no option with dest {dest!r}")
+        actions[dest].type = fn
+
+
+def type_sweep_options(parser: argparse.ArgumentParser) -> None:
+    """Types for the sweep engine's options (``--workers``, ``--address``, ``--out``) where a
+    parser has them (:func:`synergait.controllers.sweeps.add_arguments` adds them untyped)."""
+    dests = {a.dest for a in parser._actions}
+    types = {"workers": integer(0, 4096), "address": text("Ray address"), "out": output_file()}
+    retype(parser, **{d: t for d, t in types.items() if d in dests})

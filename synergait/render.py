@@ -17,6 +17,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from synergait.errors import SynergaitError
+
 CANDIDATES = ("egl", "osmesa")
 INSTALL_HINT = ("install an offscreen OpenGL library: `apt-get install libegl1` (EGL, GPU or Mesa) or "
                 "`apt-get install libosmesa6` (OSMesa, software), or set MUJOCO_GL to a backend that works")
@@ -30,7 +32,7 @@ _PROBE = ("import mujoco\n"
           "r.close()\n")
 
 
-class RenderError(RuntimeError):
+class RenderError(SynergaitError, RuntimeError):
     """Rendering cannot start (no GL backend, no ffmpeg, no display); the message says what to install."""
 
 

@@ -237,7 +237,8 @@ def test_every_numeric_option_refuses_non_finite_and_non_numbers(capsys, path, a
     assert_one_line_error(err, f"argument {'/'.join(action.option_strings)}: must be", repr(bad))
 
 
-@pytest.mark.parametrize("argv", [["play", "--physics", "--video", "walk.mp4"], ["crowd", "lockstep", "--video", "c.mp4"]])
+@pytest.mark.parametrize("argv", [["crowd", "lockstep", "--video", "c.mp4"], ["crowd", "soldiers", "--physics", "--video",
+                                                                          "c.mp4"]])
 def test_video_without_the_mp4_writer_is_refused_before_the_run(capsys, monkeypatch, argv):
     import importlib.util
 

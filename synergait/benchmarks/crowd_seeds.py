@@ -18,16 +18,24 @@ import numpy as np
 
 from synergait.controllers import sweeps
 
+from synergait import cli_types as ct
+
 NAME = "crowd_seeds"
 HELP = "a physics crowd scenario over several start seeds (one Ray task per seed): who stays standing"
 TIMING_KEYS = ("wall_s", "realtime_factor", "controller_share", "navigation_share")
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--scenario", default="lockstep", help="shipped scenario name or .toml path (default: %(default)s)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3], help="start seeds (default: %(default)s)")
-    p.add_argument("--seconds", type=float, default=10.0, help="duration of each run [s] (default: %(default)s)")
+    p.add_argument("--scenario", type=ct.named_or_file(_scenario_path, "scenario"), default="lockstep", help="shipped scenario name or .toml path (default: %(default)s)")
+    p.add_argument("--seeds", type=ct.seed, nargs="+", default=[0, 1, 2, 3], help="start seeds (default: %(default)s)")
+    p.add_argument("--seconds", type=ct.seconds(0.5), default=10.0, help="duration of each run [s] (default: %(default)s)")
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-seed runs")
+
+
+def _scenario_path(name):
+    from synergait.paths import DATA_DIR, resolve_bundled
+
+    return resolve_bundled(name, DATA_DIR / "scenarios", ".toml", "scenario")
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ optional ``check_args(args)`` of the module judges options together (UsageError,
 from __future__ import annotations
 
 from synergait.benchmarks import discover
+from synergait.cli_types import type_sweep_options
 from synergait.output import to_json
 
 
@@ -17,6 +18,7 @@ def register(sub) -> None:
         p = bench_sub.add_parser(name, help=getattr(module, "HELP", ""))
         p.add_argument("--json", action="store_true", help="print the result as JSON")
         module.add_arguments(p)
+        type_sweep_options(p)
         p.set_defaults(func=lambda args, module=module: _run(module, args),
                        check=getattr(module, "check_args", None))
 

@@ -12,13 +12,15 @@ import json
 
 
 def register(sub) -> None:
+    from synergait import cli_types as ct
+
     parser = sub.add_parser("mocap", help="inspect motion-capture files (BVH)")
     msub = parser.add_subparsers(dest="mocap_command", metavar="SUBCOMMAND", required=True)
     p = msub.add_parser("inspect", help="rig, mapping, units, up axis, gait cycles and hinge ranges of a BVH file")
-    p.add_argument("file", metavar="FILE.bvh")
-    p.add_argument("--mapping", default=None, metavar="FILE.toml",
+    p.add_argument("file", type=ct.input_file("BVH file", text=True), metavar="FILE.bvh")
+    p.add_argument("--mapping", type=ct.input_file("mapping file", text=True), default=None, metavar="FILE.toml",
                    help="joint mapping for a rig that is not recognised (default: detect the rig)")
-    p.add_argument("--cycle", default="auto:8", metavar="SPEC",
+    p.add_argument("--cycle", type=ct.cycle_spec(), default="auto:8", metavar="SPEC",
                    help="cycles to report: auto:N (the N best loops, default auto:8), START:END[,...] in "
                         "frames or seconds (1.2s:2.3s), or none")
     p.add_argument("--json", action="store_true", help="print the report as JSON")

@@ -33,7 +33,7 @@ def register(sub) -> None:
                    help="looping clip for the gait reference (shipped name or file, .bvh included; default walk)")
     p.add_argument("--mapping", type=ct.input_file("mapping file", text=True), default=None, metavar="FILE.toml",
                    help="joint mapping for BVH rigs that are not recognised (default: detect the rig)")
-    p.add_argument("--cycle", default=None, metavar="SPEC",
+    p.add_argument("--cycle", type=ct.cycle_spec(), default=None, metavar="SPEC",
                    help="which part of a BVH clip is the gait: auto (default for gaits), auto:N, START:END "
                         "(frames or seconds, 1.2s:2.3s), none")
     p.add_argument("--bvh", type=ct.output_file(".bvh"), default=None, metavar="OUT.bvh",
@@ -73,7 +73,7 @@ _DEFAULTS = {"clip": "walk", "robot": "humanoid", "init_noise": 0.0, "characters
 def check_args(args) -> None:
     """Refuse options that exclude each other or that the chosen mode would ignore; then fill the
     defaults of the options left out (UsageError names the options)."""
-    from synergait.cli_types import refuse_together, require_video_support
+    from synergait.cli_types import refuse_together
     from synergait.errors import UsageError
 
     refuse_together(args, "viewer", "video")
@@ -103,7 +103,6 @@ def check_args(args) -> None:
         raise UsageError("--size needs --video")
     if args.fps is not None and not (args.video or args.kinematic):
         raise UsageError("--fps needs --video (or --kinematic, where it sets the CPG step)")
-    require_video_support(args)
     _fill_defaults(args)
     if args.gains:  # a bad gains file is reported before the walker is built
         from synergait.controllers.balance import read_gains_file

@@ -24,9 +24,11 @@ from synergait.output import to_json
 
 
 def _clip_options(p) -> None:
-    p.add_argument("--mapping", default=None, metavar="FILE.toml",
+    from synergait import cli_types as ct
+
+    p.add_argument("--mapping", type=ct.input_file("mapping file", text=True), default=None, metavar="FILE.toml",
                    help="joint mapping for BVH rigs that are not recognised (default: detect the rig)")
-    p.add_argument("--cycle", default=None, metavar="SPEC",
+    p.add_argument("--cycle", type=ct.cycle_spec(), default=None, metavar="SPEC",
                    help="which part of a BVH file is the gait: auto (default: the best loop), auto:N (N loops "
                         "averaged), START:END[,...] in frames or seconds (1.2s:2.3s), none (the whole file)")
 

@@ -25,8 +25,36 @@ def register(sub) -> None:
     p = sub.add_parser("tune", help="tune the balance gains by CMA-ES over headless rollouts on Ray "
                                     "(resumable JSON-lines results)")
     tuning.add_arguments(p, out_is_results=True)
+    _type_options(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
+
+
+def _type_options(p) -> None:
+    """Parse-time types for the options :func:`synergait.controllers.tuning.add_arguments` adds."""
+    from dataclasses import fields
+
+    from synergait import cli_types as ct
+    from synergait.controllers.balance import BalanceGains
+
+    names = tuple(f.name for f in fields(BalanceGains))
+
+    def gain_name(value: str) -> str:
+        if value not in names:
+            import argparse
+            import difflib
+
+            hint = difflib.get_close_matches(value, names, 1)
+            raise argparse.ArgumentTypeError(f"unknown balance gain {value!r}"
+                                             + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+        return value
+
+    ct.retype(p, evals=ct.integer(1, 100000), seconds=ct.seconds(0.5), seeds=ct.seed,
+              init_noise=ct.real(0.0, 50.0), sigma=ct.real(0.0, 10.0, lo_open=True), popsize=ct.integer(2, 10000),
+              rng=ct.seed, clip=ct.clip(), start=ct.input_file("gains file", text=True), params=gain_name,
+              push=ct.colon_numbers(3, 3), turn=ct.colon_numbers(2, even=True), speed=ct.colon_numbers(2, 2),
+              speed_weight=ct.real(0.0, 1e6), set=ct.assignment(names), gains_out=ct.output_file(".json"))
+    ct.type_sweep_options(p)
 
 
 def run(args) -> int:
