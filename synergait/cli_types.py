@@ -363,7 +363,10 @@ def assignment(keys: Iterable[str] | None = None) -> ArgType:
 
             hint = difflib.get_close_matches(name, known, 1)
             raise argparse.ArgumentTypeError(f"unknown name {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
-        finite_float(number)
+        try:
+            finite_float(number)
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"{name}: {exc}") from None
         return value
 
     return _named(parse, "assignment")

@@ -67,7 +67,35 @@ USAGE_CASES = [
     (["play", "--physics", "--size", "320x240"], "--size needs --video"),
     (["play", "--physics", "--fps", "60"], "--fps needs --video"),
     (["play"], "clip playback (neither --physics nor --kinematic) needs --viewer or --video"),
+    (["play", "--kinematic", "--cycle", "auto:0"], "argument --cycle: expected auto:N with N >= 1 cycles to average"),
+    (["play", "--kinematic", "--mapping", "no_such_map.toml"], "argument --mapping: mapping file 'no_such_map.toml' "
+                                                               "does not exist"),
+    (["play", "--physics", "--bvh", "walk.txt"], "argument --bvh: 'walk.txt' must end in .bvh"),
+    (["play", "--physics", "--bvh", "no/such/dir/walk.bvh"], "argument --bvh: cannot write"),
+    # tune, mocap
+    (["tune", "--evals", "0"], "argument --evals: must be an integer in [1, 100000], got '0'"),
+    (["tune", "--seconds", "nan"], "argument --seconds: must be a finite number"),
+    (["tune", "--push", "1:2"], "argument --push: must be 3 finite numbers separated by ':', got '1:2'"),
+    (["tune", "--turn", "3:90:9"], "argument --turn: must be 2 or more finite numbers separated by ':' (an even count)"),
+    (["tune", "--speed", "5:inf"], "argument --speed: must be 2 finite numbers separated by ':'"),
+    (["tune", "--set", "lean=nan"], "argument --set: lean: must be a finite number, got 'nan'"),
+    (["tune", "--set", "lan=1"], "argument --set: unknown name 'lan' (did you mean 'lean'?)"),
+    (["tune", "--params", "torso_kp_pich"], "argument --params: unknown balance gain 'torso_kp_pich' (did you mean "
+                                            "'torso_kp_pitch'?)"),
+    (["tune", "--workers", "-1"], "argument --workers: must be an integer in [0, 4096], got '-1'"),
+    (["tune", "--popsize", "1"], "argument --popsize: must be an integer in [2, 10000]"),
+    (["tune", "--start", "no_such_gains.json"], "argument --start: gains file 'no_such_gains.json' does not exist"),
+    (["tune", "--gains-out", "no/such/dir/g.json"], "argument --gains-out: cannot write"),
+    (["tune", "--out", "no/such/dir/t.jsonl"], "argument --out: cannot write"),
+    (["mocap", "inspect", "no_such.bvh"], "argument FILE.bvh: BVH file 'no_such.bvh' does not exist"),
+    (["mocap", "inspect", DATA_DIR / "balance_gains.json", "--cycle", "x"], "argument --cycle: expected 'auto'"),
     # bench
+    (["bench", "crowd_seeds", "--scenario", "nope"], "argument --scenario: scenario 'nope': no such file"),
+    (["bench", "crowd_seeds", "--seconds", "0"], "argument --seconds: must be a finite number in [0.5, 86400]"),
+    (["bench", "crowd_seeds", "--seeds", "1", "-2"], "argument --seeds: must be an integer in [0, 4294967295]"),
+    (["bench", "tune_scaling", "--sigma", "0"], "argument --sigma: must be a finite number in (0, 10], got '0'"),
+    (["bench", "push", "--workers", "x"], "argument --workers: must be an integer"),
+    (["bench", "convergence", "--out", "no/such/dir/c.jsonl"], "argument --out: cannot write"),
     (["bench", "controller", "--characters", "0"], "argument --characters: must be an integer in [1, 100000], got '0'"),
     (["bench", "controller", "--characters", "10", "-3"], "argument --characters: must be an integer"),
     (["bench", "controller", "--ticks", "0"], "argument --ticks: must be an integer in [1, 1000000], got '0'"),
@@ -219,7 +247,7 @@ NUMERIC = [(p, a) for p, a in OPTIONS if getattr(a.type, "__name__", "") in ("re
 def test_every_option_that_takes_a_value_has_a_type_or_choices():
     untyped = [f"{' '.join(p)} {a.option_strings[0]}" for p, a in OPTIONS if a.type is None and a.choices is None]
     assert untyped == []
-    assert len(OPTIONS) >= 90 and len(NUMERIC) >= 55  # the walk found the commands' options
+    assert len(OPTIONS) >= 140 and len(NUMERIC) >= 75  # the walk found the commands' options
 
 
 @pytest.mark.parametrize("path,action", OPTIONS, ids=[f"{' '.join(p)} {a.option_strings[0]}" for p, a in OPTIONS])
