@@ -1,8 +1,11 @@
 """Rollout sweeps on Ray: one evaluation per task, streamed back and persisted as each one finishes.
 
 A sweep is a list of :class:`Task` (an ``eval`` id, its parameters and seed) and one picklable task
-function ``fn(params, seed) -> Outcome`` (a frozen dataclass or a module-level function). A backend
-runs the tasks and yields each :class:`Outcome` as soon as it is done:
+function ``fn(params, seed) -> Outcome`` (a frozen dataclass or a module-level function). A task
+function that also has ``parts(params) -> [part, ...]``, ``run_part(params, part) -> Outcome`` and
+``combine([Outcome, ...]) -> Outcome`` (one part per rollout, say) is run one backend task per part,
+and the evaluation's row is written once all its parts are in. A backend runs the tasks and yields
+each result as soon as it is done:
 
 * :class:`RayBackend` -- one Ray task per evaluation (``num_cpus=1``), on a Ray instance started on
   this machine (``num_cpus=workers``, no dashboard, a small object store) or on a running cluster
@@ -317,19 +320,40 @@ class Sweep:
                 self._bar.update(1)
             else:
                 todo.append(task)
-        for task, res in self.backend.imap_unordered(self.fn, todo):
-            row = jsonable({"eval": task.eval, "params": task.params, "seed": task.seed, **(task.extra or {}),
-                            "score": res["score"], "metrics": res["metrics"], "config": self.config,
-                            "wall_s": res["wall_s"], "worker": res["worker"]})
-            if self.results is not None:
-                self.results.append(row)
-            self.rows[task.eval] = row
-            self.evaluated += 1
-            self._bar.update(1)
-            if row["score"] is not None:
-                self._best = row["score"] if self._best is None else max(self._best, row["score"])
-                self._bar.set_postfix_str(f"best {self._best:.3f}", refresh=False)
+        if not hasattr(self.fn, "parts"):
+            for task, res in self.backend.imap_unordered(self.fn, todo):
+                self._finish(task, res)
+        else:  # one backend task per part (rollout) of an evaluation; its row once all parts are in
+            by_id = {t.eval: t for t in todo}
+            subtasks = [Task((t.eval, j), t.params, part) for t in todo for j, part in enumerate(self.fn.parts(t.params))]
+            need = {t.eval: 0 for t in todo}
+            for sub in subtasks:
+                need[sub.eval[0]] += 1
+            got: dict = {}
+            for sub, res in self.backend.imap_unordered(_Part(self.fn), subtasks):
+                eid, j = sub.eval
+                got.setdefault(eid, {})[j] = res
+                if len(got[eid]) == need[eid]:
+                    done = got.pop(eid)
+                    parts = [done[k] for k in range(need[eid])]
+                    out = self.fn.combine([Outcome(r["score"], r["metrics"]) for r in parts])
+                    self._finish(by_id[eid], {"score": out.score, "metrics": out.metrics,
+                                              "wall_s": round(sum(r["wall_s"] for r in parts), 4),
+                                              "worker": ",".join(sorted({r["worker"] for r in parts}))})
         return {t.eval: self.rows[t.eval] for t in tasks}
+
+    def _finish(self, task: Task, res: dict) -> None:
+        row = jsonable({"eval": task.eval, "params": task.params, "seed": task.seed, **(task.extra or {}),
+                        "score": res["score"], "metrics": res["metrics"], "config": self.config,
+                        "wall_s": res["wall_s"], "worker": res["worker"]})
+        if self.results is not None:
+            self.results.append(row)
+        self.rows[task.eval] = row
+        self.evaluated += 1
+        self._bar.update(1)
+        if row["score"] is not None:
+            self._best = row["score"] if self._best is None else max(self._best, row["score"])
+            self._bar.set_postfix_str(f"best {self._best:.3f}", refresh=False)
 
     def close(self) -> None:
         self._bar.close()
@@ -339,6 +363,16 @@ class Sweep:
 
     def __exit__(self, *exc):
         self.close()
+
+
+@dataclasses.dataclass(frozen=True)
+class _Part:
+    """Backend task function for one part of an evaluation: ``fn.run_part(params, part)``."""
+
+    fn: Any
+
+    def __call__(self, params, part):
+        return self.fn.run_part(params, part)
 
 
 def add_arguments(parser, workers_default: int | None = None, out_help: str = "JSON-lines file of the evaluations") -> None:

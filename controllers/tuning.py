@@ -193,7 +193,11 @@ class Objective:
     """The adapter between the optimiser and the rollouts: ``params`` (gain name -> value, the tuned
     subset) over the ``start`` gains (a :meth:`BalanceGains.to_dict`) -> ``(score, metrics)``.
 
-    Picklable (it travels to the Ray workers); each worker process keeps its gait references cached."""
+    One evaluation is :meth:`parts` rollouts (speed commands, seeds, pushes, turns: the order of
+    :func:`evaluate`), each run by :meth:`run_part` (one Ray task per rollout) and combined by
+    :meth:`combine` into exactly what :func:`evaluate` returns for all of them at once (the mean score,
+    the rollouts' metrics in order). Picklable (it travels to the Ray workers); each worker process
+    keeps its gait references cached."""
 
     start: dict
     settings: RolloutSettings = RolloutSettings()
@@ -201,12 +205,29 @@ class Objective:
     def gains(self, params: dict) -> BalanceGains:
         return BalanceGains.from_dict({**self.start, **params}, "tuning parameters")
 
-    def __call__(self, params: dict, seed=None) -> Outcome:
+    def parts(self, params: dict | None = None) -> list[dict]:
         st = self.settings
-        score, rollouts = evaluate(self.gains(params), st.seconds, st.seeds, st.init_noise, clip=st.clip,
-                                   pushes=st.pushes, turns=st.turns, speed_weight=st.speed_weight,
-                                   reference=st.reference, speeds=st.speeds)
+        parts = [{"speed": list(v)} for v in st.speeds] + [{"seed": int(v)} for v in st.seeds] + \
+            [{"push": list(v)} for v in st.pushes] + [{"turn": list(v)} for v in st.turns]
+        if not parts:
+            raise ValueError("the objective has no rollouts: give --seeds (or --push / --turn / --speed)")
+        return parts
+
+    def run_part(self, params: dict, part: dict) -> Outcome:
+        st = self.settings
+        one = lambda key: [tuple(part[key])] if key in part else []  # noqa: E731
+        score, rollouts = evaluate(self.gains(params), st.seconds, [part["seed"]] if "seed" in part else [],
+                                   st.init_noise, clip=st.clip, pushes=one("push"), turns=one("turn"),
+                                   speed_weight=st.speed_weight, reference=st.reference, speeds=one("speed"))
         return Outcome(score, {"rollouts": rollouts})
+
+    @staticmethod
+    def combine(outcomes) -> Outcome:
+        return Outcome(float(np.mean([o.score for o in outcomes])),
+                       {"rollouts": [r for o in outcomes for r in o.metrics["rollouts"]]})
+
+    def __call__(self, params: dict, seed=None) -> Outcome:
+        return self.combine([self.run_part(params, part) for part in self.parts(params)])
 
 
 class TuneResult(NamedTuple):

@@ -11,7 +11,7 @@ from synergait import cli
 from synergait.controllers import balance, sweeps, tuning
 from synergait.controllers.sweeps import ResultsFile, ResultsFileError
 
-SETTINGS = tuning.RolloutSettings(seconds=1.0)
+SETTINGS = tuning.RolloutSettings(seconds=0.6, seeds=(0, 1))  # two rollouts (Ray tasks) per evaluation
 NAMES = ["torso_kp_pitch", "lean", "vf_kv_sag", "swing_knee_lift", "ip_sag"]
 
 
@@ -36,6 +36,7 @@ def test_local_ray_rows_equal_the_single_process_rows(local_run, tmp_path):
     assert [strip(r) for r in remote.rows] == [strip(r) for r in local_run.rows]
     assert remote.best["eval"] == local_run.best["eval"]
     assert (remote.evaluated, remote.resumed) == (7, 0)
+    assert all(len(r["metrics"]["rollouts"]) == 2 and r["seed"] == [0, 1] for r in remote.rows)
     assert sorted(json.loads(s)["eval"] for s in (tmp_path / "r.jsonl").read_text().splitlines()) == list(range(7))
 
 
@@ -104,3 +105,17 @@ def test_module_entry_writes_the_gains_file(tmp_path, capsys):
     assert doc["command"].startswith("nice -n 10 .venv/bin/python -m synergait.controllers.tuning --evals 1")
     assert doc["eval"] == 0 and json.loads(capsys.readouterr().out)["evals"] == 1
 
+
+
+def test_objective_split_into_rollouts_equals_evaluate_at_once():
+    st = tuning.RolloutSettings(seconds=1.0, seeds=(0, 2), pushes=((0.5, 5.0, 0.0),), speeds=((0.5, 1.2),))
+    obj = tuning.Objective(balance.load_gains().to_dict(), st)
+    params = {"lean": 0.02, "ip_sag": 0.9}
+    assert len(obj.parts(params)) == 4
+    score, metrics = tuning.evaluate(obj.gains(params), 1.0, [0, 2], st.init_noise, clip="walk",
+                                     pushes=[(0.5, 5.0, 0.0)], speeds=[(0.5, 1.2)], reference="cpg")
+    split = obj(params)
+    assert split.score == score and split.metrics["rollouts"] == metrics
+    with sweeps.Sweep(obj, sweeps.LocalBackend(), progress=False) as sw:
+        row = sw.run([sweeps.Task(0, params, [0, 2])])[0]
+    assert row["score"] == score and len(row["metrics"]["rollouts"]) == 4
