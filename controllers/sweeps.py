@@ -212,6 +212,7 @@ class RayBackend:
         self.address = address
         self._owner = False
         if not ray.is_initialized():
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report from a headless sweep
             opts = dict(include_dashboard=False, log_to_driver=log_to_driver, logging_level="WARNING",
                         configure_logging=True)
             try:
