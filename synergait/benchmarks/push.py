@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from synergait import cli_types as ct
 from synergait.controllers import sweeps
 
 NAME = "push"
@@ -24,16 +25,24 @@ PUSH_S = 0.2
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--clip", default="walk")
+    p.add_argument("--clip", type=ct.clip(), default="walk")
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait targets: the live synergy CPG (default) or the clip spline")
-    p.add_argument("--gains", default=None, help="balance gains JSON (default: shipped)")
-    p.add_argument("--before", type=float, default=4.0, help="walking time before the push [s]")
-    p.add_argument("--after", type=float, default=4.0, help="time it must stay up after the push [s]")
-    p.add_argument("--max-impulse", type=float, default=100.0, help="search ceiling [N s]")
-    p.add_argument("--iterations", type=int, default=6, help="bisection steps per direction")
+    p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None, help="balance gains JSON (default: shipped)")
+    p.add_argument("--before", type=ct.seconds(0.5), default=4.0, help="walking time before the push [s]")
+    p.add_argument("--after", type=ct.seconds(0.5), default=4.0, help="time it must stay up after the push [s]")
+    p.add_argument("--max-impulse", type=ct.real(0.0, 10000.0, lo_open=True), default=100.0, help="search ceiling [N s]")
+    p.add_argument("--iterations", type=ct.integer(1, 30), default=6, help="bisection steps per direction")
     p.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=list(DIRECTIONS))
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-direction results")
+
+
+def check_args(args) -> None:
+    """A bad gains file is reported before any rollout (GainsFileError names the file and key)."""
+    if args.gains:
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.gains)
 
 
 def survives(ref, gains, impulse: float, direction, before: float, after: float) -> bool:

@@ -3,6 +3,12 @@
     synergait play --physics --seconds 60 --json        # headless, measured figures as JSON
     synergait play --physics --video walk.mp4 --seconds 10
     synergait play --physics --viewer                    # interactive (needs a display)
+    synergait play --kinematic --clip walk.bvh --seconds 10 --json --bvh out.bvh   # a BVH gait, exported
+
+``--clip`` takes a shipped name or a clip file, BVH included (rig, units and up axis detected;
+``--mapping FILE.toml`` for other rigs; ``--cycle`` picks the loop). ``--bvh OUT.bvh`` writes
+the generated motion on our skeleton (one file per character: ``OUT_c0.bvh``, ...; frame time =
+the control period with --physics, the render period 1/fps with --kinematic).
 
 Without ``--physics`` the clip is played kinematically (poses set, no dynamics) in the viewer
 or into a video.
@@ -10,35 +16,104 @@ or into a video.
 
 from __future__ import annotations
 
-import json
-import os
 import sys
+
+from synergait.output import to_json
 
 
 def register(sub) -> None:
+    from synergait import cli_types as ct
+
     p = sub.add_parser("play", help="play a gait on the MuJoCo humanoid (physics walker with --physics)")
     p.add_argument("--physics", action="store_true", help="simulate: reference + balance feedback on servos")
     p.add_argument("--kinematic", action="store_true",
                    help="the synergy CPG's poses moved over the ground by stance-foot pinning (no dynamics); "
                         "prints foot skate and propagation speed")
-    p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
+    p.add_argument("--clip", type=ct.clip(), default=None,
+                   help="looping clip for the gait reference (shipped name or file, .bvh included; default walk)")
+    p.add_argument("--mapping", type=ct.input_file("mapping file", text=True), default=None, metavar="FILE.toml",
+                   help="joint mapping for BVH rigs that are not recognised (default: detect the rig)")
+    p.add_argument("--cycle", default=None, metavar="SPEC",
+                   help="which part of a BVH clip is the gait: auto (default for gaits), auto:N, START:END "
+                        "(frames or seconds, 1.2s:2.3s), none")
+    p.add_argument("--bvh", type=ct.output_file(".bvh"), default=None, metavar="OUT.bvh",
+                   help="write the generated motion as BVH on our skeleton (one file per character)")
     p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
                    help="gait targets: humanoid: 'cpg' (default; the live synergy CPG, shipped model, style = "
                         "--clip, phase reset at foot contact) or 'clip' (the clip's phase-indexed spline); "
                         "servo biped: 'cpg' (default; the same CPG retargeted) or 'pattern' (its own stepping pattern)")
-    p.add_argument("--robot", choices=("humanoid", "servo_biped"), default="humanoid",
-                   help="which character: the 45 kg humanoid or the servo biped's MuJoCo twin")
-    p.add_argument("--gains", default=None, help="balance gains JSON (default: the shipped tuned file)")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated time [s]")
-    p.add_argument("--seed", type=int, default=0, help="seed of the initial-state perturbation")
-    p.add_argument("--init-noise", type=float, default=0.0, help="hinge-velocity noise at start [rad/s]")
-    p.add_argument("--characters", type=int, default=1, help="number of characters side by side")
+    p.add_argument("--robot", choices=("humanoid", "servo_biped"), default=None,
+                   help="which character: the 45 kg humanoid (default) or the servo biped's MuJoCo twin")
+    p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
+                   help="balance gains JSON (default: the shipped tuned file)")
+    p.add_argument("--seconds", type=ct.seconds(MIN_SECONDS), default=20.0, help="simulated time [s] (default: %(default)s)")
+    p.add_argument("--seed", type=ct.seed, default=0, help="seed of the initial-state perturbation")
+    p.add_argument("--init-noise", type=ct.real(0.0, MAX_INIT_NOISE), default=None,
+                   help="hinge-velocity noise at start [rad/s] (default 0)")
+    p.add_argument("--characters", type=ct.integer(1, MAX_CHARACTERS), default=None,
+                   help="number of characters side by side (default 1)")
     p.add_argument("--viewer", action="store_true", help="open the interactive MuJoCo viewer")
-    p.add_argument("--video", default=None, help="render offscreen to this MP4 file")
-    p.add_argument("--fps", type=int, default=30)
-    p.add_argument("--size", default="480x360", help="video WIDTHxHEIGHT")
+    p.add_argument("--video", type=ct.output_file(".mp4"), default=None, help="render offscreen to this MP4 file")
+    p.add_argument("--fps", type=ct.integer(MIN_FPS, MAX_FPS), default=None,
+                   help="video frame rate; with --kinematic also the CPG step 1/fps (default 30)")
+    p.add_argument("--size", type=ct.size(*FRAME_BUFFER), default=None, help="video WIDTHxHEIGHT (default 480x360)")
     p.add_argument("--json", action="store_true", help="print the measured figures as JSON")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check_args)
+
+
+#: Bounds of the options (the humanoid scene's offscreen frame buffer is 640x480).
+MAX_CHARACTERS = 100
+MIN_SECONDS = 0.5  # [s]: a few control ticks and video frames
+MAX_INIT_NOISE = 50.0  # [rad/s]
+MIN_FPS, MAX_FPS = 5, 240
+FRAME_BUFFER = (640, 480)
+_DEFAULTS = {"clip": "walk", "robot": "humanoid", "init_noise": 0.0, "characters": 1, "fps": 30, "size": "480x360"}
+
+
+def check_args(args) -> None:
+    """Refuse options that exclude each other or that the chosen mode would ignore; then fill the
+    defaults of the options left out (UsageError names the options)."""
+    from synergait.cli_types import refuse_together
+    from synergait.errors import UsageError
+
+    refuse_together(args, "viewer", "video")
+    refuse_together(args, "physics", "kinematic")
+    biped = args.robot == "servo_biped"
+    mode = ("servo biped physics" if biped else "physics") if args.physics else (
+        "--kinematic" if args.kinematic else "clip playback")
+    if biped and not args.physics:
+        raise UsageError("--robot servo_biped needs --physics")
+    clip_options = {"clip", "mapping", "cycle"}
+    used = {"physics": clip_options | {"reference", "gains", "init_noise", "characters", "fps", "size", "bvh"},
+            "servo biped physics": {"reference"},
+            "--kinematic": clip_options | {"fps", "size", "bvh"},
+            "clip playback": clip_options | {"size"}}[mode]
+    for name in ("clip", "mapping", "cycle", "bvh", "reference", "gains", "init_noise", "characters", "fps", "size"):
+        if getattr(args, name) is not None and name not in used:
+            raise UsageError(f"--{name.replace('_', '-')} has no effect in {mode} mode")
+    if args.reference == "pattern" and not biped:
+        raise UsageError("--reference pattern is for --robot servo_biped")
+    if args.reference == "clip" and biped:
+        raise UsageError("--reference clip is for the humanoid; the servo biped takes cpg or pattern")
+    if biped and (args.viewer or args.video):
+        raise UsageError("--viewer / --video are not available for --robot servo_biped yet")
+    if not (args.physics or args.kinematic or args.viewer or args.video):
+        raise UsageError("clip playback (neither --physics nor --kinematic) needs --viewer or --video")
+    if args.size is not None and not args.video:
+        raise UsageError("--size needs --video")
+    if args.fps is not None and not (args.video or args.kinematic):
+        raise UsageError("--fps needs --video (or --kinematic, where it sets the CPG step)")
+    _fill_defaults(args)
+    if args.gains:  # a bad gains file is reported before the walker is built
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.gains)
+
+
+def _fill_defaults(args) -> None:
+    for name, value in _DEFAULTS.items():
+        if getattr(args, name, None) is None:
+            setattr(args, name, value)
 
 
 def _walker(args):
@@ -48,9 +123,52 @@ def _walker(args):
 
     if args.reference == "pattern":
         raise SystemExit("synergait: error: --reference pattern is for --robot servo_biped")
-    ref = make_reference(args.reference or "cpg", args.clip)
+    ref = _file_reference(args) if _is_bvh(args.clip) else make_reference(args.reference or "cpg", args.clip)
     return PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
                          init_noise=args.init_noise)
+
+
+def _is_bvh(clip: str) -> bool:
+    return str(clip).lower().endswith(".bvh")
+
+
+def _gait_clip(args):
+    from synergait.learning.clips import resolve_clip
+
+    return resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle, gait=True)
+
+
+def _bvh_style(args):
+    """(shipped model with the BVH gait refitted as a style, style name, the clip)."""
+    from synergait.controllers.cpg_reference import load_default_model
+    from synergait.learning.clip_styles import with_style
+
+    clip = _gait_clip(args)
+    model, name, _, _ = with_style(load_default_model(), clip)
+    return model, name, clip
+
+
+def _file_reference(args):
+    """The walker's reference for a BVH gait: its spline (--reference clip) or the CPG in its refitted style."""
+    from synergait.controllers.cpg_reference import CPGReference
+    from synergait.controllers.reference import ClipReference
+
+    if (args.reference or "cpg") == "clip":
+        return ClipReference(_gait_clip(args))
+    model, name, clip = _bvh_style(args)
+    return CPGReference(model=model, style=name, clip=clip)
+
+
+def _export(args, frames, dt) -> list[str]:
+    """Write recorded (hinges, root_pos, root_quat) per character to --bvh files."""
+    import numpy as np
+
+    from synergait.learning.export import crowd_paths, write_bvh
+
+    paths = crowd_paths(args.bvh, len(frames))
+    for path, (h, p, q) in zip(paths, frames):
+        write_bvh(path, np.asarray(h), np.asarray(p), np.asarray(q), dt)
+    return [str(p) for p in paths]
 
 
 _REFERENCE_NAMES = {"cpg": "live synergy CPG", "clip": "clip spline"}
@@ -72,11 +190,22 @@ def format_text(m: dict) -> str:
 
 
 def run(args) -> int:
+    _fill_defaults(args)  # when called without the CLI's check_args
     if args.viewer and args.video:
         print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
         return 2
-    if args.video:  # before mujoco is imported: the GL backend is chosen at import
-        os.environ.setdefault("MUJOCO_GL", "osmesa")
+    if args.video or args.viewer:  # before mujoco is imported: the GL backend is chosen at import
+        from synergait.render import RenderError, check_display, ensure_backend, ensure_ffmpeg
+
+        try:
+            if args.viewer:
+                check_display()
+            else:
+                ensure_backend()
+                ensure_ffmpeg()
+        except RenderError as exc:
+            print(f"synergait: error: {exc}", file=sys.stderr)
+            return 2
     if args.physics and args.kinematic:
         print("synergait: error: choose --physics or --kinematic, not both", file=sys.stderr)
         return 2
@@ -89,16 +218,19 @@ def run(args) -> int:
     walker = _walker(args)
     if args.viewer:
         return _view(walker, args)
+    record = _recorder(walker) if args.bvh else None
     if args.video:
-        result = _render(walker, args)
+        result = _render(walker, args, record)
     else:
-        result = walker.run(args.seconds, stop_on_fall=True)
+        result = walker.run(args.seconds, stop_on_fall=not args.bvh, callback=record)
     m = dict(result.metrics)
     m["clip"] = args.clip
     m["reference"] = args.reference or "cpg"
     if args.video:
         m["video"] = args.video
-    print(json.dumps(m, indent=2) if args.json else format_text(m))
+    if record is not None:
+        m["bvh"] = _export(args, record.frames, walker.dt)
+    print(to_json(m) if args.json else format_text(m))
     return 0
 
 
@@ -114,40 +246,46 @@ def _camera(model, data, body_id):
     return cam
 
 
-def _render(walker, args):
+def _recorder(walker):
+    """A per-tick callback recording each character's hinges and root (for --bvh)."""
+    idx = walker.idx
+    frames = [([], [], []) for _ in idx]
+
+    def record(wk):
+        q = walker.data.qpos
+        for (h, p, r), ix in zip(frames, idx):
+            h.append(q[ix.qpos].copy())
+            p.append(q[ix.qpos_root:ix.qpos_root + 3].copy())
+            r.append(q[ix.qpos_root + 3:ix.qpos_root + 7].copy())
+
+    record.frames = frames
+    return record
+
+
+def _render(walker, args, record=None):
     """Roll out while rendering offscreen frames to an MP4 (imageio-ffmpeg), with a progress bar."""
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
-    import imageio_ffmpeg
-    import mujoco
     from tqdm import tqdm
 
-    w, h = (int(v) for v in args.size.lower().split("x"))
-    m, d = walker.model, walker.data
+    from synergait.render import FrameRenderer, VideoWriter, parse_size
+
+    size = parse_size(args.size)
     pelvis = walker.idx[0].body["pelvis"]
     every = max(1, int(round(1.0 / (args.fps * walker.dt))))
-    writer = imageio_ffmpeg.write_frames(args.video, (w, h), fps=args.fps, macro_block_size=8, quality=7)
-    writer.send(None)
     n_ticks = int(round(args.seconds / walker.dt))
-    bar = tqdm(total=n_ticks, desc=f"rendering {args.video}", unit="tick", file=sys.stderr)
-    renderer = mujoco.Renderer(m, height=h, width=w)
-    try:
-        cam = _camera(m, d, pelvis)
+    with VideoWriter(args.video, size, args.fps) as video, \
+            FrameRenderer(walker.model, walker.data, pelvis, size) as frames, \
+            tqdm(total=n_ticks, desc=f"rendering {args.video}", unit="tick", file=sys.stderr) as bar:
         state = {"k": 0}
 
         def frame(wk):
             bar.update(1)
+            if record is not None:
+                record(wk)
             if state["k"] % every == 0:
-                cam.lookat[:] = d.xpos[pelvis]
-                cam.lookat[2] = 0.8
-                renderer.update_scene(d, camera=cam)
-                writer.send(renderer.render().tobytes())
+                video.send(frames.render())
             state["k"] += 1
 
         result = walker.run(args.seconds, stop_on_fall=False, callback=frame)
-    finally:
-        renderer.close()
-        writer.close()
-        bar.close()
     return result
 
 
@@ -182,7 +320,7 @@ def _biped(args) -> int:
     m["robot"] = "servo_biped"
     m["reference"] = reference
     if args.json:
-        print(json.dumps(m, indent=2))
+        print(to_json(m))
     else:
         state = "FELL" if m["fell"] else "stayed up"
         print(f"servo biped twin: {state} over {m['seconds']:.1f} s, {m['distance_m']:.2f} m "
@@ -201,10 +339,15 @@ def _cpg_kinematic(args) -> int:
     from synergait.controllers.kinematic import KinematicCharacters, foot_skate, propagation_speed
     from synergait.learning import mocap
 
-    model = load_default_model()
-    style = model.style(args.clip)
+    if _is_bvh(args.clip):
+        model, style_name, gait = _bvh_style(args)
+        clip_speed = gait.mean_speed
+    else:
+        model, style_name = load_default_model(), args.clip
+        clip_speed = mocap.shipped_clip(args.clip).mean_speed if args.clip in mocap.SHIPPED_GAITS else float("nan")
+    style = model.style(style_name)
     dt = 1.0 / args.fps
-    cpg = SynergyCPG(model, n_chars=1, dt=dt, style=args.clip)
+    cpg = SynergyCPG(model, n_chars=1, dt=dt, style=style_name)
     chars = KinematicCharacters(1)
     n = int(round(args.seconds / dt))
     roots, points, hinges, yaws = [], [], [], []
@@ -215,13 +358,15 @@ def _cpg_kinematic(args) -> int:
         hinges.append(cpg.hinge_targets()[0].copy())
     roots = np.array(roots)
     skate = foot_skate(np.array(points), dt)
-    clip_speed = mocap.shipped_clip(args.clip).mean_speed if args.clip in mocap.SHIPPED_GAITS else float("nan")
     speed = float(propagation_speed(roots, dt, style.period_s)) if args.seconds > 1.5 * style.period_s else float("nan")
     m = {"mode": "kinematic", "style": args.clip, "seconds": n * dt, "dt_s": dt,
          "distance_m": float(np.linalg.norm(roots[-1, :2] - roots[0, :2])),
          "propagation_speed_mps": speed, "clip_speed_mps": clip_speed,
          "speed_error": abs(speed - clip_speed) / clip_speed if clip_speed == clip_speed else None,
          "foot_skate_mean_mps": skate["mean_m_s"], "foot_skate_max_mps": skate["max_m_s"]}
+    if args.bvh:
+        quats = [[np.cos(y / 2), 0.0, 0.0, np.sin(y / 2)] for y in yaws]
+        m["bvh"] = _export(args, [(hinges, roots, quats)], dt)
     if args.viewer or args.video:
         from synergait.mjcf.scene import build_scene, character_indices
 
@@ -239,7 +384,7 @@ def _cpg_kinematic(args) -> int:
         if args.video:
             m["video"] = args.video
     if args.json:
-        print(json.dumps(m, indent=2))
+        print(to_json(m))
     else:
         print(f"kinematic CPG walk ({args.clip}): {m['distance_m']:.2f} m in {m['seconds']:.1f} s, propagation "
               f"{speed:.3f} m/s (clip {clip_speed:.3f} m/s), foot skate mean {m['foot_skate_mean_mps']:.3f} m/s")
@@ -249,7 +394,6 @@ def _cpg_kinematic(args) -> int:
 def _kinematic(args) -> int:
     """The clip's poses on the model without dynamics (viewer or video)."""
     import mujoco
-    import numpy as np
 
     from synergait.learning import mocap
     from synergait.mjcf.scene import build_scene, character_indices
@@ -257,7 +401,9 @@ def _kinematic(args) -> int:
     if not (args.viewer or args.video):
         print("synergait: error: clip playback (neither --physics nor --kinematic) needs --viewer or --video", file=sys.stderr)
         return 2
-    clip = mocap.load_clip(args.clip)
+    from synergait.learning.clips import resolve_clip
+
+    clip = resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle)
     q = mocap.hinge_targets(clip)
     model, (pfx,) = build_scene(1)
     data = mujoco.MjData(model)
@@ -274,7 +420,7 @@ def _kinematic(args) -> int:
 
     _show_poses(model, data, idx, pose, n, clip.dt, args, f"kinematic playback of {args.clip}")
     if args.video:
-        print(json.dumps({"clip": args.clip, "video": args.video, "frames": n}) if args.json else
+        print(to_json({"clip": args.clip, "video": args.video, "frames": n}, indent=None) if args.json else
               f"wrote {args.video} ({n} frames, kinematic playback of {args.clip})")
     return 0
 
@@ -282,7 +428,6 @@ def _kinematic(args) -> int:
 def _show_poses(model, data, idx, pose, n, dt, args, what) -> None:
     """Show poses ``pose(k)`` for k < n, every ``dt`` [s]: the viewer in real time, or an MP4."""
     import mujoco
-    import numpy as np
 
     if args.viewer:
         import time
@@ -297,22 +442,13 @@ def _show_poses(model, data, idx, pose, n, dt, args, what) -> None:
                 viewer.sync()
                 time.sleep(dt)
         return
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
-    import imageio_ffmpeg
     from tqdm import tqdm
 
-    w, h = (int(v) for v in args.size.lower().split("x"))
-    writer = imageio_ffmpeg.write_frames(args.video, (w, h), fps=int(round(1 / dt)), macro_block_size=8)
-    writer.send(None)
-    renderer = mujoco.Renderer(model, height=h, width=w)
-    try:
-        pelvis = idx.body["pelvis"]
-        cam = _camera(model, data, pelvis)
+    from synergait.render import FrameRenderer, VideoWriter, parse_size
+
+    size = parse_size(args.size)
+    with VideoWriter(args.video, size, 1.0 / dt) as video, \
+            FrameRenderer(model, data, idx.body["pelvis"], size) as frames:
         for k in tqdm(range(n), desc=f"rendering {args.video} ({what})", file=sys.stderr):
             pose(k)
-            cam.lookat[:] = np.array([data.xpos[pelvis][0], data.xpos[pelvis][1], 0.8])
-            renderer.update_scene(data, camera=cam)
-            writer.send(renderer.render().tobytes())
-    finally:
-        renderer.close()
-        writer.close()
+            video.send(frames.render())
