@@ -36,8 +36,10 @@ from typing import Any, Callable, Iterable, Iterator, NamedTuple
 
 import numpy as np
 
+from synergait.controllers.errors import ControllerError
 
-class SweepError(RuntimeError):
+
+class SweepError(ControllerError, RuntimeError):
     """A sweep could not run (backend, results file)."""
 
 
@@ -378,15 +380,24 @@ class _Part:
 
 def add_arguments(parser, workers_default: int | None = None, out_help: str = "JSON-lines file of the evaluations") -> None:
     """The engine options every sweep command shares: --workers, --address, --out, --resume, --no-progress."""
-    parser.add_argument("--workers", type=int, default=workers_default,
+    from synergait import cli_types as ct
+
+    parser.add_argument("--workers", type=ct.integer(0, 100000), default=workers_default,
                         help="Ray workers (0: every evaluation in this process, no Ray; default: "
                              + ("this machine's CPUs" if workers_default is None else "%(default)s") + ")")
     parser.add_argument("--address", default=None, metavar="HOST:PORT",
                         help="join a running Ray cluster ('auto' or the head's HOST:6379) instead of starting one here")
-    parser.add_argument("--out", default=None, metavar="FILE.jsonl", help=out_help + " (one line per evaluation, "
-                        "written as each finishes)")
+    parser.add_argument("--out", type=ct.output_file(), default=None, metavar="FILE.jsonl",
+                        help=out_help + " (one line per evaluation, written as each finishes)")
     parser.add_argument("--resume", action="store_true", help="continue the --out file: skip the evaluations it holds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def check_arguments(args) -> None:
+    """UsageError for --resume without --out (for a command's ``check``)."""
+    from synergait import cli_types as ct
+
+    ct.requires(args, "resume", "out", "the results file to continue")
 
 
 def open_results(args) -> ResultsFile | None:

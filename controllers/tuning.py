@@ -314,19 +314,24 @@ def tune(objective: Objective, names, evals: int, seed: int = 1, sigma0: float =
 def add_arguments(p, out_is_results: bool = True) -> None:
     """Options of ``synergait tune`` (and, with ``out_is_results=False``, of ``python -m ...tuning``,
     whose ``--out`` is the best-gains file and ``--results`` the evaluations)."""
-    p.add_argument("--evals", type=int, default=300, help="evaluations in all, the start point included")
-    p.add_argument("--seconds", type=float, default=10.0, help="length of each rollout [s]")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="rollout seeds (init noise) per candidate")
-    p.add_argument("--init-noise", type=float, default=0.3)
-    p.add_argument("--sigma", type=float, default=0.15, help="CMA-ES step size in bound-normalised coordinates")
-    p.add_argument("--popsize", type=int, default=12)
-    p.add_argument("--rng", type=int, default=1, help="CMA-ES seed")
-    p.add_argument("--clip", default="walk")
+    from synergait import cli_types as ct
+
+    p.add_argument("--evals", type=ct.integer(1, 10 ** 7), default=300,
+                   help="evaluations in all, the start point included (default: %(default)s)")
+    p.add_argument("--seconds", type=ct.seconds(0.1), default=10.0, help="length of each rollout [s] (default: %(default)s)")
+    p.add_argument("--seeds", type=ct.seed, nargs="+", default=[0], help="rollout seeds (init noise) per candidate")
+    p.add_argument("--init-noise", type=ct.nonneg_float, default=0.3)
+    p.add_argument("--sigma", type=ct.positive_float, default=0.15,
+                   help="CMA-ES step size in bound-normalised coordinates (default: %(default)s)")
+    p.add_argument("--popsize", type=ct.integer(2, 100000), default=12)
+    p.add_argument("--rng", type=ct.seed, default=1, help="CMA-ES seed")
+    p.add_argument("--clip", type=ct.clip(), default="walk")
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait reference of the rollouts: the clip's spline or the live synergy CPG")
-    p.add_argument("--start", default=None, help="JSON gains file to start from (default: the shipped one)")
-    p.add_argument("--params", nargs="+", default=None, help="parameters to tune (default: all that the "
-                   "start's placement mode uses)")
+    p.add_argument("--start", type=ct.input_file("balance gains file", text=True), default=None,
+                   help="JSON gains file to start from (default: the shipped one)")
+    p.add_argument("--params", nargs="+", choices=list(SPACE), default=None, metavar="NAME",
+                   help="parameters to tune (default: all that the start's placement mode uses)")
     p.add_argument("--push", nargs="+", default=[], metavar="T:JX:JY",
                    help="extra rollouts with a 0.2 s pelvis push at T [s] of impulse (JX, JY) [N s], heading frame")
     p.add_argument("--turn", nargs="+", default=[], metavar="T:DEG",
@@ -335,17 +340,46 @@ def add_arguments(p, out_is_results: bool = True) -> None:
     p.add_argument("--speed", nargs="+", default=[], metavar="T:RATIO",
                    help="extra rollouts with a speed command of RATIO x the reference speed from T [s], scored "
                         "by upright time minus --speed-weight x the relative speed error over the last 4 s")
-    p.add_argument("--speed-weight", type=float, default=4.0,
+    p.add_argument("--speed-weight", type=ct.nonneg_float, default=4.0,
                    help="score penalty per unit of |mean speed / reference speed - 1|")
     p.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
                    help="override start gains (applied after --start)")
     sweeps.add_arguments(p, out_help="JSON-lines file of the evaluations" if out_is_results else
                          "best gains JSON file")
     if out_is_results:
-        p.add_argument("--gains-out", default=None, metavar="GAINS.json",
+        p.add_argument("--gains-out", type=ct.output_file(".json"), default=None, metavar="GAINS.json",
                        help="also write the best gains, with the command and its rollouts (loadable by --gains)")
     else:
-        p.add_argument("--results", default=None, metavar="FILE.jsonl", help="JSON-lines file of the evaluations")
+        p.add_argument("--results", type=ct.output_file(), default=None, metavar="FILE.jsonl",
+                       help="JSON-lines file of the evaluations")
+
+
+def check_arguments(args) -> None:
+    """UsageError for options that only the whole can judge: --resume without a results file; a
+    bad --start gains file (GainsFileError) before any rollout."""
+    from synergait import cli_types as ct
+
+    ct.requires(args, "resume", "out" if hasattr(args, "gains_out") else "results", "the results file to continue")
+    for key, spec in (("push", 3), ("speed", 2)):
+        for item in getattr(args, key):
+            parts = item.split(":")
+            if len(parts) != spec or not all(_is_float(v) for v in parts):
+                raise ct.UsageError(f"--{key} {item!r}: give {spec} numbers separated by ':'")
+    for item in args.turn:
+        parts = item.split(":")
+        if len(parts) < 2 or len(parts) % 2 or not all(_is_float(v) for v in parts):
+            raise ct.UsageError(f"--turn {item!r}: give T:DEG pairs separated by ':'")
+    if args.start:
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.start)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        return np.isfinite(float(text))
+    except ValueError:
+        return False
 
 
 def _floats(items) -> tuple:
@@ -383,31 +417,41 @@ def run_args(args, command: str) -> dict:
     best = res.best
     summary = {**info, "optimiser": optimiser_name(), "evals": len(res.rows), "evaluated": res.evaluated,
                "resumed": res.resumed, "seconds": settings.seconds, "wall_s": round(time.perf_counter() - t0, 3),
-               "out": results_path, "tuned": names,
+               "out": None if results_path is None else str(results_path), "tuned": names,
                "best": {"eval": best["eval"], "score": best["score"], "params": best["params"]}}
     if gains_out:
         history = []
         if args.start:
             prev = json.loads(Path(args.start).read_text())
             history = list(prev.get("history", [])) + ([prev["command"]] if "command" in prev else [])
-        doc = {"command": command, "history": history, "optimiser": summary["optimiser"], "results": results_path,
+        doc = {"command": command, "history": history, "optimiser": summary["optimiser"],
+               "results": None if results_path is None else str(results_path),
                "eval": best["eval"], "score": best["score"], "rollouts": best["metrics"]["rollouts"],
                "clip": settings.clip, "reference": settings.reference, "seconds": settings.seconds, "tuned": names,
                "gains": objective.gains(best["params"]).to_dict()}
-        Path(gains_out).write_text(json.dumps(doc, indent=2) + "\n")
+        from synergait.output import write_json
+
+        write_json(gains_out, doc)
         summary["gains_out"] = str(gains_out)
     return summary
 
 
 def main(argv=None) -> int:
     """``python -m synergait.controllers.tuning``: ``synergait tune`` with ``--out`` naming the best-gains file."""
+    from synergait.errors import UsageError
+    from synergait.output import to_json
+
     p = argparse.ArgumentParser(prog="python -m synergait.controllers.tuning", description=__doc__.split("\n")[0])
     add_arguments(p, out_is_results=False)
     args = p.parse_args(argv)
+    try:
+        check_arguments(args)
+    except UsageError as exc:
+        p.error(str(exc))
     argv = argv if argv is not None else sys.argv[1:]
     command = "nice -n 10 .venv/bin/python -m synergait.controllers.tuning " + " ".join(
         a if " " not in a else repr(a) for a in argv)
-    print(json.dumps(run_args(args, command), indent=2))
+    print(to_json(run_args(args, command), what="tune summary"))
     return 0
 
 

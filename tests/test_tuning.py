@@ -119,3 +119,14 @@ def test_objective_split_into_rollouts_equals_evaluate_at_once():
     with sweeps.Sweep(obj, sweeps.LocalBackend(), progress=False) as sw:
         row = sw.run([sweeps.Task(0, params, [0, 2])])[0]
     assert row["score"] == score and len(row["metrics"]["rollouts"]) == 4
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--resume"], "--resume needs --out (the results file to continue)"),
+    (["--push", "2:40"], "--push '2:40': give 3 numbers separated by ':'"),
+    (["--turn", "2:90:5"], "--turn '2:90:5': give T:DEG pairs separated by ':'"),
+    (["--workers", "-1"], "argument --workers: must be an integer"),
+])
+def test_tune_usage_errors_exit_2_naming_the_option(argv, message, capsys):
+    assert cli.main(["tune", "--evals", "2", *argv]) == 2
+    assert message in capsys.readouterr().err

@@ -24,6 +24,7 @@ def _rows(path):
     return [json.loads(s) for s in Path(path).read_text().splitlines()]
 
 
+@pytest.mark.integration
 def test_sigint_then_resume_ends_with_every_evaluation_once(tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "t.jsonl"

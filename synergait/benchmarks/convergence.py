@@ -56,7 +56,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quick", action="store_true", help="20 runs, three k factors (a smoke test of the pipeline)")
     parser.add_argument("--out-dir", type=ct.output_dir(), default="./out/convergence", help="where the JSON, CSV and plot go (default: %(default)s)")
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
-    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+    parser.add_argument("--seeds", type=ct.seed, nargs="+", default=None,
                         help="sweep these seeds as (graph, N, seed) tasks on Ray; rates averaged over seeds")
     from synergait.controllers import sweeps
 

@@ -24,10 +24,21 @@ TIMING_KEYS = ("wall_s", "realtime_factor", "controller_share", "navigation_shar
 
 
 def add_arguments(p) -> None:
+    from synergait import cli_types as ct
+
     p.add_argument("--scenario", default="lockstep", help="shipped scenario name or .toml path (default: %(default)s)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3], help="start seeds (default: %(default)s)")
-    p.add_argument("--seconds", type=float, default=10.0, help="duration of each run [s] (default: %(default)s)")
+    p.add_argument("--seeds", type=ct.seed, nargs="+", default=[0, 1, 2, 3], help="start seeds (default: %(default)s)")
+    p.add_argument("--seconds", type=ct.seconds(0.5), default=10.0, help="duration of each run [s] (default: %(default)s)")
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-seed runs")
+
+
+def check_args(args) -> None:
+    """--resume needs --out; duplicate seeds are refused (one row per seed)."""
+    from synergait.errors import UsageError
+
+    sweeps.check_arguments(args)
+    if len(set(args.seeds)) != len(args.seeds):
+        raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
 
 
 @dataclass(frozen=True)

@@ -22,12 +22,14 @@ HELP = "wall time of the same seeded CMA-ES evaluations on Ray with 1 and 2 work
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--evals", type=int, default=37, help="evaluations per run (default: %(default)s: the start "
+    from synergait import cli_types as ct
+
+    p.add_argument("--evals", type=ct.integer(1, 100000), default=37, help="evaluations per run (default: %(default)s: the start "
                    "point and three generations of 12)")
-    p.add_argument("--seconds", type=float, default=10.0, help="rollout length [s] (default: %(default)s)")
-    p.add_argument("--popsize", type=int, default=12)
-    p.add_argument("--sigma", type=float, default=0.05, help="CMA-ES step size (default: %(default)s)")
-    p.add_argument("--rng", type=int, default=1, help="CMA-ES seed")
+    p.add_argument("--seconds", type=ct.seconds(0.1), default=10.0, help="rollout length [s] (default: %(default)s)")
+    p.add_argument("--popsize", type=ct.integer(2, 10000), default=12)
+    p.add_argument("--sigma", type=ct.positive_float, default=0.05, help="CMA-ES step size (default: %(default)s)")
+    p.add_argument("--rng", type=ct.seed, default=1, help="CMA-ES seed")
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg")
     p.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
 

@@ -9,12 +9,12 @@ finished evaluation is appended to ``--out`` as one JSON line (``eval``, ``param
 optimiser, so an interrupted run ends with the same ``--evals`` rows it would have had. Progress on
 stderr; ``--json`` prints the summary (``backend``, ``workers``, ``evals``, ``evaluated``,
 ``resumed``, ``best``, ...). ``--gains-out`` writes the best gains for ``--gains`` / ``play``.
-Exit codes: 0 ok, 1 bad results file or options, 2 the Ray backend could not start, 130 interrupted.
+Exit codes: 0 ok, 1 a results file that cannot be resumed (another configuration, a bad line) or a bad
+gains file, 2 bad options or the Ray backend could not start, 130 interrupted.
 """
 
 from __future__ import annotations
 
-import json
 import shlex
 import sys
 
@@ -26,24 +26,22 @@ def register(sub) -> None:
                                     "(resumable JSON-lines results)")
     tuning.add_arguments(p, out_is_results=True)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=tuning.check_arguments)
 
 
 def run(args) -> int:
     from synergait.controllers import sweeps, tuning
+    from synergait.output import to_json
 
     command = "synergait " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["tune"] else \
         "synergait tune"
     try:
         summary = tuning.run_args(args, command)
-    except sweeps.BackendError as exc:
+    except sweeps.BackendError as exc:  # other errors (results file, gains) are reported by the CLI, exit 1
         print(f"synergait tune: error: {exc}", file=sys.stderr)
         return 2
-    except (sweeps.ResultsFileError, ValueError) as exc:
-        print(f"synergait tune: error: {exc}", file=sys.stderr)
-        return 1
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(to_json(summary, what="tune summary"))
     else:
         b = summary["best"]
         print(f"tuned {len(summary['tuned'])} gains with {summary['optimiser']} on {summary['backend']} "
