@@ -217,6 +217,8 @@ class RayBackend:
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report from a headless sweep
             opts = dict(include_dashboard=False, log_to_driver=log_to_driver, logging_level="WARNING",
                         configure_logging=True)
+            if address:
+                _check_reachable(address)
             try:
                 if address:
                     ray.init(address=address, **opts)
@@ -263,6 +265,20 @@ class RayBackend:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """BackendError unless something accepts TCP connections at a ``HOST:PORT`` address (Ray itself
+    retries an unreachable head for minutes); ``auto`` and other forms are left to Ray."""
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise BackendError(f"--address {address}: no Ray head answers at {host}:{port} ({exc.strerror or exc}); "
+                           f"start one there with 'ray start --head --port {port}'") from None
 
 
 def make_backend(workers: int | None = None, address: str | None = None):

@@ -130,3 +130,9 @@ def test_objective_split_into_rollouts_equals_evaluate_at_once():
 def test_tune_usage_errors_exit_2_naming_the_option(argv, message, capsys):
     assert cli.main(["tune", "--evals", "2", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_unreachable_cluster_address_is_named_and_exits_2(capsys):
+    assert cli.main(["tune", "--evals", "2", "--address", "127.0.0.1:1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--address 127.0.0.1:1: no Ray head answers at 127.0.0.1:1" in err
