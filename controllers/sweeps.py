@@ -191,7 +191,7 @@ class LocalBackend:
 
 
 class RayBackend:
-    """One Ray task per evaluation, results yielded as they finish (``ray.wait``).
+    """One Ray task per task (an evaluation, or one rollout of it), results yielded as they finish (``ray.wait``).
 
     workers: CPUs of the Ray instance started here (``ray.init(num_cpus=workers)``; default: this
     machine's CPUs) or, with ``address``, the most tasks kept in flight (default: the cluster's CPUs);
