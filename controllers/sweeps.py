@@ -14,7 +14,7 @@ each result as soon as it is done:
   reference path for tests and equality checks (``--workers 0``).
 
 :class:`Sweep` writes one strict-JSON line per finished evaluation to a :class:`ResultsFile`
-(``eval``, ``params``, ``seed``, ``score``, ``metrics``, ``config``, ``wall_s``, ``worker``; flushed
+(``eval``, ``params``, ``seed``, ``score``, ``metrics``, ``config``, ``wall_s``, ``cpu_s``, ``worker``; flushed
 and fsynced line by line, non-finite numbers written as ``null``), shows progress on stderr
 (tqdm), and on ``--resume`` skips every evaluation the file already holds: a killed sweep loses
 nothing and repeats nothing. A resumed row must match its task (same parameters, seed and sweep
@@ -160,11 +160,11 @@ class ResultsFile:
 
 def _call(fn, params, seed) -> dict:
     """Run one evaluation (in a worker or in this process); score, metrics, wall time and where it ran."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = fn(params, seed)
     score, metrics = (out.score, out.metrics) if isinstance(out, Outcome) else out
     return {"score": score, "metrics": metrics, "wall_s": round(time.perf_counter() - t0, 4),
-            "worker": f"{socket.gethostname()}:{os.getpid()}"}
+            "cpu_s": round(time.process_time() - c0, 4), "worker": f"{socket.gethostname()}:{os.getpid()}"}
 
 
 class LocalBackend:
@@ -358,13 +358,14 @@ class Sweep:
                     out = self.fn.combine([Outcome(r["score"], r["metrics"]) for r in parts])
                     self._finish(by_id[eid], {"score": out.score, "metrics": out.metrics,
                                               "wall_s": round(sum(r["wall_s"] for r in parts), 4),
+                                              "cpu_s": round(sum(r["cpu_s"] for r in parts), 4),
                                               "worker": ",".join(sorted({r["worker"] for r in parts}))})
         return {t.eval: self.rows[t.eval] for t in tasks}
 
     def _finish(self, task: Task, res: dict) -> None:
         row = jsonable({"eval": task.eval, "params": task.params, "seed": task.seed, **(task.extra or {}),
                         "score": res["score"], "metrics": res["metrics"], "config": self.config,
-                        "wall_s": res["wall_s"], "worker": res["worker"]})
+                        "wall_s": res["wall_s"], "cpu_s": res["cpu_s"], "worker": res["worker"]})
         if self.results is not None:
             self.results.append(row)
         self.rows[task.eval] = row

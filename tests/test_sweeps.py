@@ -43,7 +43,7 @@ def test_rows_are_strict_json_without_nan(tmp_path):
     assert second["metrics"]["n"] == 1000 and second["metrics"]["pair"] == [1, 2.5]
     assert second["score"] == rows["ok"]["score"] == pytest.approx(
         float((np.random.default_rng(3).standard_normal(1000) * 2.0).mean()), abs=0)
-    assert set(second) >= {"eval", "params", "seed", "score", "metrics", "config", "wall_s", "worker"}
+    assert set(second) >= {"eval", "params", "seed", "score", "metrics", "config", "wall_s", "cpu_s", "worker"}
 
 
 def test_existing_file_needs_resume_and_resume_skips_recorded(tmp_path):
@@ -61,7 +61,7 @@ def test_existing_file_needs_resume_and_resume_skips_recorded(tmp_path):
     assert ids == [0, 1, 2, 3, 4, 5]
     with ResultsFile(tmp_path / "fresh.jsonl") as res, Sweep(noisy_sum, LocalBackend(), res, progress=False) as sw:
         fresh = sw.run(tasks(6))
-    strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "worker")}  # noqa: E731
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "cpu_s", "worker")}  # noqa: E731
     assert [strip(r) for r in rows.values()] == [strip(r) for r in fresh.values()]
 
 

@@ -20,7 +20,7 @@ def objective():
 
 
 def strip(row):
-    return {k: v for k, v in row.items() if k not in ("wall_s", "worker")}
+    return {k: v for k, v in row.items() if k not in ("wall_s", "cpu_s", "worker")}
 
 
 @pytest.fixture(scope="module")

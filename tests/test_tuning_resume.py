@@ -17,7 +17,7 @@ NAMES = ["torso_kp_pitch", "lean", "vf_kv_sag", "swing_knee_lift", "ip_sag"]
 
 
 def strip(row):
-    return {k: v for k, v in row.items() if k not in ("wall_s", "worker")}
+    return {k: v for k, v in row.items() if k not in ("wall_s", "cpu_s", "worker")}
 
 
 def _rows(path):

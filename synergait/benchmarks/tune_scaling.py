@@ -8,8 +8,9 @@ wall time of each tune is measured from the first submitted task to the last res
 fall inside the timed part). ``speedup = wall_s["1"] / wall_s["2"]``; ``same_results`` says whether
 both runs gave identical rows (they must: one seeded sequence). The rollouts are long enough that
 Ray's per-task overhead (milliseconds) does not matter; ``task_s`` is the mean compute time of one
-evaluation as measured in the workers. ``load_avg`` is the machine's 1-minute load when each run started:
-a busy machine lowers the speedup.
+evaluation as measured in the workers (``task_cpu_s`` its CPU time: below ``task_s`` when the
+worker waited for a core). ``load_avg`` is the machine's 1-minute load when each run started: on a
+busy machine (Linux shares the CPU between sessions, not processes) a second worker adds little.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ def run(args) -> dict:
     objective = tuning.Objective(start.to_dict(), tuning.RolloutSettings(seconds=args.seconds,
                                                                          reference=args.reference))
     names = tuning.default_names(start)
-    wall, startup, load, task_s, rows = {}, {}, {}, {}, {}
+    wall, startup, load, task_s, task_cpu_s, rows = {}, {}, {}, {}, {}, {}
     for workers in (1, 2):
         load[str(workers)] = round(os.getloadavg()[0], 2)
         t0 = time.perf_counter()
@@ -56,12 +57,13 @@ def run(args) -> dict:
             res = tuning.tune(objective, names, args.evals, seed=args.rng, sigma0=args.sigma, popsize=args.popsize,
                               backend=backend, progress=not args.no_progress)
             wall[str(workers)] = round(time.perf_counter() - t1, 3)
-        rows[str(workers)] = [{k: v for k, v in r.items() if k not in ("wall_s", "worker")} for r in res.rows]
+        rows[str(workers)] = [{k: v for k, v in r.items() if k not in ("wall_s", "cpu_s", "worker")} for r in res.rows]
         task_s[str(workers)] = round(sum(r["wall_s"] for r in res.rows) / len(res.rows), 4)
+        task_cpu_s[str(workers)] = round(sum(r["cpu_s"] for r in res.rows) / len(res.rows), 4)
     return {"backend": "ray", "optimiser": tuning.optimiser_name(), "evals": args.evals, "rollout_s": args.seconds,
             "popsize": args.popsize, "cpus": os.cpu_count(), "wall_s": wall,
             "speedup": round(wall["1"] / wall["2"], 3), "same_results": rows["1"] == rows["2"],
-            "startup_s": startup, "task_s": task_s, "load_avg": load,
+            "startup_s": startup, "task_s": task_s, "task_cpu_s": task_cpu_s, "load_avg": load,
             "best_score": max(r["score"] for r in rows["1"] if r["score"] is not None)}
 
 
