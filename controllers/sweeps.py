@@ -1,8 +1,11 @@
 """Rollout sweeps on Ray: one evaluation per task, streamed back and persisted as each one finishes.
 
 A sweep is a list of :class:`Task` (an ``eval`` id, its parameters and seed) and one picklable task
-function ``fn(params, seed) -> Outcome`` (a frozen dataclass or a module-level function). A backend
-runs the tasks and yields each :class:`Outcome` as soon as it is done:
+function ``fn(params, seed) -> Outcome`` (a frozen dataclass or a module-level function). A task
+function that also has ``parts(params) -> [part, ...]``, ``run_part(params, part) -> Outcome`` and
+``combine([Outcome, ...]) -> Outcome`` (one part per rollout, say) is run one backend task per part,
+and the evaluation's row is written once all its parts are in. A backend runs the tasks and yields
+each result as soon as it is done:
 
 * :class:`RayBackend` -- one Ray task per evaluation (``num_cpus=1``), on a Ray instance started on
   this machine (``num_cpus=workers``, no dashboard, a small object store) or on a running cluster
@@ -11,7 +14,7 @@ runs the tasks and yields each :class:`Outcome` as soon as it is done:
   reference path for tests and equality checks (``--workers 0``).
 
 :class:`Sweep` writes one strict-JSON line per finished evaluation to a :class:`ResultsFile`
-(``eval``, ``params``, ``seed``, ``score``, ``metrics``, ``config``, ``wall_s``, ``worker``; flushed
+(``eval``, ``params``, ``seed``, ``score``, ``metrics``, ``config``, ``wall_s``, ``cpu_s``, ``worker``; flushed
 and fsynced line by line, non-finite numbers written as ``null``), shows progress on stderr
 (tqdm), and on ``--resume`` skips every evaluation the file already holds: a killed sweep loses
 nothing and repeats nothing. A resumed row must match its task (same parameters, seed and sweep
@@ -157,11 +160,11 @@ class ResultsFile:
 
 def _call(fn, params, seed) -> dict:
     """Run one evaluation (in a worker or in this process); score, metrics, wall time and where it ran."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = fn(params, seed)
     score, metrics = (out.score, out.metrics) if isinstance(out, Outcome) else out
     return {"score": score, "metrics": metrics, "wall_s": round(time.perf_counter() - t0, 4),
-            "worker": f"{socket.gethostname()}:{os.getpid()}"}
+            "cpu_s": round(time.process_time() - c0, 4), "worker": f"{socket.gethostname()}:{os.getpid()}"}
 
 
 class LocalBackend:
@@ -188,7 +191,7 @@ class LocalBackend:
 
 
 class RayBackend:
-    """One Ray task per evaluation, results yielded as they finish (``ray.wait``).
+    """One Ray task per task (an evaluation, or one rollout of it), results yielded as they finish (``ray.wait``).
 
     workers: CPUs of the Ray instance started here (``ray.init(num_cpus=workers)``; default: this
     machine's CPUs) or, with ``address``, the most tasks kept in flight (default: the cluster's CPUs);
@@ -211,8 +214,11 @@ class RayBackend:
         self.address = address
         self._owner = False
         if not ray.is_initialized():
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report from a headless sweep
             opts = dict(include_dashboard=False, log_to_driver=log_to_driver, logging_level="WARNING",
                         configure_logging=True)
+            if address:
+                _check_reachable(address)
             try:
                 if address:
                     ray.init(address=address, **opts)
@@ -259,6 +265,20 @@ class RayBackend:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """BackendError unless something accepts TCP connections at a ``HOST:PORT`` address (Ray itself
+    retries an unreachable head for minutes); ``auto`` and other forms are left to Ray."""
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise BackendError(f"--address {address}: no Ray head answers at {host}:{port} ({exc.strerror or exc}); "
+                           f"start one there with 'ray start --head --port {port}'") from None
 
 
 def make_backend(workers: int | None = None, address: str | None = None):
@@ -319,19 +339,41 @@ class Sweep:
                 self._bar.update(1)
             else:
                 todo.append(task)
-        for task, res in self.backend.imap_unordered(self.fn, todo):
-            row = jsonable({"eval": task.eval, "params": task.params, "seed": task.seed, **(task.extra or {}),
-                            "score": res["score"], "metrics": res["metrics"], "config": self.config,
-                            "wall_s": res["wall_s"], "worker": res["worker"]})
-            if self.results is not None:
-                self.results.append(row)
-            self.rows[task.eval] = row
-            self.evaluated += 1
-            self._bar.update(1)
-            if row["score"] is not None:
-                self._best = row["score"] if self._best is None else max(self._best, row["score"])
-                self._bar.set_postfix_str(f"best {self._best:.3f}", refresh=False)
+        if not hasattr(self.fn, "parts"):
+            for task, res in self.backend.imap_unordered(self.fn, todo):
+                self._finish(task, res)
+        else:  # one backend task per part (rollout) of an evaluation; its row once all parts are in
+            by_id = {t.eval: t for t in todo}
+            subtasks = [Task((t.eval, j), t.params, part) for t in todo for j, part in enumerate(self.fn.parts(t.params))]
+            need = {t.eval: 0 for t in todo}
+            for sub in subtasks:
+                need[sub.eval[0]] += 1
+            got: dict = {}
+            for sub, res in self.backend.imap_unordered(_Part(self.fn), subtasks):
+                eid, j = sub.eval
+                got.setdefault(eid, {})[j] = res
+                if len(got[eid]) == need[eid]:
+                    done = got.pop(eid)
+                    parts = [done[k] for k in range(need[eid])]
+                    out = self.fn.combine([Outcome(r["score"], r["metrics"]) for r in parts])
+                    self._finish(by_id[eid], {"score": out.score, "metrics": out.metrics,
+                                              "wall_s": round(sum(r["wall_s"] for r in parts), 4),
+                                              "cpu_s": round(sum(r["cpu_s"] for r in parts), 4),
+                                              "worker": ",".join(sorted({r["worker"] for r in parts}))})
         return {t.eval: self.rows[t.eval] for t in tasks}
+
+    def _finish(self, task: Task, res: dict) -> None:
+        row = jsonable({"eval": task.eval, "params": task.params, "seed": task.seed, **(task.extra or {}),
+                        "score": res["score"], "metrics": res["metrics"], "config": self.config,
+                        "wall_s": res["wall_s"], "cpu_s": res["cpu_s"], "worker": res["worker"]})
+        if self.results is not None:
+            self.results.append(row)
+        self.rows[task.eval] = row
+        self.evaluated += 1
+        self._bar.update(1)
+        if row["score"] is not None:
+            self._best = row["score"] if self._best is None else max(self._best, row["score"])
+            self._bar.set_postfix_str(f"best {self._best:.3f}", refresh=False)
 
     def close(self) -> None:
         self._bar.close()
@@ -343,17 +385,36 @@ class Sweep:
         self.close()
 
 
+@dataclasses.dataclass(frozen=True)
+class _Part:
+    """Backend task function for one part of an evaluation: ``fn.run_part(params, part)``."""
+
+    fn: Any
+
+    def __call__(self, params, part):
+        return self.fn.run_part(params, part)
+
+
 def add_arguments(parser, workers_default: int | None = None, out_help: str = "JSON-lines file of the evaluations") -> None:
     """The engine options every sweep command shares: --workers, --address, --out, --resume, --no-progress."""
-    parser.add_argument("--workers", type=int, default=workers_default,
+    from synergait import cli_types as ct
+
+    parser.add_argument("--workers", type=ct.integer(0, 100000), default=workers_default,
                         help="Ray workers (0: every evaluation in this process, no Ray; default: "
                              + ("this machine's CPUs" if workers_default is None else "%(default)s") + ")")
     parser.add_argument("--address", default=None, metavar="HOST:PORT",
                         help="join a running Ray cluster ('auto' or the head's HOST:6379) instead of starting one here")
-    parser.add_argument("--out", default=None, metavar="FILE.jsonl", help=out_help + " (one line per evaluation, "
-                        "written as each finishes)")
+    parser.add_argument("--out", type=ct.output_file(), default=None, metavar="FILE.jsonl",
+                        help=out_help + " (one line per evaluation, written as each finishes)")
     parser.add_argument("--resume", action="store_true", help="continue the --out file: skip the evaluations it holds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def check_arguments(args) -> None:
+    """UsageError for --resume without --out (for a command's ``check``)."""
+    from synergait import cli_types as ct
+
+    ct.requires(args, "resume", "out", "the results file to continue")
 
 
 def open_results(args) -> ResultsFile | None:

@@ -17,13 +17,14 @@ NAMES = ["torso_kp_pitch", "lean", "vf_kv_sag", "swing_knee_lift", "ip_sag"]
 
 
 def strip(row):
-    return {k: v for k, v in row.items() if k not in ("wall_s", "worker")}
+    return {k: v for k, v in row.items() if k not in ("wall_s", "cpu_s", "worker")}
 
 
 def _rows(path):
     return [json.loads(s) for s in Path(path).read_text().splitlines()]
 
 
+@pytest.mark.integration
 def test_sigint_then_resume_ends_with_every_evaluation_once(tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "t.jsonl"

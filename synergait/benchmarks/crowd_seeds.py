@@ -38,6 +38,15 @@ def _scenario_path(name):
     return resolve_bundled(name, DATA_DIR / "scenarios", ".toml", "scenario")
 
 
+def check_args(args) -> None:
+    """--resume needs --out; duplicate seeds are refused (one row per seed)."""
+    from synergait.errors import UsageError
+
+    sweeps.check_arguments(args)
+    if len(set(args.seeds)) != len(args.seeds):
+        raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
+
+
 @dataclass(frozen=True)
 class CrowdRun:
     """Sweep task: the scenario ``cfg`` (a validated config dict) run with ``seed`` for ``seconds``."""
