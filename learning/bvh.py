@@ -781,7 +781,29 @@ def _motion_alignment(data, resolved, root, pos, glob, scale, conv) -> dict[str,
                 axis, ok = _unit(shoulders), every
             fit(sh, J[sh], _two_axis_frame(P[sh] - P[el], axis, "zy"), ok, np.eye(3))
             fit(el, J[el], _two_axis_frame(P[el] - wrist, axis, "zy"), ok, np.eye(3))
+    _flat_feet(out, J, pos, glob, data.frame_time)
     return out
+
+
+def _flat_feet(C: dict[str, Rotation], resolved, pos, glob, dt: float) -> None:
+    """Make each foot's frame level in stance (modifies ``C`` in place): over the frames where
+    the BVH ankle is within 2 cm of its lowest height and moves slower than 0.3 m/s, the mean
+    rotation that takes the foot frame to its own heading is appended to the foot's constant.
+    Our sole (heel and toe points) lies along the foot frame's x axis, so a level frame is a
+    flat foot; rigs differ in where their toe joint sits, which sets no pitch by itself."""
+    for side in ("right", "left"):
+        ours = f"{side}_ankle"
+        b = resolved.get(ours)
+        if b is None or ours not in C:
+            continue
+        a = pos[:, b]
+        speed = np.linalg.norm(np.gradient(a[:, :2], dt, axis=0), axis=1)
+        stance = (a[:, 2] <= a[:, 2].min() + 0.02) & (speed < 0.3)
+        if stance.sum() < 3:
+            continue
+        idx = np.flatnonzero(stance)
+        frame = glob[b][idx] * C[ours]
+        C[ours] = C[ours] * (frame.inv() * _level_frame(frame)).mean()
 
 
 def _rest_alignment(data, resolved, conv) -> dict[str, Rotation]:
@@ -826,8 +848,12 @@ def _rest_alignment(data, resolved, conv) -> dict[str, Rotation]:
 
 def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = "auto", name: str | None = None,
                 loops: bool | None = None, up: str = "auto", scale: float | str = "auto", forward: str = "auto",
-                align: str = "auto", align_rest: bool = True) -> tuple[mocap.Clip, BvhReport | None]:
-    """Load a BVH file as a Clip and report what was detected (see :func:`load_bvh`)."""
+                align: str = "auto", align_rest: bool = True, pelvis: str = "segment"
+                ) -> tuple[mocap.Clip, BvhReport | None]:
+    """Load a BVH file as a Clip and report what was detected (see :func:`load_bvh`).
+
+    pelvis: "segment" (the root is the pelvis segment's frame) or "level" (the root keeps only
+    its heading; the pelvis tilt goes into the hips and the chest)."""
     data = parse_bvh(path)
     path = data.path
     loops = bool(loops) if loops is not None else False
@@ -882,6 +908,10 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
                 C[ours] = fallback[ours]
     ident = Rotation.identity()
     root_frame = glob[root] * C.get("root", ident)
+    if pelvis not in ("segment", "level"):
+        raise ValueError(f"{path}: pelvis must be 'segment' or 'level', got {pelvis!r}")
+    if pelvis == "level":
+        root_frame = _level_frame(root_frame)
     root_pos = pos[:, root]
     root_quat = mocap.continuous_quaternions(_wxyz(root_frame))
     columns = []
@@ -913,6 +943,14 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
                        height_m=height, floor_m=floor, leg_m=leg_length(data, resolved) * float(scale),
                        align=align)
     return clip, report
+
+
+def _level_frame(frame: Rotation) -> Rotation:
+    """The heading of a frame: the yaw-only rotation whose x axis is the frame's x axis made horizontal."""
+    x = frame.apply(np.array([1.0, 0.0, 0.0]))
+    y = frame.apply(np.array([0.0, 1.0, 0.0]))
+    fwd = np.where((np.linalg.norm(x[:, :2], axis=1) > 0.3)[:, None], x, np.cross(y, [0.0, 0.0, 1.0]))
+    return Rotation.from_euler("z", np.arctan2(fwd[:, 1], fwd[:, 0])[:, None])
 
 
 def _height(data, pos, glob, scale, conv, resolved) -> tuple[float, float]:

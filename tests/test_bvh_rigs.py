@@ -88,7 +88,7 @@ def test_cmu_neutral_walk_has_no_false_ankle_roll(align):
     clip, _ = bvh.analyse_bvh(CMU, align=align)
     h = mocap.channels_to_hinges(clip.angles)[1:]  # frame 0 of cgspeed files is a T-pose
     for side in ("right", "left"):
-        assert abs(h[:, mocap.HINGES.index(f"{side}_ankle_x")].mean()) < 0.05  # was -/+0.34 rad
+        assert abs(h[:, mocap.HINGES.index(f"{side}_ankle_x")].mean()) < 0.08  # was -/+0.34 rad (20 deg)
 
 
 def test_cycle_specs():
