@@ -18,6 +18,7 @@ CMU = DATA / "cmu_mb_12_01_walk.bvh"
 PYMO = DATA / "generic_pymo_walk.bvh"
 BANDAI = DATA / "bandai_walk_normal_001.bvh"
 BIOVISION = DATA / "biovision_pybvh_test2.bvh"
+MIXAMO = DATA / "mixamo_beta_walking.bvh"
 
 # file -> (rig family, their joint for our chest, right knee, unit, up axis)
 EXPECTED = {
@@ -25,6 +26,7 @@ EXPECTED = {
     PYMO: ("generic", "Spine", "RightLeg", "inch", "y"),
     BANDAI: ("bandai", "Chest", "LowerLeg_R", "cm", "y"),
     BIOVISION: ("cmu_3dsmax", "Chest4", "RightKnee", "cm", "y"),
+    MIXAMO: ("mixamo", "Beta:Spine2", "Beta:RightLeg", "cm", "y"),
 }
 
 
@@ -125,7 +127,7 @@ def test_gait_clip_walks_forward_on_our_scale():
     assert 0.7 < clip.mean_speed < 1.4
 
 
-@pytest.mark.parametrize("path", [CMU, PYMO, BANDAI], ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [CMU, PYMO, BANDAI, MIXAMO], ids=lambda p: p.stem)
 def test_refit_of_a_whole_walk_file_reaches_q(path, capsys):
     assert main(["synergies", "refit", "--clip", str(path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
