@@ -848,12 +848,13 @@ def _rest_alignment(data, resolved, conv) -> dict[str, Rotation]:
 
 def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = "auto", name: str | None = None,
                 loops: bool | None = None, up: str = "auto", scale: float | str = "auto", forward: str = "auto",
-                align: str = "auto", align_rest: bool = True, pelvis: str = "segment"
-                ) -> tuple[mocap.Clip, BvhReport | None]:
+                align: str = "auto", align_rest: bool = True, pelvis: str = "segment",
+                legs: IKLegs | None = None) -> tuple[mocap.Clip, BvhReport | None]:
     """Load a BVH file as a Clip and report what was detected (see :func:`load_bvh`).
 
     pelvis: "segment" (the root is the pelvis segment's frame) or "level" (the root keeps only
-    its heading; the pelvis tilt goes into the hips and the chest)."""
+    its heading; the pelvis tilt goes into the hips and the chest). legs: an :class:`IKLegs` to
+    retarget the legs by their feet (:func:`_ik_legs`; implies pelvis "level", mapped mode)."""
     data = parse_bvh(path)
     path = data.path
     loops = bool(loops) if loops is not None else False
@@ -910,7 +911,7 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
     root_frame = glob[root] * C.get("root", ident)
     if pelvis not in ("segment", "level"):
         raise ValueError(f"{path}: pelvis must be 'segment' or 'level', got {pelvis!r}")
-    if pelvis == "level":
+    if pelvis == "level" or legs is not None:
         root_frame = _level_frame(root_frame)
     root_pos = pos[:, root]
     root_quat = mocap.continuous_quaternions(_wxyz(root_frame))
@@ -934,6 +935,9 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
         else:
             columns.append(twist_angle(q, mocap.REVOLUTE_AXIS_ZUP)[:, None])
     angles = np.concatenate(columns, axis=1)
+    if legs is not None:
+        _ik_legs(angles, legs, resolved, pos, glob, C, root_frame, leg_length(data, resolved) * float(scale),
+                 lambda b: _end_point(data, b, pos, glob, scale, conv), data.frame_time)
     clip = mocap._finish_clip(clip_name, data.frame_time, mocap.SKELETON, angles, root_pos, root_quat, loops, path)
     names = data.joint_names
     height, floor = _height(data, pos, glob, scale, conv, resolved)
@@ -943,6 +947,99 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
                        height_m=height, floor_m=floor, leg_m=leg_length(data, resolved) * float(scale),
                        align=align)
     return clip, report
+
+
+@dataclass(frozen=True)
+class IKLegs:
+    """Our leg for foot-based retargeting (:func:`_ik_legs`): thigh and shank lengths [m], the
+    hips' distance from the pelvis centre line [m], our sole points in the foot frame [m]
+    (defaults: the MuJoCo humanoid's, mjcf/humanoid.xml) and the least height [m] of a swinging
+    foot's lowest sole point over the stance ground (0: off)."""
+
+    thigh_m: float = 0.421
+    shank_m: float = 0.410
+    hip_half_width_m: float = 0.085
+    heel: tuple[float, float, float] = (-0.0435, 0.0, -0.05)
+    toe: tuple[float, float, float] = (0.1335, 0.0, -0.05)
+    swing_clearance_m: float = 0.05
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _ik_legs(angles: np.ndarray, legs: IKLegs, resolved, pos, glob, C, level: Rotation, their_leg_m: float,
+             toe_of, dt: float) -> None:
+    """Overwrite the hip, knee and ankle channels of ``angles`` (T, D) in place so that our feet
+    touch the ground where theirs do (feet retargeting).
+
+    In the level pelvis frame and at our scale (k = our leg / their leg): their sole gets a heel
+    point (4.35 cm behind the ankle, like ours) and a ball point (their toe joint), both at the
+    toe joint's height in stance; our foot keeps their foot's orientation and is placed so that
+    our heel covers their heel while that is the lower point, our toe corner their ball while
+    that is (a 1 cm logistic blend), at their ankle's height. A swinging foot (their ankle faster
+    than 0.4..0.8 m/s over the ground) is lifted where its lowest sole point would pass lower
+    than ``legs.swing_clearance_m`` over the stance ground. The leg is then solved for that
+    ankle: two-link IK with the knee in the plane of their knee (of their foot's forward axis
+    where the leg is straight). Their planted feet stay planted on our skeleton, which copying
+    joint angles cannot give when the feet, the leg proportions or the pelvis tilt differ."""
+    L1, L2 = legs.thigh_m, legs.shank_m
+    k = (L1 + L2) / their_leg_m
+    mid = 0.5 * (pos[:, resolved["right_hip"]] + pos[:, resolved["left_hip"]])
+    inv = level.inv()
+    cols = dict(zip(mocap.JOINTS, np.cumsum([0] + [3 if kd == "spherical" else 1 for _, kd in mocap.SKELETON])[:-1]))
+    heel_o, tip_o = np.asarray(legs.heel), np.asarray(legs.toe)
+    T = pos.shape[0]
+    for side, sign in (("right", -1.0), ("left", 1.0)):
+        hip, knee, ankle = (resolved[f"{side}_{p}"] for p in ("hip", "knee", "ankle"))
+        if None in (hip, knee, ankle):
+            continue
+        foot = inv * glob[ankle] * C.get(f"{side}_ankle", Rotation.identity())
+        a = k * inv.apply(pos[:, ankle] - mid)  # their ankle from their hips' midpoint, level frame, our scale
+        target = a.copy()
+        toe = toe_of(ankle)
+        if toe is not None:
+            ball = foot.inv().apply(k * inv.apply(toe - mid) - a)  # their toe joint in the foot frame
+            a_w = a[:, 2] + k * mid[:, 2]  # height over their floor (+ a constant)
+            stance = a_w <= a_w.min() + 0.02 * k
+            z_sole = float(np.median(ball[stance, 2]))
+            bx = float(np.median(ball[stance, 0]))
+            their_heel = a + foot.apply(np.tile([heel_o[0], 0.0, z_sole], (T, 1)))
+            their_ball = a + foot.apply(np.tile([bx, 0.0, z_sole], (T, 1)))
+            w = (1.0 / (1.0 + np.exp(-(their_heel[:, 2] - their_ball[:, 2]) / 0.01)))[:, None]
+            ours_heel = their_heel - foot.apply(np.tile(heel_o, (T, 1)))
+            ours_tip = their_ball - foot.apply(np.tile(tip_o, (T, 1)))
+            target = w * ours_tip + (1.0 - w) * ours_heel
+            target[:, 2] = a[:, 2]  # heights stay theirs: both feet keep their vertical relation
+        if legs.swing_clearance_m > 0:
+            speed = k * np.linalg.norm(np.gradient(pos[:, ankle, :2], dt, axis=0), axis=1)
+            s = _smoothstep((speed - 0.4) / 0.4)
+            sole = np.minimum(foot.apply(np.tile(heel_o, (T, 1)))[:, 2], foot.apply(np.tile(tip_o, (T, 1)))[:, 2])
+            low = target[:, 2] + k * mid[:, 2] + sole
+            ground = float(np.median(low[s < 0.05])) if (s < 0.05).any() else float(low.min())
+            target[:, 2] += s * np.maximum(0.0, legs.swing_clearance_m - (low - ground))
+        v = target - np.array([0.0, sign * legs.hip_half_width_m, 0.0])  # (T, 3) from our hip
+        d = np.clip(np.linalg.norm(v, axis=1), 0.05, 0.9999 * (L1 + L2))
+        u = _unit(v)
+        w_k = inv.apply(pos[:, knee] - pos[:, hip])
+        f = foot.apply(np.array([1.0, 0.0, 0.0]))
+        w_off = w_k - np.sum(w_k * u, axis=1, keepdims=True) * u
+        f_off = f - np.sum(f * u, axis=1, keepdims=True) * u
+        n = _unit(w_off + 0.15 * np.linalg.norm(w_k, axis=1, keepdims=True) * _unit(f_off))
+        cos_in = np.clip((L1 ** 2 + L2 ** 2 - d ** 2) / (2 * L1 * L2), -1.0, 1.0)
+        flex = math.pi - np.arccos(cos_in)
+        alpha = np.arccos(np.clip((L1 ** 2 + d ** 2 - L2 ** 2) / (2 * L1 * d), -1.0, 1.0))
+        K = L1 * (np.cos(alpha)[:, None] * u + np.sin(alpha)[:, None] * n)  # the knee from the hip
+        z = -_unit(K)
+        y = _unit(np.cross(n, u))  # the knee's hinge axis
+        thigh = Rotation.from_matrix(np.stack([np.cross(y, z), y, z], axis=-1))
+        shank = thigh * Rotation.from_rotvec(-flex[:, None] * mocap.REVOLUTE_AXIS_ZUP)
+        c = cols[f"{side}_hip"]
+        angles[:, c:c + 3] = mocap.quat_to_axis_angle(_wxyz(thigh))
+        angles[:, cols[f"{side}_knee"]] = -flex
+        c = cols[f"{side}_ankle"]
+        angles[:, c:c + 3] = mocap.quat_to_axis_angle(_wxyz(shank.inv() * foot))
 
 
 def _level_frame(frame: Rotation) -> Rotation:

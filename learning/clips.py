@@ -6,7 +6,10 @@ our 12-joint skeleton. For a BVH file it detects the rig (:mod:`rigs`) or reads 
 file, the units and the up axis (:mod:`bvh`), aligns every segment, puts the ground at z = 0,
 and, where the clip is used as a gait (``gait=True``, or ``cycle`` given), cuts the best loop
 (:mod:`cycles`), turns it to walk along +x and scales its root path to our humanoid's legs
-(:data:`HUMANOID_LEG_M`), so the clip drives our character as the shipped ones do.
+(:data:`HUMANOID_LEG_M`), so the clip drives our character as the shipped ones do. Joint angles
+come segment by segment (``retarget="angles"``, for synergies) or, for the legs, from where the
+feet touch the ground (``retarget="feet"``, for characters walking on it: see
+:func:`bvh._ik_legs`).
 :func:`inspect_file` is the data behind ``synergait mocap inspect``.
 """
 
@@ -32,15 +35,23 @@ def clip_name(path: str | Path) -> str:
     return re.sub(r"[^A-Za-z0-9_\-]", "_", Path(str(path)).stem)
 
 
+RETARGETS = ("angles", "feet")
+
+
 def load_bvh_clip(path: str | Path, *, mapping=None, cycle: str | None = None, up: str = "auto",
-                  scale: float | str = "auto", retarget: bool = True, name: str | None = None
-                  ) -> tuple[mocap.Clip, bvh.BvhReport, list[cycles.Cycle]]:
+                  scale: float | str = "auto", retarget: str = "angles", scale_root: bool = True,
+                  name: str | None = None) -> tuple[mocap.Clip, bvh.BvhReport, list[cycles.Cycle]]:
     """A BVH file as a clip (see the module notes), its analysis and the cycles found or given.
 
     cycle: None / "none" (one-shot, all frames), "auto", "auto:N", "START:END[,...]".
-    retarget: scale the root path by our leg length over theirs."""
+    retarget: "angles" (every joint's rotation, segment by segment: the performer's joint angles,
+        for synergy analysis) or "feet" (the legs solved so that our feet touch the ground where
+        theirs do, with a swing clearance, :class:`bvh.IKLegs`: for characters that walk on the
+        ground, kinematic or physics). scale_root: scale the root path by our leg over theirs."""
+    if retarget not in RETARGETS:
+        raise ValueError(f"{path}: retarget must be one of {', '.join(RETARGETS)}, got {retarget!r}")
     clip, report = bvh.analyse_bvh(path, mapping="auto" if mapping is None else mapping, up=up, scale=scale,
-                                   name=name or clip_name(path))
+                                   name=name or clip_name(path), legs=bvh.IKLegs() if retarget == "feet" else None)
     assert report is not None
     pos = clip.root_pos.copy()
     pos[:, 2] -= report.floor_m
@@ -54,17 +65,18 @@ def load_bvh_clip(path: str | Path, *, mapping=None, cycle: str | None = None, u
                  for s, e in cycles.window_frames(spec, clip.dt, clip.n_frames, str(path))]
     if found:
         clip = cycles.face_forward(cycles.cut_cycle(clip, [(c.start, c.end) for c in found]))
-    if retarget and report.leg_m > 0:
+    if scale_root and report.leg_m > 0:
         k = HUMANOID_LEG_M / report.leg_m
         clip = replace(clip, root_pos=clip.root_pos * k, cycle_root_delta=clip.cycle_root_delta * k)
     return clip, report, found
 
 
 def resolve_clip(name_or_path: str | Path, *, mapping=None, cycle: str | None = None, gait: bool = False,
-                 up: str = "auto", scale: float | str = "auto") -> mocap.Clip:
+                 up: str = "auto", scale: float | str = "auto", retarget: str = "angles") -> mocap.Clip:
     """The clip a ``--clip`` value names: a shipped name or a DeepMimic file
     (:func:`mocap.load_clip`), or a BVH file (:func:`load_bvh_clip`; ``cycle`` defaults to
-    "auto" when ``gait`` is True, else to the whole file as a one-shot)."""
+    "auto" when ``gait`` is True, else to the whole file as a one-shot; ``retarget`` "angles"
+    or "feet")."""
     if not is_bvh(name_or_path):
         return mocap.load_clip(name_or_path)
     path = Path(name_or_path)
@@ -72,7 +84,7 @@ def resolve_clip(name_or_path: str | Path, *, mapping=None, cycle: str | None = 
         raise FileNotFoundError(f"clip {str(name_or_path)!r}: no such BVH file")
     if cycle is None and gait:
         cycle = "auto"
-    clip, _, _ = load_bvh_clip(path, mapping=mapping, cycle=cycle, up=up, scale=scale)
+    clip, _, _ = load_bvh_clip(path, mapping=mapping, cycle=cycle, up=up, scale=scale, retarget=retarget)
     return clip
 
 
@@ -85,7 +97,7 @@ def inspect_file(path: str | Path, *, mapping=None, cycle: str | None = "auto:8"
     """What ``synergait mocap inspect`` prints: rig, mapping (their joint -> our joint), frames,
     fps, height_m, up_axis, cycles [{start, end, residual_rad}] (frames of the file), hinges
     {name: [min, mean, max]} [rad] over the whole file on our hinge decomposition."""
-    clip, report, _ = load_bvh_clip(path, mapping=mapping, cycle=None, retarget=False)
+    clip, report, _ = load_bvh_clip(path, mapping=mapping, cycle=None, scale_root=False)
     spec = cycles.parse_cycle_spec(cycle)
     try:
         if spec.kind == "windows":

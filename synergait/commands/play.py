@@ -33,6 +33,9 @@ def register(sub) -> None:
     p.add_argument("--cycle", default=None, metavar="SPEC",
                    help="which part of a BVH clip is the gait: auto (default for gaits), auto:N, START:END "
                         "(frames or seconds, 1.2s:2.3s), none")
+    p.add_argument("--retarget", choices=("feet", "angles"), default="feet",
+                   help="BVH clips: legs solved from where the feet touch the ground (feet, default) or every "
+                        "joint's rotation copied (angles)")
     p.add_argument("--bvh", default=None, metavar="OUT.bvh",
                    help="write the generated motion as BVH on our skeleton (one file per character)")
     p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
@@ -73,7 +76,7 @@ def _is_bvh(clip: str) -> bool:
 def _gait_clip(args):
     from synergait.learning.clips import resolve_clip
 
-    return resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle, gait=True)
+    return resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle, gait=True, retarget=args.retarget)
 
 
 def _bvh_style(args):
@@ -340,7 +343,7 @@ def _kinematic(args) -> int:
         return 2
     from synergait.learning.clips import resolve_clip
 
-    clip = resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle)
+    clip = resolve_clip(args.clip, mapping=args.mapping, cycle=args.cycle, retarget=args.retarget)
     q = mocap.hinge_targets(clip)
     model, (pfx,) = build_scene(1)
     data = mujoco.MjData(model)
