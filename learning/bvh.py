@@ -961,7 +961,8 @@ class IKLegs:
     hip_half_width_m: float = 0.085
     heel: tuple[float, float, float] = (-0.0435, 0.0, -0.05)
     toe: tuple[float, float, float] = (0.1335, 0.0, -0.05)
-    swing_clearance_m: float = 0.05
+    swing_clearance_m: float = 0.07
+    swing_speed_mps: tuple[float, float] = (0.3, 0.6)  # a foot swings from the first to the second speed
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -979,7 +980,7 @@ def _ik_legs(angles: np.ndarray, legs: IKLegs, resolved, pos, glob, C, level: Ro
     toe joint's height in stance; our foot keeps their foot's orientation and is placed so that
     our heel covers their heel while that is the lower point, our toe corner their ball while
     that is (a 1 cm logistic blend), at their ankle's height. A swinging foot (their ankle faster
-    than 0.4..0.8 m/s over the ground) is lifted where its lowest sole point would pass lower
+    than 0.3..0.6 m/s over the ground) is lifted where its lowest sole point would pass lower
     than ``legs.swing_clearance_m`` over the stance ground. The leg is then solved for that
     ankle: two-link IK with the knee in the plane of their knee (of their foot's forward axis
     where the leg is straight). Their planted feet stay planted on our skeleton, which copying
@@ -1014,7 +1015,8 @@ def _ik_legs(angles: np.ndarray, legs: IKLegs, resolved, pos, glob, C, level: Ro
             target[:, 2] = a[:, 2]  # heights stay theirs: both feet keep their vertical relation
         if legs.swing_clearance_m > 0:
             speed = k * np.linalg.norm(np.gradient(pos[:, ankle, :2], dt, axis=0), axis=1)
-            s = _smoothstep((speed - 0.4) / 0.4)
+            lo, hi = legs.swing_speed_mps
+            s = _smoothstep((speed - lo) / (hi - lo))
             sole = np.minimum(foot.apply(np.tile(heel_o, (T, 1)))[:, 2], foot.apply(np.tile(tip_o, (T, 1)))[:, 2])
             low = target[:, 2] + k * mid[:, 2] + sole
             ground = float(np.median(low[s < 0.05])) if (s < 0.05).any() else float(low.min())

@@ -205,3 +205,11 @@ def test_play_physics_exports_the_control_period(tmp_path, capsys):
     assert container.FrameCount * container.FrameTime == pytest.approx(2.0, abs=1e-6)
     back = clips.resolve_clip(out)
     assert back.n_frames == container.FrameCount and back.joints == mocap.SKELETON
+
+
+@pytest.mark.parametrize("path", [CMU, BANDAI], ids=lambda p: p.stem)
+def test_play_kinematic_on_a_bvh_gait_does_not_skate(path, capsys):
+    assert main(["play", "--kinematic", "--clip", str(path), "--seconds", "10", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["foot_skate_mean_mps"] <= 0.05
+    assert abs(m["propagation_speed_mps"] - m["clip_speed_mps"]) < 0.2 * m["clip_speed_mps"]
