@@ -13,37 +13,43 @@ Conventions and the choices made here (read these before feeding your own files)
   rotation channels uses just those; one without any has no rotation. Position channels (on
   any joint) replace the matching components of its OFFSET: exporters write the joint's local
   position there (the root's OFFSET is then its rest position, not added again).
-* **Frames.** The source's up axis (``up="y"``, the BVH default, or ``up="z"``) is turned into
-  our Z-up world exactly as :mod:`mocap` does for the shipped clips (:data:`mocap.YUP_TO_ZUP`,
+* **Frames.** The source's up axis (``up="y"``, the BVH default, ``"z"``, ``"x"`` or negated;
+  ``up="auto"``: the axis along which the head stands above the ankles over the motion) is
+  turned into our Z-up world as :mod:`mocap` does for the shipped clips (:data:`mocap.YUP_TO_ZUP`,
   rotations conjugated by it). ``forward`` says which source axis the character faces in the
-  rest pose, and a yaw about the up axis is added so that axis becomes our ``+x``:
-  ``forward="x"`` is :data:`mocap.YUP_TO_ZUP` unchanged; CMU and Mixamo characters face
-  ``+z`` (their left is ``+x``). ``forward="auto"`` (default) reads it from the rest pose when
-  the mapping names both hips (the lateral axis points from the right hip to the left hip,
-  snapped to the nearest horizontal axis), else takes ``"x"``.
-* **Lengths.** Root positions are ``position channels * scale`` [m] (OFFSET where a channel is missing). The default
-  ``scale=0.01`` is for centimetre files (Mixamo, Truebones); metre files want ``1.0``;
-  CMU's BVH conversions are in units of ``1/0.45`` inch: ``scale=CMU_SCALE`` (0.0564 m).
+  rest pose, and a yaw about the up axis is added so that axis becomes our ``+x``;
+  ``forward="auto"`` (default) reads it from the rest pose when the mapping names both hips
+  (the lateral axis points from the right hip to the left hip, snapped to the nearest
+  horizontal axis), else takes ``"x"``.
+* **Lengths.** Root positions are ``position channels * scale`` [m] (OFFSET where a channel is
+  missing). ``scale="auto"`` picks the unit of :data:`UNITS` (m, cm, mm, inch, CMU's 1/0.45 inch,
+  ...) that gives the leg (hip joint to ankle joint) an adult's length (:func:`detect_unit`);
+  the default of :func:`load_bvh` stays ``0.01`` (centimetres).
 * **Raw channels** (``mapping=None``): every non-root BVH joint becomes a spherical joint named
   as in the file, its 3 channels the axis-angle vector of its local rotation (Z-up parent
   frame, relative to the BVH rest pose). ``Clip.joints`` is that list in file order; the
   root's rotation and position are ``root_quat`` / ``root_pos``.
-* **Mapped channels** (``mapping={our_joint: bvh_joint}``, presets :data:`CMU_MAPPING`,
+* **Mapped channels** (``mapping="auto"`` (rig detection, :mod:`rigs`), a rig family name, a
+  TOML mapping file, a dict ``{our_joint: bvh_joint}`` or the presets :data:`CMU_MAPPING`,
   :data:`MIXAMO_MAPPING`): the clip uses the shipped 12-joint layout (:data:`mocap.SKELETON`).
-  Our joint ``j`` is the rotation of the BVH frame ``mapping[j]`` relative to the BVH frame
-  mapped to ``j``'s parent (the root for chest and hips), so BVH joints in between (CMU's
-  ``LowerBack``/``Spine``, clavicles, ``LHipJoint``) are folded in. A mapping value ``None``
-  means "this rig has no such joint": its channels stay zero. The optional key ``"root"`` picks
-  the BVH joint used as the pelvis (default: the file's ROOT).
-* **Rest pose.** A BVH rest pose (all channels zero) is usually a T-pose; ours (all channels
-  zero) stands with arms hanging down. With ``align_rest=True`` (default, mapped mode only)
-  every segment's orientation is corrected by the smallest rotation that turns our rest bone
-  direction (chest, neck: up; thighs, shanks, upper arms, forearms: down) into the BVH rest
-  bone direction (towards the mapped child joint, else the BVH joint's first child / End
-  Site), so the BVH T-pose becomes shoulders rolled 90 deg up and a BVH arms-down frame
-  becomes our zero pose. Feet and the pelvis are not corrected (a BVH rest foot is taken as
-  flat). With ``align_rest=False`` local rotations relative to the BVH rest pose are used as
-  they are.
+  Each of our segments has a frame ``S = G_bvh(t) C``: the global rotation of the BVH joint
+  mapped to it times a constant alignment ``C``; our joint is ``S_parent^-1 S`` (the pelvis
+  frame for chest and hips), so BVH joints in between (CMU's ``LowerBack``/``Spine``,
+  clavicles, ``LHipJoint``) are folded in. A mapping value ``None`` means "this rig has no such
+  joint": its channels stay zero. ``"root"`` picks the BVH joint used as the pelvis (default:
+  the file's ROOT).
+* **Alignment** (``align``): ``"rest"``: ``C`` is the smallest rotation that turns our rest
+  bone direction (chest, neck: up; thighs, shanks, upper arms, forearms: down) into the BVH
+  rest bone direction, and a foot's ``C`` follows its shank (z along the rest shank, x towards
+  the toe), so a CMU rest pose with splayed legs gives no false ankle roll. ``"motion"``
+  (:func:`analyse_bvh`'s default for 30 frames or more): ``C`` is fitted, segment by segment,
+  to frames built from the joint positions of the motion (thighs and shanks: bone and knee
+  hinge axis; feet: ankle -> toe and that axis, then levelled in stance; upper arms and
+  forearms: bone and elbow axis; chest and head: bone and shoulder line; pelvis: hip line and
+  spine), which works whatever the rig's rest pose and joint-axis conventions (bones along
+  local x, arms-down or T rest poses). ``"none"``: ``C`` = identity (our own export).
+* **Feet retargeting** (``legs=IKLegs()``): the legs are solved from where the feet touch the
+  ground instead (:func:`_ik_legs`), for characters that walk on it.
 * **Revolute joints** (knees, elbows) keep only the signed rotation angle about our lateral
   hinge axis ``(0, -1, 0)`` (the twist of the local rotation about it; other components are
   dropped), as in the shipped clips: a negative knee angle is flexion, a positive elbow angle
@@ -64,7 +70,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import mocap
+from . import mocap, rigs
 from .errors import (
     EmptyClipError,
     FrameTimeError,
@@ -643,7 +649,7 @@ class BvhReport:
 
 def _mapping_arg(data: BvhData, mapping) -> tuple[dict | str | None, str]:
     """Turn "auto" / a TOML path / a family name / a dict into what _resolve_mapping takes."""
-    from . import rigs
+
 
     if mapping is None:
         return None, "raw"
