@@ -122,7 +122,7 @@ def write_bvh(path: str | Path, hinges: np.ndarray, root_pos: np.ndarray, root_q
         j.Channels = (["Xposition", "Yposition", "Zposition"] if parent is None else []) + list(_ROT)
         if parent is None:
             xyzw = root_xyzw
-            positions = pos_y + np.asarray(offset) @ ZUP_TO_YUP.T * 0.0
+            positions = pos_y  # the root joint has OFFSET 0; its channels are its world position
         else:
             xyzw = euler_quat(channels[name]) if name in channels else np.tile([0.0, 0.0, 0.0, 1.0], (T, 1))
             positions = np.tile(off, (T, 1))
@@ -138,6 +138,9 @@ def write_bvh(path: str | Path, hinges: np.ndarray, root_pos: np.ndarray, root_q
     os.close(fd)
     try:
         bvhio.writeBvh(tmp, bvhio.BvhContainer(root, T, float(frame_time)), percision=9)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

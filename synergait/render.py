@@ -30,6 +30,12 @@ _PROBE = ("import mujoco\n"
           "r.close()\n")
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 class RenderError(RuntimeError):
     """Rendering cannot start (no GL backend, no ffmpeg, no display); the message says what to install."""
 
@@ -132,6 +138,7 @@ class VideoWriter:
             self._writer.close()
         finally:
             if ok and self.n_frames > 0:
+                os.chmod(self._tmp, 0o666 & ~_umask())  # mkstemp makes it private
                 os.replace(self._tmp, self.path)
             elif self._tmp.exists():
                 self._tmp.unlink()

@@ -92,3 +92,4 @@ def test_video_has_the_asked_length_and_is_not_blank(tmp_path, clip):
     frame = np.frombuffer(next(reader), dtype=np.uint8).reshape(meta["size"][1], meta["size"][0], 3)
     assert frame.std() > 5.0  # the scene is drawn, not a blank image
     assert [p.name for p in tmp_path.iterdir()] == ["walk.mp4"]
+    assert out.stat().st_mode & 0o044  # readable by others like any new file (not mkstemp's 0600)
