@@ -967,7 +967,7 @@ class IKLegs:
     hip_half_width_m: float = 0.085
     heel: tuple[float, float, float] = (-0.0435, 0.0, -0.05)
     toe: tuple[float, float, float] = (0.1335, 0.0, -0.05)
-    swing_clearance_m: float = 0.07
+    swing_clearance_m: float = 0.08
     swing_speed_mps: tuple[float, float] = (0.3, 0.6)  # a foot swings from the first to the second speed
 
 

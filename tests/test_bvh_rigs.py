@@ -207,7 +207,7 @@ def test_play_physics_exports_the_control_period(tmp_path, capsys):
     assert back.n_frames == container.FrameCount and back.joints == mocap.SKELETON
 
 
-@pytest.mark.parametrize("path", [CMU, BANDAI], ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [CMU, BANDAI, MIXAMO], ids=lambda p: p.stem)
 def test_play_kinematic_on_a_bvh_gait_does_not_skate(path, capsys):
     assert main(["play", "--kinematic", "--clip", str(path), "--seconds", "10", "--json"]) == 0
     m = json.loads(capsys.readouterr().out)
