@@ -13,37 +13,43 @@ Conventions and the choices made here (read these before feeding your own files)
   rotation channels uses just those; one without any has no rotation. Position channels (on
   any joint) replace the matching components of its OFFSET: exporters write the joint's local
   position there (the root's OFFSET is then its rest position, not added again).
-* **Frames.** The source's up axis (``up="y"``, the BVH default, or ``up="z"``) is turned into
-  our Z-up world exactly as :mod:`mocap` does for the shipped clips (:data:`mocap.YUP_TO_ZUP`,
+* **Frames.** The source's up axis (``up="y"``, the BVH default, ``"z"``, ``"x"`` or negated;
+  ``up="auto"``: the axis along which the head stands above the ankles over the motion) is
+  turned into our Z-up world as :mod:`mocap` does for the shipped clips (:data:`mocap.YUP_TO_ZUP`,
   rotations conjugated by it). ``forward`` says which source axis the character faces in the
-  rest pose, and a yaw about the up axis is added so that axis becomes our ``+x``:
-  ``forward="x"`` is :data:`mocap.YUP_TO_ZUP` unchanged; CMU and Mixamo characters face
-  ``+z`` (their left is ``+x``). ``forward="auto"`` (default) reads it from the rest pose when
-  the mapping names both hips (the lateral axis points from the right hip to the left hip,
-  snapped to the nearest horizontal axis), else takes ``"x"``.
-* **Lengths.** Root positions are ``position channels * scale`` [m] (OFFSET where a channel is missing). The default
-  ``scale=0.01`` is for centimetre files (Mixamo, Truebones); metre files want ``1.0``;
-  CMU's BVH conversions are in units of ``1/0.45`` inch: ``scale=CMU_SCALE`` (0.0564 m).
+  rest pose, and a yaw about the up axis is added so that axis becomes our ``+x``;
+  ``forward="auto"`` (default) reads it from the rest pose when the mapping names both hips
+  (the lateral axis points from the right hip to the left hip, snapped to the nearest
+  horizontal axis), else takes ``"x"``.
+* **Lengths.** Root positions are ``position channels * scale`` [m] (OFFSET where a channel is
+  missing). ``scale="auto"`` picks the unit of :data:`UNITS` (m, cm, mm, inch, CMU's 1/0.45 inch,
+  ...) that gives the leg (hip joint to ankle joint) an adult's length (:func:`detect_unit`);
+  the default of :func:`load_bvh` stays ``0.01`` (centimetres).
 * **Raw channels** (``mapping=None``): every non-root BVH joint becomes a spherical joint named
   as in the file, its 3 channels the axis-angle vector of its local rotation (Z-up parent
   frame, relative to the BVH rest pose). ``Clip.joints`` is that list in file order; the
   root's rotation and position are ``root_quat`` / ``root_pos``.
-* **Mapped channels** (``mapping={our_joint: bvh_joint}``, presets :data:`CMU_MAPPING`,
+* **Mapped channels** (``mapping="auto"`` (rig detection, :mod:`rigs`), a rig family name, a
+  TOML mapping file, a dict ``{our_joint: bvh_joint}`` or the presets :data:`CMU_MAPPING`,
   :data:`MIXAMO_MAPPING`): the clip uses the shipped 12-joint layout (:data:`mocap.SKELETON`).
-  Our joint ``j`` is the rotation of the BVH frame ``mapping[j]`` relative to the BVH frame
-  mapped to ``j``'s parent (the root for chest and hips), so BVH joints in between (CMU's
-  ``LowerBack``/``Spine``, clavicles, ``LHipJoint``) are folded in. A mapping value ``None``
-  means "this rig has no such joint": its channels stay zero. The optional key ``"root"`` picks
-  the BVH joint used as the pelvis (default: the file's ROOT).
-* **Rest pose.** A BVH rest pose (all channels zero) is usually a T-pose; ours (all channels
-  zero) stands with arms hanging down. With ``align_rest=True`` (default, mapped mode only)
-  every segment's orientation is corrected by the smallest rotation that turns our rest bone
-  direction (chest, neck: up; thighs, shanks, upper arms, forearms: down) into the BVH rest
-  bone direction (towards the mapped child joint, else the BVH joint's first child / End
-  Site), so the BVH T-pose becomes shoulders rolled 90 deg up and a BVH arms-down frame
-  becomes our zero pose. Feet and the pelvis are not corrected (a BVH rest foot is taken as
-  flat). With ``align_rest=False`` local rotations relative to the BVH rest pose are used as
-  they are.
+  Each of our segments has a frame ``S = G_bvh(t) C``: the global rotation of the BVH joint
+  mapped to it times a constant alignment ``C``; our joint is ``S_parent^-1 S`` (the pelvis
+  frame for chest and hips), so BVH joints in between (CMU's ``LowerBack``/``Spine``,
+  clavicles, ``LHipJoint``) are folded in. A mapping value ``None`` means "this rig has no such
+  joint": its channels stay zero. ``"root"`` picks the BVH joint used as the pelvis (default:
+  the file's ROOT).
+* **Alignment** (``align``): ``"rest"``: ``C`` is the smallest rotation that turns our rest
+  bone direction (chest, neck: up; thighs, shanks, upper arms, forearms: down) into the BVH
+  rest bone direction, and a foot's ``C`` follows its shank (z along the rest shank, x towards
+  the toe), so a CMU rest pose with splayed legs gives no false ankle roll. ``"motion"``
+  (:func:`analyse_bvh`'s default for 30 frames or more): ``C`` is fitted, segment by segment,
+  to frames built from the joint positions of the motion (thighs and shanks: bone and knee
+  hinge axis; feet: ankle -> toe and that axis, then levelled in stance; upper arms and
+  forearms: bone and elbow axis; chest and head: bone and shoulder line; pelvis: hip line and
+  spine), which works whatever the rig's rest pose and joint-axis conventions (bones along
+  local x, arms-down or T rest poses). ``"none"``: ``C`` = identity (our own export).
+* **Feet retargeting** (``legs=IKLegs()``): the legs are solved from where the feet touch the
+  ground instead (:func:`_ik_legs`), for characters that walk on it.
 * **Revolute joints** (knees, elbows) keep only the signed rotation angle about our lateral
   hinge axis ``(0, -1, 0)`` (the twist of the local rotation about it; other components are
   dropped), as in the shipped clips: a negative knee angle is flexion, a positive elbow angle
@@ -64,7 +70,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import mocap
+from . import mocap, rigs
 from .errors import (
     EmptyClipError,
     FrameTimeError,
@@ -643,7 +649,7 @@ class BvhReport:
 
 def _mapping_arg(data: BvhData, mapping) -> tuple[dict | str | None, str]:
     """Turn "auto" / a TOML path / a family name / a dict into what _resolve_mapping takes."""
-    from . import rigs
+
 
     if mapping is None:
         return None, "raw"
@@ -781,7 +787,29 @@ def _motion_alignment(data, resolved, root, pos, glob, scale, conv) -> dict[str,
                 axis, ok = _unit(shoulders), every
             fit(sh, J[sh], _two_axis_frame(P[sh] - P[el], axis, "zy"), ok, np.eye(3))
             fit(el, J[el], _two_axis_frame(P[el] - wrist, axis, "zy"), ok, np.eye(3))
+    _flat_feet(out, J, pos, glob, data.frame_time)
     return out
+
+
+def _flat_feet(C: dict[str, Rotation], resolved, pos, glob, dt: float) -> None:
+    """Make each foot's frame level in stance (modifies ``C`` in place): over the frames where
+    the BVH ankle is within 2 cm of its lowest height and moves slower than 0.3 m/s, the mean
+    rotation that takes the foot frame to its own heading is appended to the foot's constant.
+    Our sole (heel and toe points) lies along the foot frame's x axis, so a level frame is a
+    flat foot; rigs differ in where their toe joint sits, which sets no pitch by itself."""
+    for side in ("right", "left"):
+        ours = f"{side}_ankle"
+        b = resolved.get(ours)
+        if b is None or ours not in C:
+            continue
+        a = pos[:, b]
+        speed = np.linalg.norm(np.gradient(a[:, :2], dt, axis=0), axis=1)
+        stance = (a[:, 2] <= a[:, 2].min() + 0.02) & (speed < 0.3)
+        if stance.sum() < 3:
+            continue
+        idx = np.flatnonzero(stance)
+        frame = glob[b][idx] * C[ours]
+        C[ours] = C[ours] * (frame.inv() * _level_frame(frame)).mean()
 
 
 def _rest_alignment(data, resolved, conv) -> dict[str, Rotation]:
@@ -826,8 +854,13 @@ def _rest_alignment(data, resolved, conv) -> dict[str, Rotation]:
 
 def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = "auto", name: str | None = None,
                 loops: bool | None = None, up: str = "auto", scale: float | str = "auto", forward: str = "auto",
-                align: str = "auto", align_rest: bool = True) -> tuple[mocap.Clip, BvhReport | None]:
-    """Load a BVH file as a Clip and report what was detected (see :func:`load_bvh`)."""
+                align: str = "auto", align_rest: bool = True, pelvis: str = "segment",
+                legs: IKLegs | None = None) -> tuple[mocap.Clip, BvhReport | None]:
+    """Load a BVH file as a Clip and report what was detected (see :func:`load_bvh`).
+
+    pelvis: "segment" (the root is the pelvis segment's frame) or "level" (the root keeps only
+    its heading; the pelvis tilt goes into the hips and the chest). legs: an :class:`IKLegs` to
+    retarget the legs by their feet (:func:`_ik_legs`; implies pelvis "level", mapped mode)."""
     data = parse_bvh(path)
     path = data.path
     loops = bool(loops) if loops is not None else False
@@ -882,6 +915,10 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
                 C[ours] = fallback[ours]
     ident = Rotation.identity()
     root_frame = glob[root] * C.get("root", ident)
+    if pelvis not in ("segment", "level"):
+        raise ValueError(f"{path}: pelvis must be 'segment' or 'level', got {pelvis!r}")
+    if pelvis == "level" or legs is not None:
+        root_frame = _level_frame(root_frame)
     root_pos = pos[:, root]
     root_quat = mocap.continuous_quaternions(_wxyz(root_frame))
     columns = []
@@ -904,6 +941,9 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
         else:
             columns.append(twist_angle(q, mocap.REVOLUTE_AXIS_ZUP)[:, None])
     angles = np.concatenate(columns, axis=1)
+    if legs is not None:
+        _ik_legs(angles, legs, resolved, pos, glob, C, root_frame, leg_length(data, resolved) * float(scale),
+                 lambda b: _end_point(data, b, pos, glob, scale, conv), data.frame_time)
     clip = mocap._finish_clip(clip_name, data.frame_time, mocap.SKELETON, angles, root_pos, root_quat, loops, path)
     names = data.joint_names
     height, floor = _height(data, pos, glob, scale, conv, resolved)
@@ -913,6 +953,109 @@ def analyse_bvh(path: str | Path, mapping: dict[str, str | None] | str | None = 
                        height_m=height, floor_m=floor, leg_m=leg_length(data, resolved) * float(scale),
                        align=align)
     return clip, report
+
+
+@dataclass(frozen=True)
+class IKLegs:
+    """Our leg for foot-based retargeting (:func:`_ik_legs`): thigh and shank lengths [m], the
+    hips' distance from the pelvis centre line [m], our sole points in the foot frame [m]
+    (defaults: the MuJoCo humanoid's, mjcf/humanoid.xml) and the least height [m] of a swinging
+    foot's lowest sole point over the stance ground (0: off)."""
+
+    thigh_m: float = 0.421
+    shank_m: float = 0.410
+    hip_half_width_m: float = 0.085
+    heel: tuple[float, float, float] = (-0.0435, 0.0, -0.05)
+    toe: tuple[float, float, float] = (0.1335, 0.0, -0.05)
+    swing_clearance_m: float = 0.08
+    swing_speed_mps: tuple[float, float] = (0.3, 0.6)  # a foot swings from the first to the second speed
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _ik_legs(angles: np.ndarray, legs: IKLegs, resolved, pos, glob, C, level: Rotation, their_leg_m: float,
+             toe_of, dt: float) -> None:
+    """Overwrite the hip, knee and ankle channels of ``angles`` (T, D) in place so that our feet
+    touch the ground where theirs do (feet retargeting).
+
+    In the level pelvis frame and at our scale (k = our leg / their leg): their sole gets a heel
+    point (4.35 cm behind the ankle, like ours) and a ball point (their toe joint), both at the
+    toe joint's height in stance; our foot keeps their foot's orientation and is placed so that
+    our heel covers their heel while that is the lower point, our toe corner their ball while
+    that is (a 1 cm logistic blend), at their ankle's height. A swinging foot (their ankle faster
+    than 0.3..0.6 m/s over the ground) is lifted where its lowest sole point would pass lower
+    than ``legs.swing_clearance_m`` over the stance ground. The leg is then solved for that
+    ankle: two-link IK with the knee in the plane of their knee (of their foot's forward axis
+    where the leg is straight). Their planted feet stay planted on our skeleton, which copying
+    joint angles cannot give when the feet, the leg proportions or the pelvis tilt differ."""
+    L1, L2 = legs.thigh_m, legs.shank_m
+    k = (L1 + L2) / their_leg_m
+    mid = 0.5 * (pos[:, resolved["right_hip"]] + pos[:, resolved["left_hip"]])
+    inv = level.inv()
+    cols = dict(zip(mocap.JOINTS, np.cumsum([0] + [3 if kd == "spherical" else 1 for _, kd in mocap.SKELETON])[:-1]))
+    heel_o, tip_o = np.asarray(legs.heel), np.asarray(legs.toe)
+    T = pos.shape[0]
+    for side, sign in (("right", -1.0), ("left", 1.0)):
+        hip, knee, ankle = (resolved[f"{side}_{p}"] for p in ("hip", "knee", "ankle"))
+        if None in (hip, knee, ankle):
+            continue
+        foot = inv * glob[ankle] * C.get(f"{side}_ankle", Rotation.identity())
+        a = k * inv.apply(pos[:, ankle] - mid)  # their ankle from their hips' midpoint, level frame, our scale
+        target = a.copy()
+        toe = toe_of(ankle)
+        if toe is not None:
+            ball = foot.inv().apply(k * inv.apply(toe - mid) - a)  # their toe joint in the foot frame
+            a_w = a[:, 2] + k * mid[:, 2]  # height over their floor (+ a constant)
+            stance = a_w <= a_w.min() + 0.02 * k
+            z_sole = float(np.median(ball[stance, 2]))
+            bx = float(np.median(ball[stance, 0]))
+            their_heel = a + foot.apply(np.tile([heel_o[0], 0.0, z_sole], (T, 1)))
+            their_ball = a + foot.apply(np.tile([bx, 0.0, z_sole], (T, 1)))
+            w = (1.0 / (1.0 + np.exp(-(their_heel[:, 2] - their_ball[:, 2]) / 0.01)))[:, None]
+            ours_heel = their_heel - foot.apply(np.tile(heel_o, (T, 1)))
+            ours_tip = their_ball - foot.apply(np.tile(tip_o, (T, 1)))
+            target = w * ours_tip + (1.0 - w) * ours_heel
+            target[:, 2] = a[:, 2]  # heights stay theirs: both feet keep their vertical relation
+        if legs.swing_clearance_m > 0:
+            speed = k * np.linalg.norm(np.gradient(pos[:, ankle, :2], dt, axis=0), axis=1)
+            lo, hi = legs.swing_speed_mps
+            s = _smoothstep((speed - lo) / (hi - lo))
+            sole = np.minimum(foot.apply(np.tile(heel_o, (T, 1)))[:, 2], foot.apply(np.tile(tip_o, (T, 1)))[:, 2])
+            low = target[:, 2] + k * mid[:, 2] + sole
+            ground = float(np.median(low[s < 0.05])) if (s < 0.05).any() else float(low.min())
+            target[:, 2] += s * np.maximum(0.0, legs.swing_clearance_m - (low - ground))
+        v = target - np.array([0.0, sign * legs.hip_half_width_m, 0.0])  # (T, 3) from our hip
+        d = np.clip(np.linalg.norm(v, axis=1), 0.05, 0.9999 * (L1 + L2))
+        u = _unit(v)
+        w_k = inv.apply(pos[:, knee] - pos[:, hip])
+        f = foot.apply(np.array([1.0, 0.0, 0.0]))
+        w_off = w_k - np.sum(w_k * u, axis=1, keepdims=True) * u
+        f_off = f - np.sum(f * u, axis=1, keepdims=True) * u
+        n = _unit(w_off + 0.15 * np.linalg.norm(w_k, axis=1, keepdims=True) * _unit(f_off))
+        cos_in = np.clip((L1 ** 2 + L2 ** 2 - d ** 2) / (2 * L1 * L2), -1.0, 1.0)
+        flex = math.pi - np.arccos(cos_in)
+        alpha = np.arccos(np.clip((L1 ** 2 + d ** 2 - L2 ** 2) / (2 * L1 * d), -1.0, 1.0))
+        K = L1 * (np.cos(alpha)[:, None] * u + np.sin(alpha)[:, None] * n)  # the knee from the hip
+        z = -_unit(K)
+        y = _unit(np.cross(n, u))  # the knee's hinge axis
+        thigh = Rotation.from_matrix(np.stack([np.cross(y, z), y, z], axis=-1))
+        shank = thigh * Rotation.from_rotvec(-flex[:, None] * mocap.REVOLUTE_AXIS_ZUP)
+        c = cols[f"{side}_hip"]
+        angles[:, c:c + 3] = mocap.quat_to_axis_angle(_wxyz(thigh))
+        angles[:, cols[f"{side}_knee"]] = -flex
+        c = cols[f"{side}_ankle"]
+        angles[:, c:c + 3] = mocap.quat_to_axis_angle(_wxyz(shank.inv() * foot))
+
+
+def _level_frame(frame: Rotation) -> Rotation:
+    """The heading of a frame: the yaw-only rotation whose x axis is the frame's x axis made horizontal."""
+    x = frame.apply(np.array([1.0, 0.0, 0.0]))
+    y = frame.apply(np.array([0.0, 1.0, 0.0]))
+    fwd = np.where((np.linalg.norm(x[:, :2], axis=1) > 0.3)[:, None], x, np.cross(y, [0.0, 0.0, 1.0]))
+    return Rotation.from_euler("z", np.arctan2(fwd[:, 1], fwd[:, 0])[:, None])
 
 
 def _height(data, pos, glob, scale, conv, resolved) -> tuple[float, float]:
