@@ -151,6 +151,7 @@ class ServoTwin:
             self.max_call_ms = 0.0
             self.start_xy = d.xpos[self.torso][:2].copy()
             self.fell = False
+            self.fell_event = threading.Event()  # set at the first fall (wait on it instead of polling)
             self.fall_time: float | None = None
             self.driven_s = 0.0
             self.min_up_z = float(self.up_z())
@@ -248,6 +249,7 @@ class ServoTwin:
         self.min_height = min(self.min_height, z)
         if not self.fell and (up < self.fall_up_z or z < self.fall_height):
             self.fell = True
+            self.fell_event.set()
             self.fall_time = float(d.time - (self.torque_on_at or 0.0))
 
     def _pose_metrics(self) -> dict:

@@ -1,6 +1,8 @@
 """Driver on dynamixel_sdk against the emulator; conversions; robot config validation."""
 
+import inspect
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -11,7 +13,7 @@ from synergait.hardware.control_table import XL430_W250, XM430_W350, hardware_er
 from synergait.hardware.driver import DynamixelDriver, bus_capacity_hz, cycle_wire_time
 from synergait.hardware.emulator import emulator_for_config
 from synergait.hardware.errors import (
-    CommTimeoutError, PortError, RobotConfigError, ServoModelMismatchError, UnknownServoModelError,
+    CommError, CommTimeoutError, PortError, RobotConfigError, ServoModelMismatchError, UnknownServoModelError,
 )
 from synergait.hardware.robot_config import OP3_JOINTS, load_robot, parse_config
 
@@ -96,6 +98,62 @@ def test_config_missing_op3_joint_and_bad_toml(tmp_path):
         load_robot(bad)
     bad.write_text("[bus\nport=1")
     with pytest.raises(RobotConfigError, match="robot.toml: not valid TOML"):
+        load_robot(bad)
+
+
+def test_the_20_joint_list_is_defined_once_and_matches_the_toml():
+    from synergait.controllers.biped import JOINTS
+
+    assert JOINTS is OP3_JOINTS and len(JOINTS) == 20
+    assert load_robot("servo_biped").names == JOINTS
+    import tomllib
+
+    shipped = tomllib.loads(open(load_robot("servo_biped").source).read())
+    assert tuple(shipped["joints"]) == JOINTS
+
+
+@pytest.mark.parametrize("table, key, where", [
+    ("bus", "baudrate", "in [bus]"), ("robot", "type", "in [robot]"), (None, "servos", "top-level key(s)"),
+    ("subcontroller", "address", "in [subcontroller]"),
+])
+def test_config_unknown_keys_are_refused_naming_file_and_key(tmp_path, table, key, where):
+    shipped = open(load_robot("servo_biped").source).read()
+    if table is None:
+        body = f"{key} = 3\n" + shipped
+    else:
+        body = shipped.replace(f"[{table}]\n", f"[{table}]\n{key} = 3\n", 1)
+    bad = tmp_path / "robot.toml"
+    bad.write_text(body)
+    message = f"unknown top-level key(s) {key}" if table is None else f"unknown key(s) {key} {where}"
+    with pytest.raises(RobotConfigError, match=re.escape(f"{bad}: {message}")):
+        load_robot(bad)
+
+
+def test_config_kind_binary_and_missing_files(tmp_path):
+    shipped = open(load_robot("servo_biped").source).read()
+    bad = tmp_path / "robot.toml"
+    bad.write_text(shipped.replace('kind = "op3"', 'kind = "nao"'))
+    with pytest.raises(RobotConfigError, match=re.escape(f"{bad}: [robot] kind 'nao' is not supported "
+                                                         "(known: op3, generic")):
+        load_robot(bad)
+    bad.write_text(shipped.replace('kind = "op3"', 'kind = "generic"').replace("[joints.head_pan]", "[joints.eye]"))
+    assert load_robot(bad).kind == "generic" and "eye" in load_robot(bad).names  # generic: any joints
+    bad.write_text(shipped + "\n[joints.tail]\nid = 42\nmin = -1.0\nmax = 1.0\n")
+    with pytest.raises(RobotConfigError, match=r"joint\(s\) tail are not OP3 joints"):
+        load_robot(bad)
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe")
+    with pytest.raises(RobotConfigError, match=re.escape(f"{bad}: not a text file (not UTF-8 at byte 0)")):
+        load_robot(bad)
+    bad.write_bytes(b"[bus]\x00port = 1")
+    with pytest.raises(RobotConfigError, match=re.escape(f"{bad}: not a text file (NUL bytes)")):
+        load_robot(bad)
+    with pytest.raises(RobotConfigError, match=r"robot 'nope': no such file and no shipped robot of that name"):
+        load_robot("nope")
+    bad.write_text(shipped.replace('model = "OpenCR-OP3"', 'model = "XM430-W350"'))
+    with pytest.raises(RobotConfigError, match=r"\[subcontroller\]: model XM430-W350 is a servo"):
+        load_robot(bad)
+    bad.write_text(shipped.replace("id = 200", "id = 13"))
+    with pytest.raises(RobotConfigError, match=r"\[subcontroller\] id 13 is already used by joint 'r_knee'"):
         load_robot(bad)
 
 
@@ -204,3 +262,29 @@ def test_wire_time_minimum_of_a_cycle():
     # without the sub-controller: the sync read of the servos alone
     bare = replace(config, subcontroller=None)
     assert cycle_wire_time(bare, "sync") == pytest.approx((34 + 420 + 114) * 10 / 2e6)
+
+
+def test_one_read_transaction_per_cycle_carries_the_imu(biped):
+    config, emu, driver = biped
+    driver.ping_all()
+    driver.configure()
+    before = dict(emu.bus.stats.by_instruction)
+    for _ in range(5):
+        state = driver.read_state()
+        assert state.imu is not None and state.imu.acc[2] == pytest.approx(9.80665)
+    after = emu.bus.stats.by_instruction
+    grew = {k: after.get(k, 0) - before.get(k, 0) for k in after if after.get(k, 0) != before.get(k, 0)}
+    reads = {k: v for k, v in grew.items() if "read" in k or k == "ping"}
+    assert reads == {"bulk_read": 5}  # no separate read of the sub-controller
+    # pipelined: the instruction goes out first, the replies are collected later
+    driver.request_state()
+    assert driver.requested
+    assert driver.collect_state().imu is not None and not driver.requested
+    with pytest.raises(CommError, match="bulk read: collect without a request"):
+        driver.collect_state()
+
+
+# the tests that open a pseudo-terminal (the biped fixture) are integration tests
+for _name, _fn in list(globals().items()):
+    if _name.startswith("test_") and "biped" in inspect.signature(_fn).parameters:
+        globals()[_name] = pytest.mark.integration(_fn)
