@@ -1,5 +1,6 @@
 """The control loop (injected clock, fake bus), each injected fault end to end, and the CLI."""
 
+import inspect
 import json
 import os
 import signal
@@ -348,3 +349,90 @@ def test_gait_choice_and_twin_report_needs_twin():
     run = subprocess.run([sys.executable, "-m", "synergait", "emulate", "--twin-report", "x.json"],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 1 and run.stderr.strip() == "synergait: error: --twin-report needs --twin"
+
+
+# ---- option checks at parse time, one-line errors --------------------------------------------------
+@pytest.mark.parametrize("argv, message", [
+    (["deploy", "--rate", "0"], "argument --rate: must be > 0 Hz, got 0"),
+    (["deploy", "--rate", "nan"], "argument --rate: 'nan' is not a finite number"),
+    (["deploy", "--seconds", "-5"], "argument --seconds: must be > 0, got -5"),
+    (["deploy", "--max-speed", "-1"], "argument --max-speed: must be > 0 rad/s, got -1"),
+    (["deploy", "--ramp", "-1"], "argument --ramp: must be >= 0, got -1"),
+    (["deploy", "--retries", "-3"], "argument --retries: must be >= 0, got -3"),
+    (["deploy", "--retries", "2.5"], "argument --retries: '2.5' is not an integer"),
+    (["deploy", "--wait-port", "-1"], "argument --wait-port: must be >= 0, got -1"),
+    (["emulate", "--return-delay-us", "-2"], "argument --return-delay-us: must be >= 0, got -2"),
+    (["emulate", "--imu-gyro-noise", "-0.1"], "argument --imu-gyro-noise: must be >= 0, got -0.1"),
+    (["emulate", "--imu-acc-bias", "1,2"], "argument --imu-acc-bias: '1,2': give one number or three"),
+    (["emulate", "--seed", "-1"], "argument --seed: must be >= 0, got -1"),
+])
+def test_numeric_options_are_checked_at_parse_time(capsys, argv, message):
+    from synergait.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_rate_above_the_bus_capacity_is_refused_naming_option_and_capacity(capsys, tmp_path):
+    from synergait.cli import main
+    from synergait.hardware.driver import bus_capacity_hz
+
+    assert bus_capacity_hz(CONFIG, "sync") == pytest.approx(2e6 / 10 / 678)  # 295 Hz
+    assert bus_capacity_hz(CONFIG, "fast") == pytest.approx(2e6 / 10 / 539)  # 371 Hz
+    assert main(["deploy", "--rate", "100000", "--port", str(tmp_path / "none")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["synergait: error: --rate 100000 Hz is above what the bus can carry: 295.0 Hz at most for 21 "
+                   "devices at 2000000 bps with bulk read (678 bytes per cycle, return delay 0 us each; "
+                   "--read-mode fast carries more)"]
+    assert main(["deploy", "--rate", "300", "--read-mode", "fast", "--seconds", "0.1", "--wait-port", "0",
+                 "--gait", "stepping", "--port", str(tmp_path / "none")]) == 1
+    assert "does not exist" in capsys.readouterr().err  # 300 Hz passes the check in fast mode
+
+
+def test_emulate_twin_report_into_a_missing_directory_is_refused_at_start(capsys, tmp_path):
+    from synergait.cli import main
+
+    target = tmp_path / "no" / "such" / "twin.json"
+    assert main(["emulate", "--twin", "--twin-report", str(target)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"synergait: error: --twin-report {target}: directory {target.parent} does not exist"]
+
+
+def test_deploy_errors_are_one_line(capsys, tmp_path):
+    from synergait.cli import main
+
+    bad = tmp_path / "robot.toml"
+    bad.write_text(open(CONFIG.source).read().replace("[bus]\n", "[bus]\nspeed = 1\n"))
+    assert main(["deploy", "--robot", str(bad)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"synergait: error: {bad}: unknown key(s) speed in [bus]")
+    assert main(["emulate", "--robot", "nope"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "robot 'nope': no such file and no shipped robot" in err[0]
+
+
+def test_duration_bounds_the_cycle_count():
+    """A loop that falls behind ends at its duration plus the tolerated lag, with fewer cycles."""
+    clock = FakeClock()
+    bus = FakeBus(clock, read_cost=lambda k: 0.012)  # every read takes 12 ms of a 10 ms period
+    loop = ControlLoop(bus, CONFIG, hold_pose(CONFIG), rate_hz=100.0, clock=clock, sleep=clock.sleep,
+                       handle_signals=False)
+    result = loop.run(seconds=1.0)
+    assert result.stopped_reason == "completed" and result.cycles < 100
+    assert result.stop_detail == (f"ran {result.cycles} of 100 cycles: the 1.0 s duration (plus the tolerated lag of "
+                                  "10 periods) was reached")
+    assert result.duration_s <= 1.0 + 0.1 + 0.012 * 3  # never long: the bound, plus the cycle in flight
+    clock2 = FakeClock()
+    on_time = ControlLoop(FakeBus(clock2), CONFIG, hold_pose(CONFIG), rate_hz=100.0, clock=clock2,
+                          sleep=clock2.sleep, handle_signals=False).run(seconds=1.0)
+    assert on_time.cycles == 100 and on_time.rate_hz == pytest.approx(100.0)
+
+
+# the tests that open a pseudo-terminal or start a subprocess are integration tests
+for _name, _fn in list(globals().items()):
+    if _name.startswith("test_") and callable(_fn) and not hasattr(_fn, "pytestmark"):
+        _src = inspect.getsource(_fn)
+        if any(k in _src for k in ("run_emulated(", "subprocess.", "emulator_for_config(")):
+            globals()[_name] = pytest.mark.integration(_fn)

@@ -297,7 +297,9 @@ def test_cli_emulate_twin_and_deploy_cpg_write_a_twin_report(tmp_path):
 @pytest.mark.integration
 def test_overloaded_knee_goes_limp_and_the_twin_falls(tmp_path):
     """--faults with --twin: an overload switches the servo's torque off, its joint goes limp in physics."""
-    startup = 21 + 1 + 21 + 21 + 1 + 1 + 1 + 1 + 1  # packets before cycle 0 (as in test_deploy)
+    # packets before cycle 0: pings (20 + the sub-controller), torque off, return delay reads (21) and
+    # writes (the 20 servos at their factory 500 us; the OpenCR's is 0 already), wd, read, goal, torque, wd
+    startup = 21 + 1 + 21 + 20 + 1 + 1 + 1 + 1 + 1
     emu, twin = twin_emulator(CONFIG, wire_timing=False, faults=f"overload:id=13:after={startup + 2 * 50 + 1}")
     device = emu.start()
     try:
