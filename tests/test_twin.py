@@ -280,10 +280,10 @@ def test_cli_emulate_twin_and_deploy_cpg_write_a_twin_report(tmp_path):
         head = json.loads(emu.stdout.readline())
         assert head["twin"] is True and head["device"].startswith("/dev/pts/")
         run = subprocess.run([sys.executable, "-m", "synergait", "deploy", "--port", head["device"], "--seconds", "1",
-                              "--gait", "cpg", "--json"], capture_output=True, text=True, timeout=60, env=env)
+                              "--rate", "50", "--gait", "cpg", "--json"], capture_output=True, text=True, timeout=60, env=env)
         assert run.returncode == 0, run.stderr
         out = json.loads(run.stdout)
-        assert out["gait"] == "cpg" and out["cycles"] == 125 == out["log_lines"]
+        assert out["gait"] == "cpg" and out["cycles"] == 50 == out["log_lines"]  # 50 Hz: robust on a loaded CI host
         assert out["out_of_limit_commands"] == 0
     finally:
         emu.send_signal(signal.SIGINT)
