@@ -20,6 +20,7 @@ import numpy as np
 import serial
 
 from synergait.hardware import control_table as ct
+from synergait.hardware import protocol as P
 from synergait.hardware.conversions import to_signed
 from synergait.hardware.errors import (
     CommCorruptError, CommError, CommTimeoutError, PortError, ServoModelMismatchError, ServoStatusError,
@@ -166,6 +167,7 @@ class DynamixelDriver:
         self.read_mode = read_mode
         self.read_block_s = read_block_s
         self.ids = [j.servo_id for j in config.joints]
+        self.index = {sid: k for k, sid in enumerate(self.ids)}
         self.n = len(self.ids)
         self.port = sdk.PortHandler(self.port_name)
         self.ph = sdk.PacketHandler(2.0)
@@ -374,17 +376,44 @@ class DynamixelDriver:
         finally:
             self.port.is_using = False
 
+    def _rx_group(self, order: list[int], lengths: list[int], what: str) -> list[tuple[int, bytes]]:
+        """The status packets of a sync or bulk read, in ``order``: ``[(error byte, data)]``.
+
+        Reads the burst off the port and splits it with :class:`~synergait.hardware.protocol.StreamParser`
+        (one pass, instead of the SDK's ``readRx`` per device: the same semantics -- packets of other IDs
+        are skipped, the SDK's packet timeout set when the instruction went out applies, a bad CRC is a
+        corrupt packet -- at a fraction of the host's CPU per cycle, which a loaded host pays in latency)."""
+        parser = P.StreamParser()
+        out: list[tuple[int, bytes]] = []
+        want = sum(11 + n for n in lengths)
+        k = 0
+        while True:
+            for item in parser.packets():
+                sid = order[k]
+                if isinstance(item, P.CrcError):
+                    raise _result_error(self.config, sid, COMM_RX_CORRUPT, what) if sid in self.index \
+                        else self._sub_error(COMM_RX_CORRUPT, what)
+                if item.instruction != P.STATUS or item.servo_id != sid:
+                    continue  # another device's packet (the SDK skips them too)
+                out.append((item.error, item.params[:lengths[k]]))
+                self.bytes_rx += len(item.raw)
+                k += 1
+                if k == len(order):
+                    return out
+            if self.port.isPacketTimeout():
+                sid = order[k]
+                result = COMM_RX_CORRUPT if parser.pending_start() else COMM_RX_TIMEOUT
+                raise _result_error(self.config, sid, result, what) if sid in self.index \
+                    else self._sub_error(result, what)
+            chunk = self._port_call(self.port.readPort, max(11, want))
+            if chunk:
+                parser.feed(bytes(chunk))
+
     def _rx_sync(self) -> BusState:
         L = self.state_length
-        raw = np.zeros((self.n, L), dtype=np.uint8)
-        errors = np.zeros(self.n, dtype=np.int64)
-        for k, sid in enumerate(self.ids):
-            data, result, error = self._port_call(self.ph.readRx, self.port, sid, L)
-            if result != COMM_SUCCESS:
-                raise _result_error(self.config, sid, result, "sync read")
-            self.bytes_rx += 11 + L
-            raw[k] = data
-            errors[k] = error
+        replies = self._rx_group(self.ids, [L] * self.n, "sync read")
+        raw = np.array([list(d) for _, d in replies], dtype=np.uint8).reshape(self.n, L)
+        errors = np.array([e for e, _ in replies], dtype=np.int64)
         return self._decode(raw, errors)
 
     def _rx_sync_fast(self) -> BusState:
@@ -411,22 +440,12 @@ class DynamixelDriver:
 
     def _rx_bulk(self) -> BusState:
         L = self.state_length
-        raw = np.zeros((self.n, L), dtype=np.uint8)
-        errors = np.zeros(self.n, dtype=np.int64)
-        for k, sid in enumerate(self.ids):
-            data, result, error = self._port_call(self.ph.readRx, self.port, sid, L)
-            if result != COMM_SUCCESS:
-                raise _result_error(self.config, sid, result, "bulk read")
-            self.bytes_rx += 11 + L
-            raw[k] = data
-            errors[k] = error
-        sid = self.sub.device_id
-        data, result, error = self._port_call(self.ph.readRx, self.port, sid, ct.IMU_BLOCK[1])
-        if result != COMM_SUCCESS:
-            raise self._sub_error(result, "bulk read")
-        self.bytes_rx += 11 + ct.IMU_BLOCK[1]
-        state = self._decode(raw, errors)
-        return state._replace(imu=decode_imu(data, error))
+        order = list(self.ids) + [self.sub.device_id]
+        replies = self._rx_group(order, [L] * self.n + [ct.IMU_BLOCK[1]], "bulk read")
+        raw = np.array([list(d) for _, d in replies[:-1]], dtype=np.uint8).reshape(self.n, L)
+        errors = np.array([e for e, _ in replies[:-1]], dtype=np.int64)
+        error, data = replies[-1]
+        return self._decode(raw, errors)._replace(imu=decode_imu(data, error))
 
     def _sub_error(self, result: int, what: str) -> CommError:
         name = RESULT_NAMES.get(result, str(result))

@@ -771,6 +771,11 @@ class ServoBus:
         self.stats.packets += 1
         name = packet.name
         self.stats.by_instruction[name] = self.stats.by_instruction.get(name, 0) + 1
+        # the packet reached its servos at or before ``now``: their watchdogs are fed before the bus
+        # clock (and the watchdog check) moves to ``now`` -- a stall of the emulator's own thread, with
+        # the host's packets queued on the pty, is not bus silence
+        for servo in self._addressed(packet):
+            servo.touch(now)
         self.advance(now)
         self._trigger_state_faults(now)
         if self.close_requested:
@@ -778,6 +783,28 @@ class ServoBus:
         replies = self._dispatch(packet, now)
         self._refile()
         return replies
+
+    def _addressed(self, packet: P.Packet) -> list[EmulatedServo]:
+        inst, params, target = packet.instruction, packet.params, packet.servo_id
+        if target != P.BROADCAST_ID:
+            servo = self._listening(target)
+            return [servo] if servo is not None else []
+        ids: list[int] = []
+        if inst in (P.SYNC_READ, P.FAST_SYNC_READ):
+            ids = list(params[4:])
+        elif inst in (P.BULK_READ, P.FAST_BULK_READ):
+            ids = list(params[0::5])
+        elif inst == P.SYNC_WRITE and len(params) >= 4:
+            length = P.from_le(params[2:4])
+            ids = list(params[4::length + 1]) if length > 0 else []
+        elif inst == P.BULK_WRITE:
+            i = 0
+            while i + 5 <= len(params):
+                ids.append(params[i])
+                i += 5 + P.from_le(params[i + 3:i + 5])
+        else:
+            ids = list(self.servos)
+        return [s for s in (self._listening(i) for i in ids) if s is not None]
 
     def _refile(self) -> None:
         """A servo whose ID (address 7) was written is filed under its new ID from now on (a second

@@ -325,10 +325,13 @@ def fast_sync_read_status(slots: list[tuple[int, int, bytes]]) -> bytes:
     body_len = 1 + sum(len(d) + 4 for _, _, d in slots)
     frame = bytearray(HEADER + bytes((BROADCAST_ID, (body_len + 0) & 0xFF, (body_len + 0) >> 8)) + b"\x55")
     # LEN counts INST + slots (the final CRC is the last slot's 2 bytes)
+    crc = crc16(frame)
     for servo_id, error, data in slots:
-        frame.extend(bytes((error & 0xFF, servo_id)) + bytes(data))
-        crc = crc16(frame)
-        frame.extend(bytes((crc & 0xFF, crc >> 8)))
+        chunk = bytes((error & 0xFF, servo_id)) + bytes(data)
+        crc = crc16(chunk, crc)  # the running CRC, continued (linear, not per slot from the start)
+        tail = bytes((crc & 0xFF, crc >> 8))
+        frame.extend(chunk + tail)
+        crc = crc16(tail, crc)
     return bytes(frame)
 
 
