@@ -314,20 +314,12 @@ class ControlLoop:
                 bus_s = 0.0
                 try:
                     t0 = self.clock()
-                    gap = t0 - last_contact
+                    sends_now = not self._requested  # a pipelined read went out last cycle
                     state, tries = self._read(events)
                     bus_s += self.clock() - t0
                     counts["retries"] += tries
-                    gap = max(gap, self.clock() - t0)  # the read's instruction went out at t0
-                    if watchdog and gap > 0.8e-3 * watchdog:
-                        # the host was silent for most of the watchdog time: the servos may have
-                        # stopped and now refuse goals until the watchdog is cleared -- re-arm it
-                        t1 = self.clock()
-                        self.bus.set_watchdog(0)
-                        self.bus.set_watchdog(watchdog)
-                        bus_s += self.clock() - t1
-                        counts["watchdog_rearms"] += 1
-                        record["watchdog_rearm"] = round(gap * 1e3, 3)
+                    if sends_now or tries:
+                        last_contact = t0  # the read's instruction went out at t0 (a retry: later still)
                     last_present = state.position.copy()
                     self._check_alerts(state, k)
                     target = self._target(t_nom, state)
@@ -344,12 +336,22 @@ class ControlLoop:
                     n_out = int(np.count_nonzero(outside))
                     ticks = np.clip(ticks, self.tick_lo, self.tick_hi)
                     t0 = self.clock()
+                    gap = t0 - last_contact  # bus silence: since the host last transmitted
+                    if watchdog and gap > 0.8e-3 * watchdog:
+                        # the host was silent for most of the watchdog time (a stall anywhere in the
+                        # cycle): the servos may have stopped and refuse goals until the watchdog
+                        # is cleared -- re-arm it before the goals
+                        self.bus.set_watchdog(0)
+                        self.bus.set_watchdog(watchdog)
+                        counts["watchdog_rearms"] += 1
+                        record["watchdog_rearm"] = round(gap * 1e3, 3)
                     self.bus.write_goals(ticks)
                     last_contact = self.clock()
                     if self.pipelined and k + 1 < n_cycles:
                         try:
                             self.bus.request_state()
                             self._requested = True
+                            last_contact = self.clock()
                         except CommError as exc:  # the next cycle reads afresh
                             events.append(str(exc))
                     bus_s += self.clock() - t0
