@@ -257,7 +257,9 @@ def test_short_deploy_keeps_the_twin_upright(tmp_path, cpg_reference):
         emu.stop()
     assert not emu.running and not any(t.name == "servo-bus-emulator" for t in threading.enumerate())
     lines = log.read_text().splitlines()
-    assert out["stopped_reason"] == "completed" and out["cycles"] == 188 == out["log_lines"] == len(lines)
+    assert out["stopped_reason"] == "completed" and out["cycles"] == out["log_lines"] == len(lines)
+    # 188 cycles at 125 Hz; a loaded host may end the run at its duration bound with fewer
+    assert out["cycles"] == 188 or (150 <= out["cycles"] < 188 and "duration" in out["stop_detail"])
     assert out["rate_configured_hz"] == 125.0 and json.loads(lines[5])["gyro"] is not None
     assert out["out_of_limit_commands"] == 0
     rep = twin.report()

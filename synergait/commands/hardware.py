@@ -192,11 +192,17 @@ def _emulate(args) -> int:
             os.symlink(device, args.link)
         if args.json:
             print(json.dumps({"device": device, "link": args.link, "servos": len(config.joints),
+                              "subcontroller": None if config.subcontroller is None else config.subcontroller.device_id,
+                              "imu_noise": {"gyro_std": noise.gyro_std, "gyro_bias": list(noise.gyro_bias),
+                                            "acc_std": noise.acc_std, "acc_bias": list(noise.acc_bias),
+                                            "rpy_std": noise.rpy_std},
                               "baud_rate": emu.bus.baud, "wire_timing": emu.wire_timing,
                               "twin": twin is not None}), flush=True)
         else:
             print(device, flush=True)
-            print(f"emulating {len(config.joints)} servos of {config.name} at {emu.bus.baud} bps "
+            sub = config.subcontroller
+            print(f"emulating {len(config.joints)} servos of {config.name}"
+                  f"{f' and the {sub.model.name} sub-controller (ID {sub.device_id})' if sub else ''} at {emu.bus.baud} bps "
                   f"({'wire timing' if emu.wire_timing else 'no wire timing'}"
                   f"{', MuJoCo twin' if twin is not None else ''}); Ctrl-C to stop",
                   file=sys.stderr, flush=True)
@@ -211,7 +217,8 @@ def _emulate(args) -> int:
     stats = emu.bus.stats
     why = "port closed by fault" if emu.closed_by_fault else (
         f"error: {emu.error!r}" if emu.error else "stopped")
-    summary = {"stopped": why, "packets": stats.packets, "replies": stats.replies, "crc_errors": stats.crc_errors,
+    summary = {"stopped": why, "short_slice": emu.short_slice, "load_avg": _loadavg(),
+               "packets": stats.packets, "replies": stats.replies, "crc_errors": stats.crc_errors,
                "bytes_in": stats.bytes_in, "bytes_out": stats.bytes_out, "faults_fired": stats.faults_fired}
     if twin is not None:
         summary["twin"] = twin.report()
@@ -221,6 +228,14 @@ def _emulate(args) -> int:
     print(json.dumps(summary) if args.json else f"emulator {why}: {summary}", file=sys.stderr if not args.json
           else sys.stdout, flush=True)
     return 1 if emu.error else 0
+
+
+def _loadavg() -> list[float] | None:
+    """The host's 1 / 5 / 15 minute load averages (reported with the timing figures), None off Linux."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (OSError, AttributeError):
+        return None
 
 
 def _freeze_heap() -> None:
@@ -292,7 +307,7 @@ def deploy(config, port: str, *, seconds: float, rate_hz: float | None = None, l
                read_mode=read_mode, read_instruction=read_instruction(config, read_mode),
                subcontroller=None if config.subcontroller is None else config.subcontroller.device_id,
                rate_configured_hz=rate_hz, rate_error_pct=round(100 * (result.rate_hz / rate_hz - 1), 3),
-               bus_capacity_hz=round(capacity, 1), log=log_path, short_slice=short_slice,
+               bus_capacity_hz=round(capacity, 1), log=log_path, short_slice=short_slice, load_avg=_loadavg(),
                pipelined=loop.pipelined,
                bytes_per_cycle=round((driver.bytes_tx - bytes0[0] + driver.bytes_rx - bytes0[1]) / cycles, 1))
     return out
