@@ -665,6 +665,7 @@ class ServoBus:
         self.last_step: float | None = None
         self.close_requested = False
         self.shadowed: list[EmulatedServo] = []  # devices whose ID another took by an ID change
+        self._last_presents = None
 
     # -- time -------------------------------------------------------------------------------------
     def advance(self, now: float) -> None:
@@ -683,9 +684,16 @@ class ServoBus:
             goals = {s.id: s.physical_goal() for s in servos}
             torque = {s.id: s.torque for s in servos}
             presents = self.twin(dt, goals, torque)
-        for s in servos:
-            s.check_watchdog(now)
-            s.step(dt, None if presents is None else presents.get(s.id))
+        if presents is not None and presents is self._last_presents:
+            for s in servos:  # the twin did not move: only the clocks (and goal-dependent status) run on
+                s.check_watchdog(now)
+                s.tick(dt)
+                s._update_moving()
+        else:
+            for s in servos:
+                s.check_watchdog(now)
+                s.step(dt, None if presents is None else presents.get(s.id))
+        self._last_presents = presents
         if len(servos) != len(listening):
             reading = getattr(self.twin, "imu_reading", None)
             imu = reading() if reading is not None else None

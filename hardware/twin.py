@@ -157,6 +157,7 @@ class ServoTwin:
             self.min_up_z = float(self.up_z())
             self.min_height = float(d.xpos[self.torso][2])
             self._last_driven: dict | None = None
+            self._last_out: dict | None = None
             self.torque_on_at: float | None = None
             self.torque_off_at: float | None = None
 
@@ -210,7 +211,9 @@ class ServoTwin:
             for s, on in torque.items():
                 if s in self.index:
                     new_torque[self.index[s]] = bool(on)
-            if not np.array_equal(new_torque, self.torque):
+            changed = not np.array_equal(new_torque, self.torque)
+            stepped = False
+            if changed:
                 was_on = bool(self.torque.any())
                 self.torque = new_torque
                 self._set_gains()
@@ -226,6 +229,7 @@ class ServoTwin:
                     self.skipped_s += span - self.max_catch_up_s
                     span = self.max_catch_up_s
                 n = int(math.floor(span / m.opt.timestep + 1e-9))
+                stepped = n > 0
                 self._carry = span - n * m.opt.timestep
                 driven = bool(self.torque.any())
                 for _ in range(n):  # one step at a time: the fall check sees every state
@@ -235,7 +239,9 @@ class ServoTwin:
                 if driven and n:
                     self._last_driven = self._pose_metrics()
                 self.steps += n
-            out = self._readings()
+            if stepped or changed or self._last_out is None:
+                self._last_out = self._readings()
+            out = self._last_out  # no physics step, no torque change: the same readings (the same object)
             ms = (time.perf_counter() - t0) * 1e3
             self.compute_s += ms * 1e-3
             self.max_call_ms = max(self.max_call_ms, ms)

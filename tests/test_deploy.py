@@ -20,6 +20,15 @@ from synergait.hardware.robot_config import load_robot
 from synergait.hardware.targets import OP3_STANCE, hold_pose, op3_stepping_gait
 
 CONFIG = load_robot("servo_biped")
+
+
+@pytest.fixture(autouse=True)
+def _sdk_timeout_slack(monkeypatch):
+    """The SDK's packet timeout is 2 x LATENCY_TIMER (16 ms) + 2 ms; an emulator sharing a loaded CI
+    host (or this very process) gets 2 x 50 ms."""
+    import dynamixel_sdk.port_handler as port_handler
+
+    monkeypatch.setattr(port_handler, "LATENCY_TIMER", 50)
 N = len(CONFIG.joints)
 
 

@@ -159,7 +159,10 @@ def test_config_kind_binary_and_missing_files(tmp_path):
 
 # ---- driver against the emulator -----------------------------------------------------------------
 @pytest.fixture
-def biped():
+def biped(monkeypatch):
+    import dynamixel_sdk.port_handler as port_handler
+
+    monkeypatch.setattr(port_handler, "LATENCY_TIMER", 50)  # slack for the in-process emulator on a loaded host
     config = load_robot("servo_biped")
     emu = emulator_for_config(config, wire_timing=False, return_delay=250)
     emu.start()

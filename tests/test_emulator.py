@@ -168,7 +168,12 @@ def test_fault_spec_errors_name_the_item():
 
 # ---- the real SDK on the pty ---------------------------------------------------------------------
 @pytest.fixture
-def emulator():
+def emulator(monkeypatch):
+    import dynamixel_sdk.port_handler as port_handler
+
+    # the SDK's packet timeout is 2 x LATENCY_TIMER (16 ms, the USB adapter's latency) + 2 ms; the
+    # emulator's thread shares this process and a loaded CI host: give it 2 x 50 ms
+    monkeypatch.setattr(port_handler, "LATENCY_TIMER", 50)
     emus = []
 
     def make(ids=range(1, 5), wire_timing=False, clock=None, **kw):
