@@ -265,7 +265,7 @@ def test_dropped_and_corrupt_replies_are_retried(tmp_path):
 
 
 def test_late_reply_is_retried(tmp_path):
-    out, lines, emu = run_emulated(tmp_path, f"late:id=2:ms=60:after={STARTUP + 4}")
+    out, lines, emu = run_emulated(tmp_path, f"late:id=2:ms=150:after={STARTUP + 4}")
     # one retry; on a loaded host the rest of the late burst can push the retry past its timeout too
     assert out["stopped_reason"] == "completed" and 1 <= out["comm_retries"] <= 2
     assert "servo ID 2 (l_shoulder_pitch)" in [e for line in lines for e in line.get("comm_errors", [])][0]
