@@ -3,6 +3,16 @@
 The real ``dynamixel_sdk`` and ``pyserial`` open the slave end (``emulator.device``) unmodified; the
 emulator thread reads instruction packets from the master end and answers with status packets.
 
+Fidelity beyond read / write / sync / bulk / fast reads (each pinned by an SDK-level test in
+``tests/test_emulator.py``): an ID write (address 7) re-files the servo under its new ID (the status
+still comes from the old one, as the SDK expects); Clear Multi-Turn (0x10) in extended position mode;
+Indirect Address 1-28 (168..222) / 29-56 (578..632) and their Indirect Data (224..251 / 634..661)
+mirror and write through to their targets (targets' rules apply; indirect addresses only with torque
+off); Realtime Tick (120) counts bus-clock milliseconds; Moving (122) and Moving Status (123); Present
+Current from a documented torque model (:class:`EmulatedServo`). The OP3's OpenCR sub-controller
+(:class:`EmulatedSubController`, ID 200, model 0x7400) answers on the same bus with its IMU registers
+fed from the twin (:class:`ImuReading`, with :class:`ImuNoise`).
+
 Two layers:
 
 * :class:`ServoBus` -- transport-free logic: one :class:`EmulatedServo` (control table image of its

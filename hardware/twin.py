@@ -26,6 +26,9 @@ joint's damping force (the damping stands for the motor's back-EMF, see ``mjcf/s
 current`` (XM430-W350 at 12 V: 4.1 N m / 2.3 A = 1.78 N m/A). It ignores the no-load current, the
 gearbox efficiency and its dependence on direction, and the winding's inductance; 0 with torque off.
 
+IMU: :meth:`ServoTwin.imu_reading` (the MJCF's ``imu_gyro``, ``imu_accel``, ``imu_quat`` on the torso
+site) feeds the emulated OpenCR sub-controller's registers after every hook call.
+
 Only the actuators, gravity and the contacts move the twin: nothing is welded, nothing is applied
 to the free joint. Before the host first switches torque on, the robot is *held* in its start pose
 (the keyframe ``stand``, soles on the floor; physics not stepped -- as a real robot on its stand
