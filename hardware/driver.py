@@ -148,7 +148,11 @@ class DynamixelDriver:
     """A Protocol 2.0 bus of the servos in ``config``, through ``dynamixel_sdk``.
 
     ``read_mode``: ``"sync"`` (one status packet per servo) or ``"fast"`` (fast sync read, one frame).
-    ``read_block_s``: pyserial read timeout set on the SDK's port after opening. The SDK opens the
+    ``rx_timeout_s``: how long the replies of the per-cycle read may take from its instruction
+    (default 100 ms; None: the SDK's packet timeout, 2 x 16 ms USB latency timer + 2 ms + the bytes).
+    A missing servo is then detected 100 ms after its read went out (3 tries: 0.3 s, then a safe stop;
+    the bus watchdog stops the servos meanwhile), and a host or emulator stall shorter than that is
+    no fault. ``read_block_s``: pyserial read timeout set on the SDK's port after opening. The SDK opens the
     port with timeout 0 and busy-waits for status packets, burning a core; a short blocking read
     lets it sleep in ``select`` until the bytes are there (a missing reply then times out up to
     ``read_block_s`` later than the SDK's own packet timeout). 0 keeps the SDK's busy wait.
@@ -156,7 +160,7 @@ class DynamixelDriver:
     """
 
     def __init__(self, config: RobotConfig, port: str | None = None, *, read_mode: str = "sync",
-                 read_block_s: float = 0.002):
+                 read_block_s: float = 0.002, rx_timeout_s: float | None = 0.1):
         import dynamixel_sdk as sdk  # imported here so that the rest of the package does not need it
 
         if read_mode not in READ_MODES:
@@ -166,6 +170,9 @@ class DynamixelDriver:
         self.port_name = port or config.port
         self.read_mode = read_mode
         self.read_block_s = read_block_s
+        if rx_timeout_s is not None and not rx_timeout_s > 0:
+            raise ValueError(f"rx_timeout_s must be positive, got {rx_timeout_s}")
+        self.rx_timeout_s = rx_timeout_s
         self.ids = [j.servo_id for j in config.joints]
         self.index = {sid: k for k, sid in enumerate(self.ids)}
         self.n = len(self.ids)
@@ -356,6 +363,8 @@ class DynamixelDriver:
         if result != COMM_SUCCESS:
             self.port.is_using = False
             raise _result_error(self.config, None, result, what)
+        if self.rx_timeout_s is not None:  # replaces the SDK's 2 x 16 ms USB latency + 2 ms from now
+            self.port.setPacketTimeoutMillis(self.rx_timeout_s * 1e3)
         self.requested = True
 
     def cancel_request(self) -> None:

@@ -372,6 +372,7 @@ def test_gait_choice_and_twin_report_needs_twin():
     (["deploy", "--retries", "-3"], "argument --retries: must be >= 0, got -3"),
     (["deploy", "--retries", "2.5"], "argument --retries: '2.5' is not an integer"),
     (["deploy", "--wait-port", "-1"], "argument --wait-port: must be >= 0, got -1"),
+    (["deploy", "--rx-timeout-ms", "0"], "argument --rx-timeout-ms: must be > 0, got 0"),
     (["emulate", "--return-delay-us", "-2"], "argument --return-delay-us: must be >= 0, got -2"),
     (["emulate", "--imu-gyro-noise", "-0.1"], "argument --imu-gyro-noise: must be >= 0, got -0.1"),
     (["emulate", "--imu-acc-bias", "1,2"], "argument --imu-acc-bias: '1,2': give one number or three"),

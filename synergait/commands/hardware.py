@@ -132,6 +132,9 @@ def register(sub) -> None:
                    help="start-up ramp from the present pose [s]")
     d.add_argument("--max-speed", type=_number(float, lo=0, lo_open=True, hi=100, what=" rad/s"), default=5.0,
                    help="bound on the command change [rad/s]")
+    d.add_argument("--rx-timeout-ms", type=_number(float, lo=0, lo_open=True, hi=10_000), default=100.0,
+                   help="how long the replies of a cycle's read may take from its instruction [ms] before the try "
+                        "counts as failed (the SDK's own: 34 ms + the bytes)")
     d.add_argument("--wait-port", type=_number(float, lo=0, hi=3600), default=5.0,
                    help="wait this long for the device to appear [s]")
     d.add_argument("--json", action="store_true", help="print the run's figures as JSON")
@@ -267,7 +270,7 @@ def check_rate(config, rate_hz: float, read_mode: str = "sync", option: str = "-
 
 def deploy(config, port: str, *, seconds: float, rate_hz: float | None = None, log_path: str | None = None,
            provider=None, read_mode: str = "sync", safety=None, wait_port_s: float = 5.0,
-           handle_signals: bool = True) -> dict:
+           handle_signals: bool = True, rx_timeout_s: float | None = 0.1) -> dict:
     """Open the bus, check the servos, run the loop; the run's figures as a dict (what ``--json`` prints).
     ``rate_hz`` defaults to the config's control cycle and is refused above the bus capacity."""
     from synergait.hardware.driver import DynamixelDriver, read_instruction, wait_for_port
@@ -280,7 +283,7 @@ def deploy(config, port: str, *, seconds: float, rate_hz: float | None = None, l
     safety = safety or SafetyConfig()
     provider = provider or op3_stepping_gait(config)
     wait_for_port(port, wait_port_s)
-    driver = DynamixelDriver(config, port, read_mode=read_mode)
+    driver = DynamixelDriver(config, port, read_mode=read_mode, rx_timeout_s=rx_timeout_s)
     try:
         log = open(log_path, "w") if log_path else None
     except OSError as exc:
@@ -327,7 +330,8 @@ def _deploy(args) -> int:
         safety = SafetyConfig(max_speed=args.max_speed, retries=args.retries, on_fault=args.on_fault,
                               ramp_s=args.ramp)
         out = deploy(config, config.port, seconds=args.seconds, rate_hz=rate, log_path=args.log,
-                     provider=provider, read_mode=args.read_mode, safety=safety, wait_port_s=args.wait_port)
+                     provider=provider, read_mode=args.read_mode, safety=safety, wait_port_s=args.wait_port,
+                     rx_timeout_s=args.rx_timeout_ms / 1e3)
         out["gait"] = args.gait if args.provider == "gait" else "hold"
     except HardwareError as exc:
         print(f"synergait: error: {exc}", file=sys.stderr)
