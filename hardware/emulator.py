@@ -3,6 +3,16 @@
 The real ``dynamixel_sdk`` and ``pyserial`` open the slave end (``emulator.device``) unmodified; the
 emulator thread reads instruction packets from the master end and answers with status packets.
 
+Fidelity beyond read / write / sync / bulk / fast reads (each pinned by an SDK-level test in
+``tests/test_emulator.py``): an ID write (address 7) re-files the servo under its new ID (the status
+still comes from the old one, as the SDK expects); Clear Multi-Turn (0x10) in extended position mode;
+Indirect Address 1-28 (168..222) / 29-56 (578..632) and their Indirect Data (224..251 / 634..661)
+mirror and write through to their targets (targets' rules apply; indirect addresses only with torque
+off); Realtime Tick (120) counts bus-clock milliseconds; Moving (122) and Moving Status (123); Present
+Current from a documented torque model (:class:`EmulatedServo`). The OP3's OpenCR sub-controller
+(:class:`EmulatedSubController`, ID 200, model 0x7400) answers on the same bus with its IMU registers
+fed from the twin (:class:`ImuReading`, with :class:`ImuNoise`).
+
 Two layers:
 
 * :class:`ServoBus` -- transport-free logic: one :class:`EmulatedServo` (control table image of its
@@ -665,6 +675,7 @@ class ServoBus:
         self.last_step: float | None = None
         self.close_requested = False
         self.shadowed: list[EmulatedServo] = []  # devices whose ID another took by an ID change
+        self._last_presents = None
 
     # -- time -------------------------------------------------------------------------------------
     def advance(self, now: float) -> None:
@@ -683,9 +694,16 @@ class ServoBus:
             goals = {s.id: s.physical_goal() for s in servos}
             torque = {s.id: s.torque for s in servos}
             presents = self.twin(dt, goals, torque)
-        for s in servos:
-            s.check_watchdog(now)
-            s.step(dt, None if presents is None else presents.get(s.id))
+        if presents is not None and presents is self._last_presents:
+            for s in servos:  # the twin did not move: only the clocks (and goal-dependent status) run on
+                s.check_watchdog(now)
+                s.tick(dt)
+                s._update_moving()
+        else:
+            for s in servos:
+                s.check_watchdog(now)
+                s.step(dt, None if presents is None else presents.get(s.id))
+        self._last_presents = presents
         if len(servos) != len(listening):
             reading = getattr(self.twin, "imu_reading", None)
             imu = reading() if reading is not None else None
@@ -771,6 +789,11 @@ class ServoBus:
         self.stats.packets += 1
         name = packet.name
         self.stats.by_instruction[name] = self.stats.by_instruction.get(name, 0) + 1
+        # the packet reached its servos at or before ``now``: their watchdogs are fed before the bus
+        # clock (and the watchdog check) moves to ``now`` -- a stall of the emulator's own thread, with
+        # the host's packets queued on the pty, is not bus silence
+        for servo in self._addressed(packet):
+            servo.touch(now)
         self.advance(now)
         self._trigger_state_faults(now)
         if self.close_requested:
@@ -778,6 +801,28 @@ class ServoBus:
         replies = self._dispatch(packet, now)
         self._refile()
         return replies
+
+    def _addressed(self, packet: P.Packet) -> list[EmulatedServo]:
+        inst, params, target = packet.instruction, packet.params, packet.servo_id
+        if target != P.BROADCAST_ID:
+            servo = self._listening(target)
+            return [servo] if servo is not None else []
+        ids: list[int] = []
+        if inst in (P.SYNC_READ, P.FAST_SYNC_READ):
+            ids = list(params[4:])
+        elif inst in (P.BULK_READ, P.FAST_BULK_READ):
+            ids = list(params[0::5])
+        elif inst == P.SYNC_WRITE and len(params) >= 4:
+            length = P.from_le(params[2:4])
+            ids = list(params[4::length + 1]) if length > 0 else []
+        elif inst == P.BULK_WRITE:
+            i = 0
+            while i + 5 <= len(params):
+                ids.append(params[i])
+                i += 5 + P.from_le(params[i + 3:i + 5])
+        else:
+            ids = list(self.servos)
+        return [s for s in (self._listening(i) for i in ids) if s is not None]
 
     def _refile(self) -> None:
         """A servo whose ID (address 7) was written is filed under its new ID from now on (a second
