@@ -158,10 +158,12 @@ class SynergyCPG:
                 raise CPGError(f"style_phase_shift must give one finite shift per style {tuple(styles)}, "
                                f"got {style_phase_shift!r}")
             phi = phi - TWO_PI * shift[:, None, None]
-        # delays as rotation angles, each style's taken on the shortest arc from the first style's
-        # (removes whole-period ambiguities; the T/n ambiguity is the learning side's, eq. 5.3)
-        phi0 = _wrap(phi[:1])
-        phi = phi0 + _wrap(phi - phi0)
+        # delays as rotation angles. A model with canonical styles (learning.anechoic.canonicalize)
+        # stores delays that blend as they are (whole periods included); otherwise each style's are
+        # taken on the shortest arc from the first style's (removes whole-period ambiguities only)
+        if not model.info.get("canonical_styles"):
+            phi0 = _wrap(phi[:1])
+            phi = phi0 + _wrap(phi - phi0)
         self._phi = phi
         self._phi_scale = (table_n_theta / TWO_PI) if evaluator == "table" else 1.0
         self._periods = np.array([s.period_s for s in st])  # (K,)

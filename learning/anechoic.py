@@ -911,7 +911,10 @@ def refit(model: SynergyModel, clip: Clip, *, settings: AnechoicSettings | None 
     The clip is put on the model's grid (:func:`build_matrix` with N = model.n_samples); a looping
     clip uses the periodic sources only, a one-shot clip all of them. Step (a) of the fit is
     iterated with the sources fixed (rows are independent; fresh greedy starts per row in a random
-    order, ``seed``, are kept where they fit better). Returns (Style, Q, EV).
+    order, ``seed``, are kept where they fit better). For a model with canonical styles
+    (:func:`canonicalize`) the style is then made canonical with respect to the model's styles
+    (:func:`canonical_delays` with the model as reference; weights and delays re-estimated on their
+    branch), so that it morphs with them by eq. 5.4. Returns (Style, Q, EV).
     """
     with single_thread():
         return _refit(model, clip, settings, max_iter, seed)
@@ -943,9 +946,59 @@ def _refit(model, clip, settings, max_iter, seed):
         prev = err
     _, W, T, O = best
     T = np.where(per[None, :], _wrap(T, N), T) * (W != 0)
-    q, ev = quality(X, O)
     style = Style(clip.name, data.means, W, T, float(clip.duration), bool(clip.loops))
+    if model.info.get("canonical_styles") and per.any():
+        style, O = _canonical_refit(model, style, data, X, per, use, st)
+    q, ev = quality(X, O)
     return style, q, ev
+
+
+def _canonical_refit(model: SynergyModel, style: Style, data: DataMatrix, X: np.ndarray, per: np.ndarray,
+                     use: np.ndarray, st: AnechoicSettings) -> tuple[Style, np.ndarray]:
+    """A refit style made canonical with respect to the model's styles (:func:`canonical_delays` with
+    the model as reference, each candidate's fit cost included), weights and delays then re-estimated
+    on their branch (least squares, then Levenberg-Marquardt on a looping clip's rows). A looping
+    clip's rows are also started from every model style's pairs of that channel (canonical already)
+    and polished; per row the best fit of those and of the canonical choice is kept."""
+    R, N = X.shape
+    K = st.n_harmonics
+    pidx = np.flatnonzero(per)
+    refs = [s for s in model.styles.values() if s.periodic]
+    looping = style.periodic and len(refs) > 0 and len(pidx) > 0
+    if looping:
+        starts_w = np.stack([style.weights[:, pidx]] + [s.weights[:, pidx] for s in refs], axis=1)  # (R, B, Jp)
+        starts_t = np.stack([style.delays[:, pidx]] + [s.delays[:, pidx] for s in refs], axis=1)
+        B = starts_w.shape[1]
+        Xf = np.fft.rfft(X, axis=1)[:, 1:K + 1]
+        Sf = np.fft.rfft(model.sources[pidx], axis=1)[:, 1:K + 1]
+        T0 = starts_t.reshape(R * B, -1)
+        W1, T1, cost = _lm_rows(np.repeat(Xf, B, axis=0), Sf, starts_w.reshape(R * B, -1), T0, N, 30)
+        T1 = (T0 + _wrap(T1 - T0, N)).reshape(R, B, -1)
+        W1, cost = W1.reshape(R, B, -1), cost.reshape(R, B)
+        k = np.argmin(cost, axis=1)
+        W, T = np.zeros_like(style.weights), np.zeros_like(style.delays)
+        W[:, pidx], T[:, pidx] = W1[np.arange(R), k], T1[np.arange(R), k]
+        style = replace(style, weights=W, delays=T)
+    one = SynergyModel(model.sources, model.source_periodic, model.channels, {style.name: style},
+                       model.method, info={"n_harmonics": st.n_harmonics})
+    unary = _fit_cost(one, data, X, per, st, 30)
+    Wd, Td = canonical_delays(one, float(model.info.get("canonical_threshold", 0.7)), styles=[style.name],
+                              reference=model, unary=unary)
+    u = use & (Wd[style.name] != 0)
+    state = _State(np.array(model.sources, dtype=float), Wd[style.name], Td[style.name])
+    state.W = _refit_weights(X, shift_sources(state.S, per, state.T), u, st.ridge)
+    if looping:
+        _polish_fixed_branch(X, state, per, u, st, np.arange(R), 30)
+        O = np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T))
+        res = np.einsum("rn,rn->r", X - O, X - O)
+        ref_res = 2.0 / N * cost[:, 1:] + (np.einsum("rn,rn->r", X, X) - 2.0 / N * np.sum(np.abs(Xf) ** 2, axis=1))[:, None]
+        kb = np.argmin(ref_res, axis=1)
+        better = ref_res[np.arange(R), kb] < res
+        rows = np.flatnonzero(better)
+        state.W[np.ix_(rows, pidx)] = W1[rows, 1 + kb[rows]]
+        state.T[np.ix_(rows, pidx)] = T1[rows, 1 + kb[rows]]
+    O = np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T))
+    return replace(style, weights=state.W, delays=state.T), O
 
 
 def near_period_order(source: np.ndarray, threshold: float = 0.7) -> int:
@@ -1021,5 +1074,322 @@ def correct_delay_ambiguity(model: SynergyModel, data: DataMatrix, threshold: fl
               "explained_variance_before": ev0, "explained_variance_weights": ev_w, "explained_variance_after": ev1}
     info.update({"delay_ambiguity_corrected": True, "q_before_correction": q0, "q": q1, "explained_variance": ev1,
                  "near_period_order": orders, "clip_q": clip_quality(data, X, np.vstack(
+                     [reconstruct(new, n, centred=True) for n in data.clip_names]))})
+    return replace(new, info=info), report
+
+
+# ---------------------------------------------------------------------------------------------
+# canonical styles: one representation of every (channel, source) pair across a model's styles
+
+
+def ambiguity_lags(source: np.ndarray, threshold: float = 0.7) -> tuple[np.ndarray, np.ndarray]:
+    """The lags at which a periodic source (N,) nearly repeats itself, up to sign.
+
+    Circular autocorrelation ``ac(L)`` (normalised, ``ac(0) = 1``); every local extremum at a lag
+    0 < L < N with ``|ac(L)| >= threshold`` makes ``w s(t - tau)`` and ``sign(ac(L)) w s(t - tau - L)``
+    (nearly) the same signal: a positive peak is the near-period of eq. 5.3, a negative one a
+    near-anti-period (a sinusoid's half period: ``(w, tau) == (-w, tau + N/2)``). Returns
+    (lags (L,) [samples], signs (L,)), lag 0 with sign +1 first.
+    """
+    s = np.asarray(source, dtype=float)
+    N = len(s)
+    F = np.fft.rfft(s - s.mean())
+    ac = np.fft.irfft(np.abs(F) ** 2, n=N)
+    lags, signs = [0.0], [1.0]
+    if ac[0] <= 0:
+        return np.array(lags), np.array(signs)
+    ac = ac / ac[0]
+    for L in range(1, N):
+        a, b, c = ac[L - 1], ac[L], ac[(L + 1) % N]
+        is_max, is_min = b >= a and b >= c, b <= a and b <= c
+        if (is_max or is_min) and abs(b) >= threshold:
+            d = a - 2.0 * b + c
+            lags.append(L + (0.5 * (a - c) / d if d != 0 else 0.0))
+            signs.append(1.0 if is_max else -1.0)
+    return np.array(lags), np.array(signs)
+
+
+MORPH_ETAS = tuple((2 * k + 1) / 16 for k in range(8))  # 1/16 .. 15/16: no aliasing of delay offsets
+
+
+def _midpoint_cost(P: np.ndarray, om: np.ndarray, wa, ta, wb, tb) -> np.ndarray:
+    """Energy lost by eq. 5.4 blends of two (weight, delay) pairs of one source: summed over
+    ``eta`` in :data:`MORPH_ETAS`, the squared distance between ``w_eta s(t - tau_eta)`` (blended
+    weight and delay) and the blend of the two signals, per harmonic (P: the source's power per
+    harmonic (K,), om: 2 pi k / N). More than the midpoint alone: delays 2N apart have the same
+    midpoint signal, and for a source dominated by harmonic k delays 4N/k apart have the same
+    signal at eta = 1/4, 1/2, 3/4. Arrays broadcast."""
+    wa, ta, wb, tb = (np.asarray(v, dtype=float)[..., None] for v in (wa, ta, wb, tb))
+    total = 0.0
+    for eta in MORPH_ETAS:
+        mix = (eta * wa + (1 - eta) * wb) * np.exp(-1j * om * (eta * ta + (1 - eta) * tb))
+        avg = eta * wa * np.exp(-1j * om * ta) + (1 - eta) * wb * np.exp(-1j * om * tb)
+        d = mix - avg
+        total = total + np.sum(P * (d.real ** 2 + d.imag ** 2), axis=-1)
+    return total
+
+
+def _choose_equivalents(cw: np.ndarray, ct: np.ndarray, P: np.ndarray, om: np.ndarray, anchors: np.ndarray,
+                        unary: np.ndarray | None = None, rounds: int = 20) -> np.ndarray:
+    """One candidate per style (candidates cw, ct: (S, C)) minimising the summed midpoint cost over
+    all pairs of styles plus ``unary`` (S, C) (each candidate's own cost). Coordinate descent from every style's own pair (``anchors`` (S,): index of the
+    unshifted candidate) as seed; the best end is returned, array (S,) of candidate indices."""
+    S, C = cw.shape
+    # cost[a, b, ca, cb] between candidate ca of style a and cb of style b
+    cost = _midpoint_cost(P, om, cw[:, None, :, None], ct[:, None, :, None], cw[None, :, None, :], ct[None, :, None, :])
+    base = np.zeros((S, C)) if unary is None else np.asarray(unary, dtype=float)
+    idx = np.arange(S)
+    best, best_cost = None, np.inf
+    for seed in range(S) if S > 1 else [0]:
+        pick = np.full(S, -1)
+        pick[seed] = anchors[seed]
+        order = [seed] + [k for k in range(S) if k != seed]
+        for k in order[1:]:  # greedy: nearest to the styles already placed
+            placed = pick >= 0
+            pick[k] = int(np.argmin(base[k] + cost[k, idx[placed], :, pick[placed]].sum(axis=0)))
+        if S == 1:
+            pick[0] = int(np.argmin(base[0]))
+        for _ in range(rounds):
+            changed = False
+            for k in range(S):
+                others = idx != k
+                c = base[k] + cost[k, idx[others], :, pick[others]].sum(axis=0)
+                new = int(np.argmin(c))
+                if c[new] < c[pick[k]] - 1e-15:
+                    pick[k], changed = new, True
+            if not changed:
+                break
+        total = base[idx, pick].sum() + 0.5 * cost[idx[:, None], idx[None, :], pick[:, None], pick[None, :]].sum()
+        if total < best_cost - 1e-15:
+            best, best_cost = pick.copy(), total
+    return best
+
+
+def _candidates(w: np.ndarray, t: np.ndarray, lags: np.ndarray, signs: np.ndarray, N: int):
+    """All equivalent pairs of (w, t) (S,): lags (+ whole periods -N, 0, N). Returns cw, ct (S, C) and
+    the index of the unshifted candidate."""
+    shifts = np.concatenate([lags + m * N for m in (0, -1, 1)])
+    sg = np.concatenate([signs] * 3)
+    return w[:, None] * sg[None], t[:, None] + shifts[None], 0
+
+
+def canonical_delays(model: SynergyModel, threshold: float = 0.7, styles: Sequence[str] | None = None,
+                     reference: SynergyModel | None = None, unary=None,
+                     morph_weight: float = 1.0) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Per style, the weights and delays (D, J) of the equivalent pairs (:func:`ambiguity_lags`) that make
+    every channel's representation of every periodic source consistent across the styles.
+
+    For each (channel, source) one equivalent pair per style is chosen so that ``morph_weight`` times
+    the summed :func:`_midpoint_cost` over all pairs of looping styles (the energy the eq. 5.4 midpoint
+    of two styles loses against the average of their signals), plus ``unary(j, i, names, cw, ct)``
+    (an array (S, C): the fit cost of each candidate of each style, None: 0) is smallest. One-shot
+    styles are placed against the looping ones. Whole periods are allowed (delays are not wrapped, so
+    that eq. 5.4's linear blend of two delays is the blend of the two signals); each group is then moved
+    by whole periods so its |w|-weighted mean delay lies in [-N/2, N/2). With ``reference`` (a model
+    with the same sources), the styles of ``model`` listed in ``styles`` are instead placed against all
+    of the reference's looping styles, which stay as they are (a refit made canonical with respect to
+    a model). Returns ({name: W}, {name: T}) (copies; the model is not changed).
+    """
+    N = model.n_samples
+    per = np.flatnonzero(model.source_periodic)
+    names = list(styles) if styles is not None else list(model.styles)
+    W = {n: np.array(model.style(n).weights, dtype=float) for n in names}
+    T = {n: np.array(model.style(n).delays, dtype=float) for n in names}
+    info = (model if reference is None else reference).info
+    K = int(info.get("n_harmonics", (N - 1) // 2))
+    om = _TWO_PI * np.arange(1, K + 1) / N
+    ref_styles = [] if reference is None else [s for s in reference.styles.values() if s.periodic]
+    loop = [n for n in names if model.style(n).periodic] if reference is None else []
+    shot = [n for n in names if n not in loop]
+    scale = 2.0 / N * morph_weight  # harmonic power -> time-domain energy
+    for j in per:
+        src = model.sources[j]
+        P = scale * np.abs(np.fft.rfft(src)[1:K + 1]) ** 2
+        lags, signs = ambiguity_lags(src, threshold)
+        for i in range(model.n_channels):
+            if loop:
+                w = np.array([W[n][i, j] for n in loop])
+                t = _wrap(np.array([T[n][i, j] for n in loop]), N)
+                cw, ct, a0 = _candidates(w, t, lags, signs, N)
+                u = None if unary is None else unary(j, i, loop, cw, ct)
+                pick = _choose_equivalents(cw, ct, P, om, np.full(len(loop), a0), unary=u)
+                w, t = cw[np.arange(len(loop)), pick], ct[np.arange(len(loop)), pick]
+                wt = np.abs(w)
+                mean = float(np.sum(wt * t) / wt.sum()) if wt.sum() > 0 else 0.0
+                t = t - np.round(mean / N) * N
+                for k, n in enumerate(loop):
+                    W[n][i, j], T[n][i, j] = w[k], t[k]
+                fw, ft = w, t
+            else:
+                fw = np.array([s.weights[i, j] for s in ref_styles])
+                ft = np.array([s.delays[i, j] for s in ref_styles])
+            for n in shot:
+                cw, ct, a0 = _candidates(np.array([W[n][i, j]]), _wrap(np.array([T[n][i, j]]), N), lags, signs, N)
+                c = _midpoint_cost(P, om, cw[0][:, None], ct[0][:, None], fw[None], ft[None]).sum(axis=1)
+                if unary is not None:
+                    c = c + unary(j, i, [n], cw, ct)[0]
+                k = int(np.argmin(c))
+                W[n][i, j], T[n][i, j] = cw[0, k], ct[0, k]
+    return W, T
+
+
+def _polish_fixed_branch(X: np.ndarray, state: _State, per: np.ndarray, use: np.ndarray, st: AnechoicSettings,
+                         looping_rows: np.ndarray, iters: int) -> None:
+    """Levenberg-Marquardt on the weights and delays of the looping rows (periodic sources), sources
+    fixed, keeping every delay on its branch (the result is unwrapped back next to the start)."""
+    if iters <= 0 or not len(looping_rows):
+        return
+    K = st.n_harmonics
+    N = X.shape[1]
+    pidx = np.flatnonzero(per)
+    Xf = np.fft.rfft(X[looping_rows], axis=1)[:, 1:K + 1]
+    Sf = np.fft.rfft(state.S[pidx], axis=1)[:, 1:K + 1]
+    T0 = state.T[np.ix_(looping_rows, pidx)]
+    W1, T1, _ = _lm_rows(Xf, Sf, state.W[np.ix_(looping_rows, pidx)], T0, N, iters)
+    state.W[np.ix_(looping_rows, pidx)] = W1
+    state.T[np.ix_(looping_rows, pidx)] = T0 + _wrap(T1 - T0, N)
+
+
+def _fit_cost(model: SynergyModel, data: DataMatrix, X: np.ndarray, per: np.ndarray, st: AnechoicSettings,
+              polish_iter: int):
+    """The ``unary`` of :func:`canonical_delays` for a model fitted to ``data``: the residual energy of a
+    style's row of channel i when source j takes a candidate pair, the other sources' pairs of the row
+    re-estimated locally (looping rows: Levenberg-Marquardt on the periodic sources' weights and delays;
+    one-shot rows: least-squares weights)."""
+    N = X.shape[1]
+    K = st.n_harmonics
+    D = data.n_channels
+    pidx = np.flatnonzero(per)
+    Sf = np.fft.rfft(model.sources[pidx], axis=1)[:, 1:K + 1]
+    W = np.vstack([model.style(n).weights for n in data.clip_names])
+    T = np.vstack([model.style(n).delays for n in data.clip_names])
+    use = _usage(data, per) & (W != 0)
+    rowp = data.row_periodic
+    names = list(data.clip_names)
+    Xf = np.fft.rfft(X, axis=1)[:, 1:K + 1]
+    outside = np.einsum("rn,rn->r", X, X) - 2.0 / N * np.sum(np.abs(Xf) ** 2, axis=1)  # energy beyond bins 1..K
+
+    def unary(j, i, styles, cw, ct):
+        S_, C = cw.shape
+        rows = np.array([names.index(n) * D + i for n in styles])
+        out = np.empty((S_, C))
+        jp = int(np.flatnonzero(pidx == j)[0])
+        for k, r in enumerate(rows):
+            Wr = np.repeat(W[r][None], C, axis=0)
+            Tr = np.repeat(T[r][None], C, axis=0)
+            Wr[:, j], Tr[:, j] = cw[k], ct[k]
+            if rowp[r] and polish_iter > 0:
+                _, _, cost = _lm_rows(np.repeat(Xf[r][None], C, axis=0), Sf, Wr[:, pidx], Tr[:, pidx], N, polish_iter)
+                out[k] = 2.0 / N * cost + outside[r]
+            else:
+                A = shift_sources(model.sources, per, Tr)  # (C, J, N)
+                Wc = _refit_weights(np.repeat(X[r][None], C, axis=0), A, np.repeat(use[r][None], C, axis=0), st.ridge)
+                res = X[r][None] - np.einsum("cj,cjn->cn", Wc, A)
+                out[k] = np.einsum("cn,cn->c", res, res)
+        return out
+
+    return unary
+
+
+def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, refine_iter: int = 20,
+                 polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 12,
+                 settings: AnechoicSettings | None = None) -> tuple[SynergyModel, dict]:
+    """Canonical styles: resolve the (weight, delay) ambiguities of every periodic source
+    (:func:`ambiguity_lags`, positive and negative extrema of its autocorrelation) consistently
+    across the model's styles (:func:`canonical_delays`), then re-estimate: weights by least squares
+    with the delays fixed, then ``refine_iter`` rounds of sources (Fourier least squares), weights and
+    a local Levenberg-Marquardt polish of the looping rows' weights and delays (``polish_iter``
+    iterations, delays kept on their branch). The round with the best Q is kept.
+
+    Replaces eq. 5.3's ``tau in [-N/2n, N/2n]`` (which puts equivalent delays of two styles on either
+    side of the interval's edge, so their eq. 5.4 blend cancels).
+
+    Then ``rounds`` rounds of the alternation with canonical styles: step (a) of the fit (delays and
+    weights from the sources, one back-fitting sweep), step (b) (sources), and the canonical choice
+    and re-estimation above (``refine_iter`` 5) again; the round with the best Q is kept (the sources
+    learn to make the consistent representation cheap; on the shipped clips 12 rounds bring Q from
+    0.860 back to 0.87). ``fit_weight`` scales each candidate's fit cost against the midpoint cost
+    (:func:`canonical_delays`'s ``unary``). Returns (model, report) with ``q_before``, ``q_weights``
+    (after the first weight re-fit), ``q_after``, ``q_rounds`` and the lags per source.
+    """
+    new, report = _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings)
+    q_rounds = [report["q_after"]]
+    best = (report["q_after"], new)
+    st = settings or AnechoicSettings(n_harmonics=int(model.info.get("n_harmonics", 10)),
+                                      max_nonperiodic_delay=model.info.get("max_nonperiodic_delay"))
+    X = data.centred
+    per = np.asarray(model.source_periodic, dtype=bool)
+    use = _usage(data, per)
+    cur = new
+    for _ in range(rounds):
+        W = np.vstack([cur.style(n).weights for n in data.clip_names])
+        T = np.vstack([cur.style(n).delays for n in data.clip_names])
+        state = _State(np.array(cur.sources, dtype=float), W, T)
+        _step_a(X, state, per, use, st, st.sweeps, None)
+        _update_sources(X, state, per, use, st)
+        rms = np.sqrt(np.mean(state.S ** 2, axis=1))
+        state.S /= np.where(rms > 0, rms, 1.0)[:, None]
+        cur, rep = _canonical_once(_model_from_state(data, state, per, model.method, dict(cur.info)), data,
+                                   threshold, 5, polish_iter, fit_weight, settings)
+        q_rounds.append(rep["q_after"])
+        if rep["q_after"] > best[0]:
+            best = (rep["q_after"], cur)
+    new = best[1]
+    # whole periods only (exact: Q unchanged): undo the drift of poorly determined delays (small
+    # weights) during the re-estimation, each group again next to its weighted mean
+    Wd, Td = canonical_delays(new, np.inf, styles=data.clip_names)
+    new = replace(new, styles={n: replace(s, weights=Wd[n], delays=Td[n]) for n, s in new.styles.items()})
+    q1, ev1 = model_quality(new, data)
+    report.update({"q_before": model_quality(model, data)[0], "q_after": q1, "explained_variance_after": ev1,
+                   "q_rounds": q_rounds, "ambiguity_lags": new.info["ambiguity_lags"]})
+    info = dict(new.info)
+    info.update({"q_before_canonical": report["q_before"], "q": q1, "explained_variance": ev1,
+                 "canonical_rounds": rounds})
+    return replace(new, info=info), report
+
+
+def _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings):
+    _check_compatible(model, data, "canonicalize: data")
+    N = model.n_samples
+    if data.n_samples != N:
+        raise ShapeError(f"canonicalize: data has {data.n_samples} samples, the model {N}")
+    st = settings or AnechoicSettings(n_harmonics=int(model.info.get("n_harmonics", 10)),
+                                      max_nonperiodic_delay=model.info.get("max_nonperiodic_delay"))
+    per = np.asarray(model.source_periodic, dtype=bool)
+    q0, ev0 = model_quality(model, data)
+    X = data.centred
+    unary = _fit_cost(model, data, X, per, st, polish_iter) if fit_weight > 0 else None
+    Wd, Td = canonical_delays(model, threshold, styles=data.clip_names, unary=unary,
+                              morph_weight=1.0 / fit_weight if fit_weight > 0 else 1.0)
+    W = np.vstack([Wd[n] for n in data.clip_names])
+    T = np.vstack([Td[n] for n in data.clip_names])
+    use = _usage(data, per) & (W != 0)
+    state = _State(np.array(model.sources, dtype=float), W, T)
+    state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
+    q_w, ev_w = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))
+    looping = np.flatnonzero(data.row_periodic)
+    best = (q_w, _State(state.S.copy(), state.W.copy(), state.T.copy()))
+    for _ in range(refine_iter):
+        _polish_fixed_branch(X, state, per, use, st, looping, polish_iter)
+        state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
+        q_r = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))[0]
+        if q_r > best[0]:
+            best = (q_r, _State(state.S.copy(), state.W.copy(), state.T.copy()))
+        _update_sources(X, state, per, use, st)
+        rms = np.sqrt(np.mean(state.S ** 2, axis=1))
+        state.S /= np.where(rms > 0, rms, 1.0)[:, None]
+        state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
+        q_r = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))[0]
+        if q_r > best[0]:
+            best = (q_r, _State(state.S.copy(), state.W.copy(), state.T.copy()))
+    state = best[1]
+    info = dict(model.info)
+    new = _model_from_state(data, state, per, model.method, info)
+    q1, ev1 = model_quality(new, data)
+    lags = [ambiguity_lags(s, threshold)[0][1:].round(3).tolist() if p else [] for s, p in zip(state.S, per)]
+    report = {"ambiguity_lags": lags, "q_before": q0, "q_weights": q_w, "q_after": q1,
+              "explained_variance_before": ev0, "explained_variance_weights": ev_w, "explained_variance_after": ev1}
+    info.update({"canonical_styles": True, "canonical_threshold": threshold, "q_before_canonical": q0, "q": q1,
+                 "explained_variance": ev1, "ambiguity_lags": lags, "clip_q": clip_quality(data, X, np.vstack(
                      [reconstruct(new, n, centred=True) for n in data.clip_names]))})
     return replace(new, info=info), report

@@ -355,7 +355,7 @@ def test_cli_learn_refit_compare(tmp_path, capsys):
                  "--restarts", "2", "--out", str(out), "--json"]) == 0
     learned = json.loads(capsys.readouterr().out)
     assert learned["sources"] == 2 and learned["q"] > 0.8 and out.is_file()
-    assert SynergyModel.load(out).info["delay_ambiguity_corrected"] is True
+    assert SynergyModel.load(out).info["canonical_styles"] is True
 
     assert main(["synergies", "refit", "--model", str(out), "--clip", "walk", "--json"]) == 0
     refitted = json.loads(capsys.readouterr().out)

@@ -281,13 +281,16 @@ def test_property_axis_angle_hinge_round_trip(q, knee):
         hinges = mocap.channels_to_hinges(channels, TWO_JOINTS)
     back = mocap.hinges_to_channels(hinges, TWO_JOINTS)
     assert hinges.shape == (4,)
-    # 1e-8: at roll = +-90 deg (gimbal lock) scipy's Euler angles lose about 1e-9
-    np.testing.assert_allclose(Rotation.from_rotvec(back[:3]).as_matrix(), rot.as_matrix(), atol=1e-8)
+    # scipy treats a roll within 1e-7 rad of +-90 deg as gimbal lock (third angle set to 0): the
+    # decomposition is then off by up to 2 x that distance in the matrix (measured: 2.0e-7 at 1e-7,
+    # 1e-15 at 2e-7), e.g. 6e-8 for q = (0, 1, 1, 6e-8) (hypothesis seed 2); exact elsewhere
+    GIMBAL_ATOL = 2.5e-7
+    np.testing.assert_allclose(Rotation.from_rotvec(back[:3]).as_matrix(), rot.as_matrix(), atol=GIMBAL_ATOL)
     assert back[3] == knee
     # the hinges are intrinsic y, x, z
     y, x, z = hinges[:3]
     composed = Rotation.from_rotvec([0, y, 0]) * Rotation.from_rotvec([x, 0, 0]) * Rotation.from_rotvec([0, 0, z])
-    np.testing.assert_allclose(composed.as_matrix(), rot.as_matrix(), atol=1e-8)
+    np.testing.assert_allclose(composed.as_matrix(), rot.as_matrix(), atol=GIMBAL_ATOL)
 
 
 @settings(max_examples=100, deadline=None)

@@ -1,7 +1,9 @@
 """``synergait synergies learn | refit | compare``: anechoic synergies from mocap clips.
 
 * ``learn --clips CLIP... --sources N --out MODEL.npz``: fit shared sources (default clips: the
-  shipped gaits; a clip is a shipped name or a file), correct the delay ambiguity (eq. 5.3) unless
+  shipped gaits; a clip is a shipped name or a file), make the styles canonical (every (weight, delay)
+  ambiguity at an extremum of a source's autocorrelation resolved consistently across the styles,
+  :func:`~synergait.learning.anechoic.canonicalize`; eq. 5.3 generalised) unless
   ``--no-ambiguity-correction``, and save the model artifact.
 * ``refit --model MODEL.npz --clip CLIP [--json]``: fit means, weights and delays of one clip to
   the model's sources; prints Q and the explained variance.
@@ -32,7 +34,9 @@ def register(sub) -> None:
     p.add_argument("--restarts", type=int, default=3, help="restarts (harmonic, PCA, random...; default 3)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random restarts")
     p.add_argument("--no-ambiguity-correction", action="store_true",
-                   help="keep the raw delays (skip the eq. 5.3 delay-ambiguity correction)")
+                   help="keep the raw delays (skip making the styles canonical)")
+    p.add_argument("--canonical-rounds", type=int, default=25,
+                   help="alternation rounds with canonical styles (default 25)")
     p.add_argument("--cpg-maps", action="store_true",
                    help="also fit the online CPG's phase-plane maps (SVR per source) into the artifact")
     p.add_argument("--json", action="store_true", help="print the fit summary as JSON")
@@ -55,7 +59,7 @@ def register(sub) -> None:
 
 
 def _learn(args) -> int:
-    from synergait.learning.anechoic import AnechoicSettings, correct_delay_ambiguity, fit_anechoic
+    from synergait.learning.anechoic import AnechoicSettings, canonicalize, fit_anechoic
     from synergait.learning.datasets import DEFAULT_N_SAMPLES, build_matrix, load_clips
 
     clips = load_clips(args.clips)
@@ -68,10 +72,11 @@ def _learn(args) -> int:
     summary = {"sources": args.sources, "clips": list(data.clip_names), "q": fit.q,
                "explained_variance": fit.explained_variance, "n_iter": fit.n_iter, "converged": fit.converged}
     if not args.no_ambiguity_correction:
-        model, report = correct_delay_ambiguity(model, data)
+        print("making the styles canonical...", file=sys.stderr)
+        model, report = canonicalize(model, data, settings=settings, rounds=args.canonical_rounds)
         summary.update({"q_before_ambiguity_correction": report["q_before"], "q": report["q_after"],
                         "explained_variance": report["explained_variance_after"],
-                        "near_period_order": report["near_period_order"]})
+                        "ambiguity_lags": report["ambiguity_lags"]})
     if args.cpg_maps:
         from synergait.learning.primitive_maps import attach_maps, fit_primitive_maps
 
@@ -80,7 +85,8 @@ def _learn(args) -> int:
     command = ["synergait", "synergies", "learn", "--clips", *map(str, args.clips), "--sources", str(args.sources),
                "--harmonics", str(args.harmonics), "--restarts", str(args.restarts), "--seed", str(args.seed)]
     command += ["--samples", str(args.samples)] if args.samples else []
-    command += ["--no-ambiguity-correction"] if args.no_ambiguity_correction else []
+    command += ["--no-ambiguity-correction"] if args.no_ambiguity_correction else \
+        ["--canonical-rounds", str(args.canonical_rounds)]
     command += ["--cpg-maps"] if args.cpg_maps else []
     model = replace(model, info={**model.info, "command": " ".join(command)})
     path = model.save(args.out)
