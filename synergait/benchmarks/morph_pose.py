@@ -23,7 +23,9 @@ HELP = "RMS movement of the eq. 5.4 midpoint of every pair of looping styles ove
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--model", default=None,
+    from synergait import cli_types as ct
+
+    parser.add_argument("--model", type=ct.input_file("model file"), default=None,
                         help="model artifact (.npz; default: the shipped synergait/data/synergy_model.npz)")
 
 
