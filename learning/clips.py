@@ -63,7 +63,7 @@ def load_bvh_clip(path: str | Path, *, mapping=None, cycle: str | None = None, u
     elif spec.kind == "windows":
         found = [cycles.Cycle(s, e, cycles.loop_residual(clip, s, e))
                  for s, e in cycles.window_frames(spec, clip.dt, clip.n_frames, str(path))]
-    if found:
+    if found:  # (a given window's turn is not needed: cut_cycle uses start and end only)
         clip = cycles.face_forward(cycles.cut_cycle(clip, [(c.start, c.end) for c in found]))
     if scale_root and report.leg_m > 0:
         k = HUMANOID_LEG_M / report.leg_m
@@ -123,7 +123,7 @@ def inspect_file(path: str | Path, *, mapping=None, cycle: str | None = "auto:8"
         "up_axis": report.up,
         "align": report.align,
         "cycles": [{"start": c.start, "end": c.end, "residual_rad": c.residual_rad,
-                    "seconds": (c.end - c.start) * clip.dt} for c in found],
+                    "seconds": (c.end - c.start) * clip.dt, "turn_rad": c.turn_rad} for c in found],
         "hinges": {n: [float(h[:, k].min()), float(h[:, k].mean()), float(h[:, k].max())]
                    for k, n in enumerate(mocap.HINGES)},
     }

@@ -9,8 +9,9 @@ window ``[start, end]`` of 0.8 to 1.25 periods by its loop residual::
 
 (q: hinge angles, :data:`mocap.HINGES`; dq their velocity; P the window's duration) and keeps
 windows where the legs actually swing (hip-pitch range at least 60 % of the recording's best),
-so standing still at the start or end of a file never counts as a loop. Windows are returned
-best first and do not overlap.
+so standing still at the start or end of a file never counts as a loop. Windows are ranked by
+the residual plus :data:`TURN_WEIGHT` times the root's heading change over them (a walk
+recorded along a curve gives its straightest stride), returned best first, not overlapping.
 
 Cycle specs (the CLI's ``--cycle``, :func:`parse_cycle_spec`): ``auto`` (the best window),
 ``auto:N`` (the N best, averaged), ``none`` (the whole file as a one-shot clip), or
@@ -37,11 +38,16 @@ class CycleError(MocapError):
 
 
 class Cycle(NamedTuple):
-    """A loop ``[start, end]`` (frame end repeats the pose of frame start), its residual [rad]."""
+    """A loop ``[start, end]`` (frame end repeats the pose of frame start), its residual [rad]
+    and the root's heading change over it [rad]."""
 
     start: int
     end: int
     residual_rad: float
+    turn_rad: float = 0.0
+
+
+TURN_WEIGHT = 0.1  # ranking: residual + TURN_WEIGHT * |heading change| (a 30 deg turn weighs 0.05 rad)
 
 
 @dataclass(frozen=True)
@@ -150,11 +156,12 @@ def find_cycles(clip: mocap.Clip, max_cycles: int = 8) -> list[Cycle]:
         best.extend(zip(res.tolist(), s.tolist(), e.tolist()))
     full = np.concatenate(ranges)
     need = 0.6 * float(np.percentile(full, 95))
-    scored = sorted((r, s, e) for (r, s, e), g in zip(best, full) if g >= need)
+    yaw = np.unwrap(mocap.yaw_of(clip.root_quat))
+    scored = sorted((r + TURN_WEIGHT * abs(yaw[e] - yaw[s]), r, s, e) for (r, s, e), g in zip(best, full) if g >= need)
     out: list[Cycle] = []
-    for r, s, e in scored:
+    for _, r, s, e in scored:
         if all(e <= c.start or s >= c.end for c in out):
-            out.append(Cycle(int(s), int(e), float(r)))
+            out.append(Cycle(int(s), int(e), float(r), float(yaw[e] - yaw[s])))
             if len(out) >= max_cycles:
                 break
     if not out:
