@@ -10,8 +10,8 @@ window ``[start, end]`` of 0.8 to 1.25 periods by its loop residual::
 (q: hinge angles, :data:`mocap.HINGES`; dq their velocity; P the window's duration) and keeps
 windows where the legs actually swing (hip-pitch range at least 60 % of the recording's best),
 so standing still at the start or end of a file never counts as a loop. Windows are ranked by
-the residual plus :data:`TURN_WEIGHT` times the root's heading change over them (a walk
-recorded along a curve gives its straightest stride), returned best first, not overlapping.
+the residual (plus :data:`TURN_WEIGHT`, default 0, times the root's heading change over them,
+reported as ``turn_rad``), returned best first, not overlapping.
 
 Cycle specs (the CLI's ``--cycle``, :func:`parse_cycle_spec`): ``auto`` (the best window),
 ``auto:N`` (the N best, averaged), ``none`` (the whole file as a one-shot clip), or
@@ -47,7 +47,7 @@ class Cycle(NamedTuple):
     turn_rad: float = 0.0
 
 
-TURN_WEIGHT = 0.1  # ranking: residual + TURN_WEIGHT * |heading change| (a 30 deg turn weighs 0.05 rad)
+TURN_WEIGHT = 0.0  # ranking: residual + TURN_WEIGHT * |heading change| [rad / rad]; 0: the residual alone
 
 
 @dataclass(frozen=True)

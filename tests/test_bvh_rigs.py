@@ -115,6 +115,7 @@ def test_best_cycle_is_one_stride_and_closes():
     score = [c.residual_rad + cycles.TURN_WEIGHT * abs(c.turn_rad) for c in found]
     assert best.residual_rad < 0.1 and score[0] == min(score)
     assert abs(best.turn_rad) < 0.3  # a straight walk
+    assert cycles.TURN_WEIGHT == 0.0 and best.residual_rad == min(c.residual_rad for c in found)
     assert all(a.end <= b.start or b.end <= a.start for a in found for b in found if a is not b)
     loop = cycles.cut_cycle(clip, [(best.start, best.end)])
     assert loop.loops and loop.n_frames == best.end - best.start
