@@ -37,14 +37,15 @@ from typing import Callable, NamedTuple
 import mujoco
 import numpy as np
 
-from synergait.hardware.robot_config import OP3_JOINTS
+from synergait.mjcf.servo_gains import OP3_JOINTS
 
 from .errors import ControllerError
+from .timing import ControlPeriodError, substeps_per_tick  # noqa: F401  (ControlPeriodError: re-exported)
 
 MODEL_NAME = "servo_biped"
 
 #: Joint order of the model's actuators and of every target array (the TOML's order): the one list,
-#: defined in :mod:`synergait.hardware.robot_config` (``OP3_JOINTS``) and checked against the TOML there.
+#: defined in :mod:`synergait.mjcf.servo_gains` (``OP3_JOINTS``) and checked against the TOML by the robot config.
 JOINTS: tuple[str, ...] = OP3_JOINTS
 J = {name: i for i, name in enumerate(JOINTS)}
 SIDES = ("l", "r")
@@ -61,10 +62,6 @@ Reference = Callable[[np.ndarray], np.ndarray]
 
 class BipedError(ControllerError, ValueError):
     """A biped controller or model set-up is invalid (the message names the parameter or joint)."""
-
-
-class ControlPeriodError(BipedError):
-    """The control period is not a positive integer multiple of the physics step."""
 
 
 class LegReachError(BipedError):
@@ -417,9 +414,7 @@ class BipedRollout(NamedTuple):
 
 
 def _substeps(config: BipedConfig) -> int:
-    from synergait.controllers.physics import substeps_per_tick
-
-    return substeps_per_tick(config.control_period, config.timestep, ControlPeriodError)
+    return substeps_per_tick(config.control_period, config.timestep)
 
 
 class BipedWalker:
@@ -605,41 +600,3 @@ class BipedWalker:
             "realtime_factor": float(sim_t / max(wall, 1e-9)),
         }
         return BipedRollout(T, torso, up, qp, tg, touch, bool(self.fell), float(self.fall_time), metrics)
-
-
-def rollout(seconds: float = 30.0, seed: int | None = 0, reference: str | Reference = "pattern",
-            params: GaitParams = GaitParams(), gains: FeedbackGains = FeedbackGains(),
-            config: BipedConfig = BipedConfig(), stop_on_fall: bool = True, push: Push | None = None) -> dict:
-    """Headless rollout of the servo biped; returns the metrics dict (keys include ``fell``,
-    ``distance_m``, ``mean_speed_mps``, ``seconds``).
-
-    reference: ``"pattern"`` (the biped's own :class:`StepPattern`), ``"walk"`` or another shipped
-    clip name (the humanoid clip retargeted by :mod:`synergait.controllers.retarget`), ``"cpg"`` (the
-    humanoid's online synergy CPG on the shipped anechoic model, retargeted), ``"pca_cpg"`` (the same
-    CPG on the PCA stand-in model), or a callable.
-    push: an optional test disturbance on the torso (:class:`Push`).
-    """
-    if isinstance(reference, str):
-        if reference == "pattern":
-            ref = StepPattern(params)
-        elif reference == "cpg":
-            from synergait.controllers.retarget import synergy_cpg_reference
-
-            ref = synergy_cpg_reference(params, config.control_period)
-        elif reference == "pca_cpg":
-            from synergait.controllers.retarget import pca_cpg_reference
-
-            ref = pca_cpg_reference(params, config.control_period)
-        else:
-            from synergait.controllers.retarget import ClipRetargetReference
-
-            ref = ClipRetargetReference.from_clip(reference, params=params)
-        name = reference
-    else:
-        ref, name = reference, getattr(reference, "__name__", type(reference).__name__)
-    walker = BipedWalker(ref, params, gains, config, seed=seed)
-    result = walker.run(seconds, stop_on_fall=stop_on_fall, push=push)
-    out = dict(result.metrics)
-    out["reference"] = name
-    out["seed"] = seed
-    return out

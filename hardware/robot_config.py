@@ -41,15 +41,8 @@ import numpy as np
 from synergait.hardware.control_table import BAUD_RATES, ServoModel, servo_model
 from synergait.hardware.conversions import rad_to_ticks, ticks_to_rad
 from synergait.hardware.errors import RobotConfigError, UnknownServoModelError
+from synergait.mjcf.servo_gains import OP3_JOINTS
 
-#: The 20 joints of an OP3-class servo biped, in the order of the shipped config -- the one definition
-#: (``controllers.biped.JOINTS`` is this tuple; a ``kind = "op3"`` TOML must have exactly these).
-OP3_JOINTS = (
-    "head_pan", "head_tilt",
-    "l_shoulder_pitch", "l_shoulder_roll", "l_elbow", "r_shoulder_pitch", "r_shoulder_roll", "r_elbow",
-    "l_hip_yaw", "l_hip_roll", "l_hip_pitch", "l_knee", "l_ankle_pitch", "l_ankle_roll",
-    "r_hip_yaw", "r_hip_roll", "r_hip_pitch", "r_knee", "r_ankle_pitch", "r_ankle_roll",
-)
 
 #: ``[robot] kind``: what each one requires of the joints
 KINDS = ("op3", "generic")

@@ -13,11 +13,16 @@ published mocap-tracking gains for this 45 kg skeleton (DeepMimic: chest 1000/10
 
 from __future__ import annotations
 
+import functools
+from pathlib import Path
 from typing import NamedTuple
+from xml.etree import ElementTree
 
 import numpy as np
 
 from .errors import MjcfError
+
+HUMANOID_XML = Path(__file__).with_name("humanoid.xml")
 
 
 class Gain(NamedTuple):
@@ -49,10 +54,12 @@ class GainMismatchError(MjcfError):
     """A compiled model's actuator differs from the gain table."""
 
 
+@functools.cache
 def _hinges() -> tuple[str, ...]:
-    from synergait.learning.mocap import HINGES
-
-    return HINGES
+    """The humanoid's hinges in servo order, read from ``humanoid.xml`` (mjcf depends on nothing of
+    ours; tests/test_mjcf_humanoid.py checks this is ``learning.mocap.HINGES``)."""
+    root = ElementTree.parse(HUMANOID_XML).getroot()
+    return tuple(servo.get("joint") for servo in root.iter("position"))
 
 
 def joint_of(hinge: str) -> str:
@@ -112,3 +119,8 @@ def check_model(model, prefix: str = "") -> None:
         if not (model.actuator_forcelimited[m] and np.allclose(fr, [-g.force, g.force])):
             raise GainMismatchError(f"motor {name + MOTOR_SUFFIX!r}: force range {fr.tolist()}; "
                                     f"the gain table says +-{g.force:g} N m")
+
+
+def humanoid_hinges() -> tuple[str, ...]:
+    """The humanoid's hinge names in servo (= ``learning.mocap.HINGES``) order."""
+    return _hinges()

@@ -113,10 +113,10 @@ class CharacterIndex(NamedTuple):
 
 def character_indices(model: mujoco.MjModel, pfx: str = "c0/", hinges: Sequence[str] | None = None) -> CharacterIndex:
     """Resolve one character's names to index arrays. Raises :class:`SceneError` naming a missing item."""
-    from synergait.mjcf.gains import MOTOR_SUFFIX
+    from synergait.mjcf.gains import MOTOR_SUFFIX, humanoid_hinges
 
     if hinges is None:
-        from synergait.learning.mocap import HINGES as hinges
+        hinges = humanoid_hinges()
 
     def jid(name):
         j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)

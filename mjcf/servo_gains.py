@@ -38,8 +38,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from synergait.hardware.robot_config import OP3_JOINTS
-
 from .errors import MjcfError
 
 # -- XM430-W350 at 12 V (e-Manual; DYNAMIXEL-NOTES) ---------------------------------------------
@@ -73,9 +71,16 @@ class ServoParams(NamedTuple):
 XM430_W350 = ServoParams(kp=round(kp_from_p_gain(OP3_POSITION_P_GAIN), 3), force=STALL_TORQUE_NM,
                          damping=1.084, armature=0.045, frictionloss=0.03)
 
-#: The 20 joints, in the order of ``hardware/robots/servo_biped.toml`` (= the actuator order): the one
-#: list, ``synergait.hardware.robot_config.OP3_JOINTS``.
-JOINTS: tuple[str, ...] = OP3_JOINTS
+#: The 20 joints of an OP3-class servo biped, in the order of ``hardware/robots/servo_biped.toml``
+#: (= the actuator order of ``servo_biped.xml``) -- the one definition: ``controllers.biped.JOINTS``
+#: and the robot config's ``kind = "op3"`` check use it.
+OP3_JOINTS: tuple[str, ...] = (
+    "head_pan", "head_tilt",
+    "l_shoulder_pitch", "l_shoulder_roll", "l_elbow", "r_shoulder_pitch", "r_shoulder_roll", "r_elbow",
+    "l_hip_yaw", "l_hip_roll", "l_hip_pitch", "l_knee", "l_ankle_pitch", "l_ankle_roll",
+    "r_hip_yaw", "r_hip_roll", "r_hip_pitch", "r_knee", "r_ankle_pitch", "r_ankle_roll",
+)
+JOINTS = OP3_JOINTS
 
 #: Servo parameters per joint (all XM430-W350 at P gain 800, as on the OP3).
 SERVO_TABLE: dict[str, ServoParams] = {j: XM430_W350 for j in JOINTS}

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from synergait.controllers import biped, retarget
+from synergait.controllers import biped, biped_rollout, retarget
 from synergait.hardware.targets import OP3_STANCE
 from synergait.learning import mocap
 
@@ -94,7 +94,7 @@ def test_control_period_must_be_a_multiple_of_the_step():
 
 # ------------------------------------------------------------------------------------ walking
 def test_short_rollout_stays_up_and_walks_forward():
-    r = biped.rollout(seconds=6.0, seed=0)
+    r = biped_rollout.rollout(seconds=6.0, seed=0)
     assert {"fell", "distance_m", "mean_speed_mps", "seconds"} <= set(r)
     assert r["fell"] is False and r["seconds"] == pytest.approx(6.0)
     assert r["forward_m"] > 0.6  # measured 0.93 m (gait faded in over the first 1.2 s)
@@ -108,10 +108,10 @@ def test_without_balance_feedback_or_with_flipped_signs_it_falls():
     g = biped.FeedbackGains()
     off = g.with_values(hip_roll=0.0, ankle_roll=0.0, knee=0.0, ankle_pitch=0.0, tilt_hip_pitch=0.0,
                         tilt_ankle_pitch=0.0, tilt_hip_roll=0.0, tilt_ankle_roll=0.0)
-    r = biped.rollout(seconds=6.0, seed=0, gains=off)
+    r = biped_rollout.rollout(seconds=6.0, seed=0, gains=off)
     assert r["fell"] is True and r["fall_time_s"] < 4.0  # measured 1.8 s
     flipped = g.with_values(hip_roll=-g.hip_roll, ankle_roll=-g.ankle_roll, ankle_pitch=-g.ankle_pitch)
-    r = biped.rollout(seconds=6.0, seed=0, gains=flipped)
+    r = biped_rollout.rollout(seconds=6.0, seed=0, gains=flipped)
     assert r["fell"] is True and r["fall_time_s"] < 4.0  # measured 1.4 s
 
 
@@ -227,7 +227,7 @@ def test_clip_reference_follows_the_biped_cycle():
 
 
 def test_retargeted_humanoid_walk_drives_the_biped():
-    r = biped.rollout(seconds=6.0, seed=0, reference="walk")
+    r = biped_rollout.rollout(seconds=6.0, seed=0, reference="walk")
     assert r["fell"] is False and r["forward_m"] > 0.6  # measured 0.91 m
     assert r["reference"] == "walk"
 
@@ -259,7 +259,7 @@ def test_the_online_synergy_cpg_drives_the_biped():
     assert len(wraps) == 2 and (wraps[1] - wraps[0]) * 0.008 == pytest.approx(0.6, abs=0.02)
     with pytest.raises(retarget.RetargetError, match=r"the CPG ticks every 0.008 s, the walker every 0.004 s"):
         ref.advance(0.004)
-    r = biped.rollout(seconds=6.0, seed=0, reference="cpg")
+    r = biped_rollout.rollout(seconds=6.0, seed=0, reference="cpg")
     assert r["fell"] is False and r["forward_m"] > 0.6  # measured 0.93 m
 
 

@@ -381,9 +381,7 @@ def test_gait_choice_and_twin_report_needs_twin():
 def test_numeric_options_are_checked_at_parse_time(capsys, argv, message):
     from synergait.cli import main
 
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    assert exit_info.value.code == 2
+    assert main(argv) == 2
     assert message in capsys.readouterr().err
 
 

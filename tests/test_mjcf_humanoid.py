@@ -145,3 +145,7 @@ def test_scene_rejects_bad_requests():
     m, _ = scene.build_scene(1)
     with pytest.raises(scene.SceneError, match="no joint 'c5/root'"):
         scene.character_indices(m, "c5/")
+
+
+def test_mjcf_reads_the_hinge_order_of_the_learning_side_from_the_model():
+    assert gains.humanoid_hinges() == mocap.HINGES

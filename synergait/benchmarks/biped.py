@@ -44,12 +44,12 @@ def check_args(args) -> None:
 
 
 def run(args) -> dict:
-    from synergait.controllers import biped
+    from synergait.controllers import biped, biped_rollout
 
     t0 = time.perf_counter()
     walks = {}
     for ref in [r.strip() for r in args.references.split(",") if r.strip()]:
-        rows = [biped.rollout(seconds=args.seconds, seed=s, reference=ref) for s in range(args.seeds)]
+        rows = [biped_rollout.rollout(seconds=args.seconds, seed=s, reference=ref) for s in range(args.seeds)]
         keys = ("seconds", "fell", "distance_m", "forward_m", "lateral_m", "mean_speed_mps", "heading_rad",
                 "foot_slip_mps", "tracking_rmse_rad", "realtime_factor")
         walks[ref] = {
@@ -68,7 +68,7 @@ def run(args) -> dict:
             first_fall = None
             for imp in levels:
                 f = imp / duration
-                r = biped.rollout(seconds=args.push_seconds, seed=0,
+                r = biped_rollout.rollout(seconds=args.push_seconds, seed=0,
                                   push=biped.Push(args.push_at, (f * ux, f * uy, 0.0), duration))
                 if r["fell"]:
                     first_fall = imp

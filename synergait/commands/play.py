@@ -312,7 +312,7 @@ def _biped(args) -> int:
     if args.viewer or args.video:
         print("synergait: error: --viewer / --video are not available for --robot servo_biped yet", file=sys.stderr)
         return 2
-    from synergait.controllers.biped import rollout
+    from synergait.controllers.biped_rollout import rollout
 
     reference = args.reference or "cpg"
     if reference == "clip":
