@@ -1183,7 +1183,7 @@ def canonical_delays(model: SynergyModel, threshold: float = 0.7, styles: Sequen
     the summed :func:`_midpoint_cost` over all pairs of looping styles (the energy the eq. 5.4 midpoint
     of two styles loses against the average of their signals), plus ``unary(j, i, names, cw, ct)``
     (an array (S, C): the fit cost of each candidate of each style, None: 0) is smallest. One-shot
-    styles are placed against the looping ones. Whole periods are allowed (delays are not wrapped, so
+    styles keep their pairs (they are not blended by eq. 5.4: the CPG adds them on top). Whole periods are allowed (delays are not wrapped, so
     that eq. 5.4's linear blend of two delays is the blend of the two signals); each group is then moved
     by whole periods so its |w|-weighted mean delay lies in [-N/2, N/2). With ``reference`` (a model
     with the same sources), the styles of ``model`` listed in ``styles`` are instead placed against all
@@ -1200,7 +1200,8 @@ def canonical_delays(model: SynergyModel, threshold: float = 0.7, styles: Sequen
     om = _TWO_PI * np.arange(1, K + 1) / N
     ref_styles = [] if reference is None else [s for s in reference.styles.values() if s.periodic]
     loop = [n for n in names if model.style(n).periodic] if reference is None else []
-    shot = [n for n in names if n not in loop]
+    # one-shot styles are not morphed (the CPG plays them on top): they keep their best pairs
+    shot = [n for n in names if n not in loop and model.style(n).periodic]
     scale = 2.0 / N * morph_weight  # harmonic power -> time-domain energy
     for j in per:
         src = model.sources[j]
@@ -1292,8 +1293,8 @@ def _fit_cost(model: SynergyModel, data: DataMatrix, X: np.ndarray, per: np.ndar
 
 
 def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, refine_iter: int = 20,
-                 polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 12,
-                 settings: AnechoicSettings | None = None) -> tuple[SynergyModel, dict]:
+                 polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 15,
+                 settings: AnechoicSettings | None = None, seed: int | None = None) -> tuple[SynergyModel, dict]:
     """Canonical styles: resolve the (weight, delay) ambiguities of every periodic source
     (:func:`ambiguity_lags`, positive and negative extrema of its autocorrelation) consistently
     across the model's styles (:func:`canonical_delays`), then re-estimate: weights by least squares
@@ -1307,9 +1308,11 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     Then ``rounds`` rounds of the alternation with canonical styles: step (a) of the fit (delays and
     weights from the sources, one back-fitting sweep), step (b) (sources), and the canonical choice
     and re-estimation above (``refine_iter`` 5) again; the round with the best Q is kept (the sources
-    learn to make the consistent representation cheap; on the shipped clips 12 rounds bring Q from
-    0.860 back to 0.87). ``fit_weight`` scales each candidate's fit cost against the midpoint cost
-    (:func:`canonical_delays`'s ``unary``). Returns (model, report) with ``q_before``, ``q_weights``
+    learn to make the consistent representation cheap; on the shipped clips Q goes from 0.876 after
+    the first choice to 0.883 after 10 rounds, then stays). ``fit_weight`` scales each candidate's fit
+    cost against the midpoint cost (:func:`canonical_delays`'s ``unary``; 10 instead of 1 changed Q by
+    1e-4). ``seed``: fresh greedy per-row passes in step (a) (as the fit's), None: none (they did
+    not raise Q on the shipped clips). Returns (model, report) with ``q_before``, ``q_weights``
     (after the first weight re-fit), ``q_after``, ``q_rounds`` and the lags per source.
     """
     new, report = _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings)
@@ -1320,12 +1323,13 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     X = data.centred
     per = np.asarray(model.source_periodic, dtype=bool)
     use = _usage(data, per)
+    rng = None if seed is None else np.random.default_rng(seed)
     cur = new
     for _ in range(rounds):
         W = np.vstack([cur.style(n).weights for n in data.clip_names])
         T = np.vstack([cur.style(n).delays for n in data.clip_names])
         state = _State(np.array(cur.sources, dtype=float), W, T)
-        _step_a(X, state, per, use, st, st.sweeps, None)
+        _step_a(X, state, per, use, st, st.sweeps, rng)
         _update_sources(X, state, per, use, st)
         rms = np.sqrt(np.mean(state.S ** 2, axis=1))
         state.S /= np.where(rms > 0, rms, 1.0)[:, None]

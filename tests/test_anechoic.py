@@ -11,6 +11,8 @@ import pytest
 from synergait.learning import mocap
 from synergait.learning.anechoic import (
     AnechoicSettings,
+    ambiguity_lags,
+    canonicalize,
     correct_delay_ambiguity,
     fit_anechoic,
     model_quality,
@@ -87,13 +89,21 @@ def recovery_errors(model, data, S, W, T):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_recovers_known_sources_weights_and_delays(seed):
+    """README's figures: blind 2-source recovery, delays within 0.001 sample, weights within 0.02 %.
+    With the default settings 1 - Q is 0.8-1.2e-4 (measured, seeds 0-2): the parabolic refinement of
+    the delay grid leaves ~5e-4 sample; the joint Levenberg-Marquardt polish (row_polish) removes it
+    (delays and weights then exact to 1e-9, Q >= 0.9999)."""
     data, S, W, T = synthetic(seed)
     fit = fit_anechoic(data, 2, settings=SYN, seed=1000 + seed)  # not the data's seed (see below)
-    assert fit.q >= 0.99
+    assert fit.q >= 0.9998
     for dt, we, corr in recovery_errors(fit.model, data, S, W, T):
-        assert dt < 0.25  # samples, fractional delays included
-        assert we < 0.02  # relative weight error
-        assert corr > 0.999  # the source itself (unit RMS both)
+        assert dt < 0.001  # samples, fractional delays included
+        assert we < 2e-4  # relative weight error (0.02 %)
+        assert corr > 0.999999  # the source itself (unit RMS both)
+    fit = fit_anechoic(data, 2, settings=replace(SYN, row_polish=10), seed=1000 + seed)
+    assert fit.q >= 0.9999
+    for dt, we, corr in recovery_errors(fit.model, data, S, W, T):
+        assert dt < 1e-6 and we < 1e-6 and corr > 1 - 1e-12
 
 
 def test_noise_degrades_gracefully():
@@ -267,13 +277,128 @@ def test_refit_rejects_other_channels(gait_fit3):
         refit(model, other)
 
 
-def test_delay_ambiguity_correction_on_gaits(gaits, gait_fit3):
-    model, report = correct_delay_ambiguity(gait_fit3.model, gaits)
+def _min_morph_ratio(model):
+    from synergait.benchmarks.morph_pose import pair_ratios
+
+    return min(p["amplitude_ratio"] for p in pair_ratios(model))
+
+
+def test_canonical_styles_keep_the_morph_amplitude_on_gaits(gaits, gait_fit3):
+    """The 3-source gait fit: its raw styles represent some channels by different equivalent pairs
+    (the eq. 5.4 midpoint of two styles then moves less than either); eq. 5.3's interval does not
+    fix that (equivalent delays land on either side of its edge); the canonical styles do, for a
+    measured Q cost (3 rounds: 0.9291 -> 0.9106; the shipped 4-source model, 15 rounds: 0.8889 -> 0.8831)."""
+    raw = _min_morph_ratio(gait_fit3.model)
+    corrected = _min_morph_ratio(correct_delay_ambiguity(gait_fit3.model, gaits)[0])
+    model, report = canonicalize(gait_fit3.model, gaits, rounds=3)
+    assert raw < 0.85 and corrected < 0.85
+    assert _min_morph_ratio(model) >= 0.95
     assert report["q_after"] >= report["q_before"] - 0.02
-    for j, n in enumerate(report["near_period_order"]):
-        T = np.vstack([s.delays[:, j] for s in model.styles.values()])
-        assert np.all(np.abs(T) <= N / (2 * n) + 1e-9)
-    assert model.info["delay_ambiguity_corrected"] is True
+    assert model.info["canonical_styles"] is True and abs(model_quality(model, gaits)[0] - report["q_after"]) < 1e-12
+
+
+def _flipped_styles(seed=0, D=10, n_styles=3):
+    """Two exactly ambiguous sources (odd harmonics only: s(t - N/2) = -s(t); even harmonics only:
+    s(t - N/2) = s(t)), styles that differ a little (weights +-10 %, delays +-2 samples), then every
+    style but the first written with the other equivalent pair on a random half of the channels and
+    all delays wrapped to [-N/2, N/2). Returns (model, data, true delays (styles, D, 2))."""
+    from synergait.learning.synergy_model import Style
+
+    t = np.arange(N)
+    S = np.stack([np.cos(2 * np.pi * t / N) + 0.2 * np.cos(6 * np.pi * t / N + 0.5),
+                  np.cos(4 * np.pi * t / N + 0.3) + 0.3 * np.cos(8 * np.pi * t / N)])
+    S /= np.sqrt(np.mean(S ** 2, axis=1, keepdims=True))
+    rng = np.random.default_rng(seed)
+    W0 = rng.uniform(0.5, 1.5, (D, 2)) * rng.choice([-1.0, 1.0], (D, 2))
+    T0 = rng.uniform(-N / 2, N / 2, (D, 2))
+    styles, rows, true_t = {}, [], []
+    for k in range(n_styles):
+        W = W0 * (1 + 0.1 * rng.uniform(-1, 1, (D, 2)))
+        T = T0 + 2 * rng.uniform(-1, 1, (D, 2))
+        true_t.append(T.copy())
+        X = np.einsum("dj,djn->dn", W, shift_sources(S, np.ones(2, bool), T))
+        if k:
+            flip = rng.random((D, 2)) < 0.5
+            W = np.where(flip, W * np.array([-1.0, 1.0]), W)
+            T = np.where(flip, T + N / 2, T)
+        T = (T + N / 2) % N - N / 2
+        styles[f"s{k}"] = Style(f"s{k}", np.zeros(D), W, T, 1.0)
+        rows.append(X)
+    X = np.vstack(rows)
+    data = DataMatrix(X, tuple(f"c{i}" for i in range(D)), tuple(styles), np.ones(n_styles, bool), np.ones(n_styles))
+    model = SynergyModel(S, np.ones(2, bool), data.channels, styles, info={"n_harmonics": 4})
+    return model, data, np.array(true_t)
+
+
+def test_ambiguity_lags_positive_and_negative_extrema():
+    t = np.arange(N)
+    lags, signs = ambiguity_lags(np.cos(2 * np.pi * t / N))
+    np.testing.assert_allclose(lags, [0, N / 2], atol=1e-9)
+    np.testing.assert_array_equal(signs, [1, -1])  # (w, tau) == (-w, tau + N/2)
+    lags, signs = ambiguity_lags(np.cos(4 * np.pi * t / N))
+    np.testing.assert_allclose(lags, [0, N / 4, N / 2, 3 * N / 4], atol=1e-9)
+    np.testing.assert_array_equal(signs, [1, -1, 1, -1])
+    assert len(ambiguity_lags(np.cos(2 * np.pi * t / N) + np.sin(4 * np.pi * t / N))[0]) == 1  # none >= 0.7
+
+
+def test_canonical_styles_resolve_sign_and_half_period_flips():
+    model, data, true_t = _flipped_styles()
+    assert model_quality(model, data)[0] > 1 - 1e-9  # every representation is exact
+    assert _min_morph_ratio(model) < 0.8  # but the blends cancel (measured 0.775)
+    fixed, report = canonicalize(model, data, rounds=1, refine_iter=2)
+    assert report["q_after"] > 1 - 1e-6
+    assert _min_morph_ratio(fixed) > 0.99
+    W = np.stack([fixed.style(n).weights for n in data.clip_names])
+    T = np.stack([fixed.style(n).delays for n in data.clip_names])
+    assert np.all(np.sign(W) == np.sign(W[:1]))  # one representation per (channel, source)
+    # the delays differ between styles as the true ones do (up to one common equivalent shift)
+    np.testing.assert_allclose(T - T[:1], true_t - true_t[:1], atol=1e-6)
+
+
+def test_shipped_model_is_canonical():
+    """The shipped artifact: every pair of looping styles blends without losing amplitude
+    (bench morph_pose, required >= 0.92), one sign per (channel, source) wherever the weights
+    matter (|w| >= 0.05 in every looping style), delays of a channel within N/4 across the styles."""
+    from synergait.paths import DATA_DIR
+
+    model = SynergyModel.load(DATA_DIR / "synergy_model.npz")
+    assert model.info["canonical_styles"] is True
+    assert _min_morph_ratio(model) >= 0.92
+    loop = [s for s in model.styles.values() if s.periodic]
+    per = np.flatnonzero(model.source_periodic)
+    W = np.stack([s.weights[:, per] for s in loop])
+    T = np.stack([s.delays[:, per] for s in loop])
+    big = np.all(np.abs(W) >= 0.05, axis=0)
+    assert big.sum() >= 15
+    checked = 0
+    for jj, j in enumerate(per):
+        lags, signs = ambiguity_lags(model.sources[j], model.info["canonical_threshold"])
+        if len(lags) == 1:
+            continue  # no ambiguity at this threshold (source 2: extrema -0.57 / +0.56 only)
+        for i in np.flatnonzero(big[:, jj]):
+            w, t = W[:, i, jj], T[:, i, jj]
+            assert np.all(np.sign(w) == np.sign(w[0])), model.channels[i]
+            centre = np.sum(np.abs(w) * t) / np.sum(np.abs(w))
+            assert np.all(np.abs(t - centre) <= lags[1:].min() / 2), model.channels[i]  # nearest equivalent
+            checked += 1
+    assert checked >= 15
+
+
+def test_refit_is_canonical_with_respect_to_the_model():
+    """A refit of a clip onto the shipped model's sources blends with every style of the model
+    (midpoint amplitude >= 0.92) and fits at least as well as the model's own style of that clip."""
+    from synergait.benchmarks.morph_pose import midpoint_style
+    from synergait.paths import DATA_DIR
+
+    model = SynergyModel.load(DATA_DIR / "synergy_model.npz")
+    style, q, _ = refit(model, mocap.shipped_clip("turn_right0"))
+    assert q >= model.info["clip_q"]["turn_right0"] - 0.002
+
+    def rms(s):
+        return np.sqrt(np.mean(reconstruct(model, s, centred=True) ** 2))
+
+    ratios = [rms(midpoint_style(style, s)) / (0.5 * (rms(style) + rms(s))) for s in model.styles.values() if s.periodic]
+    assert min(ratios) >= 0.92
 
 
 def test_delay_ambiguity_exact_for_half_period_source():

@@ -238,3 +238,110 @@ def test_style_phase_shift_delays_the_whole_style_pattern(model):
     assert np.abs(shifted.angles - SynergyCPG(model, None, len(phases), 0.01, style="b", phase0=phases).angles).max() > 1e-3
     with pytest.raises(CPGError, match="style_phase_shift"):
         SynergyCPG(model, None, 1, 0.01, style_phase_shift=[0.1, 0.2, 0.3])
+
+
+# ---------------------------------------------------------------------------------------------
+# the shipped model (delays spread over the whole cycle, canonical styles)
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    from synergait.learning.synergy_model import SynergyModel
+    from synergait.paths import DATA_DIR
+
+    return SynergyModel.load(DATA_DIR / "synergy_model.npz")
+
+
+def _settled_morph_cycle(model, eta, a, b, ticks_per_sample=4, settle_cycles=3.0):
+    """One settled cycle (N, D) of a CPG character at the eq. 5.4 blend eta * a + (1 - eta) * b."""
+    N = model.n_samples
+    T = eta * model.style(a).period_s + (1 - eta) * model.style(b).period_s
+    cpg = SynergyCPG(model, None, 1, T / (N * ticks_per_sample), style=a)
+    cpg.morph(eta, a, b)
+    for _ in range(int(settle_cycles * N * ticks_per_sample)):
+        cpg.step()
+    out, ph = [], []
+    for _ in range(int(2.2 * N * ticks_per_sample)):
+        out.append(cpg.step()[0])
+        ph.append(cpg.phase[0])
+    out, un = np.array(out), np.unwrap(ph)
+    start = np.ceil(un[0] / (2 * np.pi)) * 2 * np.pi
+    tgt = start + np.arange(N) * 2 * np.pi / N
+    return np.stack([np.interp(tgt, un, out[:, d]) for d in range(out.shape[1])], 1), cpg
+
+
+@pytest.mark.parametrize("a, b", [("walk", "walk_forward"), ("turn_left1", "turn_right0")])
+def test_morph_midpoint_weights_delays_and_pose_on_the_shipped_model(shipped, a, b):
+    """eq. 5.4 at eta = 0.5 on the shipped model: the CPG's means, weights and rotation angles are
+    the averages of the two styles' (delays as stored: the styles are canonical), and its settled
+    cycle is the offline synthesis of that averaged style (< 2 % unexplained variance), which moves
+    at least 0.92 as much as the mean of the two styles (knee range included)."""
+    from synergait.benchmarks.morph_pose import midpoint_style
+    from synergait.controllers.cpg import offline_reconstruction
+    from synergait.learning.anechoic import reconstruct
+
+    on, cpg = _settled_morph_cycle(shipped, 0.5, a, b)
+    sa, sb = shipped.style(a), shipped.style(b)
+    per = np.flatnonzero(shipped.source_periodic)
+    N = shipped.n_samples
+    np.testing.assert_allclose(cpg.m[0], 0.5 * (sa.means + sb.means), atol=1e-12)
+    np.testing.assert_allclose(cpg.w[0], 0.5 * (sa.weights + sb.weights)[:, per].T, atol=1e-12)
+    np.testing.assert_allclose(cpg.phi[0], -np.pi * (sa.delays + sb.delays)[:, per].T / N, atol=1e-9)
+    mid = midpoint_style(sa, sb)
+    off = reconstruct(shipped, mid).T  # (N, D)
+    var = np.sum((off - off.mean(0)) ** 2)
+    assert np.sum((on - off) ** 2) / var < 0.02
+
+    def rms(x):
+        return np.sqrt(np.mean((x - x.mean(0)) ** 2))
+
+    ends = [offline_reconstruction(shipped, s) for s in (a, b)]
+    assert rms(on) >= 0.92 * 0.5 * (rms(ends[0]) + rms(ends[1]))
+    knees = [k for k, c in enumerate(shipped.channels) if "knee" in c]
+    knee = lambda x: np.mean(np.ptp(x[:, knees], axis=0))  # noqa: E731
+    assert knee(on) >= 0.85 * 0.5 * (knee(ends[0]) + knee(ends[1]))
+
+
+def test_one_shot_weights_localised_without_the_arm_mask(shipped):
+    """The shipped model's one-shot (punch) weights, played unmasked (one_shot_channels='all'):
+    measured share of the triggered movement on the arm channels (the thesis found the one-shot
+    localised on the arm: fig. 5.6). The learned weights put 0.75 of the movement's energy on the
+    8 arm channels (shoulders, elbows) of 28; the rest is mostly the right knee and hips (the punch
+    clip shifts its weight), so the 'arms' mask is still what keeps the legs walking."""
+    phases = [0.0, 2.1]
+    cpg = SynergyCPG(shipped, None, 4, 1 / 60, style="walk", phase0=phases + phases, one_shot_channels="all")
+    for _ in range(5):
+        cpg.step()
+    cpg.trigger_one_shot([0, 1])
+    diffs = []
+    for _ in range(int(cpg.maps.window_s * 60) + 1):
+        x = cpg.step()
+        diffs.append(x[:2] - x[2:])
+    d = np.array(diffs)
+    arms = np.array([("shoulder" in c or "elbow" in c) for c in shipped.channels])
+    share = np.sum(d[:, :, arms] ** 2) / np.sum(d ** 2)
+    w = shipped.style("punch").weights[:, cpg.maps.one_shot_index]
+    assert share == pytest.approx(np.sum(w[arms] ** 2) / np.sum(w ** 2), abs=1e-9)  # the weights, unmasked
+    assert 0.7 <= share < 0.8  # mostly, not only, the arms
+    assert np.abs(d - d[:, :1]).max() < 1e-12  # the same movement at every gait phase
+
+
+@pytest.mark.parametrize("bench_name", ["reconstruction", "perturbation"])
+def test_benchmarks_on_the_shipped_model(bench_name):
+    """bench reconstruction / perturbation on the shipped artifact (its delays span the whole cycle):
+    online reconstruction of the walk within the thesis' 8.62 % and within 1.5 x the offline error;
+    the coupled character recovers from the noise, the uncoupled one does not."""
+    import argparse
+    import importlib
+
+    bench = importlib.import_module(f"synergait.benchmarks.{bench_name}")
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    r = bench.run(parser.parse_args([]))
+    assert r["model"].endswith("synergy_model.npz") and r["method"] == "anechoic"
+    if bench_name == "reconstruction":
+        assert r["offline_unexplained"] < 0.02 and r["online_unexplained"] < 0.0862
+        assert r["online_unexplained"] <= 1.5 * r["offline_unexplained"] and r["pass"] is True
+        assert r["speed_error"] < 0.1
+    else:
+        assert r["coupled"]["recovered"] is True and r["uncoupled"]["recovered"] is False

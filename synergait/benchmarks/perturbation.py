@@ -23,7 +23,9 @@ TOLERANCE_RAD = 0.05
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--model", default=None, help="model artifact (.npz); default as in bench reconstruction")
+    parser.add_argument("--model", default=None,
+                        help="model artifact (.npz); default: the shipped synergait/data/synergy_model.npz")
+    parser.add_argument("--fit", action="store_true", help="fit the anechoic model as bench reconstruction --fit")
     parser.add_argument("--k", type=float, default=1.0, help="velocity-coupling gain of the coupled character [1/s]")
     parser.add_argument("--noise-rel", type=float, default=1.0, help="noise std relative to w0^2 A_y")
     parser.add_argument("--noise-cycles", type=float, default=1.0)
@@ -86,7 +88,7 @@ def run(args) -> dict:
     from synergait.benchmarks.reconstruction import load_or_fit_model
 
     t0 = time.perf_counter()
-    model, desc = load_or_fit_model(args.model, args.seed)
+    model, desc = load_or_fit_model(args.model, args.seed, fit=args.fit)
     rng = np.random.default_rng(args.seed)
     r = simulate(model, args.k, args.noise_rel, args.noise_cycles, args.settle_cycles, args.after_cycles,
                  args.oscillator, args.dt, rng)

@@ -21,23 +21,28 @@ HELP = "offline vs online (oscillator + SVR) reconstruction error of the neutral
 
 def add_arguments(parser) -> None:
     parser.add_argument("--model", default=None,
-                        help="model artifact (.npz); default: fit the anechoic model on the shipped clips "
-                             "(PCA stand-in if the anechoic fit is not available)")
+                        help="model artifact (.npz); default: the shipped synergait/data/synergy_model.npz")
+    parser.add_argument("--fit", action="store_true",
+                        help="fit the anechoic model on the shipped clips instead of loading an artifact")
     parser.add_argument("--style", default="walk", help="style / clip to compare against (default walk)")
     parser.add_argument("--settle-cycles", type=float, default=8.0)
     parser.add_argument("--ticks-per-sample", type=int, default=4)
     parser.add_argument("--kinematic-cycles", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-delay-correction", action="store_true",
-                        help="use the anechoic fit without the delay-ambiguity correction of eq. 5.3")
+                        help="with --fit: keep the raw delays (no canonical styles)")
 
 
-def load_or_fit_model(model_path=None, seed: int = 0, correct_delays: bool = True):
-    """(model with fitted maps, description). Fits the maps if the artifact has none."""
+def load_or_fit_model(model_path=None, seed: int = 0, correct_delays: bool = True, fit: bool = False):
+    """(model with fitted maps, description): the artifact ``model_path``, by default the shipped
+    model, or with ``fit`` a fresh anechoic fit of the shipped clips. Fits the maps if it has none."""
     from synergait.learning.primitive_maps import attach_maps, fit_primitive_maps, pca_cpg_model
     from synergait.learning.synergy_model import SynergyModel
+    from synergait.paths import DATA_DIR
 
     desc = {}
+    if model_path is None and not fit:
+        model_path = DATA_DIR / "synergy_model.npz"
     if model_path:
         model = SynergyModel.load(model_path)
         desc["model"] = str(model_path)
@@ -51,7 +56,7 @@ def load_or_fit_model(model_path=None, seed: int = 0, correct_delays: bool = Tru
             t0 = time.perf_counter()
             model = fit_default_model(seed, correct_delays)
             desc["model"] = ("anechoic fit of the shipped gaits + punch, 4 sources (3 periodic + 1 non-periodic)"
-                             + (", delay ambiguity corrected (eq. 5.3)" if correct_delays else ""))
+                             + (", canonical styles" if correct_delays else ""))
             desc["model_fit_s"] = round(time.perf_counter() - t0, 2)
         if model is None:
             model = pca_cpg_model()
@@ -66,14 +71,14 @@ def load_or_fit_model(model_path=None, seed: int = 0, correct_delays: bool = Tru
 
 def fit_default_model(seed: int = 0, correct_delays: bool = True):
     """The anechoic model of the shipped gaits + punch, 4 sources (3 periodic + 1 non-periodic,
-    the fitter's default flags), delay ambiguities corrected (eq. 5.3) unless told otherwise."""
+    the fitter's default flags), styles made canonical (delay ambiguities resolved) unless told otherwise."""
     from synergait.learning import anechoic, datasets, mocap
 
     clips = [mocap.shipped_clip(n) for n in mocap.SHIPPED_GAITS] + [mocap.shipped_clip("punch")]
     data = datasets.build_matrix(clips)
     model = anechoic.fit_anechoic(data, 4, seed=seed).model
     if correct_delays:
-        model, _ = anechoic.correct_delay_ambiguity(model, data)
+        model, _ = anechoic.canonicalize(model, data)
     return model
 
 
@@ -143,7 +148,7 @@ def run(args) -> dict:
     from synergait.learning import mocap
 
     t0 = time.perf_counter()
-    model, desc = load_or_fit_model(args.model, args.seed, not args.no_delay_correction)
+    model, desc = load_or_fit_model(args.model, args.seed, not args.no_delay_correction, args.fit)
     clip = mocap.shipped_clip(args.style)
     X = mocap.resample(clip, model.n_samples).angles
     off = offline_reconstruction(model, args.style)

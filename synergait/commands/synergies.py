@@ -35,8 +35,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random restarts")
     p.add_argument("--no-ambiguity-correction", action="store_true",
                    help="keep the raw delays (skip making the styles canonical)")
-    p.add_argument("--canonical-rounds", type=int, default=25,
-                   help="alternation rounds with canonical styles (default 25)")
+    p.add_argument("--canonical-rounds", type=int, default=15,
+                   help="alternation rounds with canonical styles (default 15)")
     p.add_argument("--cpg-maps", action="store_true",
                    help="also fit the online CPG's phase-plane maps (SVR per source) into the artifact")
     p.add_argument("--json", action="store_true", help="print the fit summary as JSON")
