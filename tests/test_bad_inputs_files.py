@@ -122,24 +122,31 @@ def test_sources_cut_short_of_the_metadata_are_refused(tmp_path, shipped, capsys
     assert "array 'sources' has 50 samples" in one_line_error(err)
 
 
+# The expected messages are built from the shipped arrays (their sizes change when the model is re-learned).
 @pytest.mark.parametrize("key,bad,message", [
-    ("cpg_svr1_support", lambda a: a[:, :1].copy(), "extras 'cpg_svr1_support' has shape (230, 1), expected (n_sv, 2)"),
-    ("cpg_svr0_support", lambda a: a.T.copy(), "extras 'cpg_svr0_support' has shape (2, 114), expected (n_sv, 2)"),
-    ("cpg_svr3_support", lambda a: np.hstack([a, a]), "extras 'cpg_svr3_support' has shape (48, 2), expected (n_sv, 1)"),
-    ("cpg_svr2_dual", lambda a: a[:-1].copy(), "extras 'cpg_svr2_dual' has shape (256,), expected (257,)"),
-    ("cpg_svr0_scalars", lambda a: np.array([-1.0, a[1]]), "extras 'cpg_svr0_scalars' must be (gamma > 0, intercept)"),
-    ("cpg_periodic_index", lambda a: np.array([0, 1, 3]), "extras 'cpg_periodic_index' [0, 1, 3] must name periodic "
-                                                          "sources (periodic: [0, 1, 2])"),
-    ("cpg_svr1_dual", lambda a: np.where(np.arange(len(a)) == 5, np.nan, a), "array 'extra_cpg_svr1_dual' has a "
-                                                                             "non-finite value at index (5,)"),
+    ("cpg_svr1_support", lambda a: a[:, :1].copy(),
+     lambda a: f"extras 'cpg_svr1_support' has shape ({len(a)}, 1), expected (n_sv, 2)"),
+    ("cpg_svr0_support", lambda a: a.T.copy(),
+     lambda a: f"extras 'cpg_svr0_support' has shape (2, {len(a)}), expected (n_sv, 2)"),
+    ("cpg_svr3_support", lambda a: np.hstack([a, a]),
+     lambda a: f"extras 'cpg_svr3_support' has shape ({len(a)}, 2), expected (n_sv, 1)"),
+    ("cpg_svr2_dual", lambda a: a[:-1].copy(),
+     lambda a: f"extras 'cpg_svr2_dual' has shape ({len(a) - 1},), expected ({len(a)},)"),
+    ("cpg_svr0_scalars", lambda a: np.array([-1.0, a[1]]),
+     lambda a: "extras 'cpg_svr0_scalars' must be (gamma > 0, intercept)"),
+    ("cpg_periodic_index", lambda a: np.array([0, 1, 3]),
+     lambda a: "extras 'cpg_periodic_index' [0, 1, 3] must name periodic sources (periodic: [0, 1, 2])"),
+    ("cpg_svr1_dual", lambda a: np.where(np.arange(len(a)) == 5, np.nan, a),
+     lambda a: "array 'extra_cpg_svr1_dual' has a non-finite value at index (5,)"),
 ])
 def test_svr_maps_of_the_wrong_shape_are_refused(tmp_path, shipped, key, bad, message):
     extras = dict(shipped.extras)
-    extras[key] = bad(extras[key])
+    original = extras[key]
+    extras[key] = bad(original)
     p = _saved(tmp_path, dataclasses.replace(shipped, extras=extras), "svr.npz")
     with pytest.raises(ModelArtifactError) as exc:
         SynergyModel.load(p)
-    assert str(exc.value).startswith(f"{p}: ") and message in str(exc.value)
+    assert str(exc.value).startswith(f"{p}: ") and message(original) in str(exc.value)
 
 
 def test_text_file_named_npz_gets_a_clear_message(tmp_path, capsys):
