@@ -28,6 +28,16 @@ mean delay over the rows (weights ``w^2``) is zero; periodic delays are wrapped 
 Restarts: harmonic initial sources (cos of harmonics 1..J), PCA time courses and seeded random
 band-limited sources; the restart with the smallest residual is kept.
 
+Canonical styles (:func:`canonicalize`, run by ``synergait synergies learn``): a periodic source
+whose circular autocorrelation has an extremum of magnitude >= 0.7 at a lag L makes ``(w, tau)`` and
+``(sign * w, tau + L)`` (nearly) the same signal (a sinusoid-like source: ``(-w, tau + N/2)``); the
+fit picks either per row, and two styles that represent one channel differently blend by eq. 5.4
+into less movement than either. :func:`canonical_delays` picks, per (channel, source), one
+equivalent pair per looping style (whole periods included: stored delays are not wrapped) so that
+the blends lose least, with each candidate's fit cost; weights, delays (locally) and sources are
+then re-estimated. A refit of a new clip onto a canonical model is made canonical with respect to
+the model's styles. One-shot styles keep their pairs (the CPG plays them on top, not by eq. 5.4).
+
 Options for hard problems (3+ generic sources, delays anywhere in the cycle; all off by default,
 the shipped-gait figures are measured without them):
 
@@ -991,7 +1001,8 @@ def _canonical_refit(model: SynergyModel, style: Style, data: DataMatrix, X: np.
         _polish_fixed_branch(X, state, per, u, st, np.arange(R), 30)
         O = np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T))
         res = np.einsum("rn,rn->r", X - O, X - O)
-        ref_res = 2.0 / N * cost[:, 1:] + (np.einsum("rn,rn->r", X, X) - 2.0 / N * np.sum(np.abs(Xf) ** 2, axis=1))[:, None]
+        outside = np.einsum("rn,rn->r", X, X) - 2.0 / N * np.sum(np.abs(Xf) ** 2, axis=1)  # beyond bins 1..K
+        ref_res = 2.0 / N * cost[:, 1:] + outside[:, None]
         kb = np.argmin(ref_res, axis=1)
         better = ref_res[np.arange(R), kb] < res
         rows = np.flatnonzero(better)
@@ -1132,8 +1143,9 @@ def _midpoint_cost(P: np.ndarray, om: np.ndarray, wa, ta, wb, tb) -> np.ndarray:
 def _choose_equivalents(cw: np.ndarray, ct: np.ndarray, P: np.ndarray, om: np.ndarray, anchors: np.ndarray,
                         unary: np.ndarray | None = None, rounds: int = 20) -> np.ndarray:
     """One candidate per style (candidates cw, ct: (S, C)) minimising the summed midpoint cost over
-    all pairs of styles plus ``unary`` (S, C) (each candidate's own cost). Coordinate descent from every style's own pair (``anchors`` (S,): index of the
-    unshifted candidate) as seed; the best end is returned, array (S,) of candidate indices."""
+    all pairs of styles plus ``unary`` (S, C) (each candidate's own cost). Coordinate descent,
+    seeded by each style's own pair in turn (``anchors`` (S,): index of the unshifted candidate) and
+    a greedy placement of the others; the best end is returned, array (S,) of candidate indices."""
     S, C = cw.shape
     # cost[a, b, ca, cb] between candidate ca of style a and cb of style b
     cost = _midpoint_cost(P, om, cw[:, None, :, None], ct[:, None, :, None], cw[None, :, None, :], ct[None, :, None, :])
@@ -1183,12 +1195,13 @@ def canonical_delays(model: SynergyModel, threshold: float = 0.7, styles: Sequen
     the summed :func:`_midpoint_cost` over all pairs of looping styles (the energy the eq. 5.4 midpoint
     of two styles loses against the average of their signals), plus ``unary(j, i, names, cw, ct)``
     (an array (S, C): the fit cost of each candidate of each style, None: 0) is smallest. One-shot
-    styles keep their pairs (they are not blended by eq. 5.4: the CPG adds them on top). Whole periods are allowed (delays are not wrapped, so
-    that eq. 5.4's linear blend of two delays is the blend of the two signals); each group is then moved
-    by whole periods so its |w|-weighted mean delay lies in [-N/2, N/2). With ``reference`` (a model
-    with the same sources), the styles of ``model`` listed in ``styles`` are instead placed against all
-    of the reference's looping styles, which stay as they are (a refit made canonical with respect to
-    a model). Returns ({name: W}, {name: T}) (copies; the model is not changed).
+    styles keep their pairs (they are not blended by eq. 5.4: the CPG adds them on top). Whole
+    periods are allowed (delays are not wrapped, so that eq. 5.4's linear blend of two delays is the
+    blend of the two signals); each group is then moved by whole periods so its |w|-weighted mean
+    delay lies in [-N/2, N/2). With ``reference`` (a model with the same sources), the looping
+    styles of ``model`` listed in ``styles`` are instead placed against all of the reference's
+    looping styles, which stay as they are (a refit made canonical with respect to a model).
+    Returns ({name: W}, {name: T}) (copies; the model is not changed).
     """
     N = model.n_samples
     per = np.flatnonzero(model.source_periodic)
