@@ -1307,7 +1307,8 @@ def _fit_cost(model: SynergyModel, data: DataMatrix, X: np.ndarray, per: np.ndar
 
 def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, refine_iter: int = 20,
                  polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 15,
-                 settings: AnechoicSettings | None = None, seed: int | None = None) -> tuple[SynergyModel, dict]:
+                 settings: AnechoicSettings | None = None, seed: int | None = None,
+                 round_refine: int = 5) -> tuple[SynergyModel, dict]:
     """Canonical styles: resolve the (weight, delay) ambiguities of every periodic source
     (:func:`ambiguity_lags`, positive and negative extrema of its autocorrelation) consistently
     across the model's styles (:func:`canonical_delays`), then re-estimate: weights by least squares
@@ -1320,8 +1321,8 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
 
     Then ``rounds`` rounds of the alternation with canonical styles: step (a) of the fit (delays and
     weights from the sources, one back-fitting sweep), step (b) (sources), and the canonical choice
-    and re-estimation above (``refine_iter`` 5) again; the round with the best Q is kept (the sources
-    learn to make the consistent representation cheap; on the shipped clips Q goes from 0.876 after
+    and re-estimation above (``round_refine`` rounds of its refinement) again; the round with the
+    best Q is kept (the sources learn to make the consistent representation cheap; on the shipped clips Q goes from 0.876 after
     the first choice to 0.883 after 10 rounds, then stays). ``fit_weight`` scales each candidate's fit
     cost against the midpoint cost (:func:`canonical_delays`'s ``unary``; 10 instead of 1 changed Q by
     1e-4). ``seed``: fresh greedy per-row passes in step (a) (as the fit's), None: none (they did
@@ -1347,7 +1348,7 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
         rms = np.sqrt(np.mean(state.S ** 2, axis=1))
         state.S /= np.where(rms > 0, rms, 1.0)[:, None]
         cur, rep = _canonical_once(_model_from_state(data, state, per, model.method, dict(cur.info)), data,
-                                   threshold, 5, polish_iter, fit_weight, settings)
+                                   threshold, round_refine, polish_iter, fit_weight, settings)
         q_rounds.append(rep["q_after"])
         if rep["q_after"] > best[0]:
             best = (rep["q_after"], cur)
