@@ -94,7 +94,7 @@ def _learn(args) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        extra = (f" (before delay-ambiguity correction {summary['q_before_ambiguity_correction']:.4f})"
+        extra = (f" (before canonical styles {summary['q_before_ambiguity_correction']:.4f})"
                  if "q_before_ambiguity_correction" in summary else "")
         print(f"Q = {summary['q']:.4f}, explained variance = {summary['explained_variance']:.4f}{extra}")
         print(f"wrote {path}")
