@@ -395,6 +395,17 @@ class _Part:
         return self.fn.run_part(params, part)
 
 
+def address(text: str) -> str:
+    """Argument type of --address: ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT`` (returned as given)."""
+    import argparse
+
+    hostport = text.strip().split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if text.strip() != "auto" and not (host and port.isdigit() and 0 < int(port) < 65536):
+        raise argparse.ArgumentTypeError(f"must be 'auto' or HOST:PORT of a Ray head (HOST:6379), got {text!r}")
+    return text.strip()
+
+
 def add_arguments(parser, workers_default: int | None = None, out_help: str = "JSON-lines file of the evaluations") -> None:
     """The engine options every sweep command shares: --workers, --address, --out, --resume, --no-progress."""
     from synergait import cli_types as ct
@@ -402,7 +413,7 @@ def add_arguments(parser, workers_default: int | None = None, out_help: str = "J
     parser.add_argument("--workers", type=ct.integer(0, 100000), default=workers_default,
                         help="Ray workers (0: every evaluation in this process, no Ray; default: "
                              + ("this machine's CPUs" if workers_default is None else "%(default)s") + ")")
-    parser.add_argument("--address", default=None, metavar="HOST:PORT",
+    parser.add_argument("--address", type=address, default=None, metavar="HOST:PORT",
                         help="join a running Ray cluster ('auto' or the head's HOST:6379) instead of starting one here")
     parser.add_argument("--out", type=ct.output_file(), default=None, metavar="FILE.jsonl",
                         help=out_help + " (one line per evaluation, written as each finishes)")

@@ -332,17 +332,17 @@ def add_arguments(p, out_is_results: bool = True) -> None:
                    help="JSON gains file to start from (default: the shipped one)")
     p.add_argument("--params", nargs="+", choices=list(SPACE), default=None, metavar="NAME",
                    help="parameters to tune (default: all that the start's placement mode uses)")
-    p.add_argument("--push", nargs="+", default=[], metavar="T:JX:JY",
+    p.add_argument("--push", type=_numbers("push", 3), nargs="+", default=[], metavar="T:JX:JY",
                    help="extra rollouts with a 0.2 s pelvis push at T [s] of impulse (JX, JY) [N s], heading frame")
-    p.add_argument("--turn", nargs="+", default=[], metavar="T:DEG",
+    p.add_argument("--turn", type=_numbers("turn", 2, pairs=True), nargs="+", default=[], metavar="T:DEG",
                    help="extra rollouts with a heading command of DEG degrees from T [s]; T1:DEG1:T2:DEG2... "
                         "for a sequence of commands")
-    p.add_argument("--speed", nargs="+", default=[], metavar="T:RATIO",
+    p.add_argument("--speed", type=_numbers("speed", 2), nargs="+", default=[], metavar="T:RATIO",
                    help="extra rollouts with a speed command of RATIO x the reference speed from T [s], scored "
                         "by upright time minus --speed-weight x the relative speed error over the last 4 s")
     p.add_argument("--speed-weight", type=ct.nonneg_float, default=4.0,
                    help="score penalty per unit of |mean speed / reference speed - 1|")
-    p.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
+    p.add_argument("--set", type=_assignment, nargs="+", default=[], metavar="NAME=VALUE",
                    help="override start gains (applied after --start)")
     sweeps.add_arguments(p, out_help="JSON-lines file of the evaluations" if out_is_results else
                          "best gains JSON file")
@@ -354,21 +354,40 @@ def add_arguments(p, out_is_results: bool = True) -> None:
                        help="JSON-lines file of the evaluations")
 
 
+def _numbers(what: str, count: int, pairs: bool = False):
+    """Argument type: ``count`` finite numbers joined by ':' (with ``pairs``, any even number >= 2)."""
+    import argparse
+
+    def parse(text: str) -> str:
+        parts = text.split(":")
+        ok = (len(parts) >= 2 and len(parts) % 2 == 0) if pairs else len(parts) == count
+        if not ok or not all(_is_float(v) for v in parts):
+            want = "T:DEG pairs of finite numbers" if pairs else f"{count} finite numbers"
+            raise argparse.ArgumentTypeError(f"must be {want} separated by ':', got {text!r}")
+        return text
+
+    parse.__name__ = what
+    return parse
+
+
+def _assignment(text: str) -> str:
+    """Argument type of --set: ``NAME=VALUE``, a balance gain and a finite number."""
+    import argparse
+    from dataclasses import fields
+
+    name, eq, value = text.partition("=")
+    known = [f.name for f in fields(BalanceGains)]
+    if not eq or name not in known or not _is_float(value):
+        raise argparse.ArgumentTypeError(f"must be NAME=VALUE with a balance gain NAME and a finite VALUE, got {text!r}")
+    return text
+
+
 def check_arguments(args) -> None:
-    """UsageError for options that only the whole can judge: --resume without a results file; a
-    bad --start gains file (GainsFileError) before any rollout."""
+    """UsageError for --resume without a results file; a bad --start gains file (GainsFileError)
+    is reported before any rollout."""
     from synergait import cli_types as ct
 
     ct.requires(args, "resume", "out" if hasattr(args, "gains_out") else "results", "the results file to continue")
-    for key, spec in (("push", 3), ("speed", 2)):
-        for item in getattr(args, key):
-            parts = item.split(":")
-            if len(parts) != spec or not all(_is_float(v) for v in parts):
-                raise ct.UsageError(f"--{key} {item!r}: give {spec} numbers separated by ':'")
-    for item in args.turn:
-        parts = item.split(":")
-        if len(parts) < 2 or len(parts) % 2 or not all(_is_float(v) for v in parts):
-            raise ct.UsageError(f"--turn {item!r}: give T:DEG pairs separated by ':'")
     if args.start:
         from synergait.controllers.balance import read_gains_file
 
@@ -377,7 +396,7 @@ def check_arguments(args) -> None:
 
 def _is_float(text: str) -> bool:
     try:
-        return np.isfinite(float(text))
+        return bool(np.isfinite(float(text)))
     except ValueError:
         return False
 

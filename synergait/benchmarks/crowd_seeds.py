@@ -26,10 +26,16 @@ TIMING_KEYS = ("wall_s", "realtime_factor", "controller_share", "navigation_shar
 def add_arguments(p) -> None:
     from synergait import cli_types as ct
 
-    p.add_argument("--scenario", default="lockstep", help="shipped scenario name or .toml path (default: %(default)s)")
+    p.add_argument("--scenario", type=ct.named_or_file(_scenario_path, "scenario"), default="lockstep", help="shipped scenario name or .toml path (default: %(default)s)")
     p.add_argument("--seeds", type=ct.seed, nargs="+", default=[0, 1, 2, 3], help="start seeds (default: %(default)s)")
     p.add_argument("--seconds", type=ct.seconds(0.5), default=10.0, help="duration of each run [s] (default: %(default)s)")
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-seed runs")
+
+
+def _scenario_path(name):
+    from synergait.paths import DATA_DIR, resolve_bundled
+
+    return resolve_bundled(name, DATA_DIR / "scenarios", ".toml", "scenario")
 
 
 def check_args(args) -> None:
