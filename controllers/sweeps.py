@@ -36,7 +36,7 @@ from typing import Any, Callable, Iterable, Iterator, NamedTuple
 
 import numpy as np
 
-from synergait.controllers.errors import ControllerError
+from .errors import ControllerError
 
 
 class SweepError(ControllerError, RuntimeError):

@@ -26,6 +26,9 @@ joint's damping force (the damping stands for the motor's back-EMF, see ``mjcf/s
 current`` (XM430-W350 at 12 V: 4.1 N m / 2.3 A = 1.78 N m/A). It ignores the no-load current, the
 gearbox efficiency and its dependence on direction, and the winding's inductance; 0 with torque off.
 
+IMU: :meth:`ServoTwin.imu_reading` (the MJCF's ``imu_gyro``, ``imu_accel``, ``imu_quat`` on the torso
+site) feeds the emulated OpenCR sub-controller's registers after every hook call.
+
 Only the actuators, gravity and the contacts move the twin: nothing is welded, nothing is applied
 to the free joint. Before the host first switches torque on, the robot is *held* in its start pose
 (the keyframe ``stand``, soles on the floor; physics not stepped -- as a real robot on its stand
@@ -151,11 +154,13 @@ class ServoTwin:
             self.max_call_ms = 0.0
             self.start_xy = d.xpos[self.torso][:2].copy()
             self.fell = False
+            self.fell_event = threading.Event()  # set at the first fall (wait on it instead of polling)
             self.fall_time: float | None = None
             self.driven_s = 0.0
             self.min_up_z = float(self.up_z())
             self.min_height = float(d.xpos[self.torso][2])
             self._last_driven: dict | None = None
+            self._last_out: dict | None = None
             self.torque_on_at: float | None = None
             self.torque_off_at: float | None = None
 
@@ -209,7 +214,9 @@ class ServoTwin:
             for s, on in torque.items():
                 if s in self.index:
                     new_torque[self.index[s]] = bool(on)
-            if not np.array_equal(new_torque, self.torque):
+            changed = not np.array_equal(new_torque, self.torque)
+            stepped = False
+            if changed:
                 was_on = bool(self.torque.any())
                 self.torque = new_torque
                 self._set_gains()
@@ -225,6 +232,7 @@ class ServoTwin:
                     self.skipped_s += span - self.max_catch_up_s
                     span = self.max_catch_up_s
                 n = int(math.floor(span / m.opt.timestep + 1e-9))
+                stepped = n > 0
                 self._carry = span - n * m.opt.timestep
                 driven = bool(self.torque.any())
                 for _ in range(n):  # one step at a time: the fall check sees every state
@@ -234,7 +242,9 @@ class ServoTwin:
                 if driven and n:
                     self._last_driven = self._pose_metrics()
                 self.steps += n
-            out = self._readings()
+            if stepped or changed or self._last_out is None:
+                self._last_out = self._readings()
+            out = self._last_out  # no physics step, no torque change: the same readings (the same object)
             ms = (time.perf_counter() - t0) * 1e3
             self.compute_s += ms * 1e-3
             self.max_call_ms = max(self.max_call_ms, ms)
@@ -248,6 +258,7 @@ class ServoTwin:
         self.min_height = min(self.min_height, z)
         if not self.fell and (up < self.fall_up_z or z < self.fall_height):
             self.fell = True
+            self.fell_event.set()
             self.fall_time = float(d.time - (self.torque_on_at or 0.0))
 
     def _pose_metrics(self) -> dict:

@@ -17,6 +17,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from synergait.errors import SynergaitError
+
 CANDIDATES = ("egl", "osmesa")
 INSTALL_HINT = ("install an offscreen OpenGL library: `apt-get install libegl1` (EGL, GPU or Mesa) or "
                 "`apt-get install libosmesa6` (OSMesa, software), or set MUJOCO_GL to a backend that works")
@@ -30,7 +32,13 @@ _PROBE = ("import mujoco\n"
           "r.close()\n")
 
 
-class RenderError(RuntimeError):
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+class RenderError(SynergaitError, RuntimeError):
     """Rendering cannot start (no GL backend, no ffmpeg, no display); the message says what to install."""
 
 
@@ -132,6 +140,7 @@ class VideoWriter:
             self._writer.close()
         finally:
             if ok and self.n_frames > 0:
+                os.chmod(self._tmp, 0o666 & ~_umask())  # mkstemp makes it private
                 os.replace(self._tmp, self.path)
             elif self._tmp.exists():
                 self._tmp.unlink()

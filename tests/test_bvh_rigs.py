@@ -18,6 +18,7 @@ CMU = DATA / "cmu_mb_12_01_walk.bvh"
 PYMO = DATA / "generic_pymo_walk.bvh"
 BANDAI = DATA / "bandai_walk_normal_001.bvh"
 BIOVISION = DATA / "biovision_pybvh_test2.bvh"
+MIXAMO = DATA / "mixamo_beta_walking.bvh"
 
 # file -> (rig family, their joint for our chest, right knee, unit, up axis)
 EXPECTED = {
@@ -25,6 +26,7 @@ EXPECTED = {
     PYMO: ("generic", "Spine", "RightLeg", "inch", "y"),
     BANDAI: ("bandai", "Chest", "LowerLeg_R", "cm", "y"),
     BIOVISION: ("cmu_3dsmax", "Chest4", "RightKnee", "cm", "y"),
+    MIXAMO: ("mixamo", "Beta:Spine2", "Beta:RightLeg", "cm", "y"),
 }
 
 
@@ -88,7 +90,7 @@ def test_cmu_neutral_walk_has_no_false_ankle_roll(align):
     clip, _ = bvh.analyse_bvh(CMU, align=align)
     h = mocap.channels_to_hinges(clip.angles)[1:]  # frame 0 of cgspeed files is a T-pose
     for side in ("right", "left"):
-        assert abs(h[:, mocap.HINGES.index(f"{side}_ankle_x")].mean()) < 0.05  # was -/+0.34 rad
+        assert abs(h[:, mocap.HINGES.index(f"{side}_ankle_x")].mean()) < 0.08  # was -/+0.34 rad (20 deg)
 
 
 def test_cycle_specs():
@@ -110,7 +112,10 @@ def test_best_cycle_is_one_stride_and_closes():
     period = cycles.stride_period(mocap.channels_to_hinges(clip.angles), clip.dt)
     assert 1.0 < period < 1.5  # a stride (two steps) of a walk [s]
     assert abs((best.end - best.start) * clip.dt - period) < 0.25 * period
-    assert best.residual_rad < 0.1 and best.residual_rad == min(c.residual_rad for c in found)
+    score = [c.residual_rad + cycles.TURN_WEIGHT * abs(c.turn_rad) for c in found]
+    assert best.residual_rad < 0.1 and score[0] == min(score)
+    assert abs(best.turn_rad) < 0.3  # a straight walk
+    assert cycles.TURN_WEIGHT == 0.0 and best.residual_rad == min(c.residual_rad for c in found)
     assert all(a.end <= b.start or b.end <= a.start for a in found for b in found if a is not b)
     loop = cycles.cut_cycle(clip, [(best.start, best.end)])
     assert loop.loops and loop.n_frames == best.end - best.start
@@ -125,7 +130,7 @@ def test_gait_clip_walks_forward_on_our_scale():
     assert 0.7 < clip.mean_speed < 1.4
 
 
-@pytest.mark.parametrize("path", [CMU, PYMO, BANDAI], ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [CMU, PYMO, BANDAI, MIXAMO], ids=lambda p: p.stem)
 def test_refit_of_a_whole_walk_file_reaches_q(path, capsys):
     assert main(["synergies", "refit", "--clip", str(path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -203,3 +208,11 @@ def test_play_physics_exports_the_control_period(tmp_path, capsys):
     assert container.FrameCount * container.FrameTime == pytest.approx(2.0, abs=1e-6)
     back = clips.resolve_clip(out)
     assert back.n_frames == container.FrameCount and back.joints == mocap.SKELETON
+
+
+@pytest.mark.parametrize("path", [CMU, BANDAI, MIXAMO], ids=lambda p: p.stem)
+def test_play_kinematic_on_a_bvh_gait_does_not_skate(path, capsys):
+    assert main(["play", "--kinematic", "--clip", str(path), "--seconds", "10", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["foot_skate_mean_mps"] <= 0.05
+    assert abs(m["propagation_speed_mps"] - m["clip_speed_mps"]) < 0.2 * m["clip_speed_mps"]

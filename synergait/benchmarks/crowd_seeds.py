@@ -18,14 +18,14 @@ import numpy as np
 
 from synergait.controllers import sweeps
 
+from synergait import cli_types as ct
+
 NAME = "crowd_seeds"
 HELP = "a physics crowd scenario over several start seeds (one Ray task per seed): who stays standing"
 TIMING_KEYS = ("wall_s", "realtime_factor", "controller_share", "navigation_share")
 
 
 def add_arguments(p) -> None:
-    from synergait import cli_types as ct
-
     p.add_argument("--scenario", type=ct.named_or_file(_scenario_path, "scenario"), default="lockstep", help="shipped scenario name or .toml path (default: %(default)s)")
     p.add_argument("--seeds", type=ct.seed, nargs="+", default=[0, 1, 2, 3], help="start seeds (default: %(default)s)")
     p.add_argument("--seconds", type=ct.seconds(0.5), default=10.0, help="duration of each run [s] (default: %(default)s)")

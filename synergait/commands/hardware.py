@@ -132,6 +132,9 @@ def register(sub) -> None:
                    help="start-up ramp from the present pose [s]")
     d.add_argument("--max-speed", type=_number(float, lo=0, lo_open=True, hi=100, what=" rad/s"), default=5.0,
                    help="bound on the command change [rad/s]")
+    d.add_argument("--rx-timeout-ms", type=_number(float, lo=0, lo_open=True, hi=10_000), default=100.0,
+                   help="how long the replies of a cycle's read may take from its instruction [ms] before the try "
+                        "counts as failed (the SDK's own: 34 ms + the bytes)")
     d.add_argument("--wait-port", type=_number(float, lo=0, hi=3600), default=5.0,
                    help="wait this long for the device to appear [s]")
     d.add_argument("--json", action="store_true", help="print the run's figures as JSON")
@@ -192,11 +195,17 @@ def _emulate(args) -> int:
             os.symlink(device, args.link)
         if args.json:
             print(json.dumps({"device": device, "link": args.link, "servos": len(config.joints),
+                              "subcontroller": None if config.subcontroller is None else config.subcontroller.device_id,
+                              "imu_noise": {"gyro_std": noise.gyro_std, "gyro_bias": list(noise.gyro_bias),
+                                            "acc_std": noise.acc_std, "acc_bias": list(noise.acc_bias),
+                                            "rpy_std": noise.rpy_std},
                               "baud_rate": emu.bus.baud, "wire_timing": emu.wire_timing,
                               "twin": twin is not None}), flush=True)
         else:
             print(device, flush=True)
-            print(f"emulating {len(config.joints)} servos of {config.name} at {emu.bus.baud} bps "
+            sub = config.subcontroller
+            print(f"emulating {len(config.joints)} servos of {config.name}"
+                  f"{f' and the {sub.model.name} sub-controller (ID {sub.device_id})' if sub else ''} at {emu.bus.baud} bps "
                   f"({'wire timing' if emu.wire_timing else 'no wire timing'}"
                   f"{', MuJoCo twin' if twin is not None else ''}); Ctrl-C to stop",
                   file=sys.stderr, flush=True)
@@ -211,7 +220,8 @@ def _emulate(args) -> int:
     stats = emu.bus.stats
     why = "port closed by fault" if emu.closed_by_fault else (
         f"error: {emu.error!r}" if emu.error else "stopped")
-    summary = {"stopped": why, "packets": stats.packets, "replies": stats.replies, "crc_errors": stats.crc_errors,
+    summary = {"stopped": why, "short_slice": emu.short_slice, "load_avg": _loadavg(),
+               "packets": stats.packets, "replies": stats.replies, "crc_errors": stats.crc_errors,
                "bytes_in": stats.bytes_in, "bytes_out": stats.bytes_out, "faults_fired": stats.faults_fired}
     if twin is not None:
         summary["twin"] = twin.report()
@@ -221,6 +231,14 @@ def _emulate(args) -> int:
     print(json.dumps(summary) if args.json else f"emulator {why}: {summary}", file=sys.stderr if not args.json
           else sys.stdout, flush=True)
     return 1 if emu.error else 0
+
+
+def _loadavg() -> list[float] | None:
+    """The host's 1 / 5 / 15 minute load averages (reported with the timing figures), None off Linux."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (OSError, AttributeError):
+        return None
 
 
 def _freeze_heap() -> None:
@@ -252,7 +270,7 @@ def check_rate(config, rate_hz: float, read_mode: str = "sync", option: str = "-
 
 def deploy(config, port: str, *, seconds: float, rate_hz: float | None = None, log_path: str | None = None,
            provider=None, read_mode: str = "sync", safety=None, wait_port_s: float = 5.0,
-           handle_signals: bool = True) -> dict:
+           handle_signals: bool = True, rx_timeout_s: float | None = 0.1) -> dict:
     """Open the bus, check the servos, run the loop; the run's figures as a dict (what ``--json`` prints).
     ``rate_hz`` defaults to the config's control cycle and is refused above the bus capacity."""
     from synergait.hardware.driver import DynamixelDriver, read_instruction, wait_for_port
@@ -265,7 +283,7 @@ def deploy(config, port: str, *, seconds: float, rate_hz: float | None = None, l
     safety = safety or SafetyConfig()
     provider = provider or op3_stepping_gait(config)
     wait_for_port(port, wait_port_s)
-    driver = DynamixelDriver(config, port, read_mode=read_mode)
+    driver = DynamixelDriver(config, port, read_mode=read_mode, rx_timeout_s=rx_timeout_s)
     try:
         log = open(log_path, "w") if log_path else None
     except OSError as exc:
@@ -292,7 +310,7 @@ def deploy(config, port: str, *, seconds: float, rate_hz: float | None = None, l
                read_mode=read_mode, read_instruction=read_instruction(config, read_mode),
                subcontroller=None if config.subcontroller is None else config.subcontroller.device_id,
                rate_configured_hz=rate_hz, rate_error_pct=round(100 * (result.rate_hz / rate_hz - 1), 3),
-               bus_capacity_hz=round(capacity, 1), log=log_path, short_slice=short_slice,
+               bus_capacity_hz=round(capacity, 1), log=log_path, short_slice=short_slice, load_avg=_loadavg(),
                pipelined=loop.pipelined,
                bytes_per_cycle=round((driver.bytes_tx - bytes0[0] + driver.bytes_rx - bytes0[1]) / cycles, 1))
     return out
@@ -312,7 +330,8 @@ def _deploy(args) -> int:
         safety = SafetyConfig(max_speed=args.max_speed, retries=args.retries, on_fault=args.on_fault,
                               ramp_s=args.ramp)
         out = deploy(config, config.port, seconds=args.seconds, rate_hz=rate, log_path=args.log,
-                     provider=provider, read_mode=args.read_mode, safety=safety, wait_port_s=args.wait_port)
+                     provider=provider, read_mode=args.read_mode, safety=safety, wait_port_s=args.wait_port,
+                     rx_timeout_s=args.rx_timeout_ms / 1e3)
         out["gait"] = args.gait if args.provider == "gait" else "hold"
     except HardwareError as exc:
         print(f"synergait: error: {exc}", file=sys.stderr)
