@@ -41,6 +41,12 @@ class BalanceGains:
     torso_kd_roll: float = 90.0
     torso_kp_yaw: float = 200.0
     torso_kd_yaw: float = 20.0
+    # largest yaw torque of the pelvis PD [N m]: more than the stance foot's torsional friction
+    # (about mu N x 0.05 m, 20-25 N m for this model) spins the foot instead of the pelvis
+    torso_yaw_max: float = 1e9
+    # 0..1: the stance hip's yaw stays on its servo tracking the reference's (a turning gait rotates the
+    # pelvis over the stance foot by it), the torso yaw torque on that axis scaled by 1 - this
+    stance_yaw_servo: float = 0.0
     lean: float = 0.0  # added pelvis pitch target [rad] (forward positive)
     roll_scale: float = 1.0  # scale of the reference's pelvis roll
     # swing-hip placement (SIMBICON): sagittal and lateral c_d, c_v
@@ -76,6 +82,10 @@ class BalanceGains:
     swing_track: float = 1.0  # fraction of the foot-position error corrected per tick
     ip_speed_gain: float = 0.0  # [s]: forward step shortened by this x (desired - actual speed)
     swing_yaw_world: float = 0.0  # 0..1: swing hip yaw aims the foot at the walking heading (turning)
+    # Raibert-style speed regulation by foot placement: the forward step is also shortened by
+    # speed_ki x the integral of (desired - actual speed) [m], the integral clamped to +-speed_int_max
+    speed_ki: float = 0.0  # [1/s]
+    speed_int_max: float = 0.3  # [m]
 
     def to_dict(self) -> dict:
         return asdict(self)

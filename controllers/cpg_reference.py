@@ -47,12 +47,15 @@ class CPGReference(GaitReference):
     table_size: samples per cycle of the static limit-cycle table behind :meth:`sample`.
     align_strikes: shift every other style in time so that its foot strikes fall on this style's
         (:meth:`_strike_alignment`); the walker resets the phase to this style's strikes.
+    clip: the style's clip (pelvis attitude, strike phases, speed, turn rate); default the shipped
+        clip of that name (a refitted clip's style: :func:`refit_style`).
     """
 
     live = True
 
     def __init__(self, model: SynergyModel | None = None, style: str = "walk", styles=None, table_size: int = 512,
-                 coupling_k: float = 1.0, cpg_every: int = 10, align_strikes: bool = True):
+                 coupling_k: float = 1.0, cpg_every: int = 10, align_strikes: bool = True,
+                 clip: mocap.Clip | None = None):
         self.model = load_default_model() if model is None else model
         if style not in self.model.styles or not self.model.styles[style].periodic:
             periodic = [s.name for s in self.model.styles.values() if s.periodic]
@@ -67,12 +70,17 @@ class CPGReference(GaitReference):
         self.name = f"cpg:{style}"
         self.period_s = float(self.model.style(style).period_s)
         self.hinges = mocap.HINGES
-        self._clip_ref = ClipReference(mocap.shipped_clip(style)) if style in mocap.SHIPPED_GAITS else None
+        if clip is not None:
+            self._clip_ref = ClipReference(clip)
+        else:
+            self._clip_ref = ClipReference(mocap.shipped_clip(style)) if style in mocap.SHIPPED_GAITS else None
         if self._clip_ref is None:
-            raise ReferenceError(f"style {style!r}: the physics walker needs the style's shipped clip for the "
+            raise ReferenceError(f"style {style!r}: the physics walker needs the style's clip (clip=) for the "
                                  f"pelvis attitude and strike phases (shipped gaits: {', '.join(mocap.SHIPPED_GAITS)})")
         self.strike_phase = dict(self._clip_ref.strike_phase)
         self.speed_mps = float(self._clip_ref.speed_mps)
+        self.yaw_rate = float(self._clip_ref.yaw_rate)  # heading rate of the style [rad/s]
+        self._style_rates: dict = {}
         self.style_phase_shift = self._strike_alignment() if align_strikes else {}
         # static table on the limit cycle: one CPG "character" per table phase, synthesized once
         grid = np.arange(table_size + 1) / table_size
@@ -107,6 +115,15 @@ class CPGReference(GaitReference):
             d = np.array([base[f] - sp[f] for f in ("left", "right")])
             out[name] = float(np.angle(np.exp(1j * TWO_PI * d).mean()) / TWO_PI)
         return out
+
+    def style_yaw_rate(self, name: str) -> float:
+        """Heading rate [rad/s] of style ``name`` (its clip's turn per cycle; 0 without a clip)."""
+        if name == self.style:
+            return self.yaw_rate
+        if name not in self._style_rates:
+            self._style_rates[name] = (ClipReference(mocap.shipped_clip(name)).yaw_rate
+                                       if name in mocap.SHIPPED_GAITS else 0.0)
+        return self._style_rates[name]
 
     # -- GaitReference -----------------------------------------------------------------------
 
@@ -243,11 +260,38 @@ class CPGReference(GaitReference):
         self.cpg.set_style_weights(weights, chars)
 
 
+def refit_style(clip: mocap.Clip, model: SynergyModel | None = None) -> tuple[SynergyModel, str, float]:
+    """A looping clip that is not a style of the model becomes one: its means, weights and delays are
+    refitted to the model's fixed sources (:func:`synergait.learning.anechoic.refit`) and added as a
+    periodic style. Returns (the model with the new style, the style's name, the refit's Q)."""
+    from dataclasses import replace
+
+    from synergait.learning.anechoic import refit
+
+    model = load_default_model() if model is None else model
+    if not clip.loops:
+        raise ReferenceError(f"clip {clip.name!r} ({clip.source or 'no file'}) is a one-shot clip; the walker "
+                             f"needs a looping clip")
+    name = clip.name
+    while name in model.styles:  # a file named like a model style stays a style of its own
+        name = name + "*"
+    style, q, _ = refit(model, clip)
+    style = replace(style, name=name)
+    return replace(model, styles={**model.styles, name: style}), name, float(q)
+
+
 def make_reference(kind: str, clip: str = "walk") -> GaitReference:
     """The physics walker's gait reference by kind: ``"clip"`` (the clip's phase-indexed spline; a
-    shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style)."""
+    shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style; a looping clip
+    file that is not a style of the shipped model is refitted into its sources first, and walked as a
+    CPG style with the clip's speed, cadence and turn rate)."""
     if kind == "cpg":
-        return CPGReference(style=clip)
+        model = load_default_model()
+        if clip in model.styles and model.styles[clip].periodic:
+            return CPGReference(model=model, style=clip)
+        c = mocap.load_clip(clip)
+        model, name, _ = refit_style(c, model)
+        return CPGReference(model=model, style=name, clip=c)
     if kind == "clip":
         return ClipReference(mocap.load_clip(clip))
     raise ReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")

@@ -220,7 +220,8 @@ class PhysicsWalker:
         if cfg.cpg_style_blend not in ("parameters", "hinges"):
             raise ValueError(f"WalkerConfig.cpg_style_blend = {cfg.cpg_style_blend!r}: expected 'parameters' or 'hinges'")
         cs = {"K": K, "styles": styles, "base": base, "left": None, "right": None,
-              "hinges": cfg.cpg_style_blend == "hinges", "k0": styles.index(ref.style), "tables": {}}
+              "hinges": cfg.cpg_style_blend == "hinges", "k0": styles.index(ref.style), "tables": {},
+              "rates": np.array([ref.style_yaw_rate(k) for k in styles])}
         turn = tuple(cfg.cpg_turn_styles or ())
         if len(turn) == 2 and all(t in styles for t in turn):
             from synergait.learning import mocap
@@ -258,6 +259,9 @@ class PhysicsWalker:
         self.yaw_cmd = self.heading.copy()  # the heading the controller walks in now (rate-limited)
         self.yaw_target = self.heading.copy()  # the commanded heading
         self._steering = False
+        rate = float(getattr(ref, "yaw_rate", 0.0))
+        turning = rate != 0.0 or (self._cpg_styles is not None and self._cpg_styles["rates"].any())
+        self._style_rate = np.full(self.n, rate) if turning else None
         self.speed_cmd = np.full(self.n, getattr(ref, "speed_mps", 1.0))
         self._cadence = None  # from speed_cmd at the first tick
         self._cadence_sent = False
@@ -299,6 +303,7 @@ class PhysicsWalker:
         for c, idx in enumerate(self.idx):
             d.ctrl[idx.servo] = starts[float(p0[c])][0]
         mujoco.mj_forward(m, d)
+        self.v_int = np.zeros(self.n)  # integral of the speed error [m] (speed regulation by placement)
         self.switch_time = np.full(self.n, -1e9)
         self.t_switch_seen = np.full(self.n, np.nan)
         self.liftoff = np.zeros((self.n, 2))
@@ -460,6 +465,11 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         if self._steering:
             self._steer()
+        elif self._style_rate is not None:  # a turning style walks its circle: the heading follows it
+            if self._cpg_styles is not None:
+                self._style_rate = self._straight_w @ self._cpg_styles["rates"]
+            self.yaw_cmd += self._style_rate * self.dt
+            self.yaw_target[:] = self.yaw_cmd
         if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
             self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / getattr(ref, "speed_mps", 1.0))
             self._cadence_sent = False
@@ -553,7 +563,11 @@ class PhysicsWalker:
                 # Cartesian placement: foot target relative to the COM from the inverted pendulum,
                 # reached along a smooth path from lift-off; hip pitch/roll by rigid leg rotation.
                 h = max(com[2] - ankle[2], 0.3)
-                tx = g.ip_sag * balance.ip_step(v_f, h) + g.sag_offset - g.ip_speed_gain * (v_des - v_f)
+                e_v = v_des - v_f
+                vi = self.v_int[c] + e_v * self.dt
+                vi = self.v_int[c] = min(max(vi, -g.speed_int_max), g.speed_int_max)
+                tx = (g.ip_sag * balance.ip_step(v_f, h) + g.sag_offset - g.ip_speed_gain * e_v
+                      - g.speed_ki * vi)
                 ty = g.ip_lat * balance.ip_step(v_l, h) + lat_sign * g.step_width
                 foot = xpos[idx.body[sw + "_foot"]]
                 fxw, fyw = foot[0] - com[0], foot[1] - com[1]
@@ -611,12 +625,15 @@ class PhysicsWalker:
             t_p = g.torso_kp_pitch * (pitch_d - pitch) - g.torso_kd_pitch * wy
             e_y = (hy - yaw + math.pi) % (2.0 * math.pi) - math.pi
             t_y = g.torso_kp_yaw * e_y - g.torso_kd_yaw * omega[2]
+            t_y = min(max(t_y, -g.torso_yaw_max), g.torso_yaw_max)
             tau_torso = np.array([cy * t_r - sy * t_p, sy * t_r + cy * t_p, t_y])
             both = self._hip_chest[sw]
             servo = self.kp[both] * (tgt[both] - q[both]) - self.kv[both] * qd[both]  # predicted servo torques
             tau_other = (servo + tau[both]) @ axes[both]  # swing hip + chest torque on the pelvis side, world
             hst = self.hip[st]
             tau[hst] = axes[hst] @ (-tau_torso - tau_other)
+            if g.stance_yaw_servo:  # the stance hip's yaw tracks the reference on its servo, the torso
+                tau[hst[2]] *= 1.0 - g.stance_yaw_servo  # yaw torque shares it
             # virtual force on the COM through the stance leg (Jacobian transpose)
             fx = self.mass * g.vf_kv_sag * (v_des - v_f)
             fy = self.mass * (g.vf_kd_lat * (lat_sign * g.lat_offset - d_l) - g.vf_kv_lat * v_l)
@@ -630,6 +647,8 @@ class PhysicsWalker:
             ctrl = d.ctrl
             ctrl[idx.servo] = tgt
             ctrl[idx.servo[hst]] = q[hst]
+            if g.stance_yaw_servo:
+                ctrl[idx.servo[hst[2]]] = q[hst[2]] + g.stance_yaw_servo * (tgt[hst[2]] - q[hst[2]])
             ctrl[idx.motor] = tau
             if self._servo_stance[c] != s_i:
                 self._set_hip_servos(c, s_i)
@@ -642,6 +661,9 @@ class PhysicsWalker:
         m.actuator_gainprm[idx.servo[hst], 0] = 0.0
         m.actuator_biasprm[idx.servo[hst], 1] = 0.0
         m.actuator_biasprm[idx.servo[hst], 2] = -self.gains.stance_hip_kv
+        if self.gains.stance_yaw_servo:  # the stance hip's yaw servo keeps its stiffness
+            m.actuator_gainprm[idx.servo[hst[2]], 0] = self.kp[hst[2]]
+            m.actuator_biasprm[idx.servo[hst[2]], 1] = -self.kp[hst[2]]
         m.actuator_gainprm[idx.servo[hsw], 0] = self.kp[hsw]
         m.actuator_biasprm[idx.servo[hsw], 1] = -self.kp[hsw]
         m.actuator_biasprm[idx.servo[hsw], 2] = -self.kv[hsw]
@@ -712,12 +734,17 @@ class PhysicsWalker:
         start = np.array([[p.x, p.y] for p in self.poses])
         dist = np.linalg.norm(pel_a[:, -1, :2] - start, axis=-1)
         sim_t = T[-1] if T else 0.0
+        # pelvis horizontal path length (a turning style walking a circle counts), from the start pose
+        track = np.concatenate([start[:, None, :], pel_a[:, :, :2]], axis=1)
+        path = np.linalg.norm(np.diff(track, axis=1), axis=-1).sum(axis=1)  # (n,)
         metrics = {
             "seconds": float(sim_t),
             "fell": bool(self.fell.any()),
             "fall_time_s": None if not self.fell.any() else float(np.nanmin(self.fall_time)),
             "distance_m": float(dist.mean()),
             "mean_speed_mps": float(dist.mean() / max(sim_t, 1e-9)),
+            "path_length_m": float(path.mean()),
+            "path_speed_mps": float(path.mean() / max(sim_t, 1e-9)),
             "reference_speed_mps": float(getattr(self.ref, "speed_mps", float("nan"))),
             "tracking_rmse_rad": float(np.sqrt(np.mean((qp_a - qr_a) ** 2))),
             "foot_slip_mps": float(slip_sum / max(slip_n, 1)),

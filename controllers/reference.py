@@ -27,6 +27,16 @@ from scipy.spatial.transform import Rotation
 from synergait.learning import mocap
 
 
+# a foot strikes this much of a cycle before the feet are furthest apart (measured on walk.txt:
+# sole touch-down 0.44 / 0.94, spread extremes 0.50 / 0.99)
+STRIKE_LEAD = 0.06
+# heading rates below this [rad/s] (a circle of 6.7 m radius at 1 m/s) are a clip's yaw drift, not a
+# turn (walk.txt: 0.095 rad/s of yaw over a straight cycle, a mirrored half cycle)
+TURN_DEADBAND = 0.15
+# the sole-height touch-down is kept where it lies within this of the spread's estimate [cycles]
+STRIKE_AGREE = 0.06
+
+
 class ReferenceError(ValueError):
     """A reference cannot be built from the given clip."""
 
@@ -107,6 +117,9 @@ class ClipReference(GaitReference):
         com_fine = _table_lookup(com_tab, grid)  # onto the fine grid
         self._features = np.concatenate([self._q, self._tilt, com_fine], axis=1)  # (N+1, H + 9)
         self.speed_mps = clip.mean_speed
+        rate = float(clip.cycle_yaw_delta) / self.period_s
+        # heading rate of the gait [rad/s]; below TURN_DEADBAND a clip's yaw drift is no turn
+        self.yaw_rate = rate if abs(rate) >= TURN_DEADBAND else 0.0
 
     def sample(self, phase):
         return _table_lookup(self._q, phase), _table_lookup(self._qd, phase)
@@ -194,22 +207,46 @@ class ClipReference(GaitReference):
         vh = np.stack([c * vel[:, 0] + s_ * vel[:, 1], -s_ * vel[:, 0] + c * vel[:, 1]], axis=1)  # (N, 2)
         self._com_off = np.concatenate([off, off[:1]])  # (N+1, 2, 2) [side: left, right]
         self._com_vel = np.concatenate([vh, vh[:1]])  # (N+1, 2)
+        # foot spread: forward distance of the left ankle ahead of the right, pelvis frame (root fixed);
+        # its maximum marks the left foot's strike, its minimum the right's, for any gait whose feet
+        # alternate (robust where the clip's root height makes the feet's heights unreliable)
+        spread = self._foot_spread(model, data, idx, q)
+        by_spread = {"left": (np.argmax(spread) / N - STRIKE_LEAD) % 1.0,
+                     "right": (np.argmin(spread) / N - STRIKE_LEAD) % 1.0}
         out = {}
         for j, side in enumerate(("left", "right")):
             hgt = heights[:, j]
             low = hgt < hgt.min() + 0.015
             onset = np.flatnonzero(low & ~np.roll(low, 1))
-            if onset.size == 0:
-                raise ReferenceError(f"clip {self.clip.name!r}: no touch-down of the {side} foot found")
-            # the onset that starts the longest low stretch
-            best, best_len = onset[0], -1
-            for o in onset:
+            best, best_len = (onset[0] if onset.size else 0), -1
+            for o in onset:  # the onset that starts the longest low stretch
                 L = 0
                 while low[(o + L) % N] and L < N:
                     L += 1
                 if L > best_len:
                     best, best_len = o, L
-            out[side] = float(phases[best])
+            h_phase = float(phases[best])
+            gap = abs((h_phase - by_spread[side] + 0.5) % 1.0 - 0.5)
+            # the sole's touch-down where it agrees with the spread, else the spread's estimate
+            out[side] = h_phase if onset.size and gap <= STRIKE_AGREE else round(float(by_spread[side]), 3)
+        return out
+
+    @staticmethod
+    def _foot_spread(model, data, idx, q: np.ndarray) -> np.ndarray:
+        """Forward offset (N,) [m] of the left foot from the right one with the pelvis at the origin,
+        unrotated, for the hinge poses ``q`` (N, H)."""
+        import mujoco
+
+        out = np.zeros(len(q))
+        root = idx.qpos_root
+        lf, rf = idx.body["left_foot"], idx.body["right_foot"]
+        for k in range(len(q)):
+            data.qpos[root:root + 7] = (0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0)
+            data.qpos[idx.qpos] = q[k]
+            mujoco.mj_kinematics(model, data)
+            out[k] = data.xpos[lf][0] - data.xpos[rf][0]
+        return out
+
         return out
 
 
