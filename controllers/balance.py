@@ -19,9 +19,9 @@ quantities read from ``mujoco.MjData``. All angles [rad], torques [N m], forces 
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -86,6 +86,9 @@ class BalanceGains:
     # speed_ki x the integral of (desired - actual speed) [m], the integral clamped to +-speed_int_max
     speed_ki: float = 0.0  # [1/s]
     speed_int_max: float = 0.3  # [m]
+    # walking a curve at speed v and heading rate w: the swing foot lands this x v w h / g outward, so
+    # that the ground force carries the centripetal acceleration (0 off, 1 the pendulum's value)
+    turn_placement: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -118,72 +121,269 @@ def load_gains(path: str | Path | None = None) -> BalanceGains:
     return BalanceGains.from_dict(doc["gains"], str(p))
 
 
-def heading_tilt(R: np.ndarray) -> tuple[float, float, float]:
-    """(yaw, pitch, roll) [rad] of a rotation matrix (3, 3) with ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
-    yaw = np.arctan2(R[1, 0], R[0, 0])
-    pitch = -np.arcsin(np.clip(R[2, 0], -1.0, 1.0))
-    roll = np.arctan2(R[2, 1], R[2, 2])
-    return float(yaw), float(pitch), float(roll)
-
-
 def wrap(a):
+    """Angle(s) wrapped to [-pi, pi)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def torso_torque(g: BalanceGains, yaw, pitch, roll, omega_world, yaw_d, pitch_d, roll_d) -> np.ndarray:
-    """World-frame torque (3,) [N m] on the pelvis: PD on roll/pitch (heading frame) and yaw."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    wx = c * omega_world[0] + s * omega_world[1]  # heading-frame rates
-    wy = -s * omega_world[0] + c * omega_world[1]
-    tx = g.torso_kp_roll * (roll_d - roll) - g.torso_kd_roll * wx
-    ty = g.torso_kp_pitch * (pitch_d - pitch) - g.torso_kd_pitch * wy
-    tz = g.torso_kp_yaw * wrap(yaw_d - yaw) - g.torso_kd_yaw * omega_world[2]
-    return np.array([c * tx - s * ty, s * tx + c * ty, tz])
-
-
-def placement_offsets(g: BalanceGains, d_h, v_h, v_des: float, lateral_sign: float,
-                      d_nom: float = 0.0) -> tuple[float, float]:
-    """Swing-hip (pitch, roll) offsets [rad] from the COM offset ``d_h`` (2,) [m] from the stance
-    ankle and its velocity ``v_h`` (2,) [m/s], both in the heading frame (x forward, y left), taken
-    relative to the reference's: ``d_nom`` the reference's forward COM offset from the stance ankle
-    at this phase, ``v_des`` the desired forward speed, ``lat_offset`` the nominal lateral offset.
-
-    ``lateral_sign``: +1 when the left leg swings (COM nominally left of the right stance ankle),
-    -1 when the right leg swings. Positive hip pitch moves the foot back, positive roll moves it
-    left, hence the signs.
-    """
-    pitch = -(g.cd_sag * (d_h[0] - d_nom) + g.cv_sag * (v_h[0] - v_des))
-    roll = g.cd_lat * (d_h[1] - lateral_sign * g.lat_offset) + g.cv_lat * v_h[1]
-    return pitch, roll
-
-
 def ip_step(v: float, h: float) -> float:
-    """Inverted-pendulum step [m] for speed ``v`` [m/s] at COM height ``h`` [m] (Coros et al. 2010)."""
-    return v * math.sqrt(max(h, 0.1) / GRAVITY + v * v / (4.0 * GRAVITY * GRAVITY))
+    """Inverted-pendulum step [m] for speed ``v`` [m/s] at COM height ``h`` [m] (Coros et al. 2010);
+    scalars or arrays."""
+    return v * np.sqrt(np.maximum(h, 0.1) / GRAVITY + v * v / (4.0 * GRAVITY * GRAVITY))
 
 
-def smoothstep(s: float) -> float:
-    s = min(max(s, 0.0), 1.0)
+def smoothstep(s):
+    s = np.clip(s, 0.0, 1.0)
     return s * s * (3.0 - 2.0 * s)
 
 
-def virtual_force(g: BalanceGains, mass: float, d_h, v_h, v_des: float, lateral_sign: float) -> np.ndarray:
-    """Heading-frame force (3,) [N] on the COM (Coros 2010, horizontal parts clamped) plus the
-    weight-support share ``weight_support m g`` upward."""
-    fx = mass * g.vf_kv_sag * (v_des - v_h[0])
-    fy = mass * (g.vf_kd_lat * (lateral_sign * g.lat_offset - d_h[1]) - g.vf_kv_lat * v_h[1])
-    return np.array([np.clip(fx, -g.vf_max_sag, g.vf_max_sag), np.clip(fy, -g.vf_max_lat, g.vf_max_lat),
-                     g.weight_support * mass * GRAVITY])
+# ---------------------------------------------------------------------------------------------
+# the physics tick as array functions over characters (n, ...): the specification that
+# PhysicsWalker.control (the fused per-character fast path) is tested against (tests/test_balance.py)
 
 
-def gravity_compensation(axis, anchor, subtree_com, subtree_mass) -> np.ndarray:
-    """Hinge torques (n,) [N m] cancelling gravity on each hinge's subtree.
+class PhaseUpdate(NamedTuple):
+    phase: np.ndarray  # (n,) gait phase (unwrapped)
+    step_start: np.ndarray  # (n,) phase at which the present step began
+    stance: np.ndarray  # (n,) int, 0 left, 1 right
+    progress: np.ndarray  # (n,) fraction of the step done
+    switched: np.ndarray  # (n,) bool: the swing foot touched down this tick
+    held: np.ndarray  # (n,) bool: the phase is held at the step's end, waiting for touch-down
 
-    axis, anchor: (n, 3) world hinge axes and anchors; subtree_com (n, 3), subtree_mass (n,) of the
-    hinge's body subtree. Gravity's moment about the anchor is ``r x (0, 0, -M g)``; its component
-    along the axis is the gravity torque; the compensation is its negative.
-    """
-    r = subtree_com - anchor  # (n, 3)
-    # r x (0, 0, -Mg) = (-r_y M g, r_x M g, 0)
-    mg = subtree_mass * GRAVITY
-    return -(axis[:, 0] * (-r[:, 1] * mg) + axis[:, 1] * (r[:, 0] * mg))
+
+def phase_update(phase, step_start, stance, advance, touch_swing, strike, contact_N: float, min_fraction: float,
+                 max_fraction: float) -> PhaseUpdate:
+    """Advance the gait phase by ``advance`` (n,); where the swing foot's touch force ``touch_swing`` (n,)
+    exceeds ``contact_N`` after ``min_fraction`` of the step, the stance leg switches and the phase is
+    reset to the reference's strike phase ``strike`` (2,) [left, right] of the new stance foot; past
+    ``max_fraction`` of the step it is held there."""
+    strike = np.asarray(strike, dtype=float)
+    stance = np.asarray(stance, dtype=int)
+    phase = np.asarray(phase, dtype=float) + advance
+    swing = 1 - stance
+    half = (strike[swing] - strike[stance]) % 1.0
+    progress = (phase - step_start) / half
+    switched = (np.asarray(touch_swing) > contact_N) & (progress > min_fraction)
+    stance = np.where(switched, swing, stance)
+    target = strike[stance]
+    phase = np.where(switched, target + np.round(phase - target), phase)
+    step_start = np.where(switched, phase, step_start)
+    progress = np.where(switched, 0.0, progress)
+    held = ~switched & (progress > max_fraction)
+    phase = np.where(held, step_start + max_fraction * half, phase)
+    return PhaseUpdate(phase, step_start, stance, progress, switched, held)
+
+
+def to_heading(yaw, v):
+    """World horizontal vectors v (n, >=2) in the heading frames of ``yaw`` (n,): (forward, left) (n, 2)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
+
+
+def pelvis_angles(R):
+    """(yaw, pitch, roll) (n,) of pelvis rotation matrices R (n, 9) with ``R = Rz Ry Rx``."""
+    yaw = np.arctan2(R[:, 3], R[:, 0])
+    pitch = -np.arcsin(np.clip(R[:, 6], -1.0, 1.0))
+    roll = np.arctan2(R[:, 7], R[:, 8])
+    return yaw, pitch, roll
+
+
+class SwingState(NamedTuple):
+    liftoff: np.ndarray  # (n, 2) swing foot at lift-off, from the COM, heading frame [m]
+    v_int: np.ndarray  # (n,) integral of the speed error [m]
+
+
+def placement_target(g: BalanceGains, v_h, h, v_des, lateral_sign, v_int, dt: float):
+    """Swing-foot target (n, 2) from the COM in the heading frame [m]: the inverted-pendulum step of the
+    COM velocity ``v_h`` (n, 2) at height ``h`` (n,), plus the forward offset, step width and the speed
+    regulation (``ip_speed_gain`` x error + ``speed_ki`` x its clamped integral). Returns (target, v_int)."""
+    e_v = v_des - v_h[:, 0]
+    v_int = np.clip(v_int + e_v * dt, -g.speed_int_max, g.speed_int_max)
+    tx = g.ip_sag * ip_step(v_h[:, 0], h) + g.sag_offset - g.ip_speed_gain * e_v - g.speed_ki * v_int
+    ty = g.ip_lat * ip_step(v_h[:, 1], h) + lateral_sign * g.step_width
+    return np.stack([tx, ty], axis=1), v_int
+
+
+def swing_hip_offsets(g: BalanceGains, foot_h, liftoff, target, progress, leg_h, leg_down):
+    """Swing-hip (pitch, roll) changes (n,), (n,) [rad] that move the swing foot toward its path point:
+    the path runs from the lift-off point to ``target`` (both (n, 2) from the COM, heading frame) by a
+    smoothstep of the step's ``progress``; the foot ``foot_h`` (n, 2) from the COM; the leg by rigid
+    rotation about the hip (``leg_h`` (n, 2) hip-to-foot horizontal, ``leg_down`` (n,) its height)."""
+    sm = smoothstep(progress)[:, None]
+    want = liftoff + (target - liftoff) * sm
+    down = np.maximum(leg_down, 0.2)
+    e = g.swing_track * (want - foot_h)
+    dpitch = np.arctan2(leg_h[:, 0] + e[:, 0], down) - np.arctan2(leg_h[:, 0], down)
+    droll = np.arctan2(leg_h[:, 1] + e[:, 1], down) - np.arctan2(leg_h[:, 1], down)
+    return dpitch, droll
+
+
+def simbicon_offsets(g: BalanceGains, d_h, v_h, v_des, lateral_sign, d_nom):
+    """SIMBICON swing-hip (pitch, roll) offsets (n,) [rad] (``ip_placement = 0``): ``c_d d + c_v v`` of
+    the COM offset ``d_h`` (n, 2) from the stance ankle and velocity ``v_h`` (n, 2), heading frame,
+    relative to the reference's forward offset ``d_nom`` (n,), the desired speed and ``lat_offset``."""
+    pitch = -(g.cd_sag * (d_h[:, 0] - d_nom) + g.cv_sag * (v_h[:, 0] - v_des))
+    roll = g.cd_lat * (d_h[:, 1] - lateral_sign * g.lat_offset) + g.cv_lat * v_h[:, 1]
+    return pitch, roll
+
+
+def torso_torque(g: BalanceGains, yaw, pitch, roll, omega_world, yaw_d, pitch_d, roll_d) -> np.ndarray:
+    """World-frame torque (n, 3) [N m] on the pelvis: PD on roll/pitch (heading frame) and yaw, the yaw
+    torque clamped to ``torso_yaw_max``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    wx = c * omega_world[:, 0] + s * omega_world[:, 1]  # heading-frame rates
+    wy = -s * omega_world[:, 0] + c * omega_world[:, 1]
+    tx = g.torso_kp_roll * (roll_d - roll) - g.torso_kd_roll * wx
+    ty = g.torso_kp_pitch * (pitch_d - pitch) - g.torso_kd_pitch * wy
+    tz = np.clip(g.torso_kp_yaw * wrap(yaw_d - yaw) - g.torso_kd_yaw * omega_world[:, 2],
+                 -g.torso_yaw_max, g.torso_yaw_max)
+    return np.stack([c * tx - s * ty, s * tx + c * ty, tz], axis=1)
+
+
+def virtual_force(g: BalanceGains, mass: float, yaw, d_lat, v_h, v_des, lateral_sign) -> np.ndarray:
+    """World force (n, 3) [N] on the COM (Coros 2010): forward ``m kv (v_d - v)`` and lateral
+    ``m (kd (lat_offset - d) - kv v)`` in the heading frame of ``yaw``, clamped, plus the weight-support
+    share ``weight_support m g`` upward."""
+    fx = np.clip(mass * g.vf_kv_sag * (v_des - v_h[:, 0]), -g.vf_max_sag, g.vf_max_sag)
+    fy = np.clip(mass * (g.vf_kd_lat * (lateral_sign * g.lat_offset - d_lat) - g.vf_kv_lat * v_h[:, 1]),
+                 -g.vf_max_lat, g.vf_max_lat)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * fx - s * fy, s * fx + c * fy, np.full_like(fx, g.weight_support * mass * GRAVITY)], axis=1)
+
+
+def gravity_compensation(axis, anchor, subtree_com, weight) -> np.ndarray:
+    """Hinge torques (..., H) [N m] cancelling gravity on each hinge's subtree: axis, anchor,
+    subtree_com (..., H, 3) world; ``weight`` (..., H) = share x subtree mass x g (0 where off).
+    Gravity's moment about the anchor is ``r x (0, 0, -M g)``; its negative along the axis."""
+    r = subtree_com - anchor
+    return weight * (axis[..., 0] * r[..., 1] - axis[..., 1] * r[..., 0])
+
+
+def stance_hip_torque(axes_hip, tau_torso, tau_other) -> np.ndarray:
+    """Stance-hip torques (n, 3) [N m] on its three hinges (axes (n, 3, 3) world) that supply the pelvis
+    torque: ``tau_stance = -tau_torso - tau_other`` (the swing hip's and chest's torques on the pelvis)."""
+    return np.einsum("nij,nj->ni", axes_hip, -tau_torso - tau_other)
+
+
+class Limbs(NamedTuple):
+    """Hinge indices (into the H targets), row 0 the left side, row 1 the right."""
+
+    hip: np.ndarray  # (2, 3) hip y, x, z
+    leg: np.ndarray  # (2, 7) hip (3), knee, ankle (3)
+    knee: np.ndarray  # (2,)
+    ankle_y: np.ndarray  # (2,)
+    chest: np.ndarray  # (3,)
+
+
+class TickInputs(NamedTuple):
+    """What one control tick reads, per character (n first), after the phase update and the reference
+    lookup. World frame unless noted."""
+
+    q: np.ndarray  # (n, H) hinge angles [rad]
+    qd: np.ndarray  # (n, H) hinge rates [rad/s]
+    q_ref: np.ndarray  # (n, H) reference targets [rad]
+    tilt_ref: np.ndarray  # (n, 3) reference pelvis pitch, roll, yaw about the heading [rad]
+    d_nom: np.ndarray  # (n,) reference forward COM offset from the stance ankle [m]
+    stance: np.ndarray  # (n,) int 0 left, 1 right (after the update)
+    progress: np.ndarray  # (n,) fraction of the step done
+    R: np.ndarray  # (n, 9) pelvis rotation
+    omega_local: np.ndarray  # (n, 3) pelvis angular velocity, pelvis frame
+    com: np.ndarray  # (n, 3)
+    comv: np.ndarray  # (n, 3)
+    ankle: np.ndarray  # (n, 3) stance foot body position
+    swing_foot: np.ndarray  # (n, 3) swing foot body position
+    swing_hip: np.ndarray  # (n, 3) swing hip's anchor
+    swing_foot_R: np.ndarray  # (n, 9) swing foot rotation
+    yaw_cmd: np.ndarray  # (n,) walking heading [rad]
+    v_des: np.ndarray  # (n,) desired forward speed [m/s]
+    liftoff: np.ndarray  # (n, 2) the stored lift-off point (heading frame, from the COM) [m]
+    new_step: np.ndarray  # (n,) bool: a step began since the lift-off point was stored
+    v_int: np.ndarray  # (n,) speed-error integral [m]
+    q_switch: np.ndarray  # (n, H) hinge angles at the last touch-down
+    since_switch: np.ndarray  # (n,) time since the last touch-down [s]
+    axes: np.ndarray  # (n, H, 3) hinge axes
+    anchors: np.ndarray  # (n, H, 3) hinge anchors
+    subtree_com: np.ndarray  # (n, H, 3) COM of each hinge's body subtree
+    gc_weight: np.ndarray  # (n, H) gravity_comp x subtree mass x g, 0 on the stance leg
+    jac_leg: np.ndarray  # (n, 3, 7) translational Jacobian of the stance foot's point at the ankle, leg dofs
+
+
+class TickOutputs(NamedTuple):
+    servo: np.ndarray  # (n, H) servo targets [rad]
+    motor: np.ndarray  # (n, H) motor torques [N m]
+    liftoff: np.ndarray  # (n, 2)
+    v_int: np.ndarray  # (n,)
+
+
+def control_arrays(g: BalanceGains, x: TickInputs, limbs: Limbs, kp, kv, mass: float, dt: float) -> TickOutputs:
+    """Servo targets and motor torques of one tick for every character (the specification of
+    :meth:`synergait.controllers.physics.PhysicsWalker.control`'s fused loop).
+
+    Swing hip: Cartesian placement (``ip_placement = 1``; :func:`placement_target`,
+    :func:`swing_hip_offsets`) or SIMBICON offsets (:func:`simbicon_offsets`) with the pelvis tilt
+    corrected; swing knee lift, swing yaw toward the heading, the new swing leg blended in from its
+    touch-down pose, stance ankle pitch, swing foot levelled. Torques: gravity compensation, pelvis PD
+    through the stance hip (:func:`stance_hip_torque`), virtual force through the stance leg's
+    Jacobian transpose. The stance hip's servo target is its present angle (its stiffness is off)."""
+    n = x.q.shape[0]
+    rows = np.arange(n)
+    st = x.stance
+    sw = 1 - st
+    lat_sign = np.where(sw == 0, 1.0, -1.0)
+    yaw, pitch, roll = pelvis_angles(x.R)
+    omega = np.einsum("nij,nj->ni", x.R.reshape(n, 3, 3), x.omega_local)
+    pitch_d = x.tilt_ref[:, 0] + g.lean
+    roll_d = x.tilt_ref[:, 1] * g.roll_scale
+    hy = x.yaw_cmd + g.yaw_scale * x.tilt_ref[:, 2]
+    d_h = to_heading(x.yaw_cmd, x.com - x.ankle)
+    v_h = to_heading(x.yaw_cmd, x.comv)
+    tgt = x.q_ref.copy()
+    hs = limbs.hip[sw]  # (n, 3)
+    liftoff, v_int = x.liftoff, x.v_int
+    if g.ip_placement:
+        h = np.maximum(x.com[:, 2] - x.ankle[:, 2], 0.3)
+        target, v_int = placement_target(g, v_h, h, x.v_des, lat_sign, x.v_int, dt)
+        foot_h = to_heading(x.yaw_cmd, x.swing_foot - x.com)
+        liftoff = np.where(x.new_step[:, None], foot_h, x.liftoff)
+        leg = x.swing_foot - x.swing_hip
+        dpitch, droll = swing_hip_offsets(g, foot_h, liftoff, target, x.progress, to_heading(x.yaw_cmd, leg), -leg[:, 2])
+        tgt[rows, hs[:, 0]] = x.q[rows, hs[:, 0]] - dpitch
+        tgt[rows, hs[:, 1]] = x.q[rows, hs[:, 1]] + droll
+    else:
+        dp, dr = simbicon_offsets(g, d_h, v_h, x.v_des, lat_sign, x.d_nom)
+        tgt[rows, hs[:, 0]] += (pitch_d - pitch) + dp
+        tgt[rows, hs[:, 1]] += (roll_d - roll) + dr
+    tgt[rows, limbs.knee[sw]] += g.swing_knee_lift
+    if g.swing_yaw_world:
+        tgt[rows, hs[:, 2]] += g.swing_yaw_world * wrap(hy - yaw)
+    beta = x.since_switch / max(g.swing_blend_s, 1e-6)
+    lsw = limbs.leg[sw]  # (n, 7)
+    b = np.minimum(beta, 1.0)[:, None]
+    tgt[rows[:, None], lsw] = np.where(b < 1.0, (1.0 - b) * x.q_switch[rows[:, None], lsw] + b * tgt[rows[:, None], lsw],
+                                       tgt[rows[:, None], lsw])
+    tgt[rows, limbs.ankle_y[st]] += g.stance_ankle_pitch
+    if g.swing_foot_flat:
+        _, fp, fr = pelvis_angles(x.swing_foot_R)
+        w_flat = g.swing_foot_flat * np.clip(x.progress, 0.0, 1.0)
+        a_y = limbs.ankle_y[sw]
+        tgt[rows, a_y] -= w_flat * fp
+        tgt[rows, a_y + 1] -= w_flat * fr
+    # torques
+    tau = gravity_compensation(x.axes, x.anchors, x.subtree_com, x.gc_weight) if g.gravity_comp else np.zeros_like(tgt)
+    tau_torso = torso_torque(g, yaw, pitch, roll, omega, hy, pitch_d, roll_d)
+    both = np.concatenate([hs, np.broadcast_to(limbs.chest, (n, 3))], axis=1)  # (n, 6) swing hip + chest
+    r2 = rows[:, None]
+    servo_tau = kp[both] * (tgt[r2, both] - x.q[r2, both]) - kv[both] * x.qd[r2, both]
+    tau_other = np.einsum("nk,nkj->nj", servo_tau + tau[r2, both], x.axes[r2, both])
+    hst = limbs.hip[st]
+    t_st = stance_hip_torque(x.axes[r2, hst], tau_torso, tau_other)
+    if g.stance_yaw_servo:
+        t_st[:, 2] *= 1.0 - g.stance_yaw_servo
+    tau[r2, hst] = t_st
+    fw = virtual_force(g, mass, x.yaw_cmd, d_h[:, 1], v_h, x.v_des, lat_sign)
+    tau[r2, limbs.leg[st]] -= np.einsum("nj,njk->nk", fw, x.jac_leg)
+    servo = tgt.copy()
+    servo[r2, hst] = x.q[r2, hst]
+    if g.stance_yaw_servo:
+        servo[rows, hst[:, 2]] = x.q[rows, hst[:, 2]] + g.stance_yaw_servo * (tgt[rows, hst[:, 2]] - x.q[rows, hst[:, 2]])
+    return TickOutputs(servo, tau, liftoff, v_int)

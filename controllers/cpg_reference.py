@@ -116,6 +116,11 @@ class CPGReference(GaitReference):
             out[name] = float(np.angle(np.exp(1j * TWO_PI * d).mean()) / TWO_PI)
         return out
 
+    def style_reference(self, name: str) -> "CPGReference":
+        """This model's CPG reference of another morphable style (its limit-cycle table; for the
+        walker's hinge-space style blend)."""
+        return CPGReference(model=self.model, style=name, styles=(name,))
+
     def style_yaw_rate(self, name: str) -> float:
         """Heading rate [rad/s] of style ``name`` (its clip's turn per cycle; 0 without a clip)."""
         if name == self.style:

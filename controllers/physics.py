@@ -52,11 +52,14 @@ import numpy as np
 
 from synergait.controllers import balance
 from synergait.controllers.balance import BalanceGains
-from synergait.controllers.reference import GaitReference
+from synergait.controllers.reference import GaitReference, capabilities
+from synergait.controllers.steering import Steering
 from synergait.mjcf import gains as gain_table
 from synergait.mjcf.scene import Pose, build_scene, character_indices
 
 SIDES = ("left", "right")
+GRAVITY = balance.GRAVITY
+IG2 = 1.0 / (4.0 * GRAVITY * GRAVITY)
 
 
 class ControlPeriodError(ValueError):
@@ -157,6 +160,9 @@ class PhysicsWalker:
         self.ankle_y = {s: hi[f"{s}_ankle_y"] for s in SIDES}
         self.chest = np.array([hi["chest_y"], hi["chest_x"], hi["chest_z"]])
         self.not_leg = {s: np.setdiff1d(np.arange(H), self.leg[s]) for s in SIDES}
+        self.limbs = balance.Limbs(np.stack([self.hip[s] for s in SIDES]), np.stack([self.leg[s] for s in SIDES]),
+                                   np.array([self.knee[s] for s in SIDES]), np.array([self.ankle_y[s] for s in SIDES]),
+                                   self.chest)
         self.mass = float(m.body_subtreemass[self.idx[0].body["pelvis"]])
         # per character: joint ids for axes/anchors, body ids per hinge
         self.jnt = []
@@ -179,7 +185,8 @@ class PhysicsWalker:
         self._servo_stance = np.full(self.n, -1)
         self.controller_time = 0.0
         self.physics_time = 0.0
-        self._init_cpg_steering()
+        self.caps = capabilities(reference)  # the reference's optional capabilities, checked once
+        self.steering = Steering(reference, self.caps, config, self.n, self.dt)
         self.reset()
 
     @staticmethod
@@ -203,46 +210,11 @@ class PhysicsWalker:
             raise ValueError(f"phase0 must lie in [0, 1), got {p[~((p >= 0) & (p < 1))][:3]}")
         return p.copy()
 
-    def _init_cpg_steering(self) -> None:
-        """Resolve the live CPG's styles once: the straight style and, when both are among the
-        reference's styles, the (left, right) turn styles with their yaw rates [rad/s]
-        (``cycle_yaw_delta / duration`` of the shipped turn clips). None without a live CPG."""
-        ref, cfg = self.ref, self.config
-        self._cpg_styles = None
-        self.turn_yaw_rates = None
-        styles = tuple(getattr(ref, "styles", ()) or ())
-        if not (getattr(ref, "live", False) and hasattr(ref, "set_style_weights")
-                and getattr(ref, "style", None) in styles):
-            return
-        K = len(styles)
-        base = np.zeros(K)
-        base[styles.index(ref.style)] = 1.0
-        if cfg.cpg_style_blend not in ("parameters", "hinges"):
-            raise ValueError(f"WalkerConfig.cpg_style_blend = {cfg.cpg_style_blend!r}: expected 'parameters' or 'hinges'")
-        cs = {"K": K, "styles": styles, "base": base, "left": None, "right": None,
-              "hinges": cfg.cpg_style_blend == "hinges", "k0": styles.index(ref.style), "tables": {},
-              "rates": np.array([ref.style_yaw_rate(k) for k in styles])}
-        turn = tuple(cfg.cpg_turn_styles or ())
-        if len(turn) == 2 and all(t in styles for t in turn):
-            from synergait.learning import mocap
-
-            rates = []
-            for name in turn:
-                clip = mocap.shipped_clip(name)
-                rates.append(abs(float(clip.cycle_yaw_delta)) / float(clip.duration))
-            cs.update(left=styles.index(turn[0]), right=styles.index(turn[1]), rate_left=rates[0], rate_right=rates[1])
-            self.turn_yaw_rates = (rates[0], rates[1])  # [rad/s] of the (left, right) turn styles
-        self._cpg_styles = cs
-
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        ref = self.ref
-        if hasattr(ref, "set_weights"):  # a morph starts on its base reference
-            base = np.zeros(len(ref.weights))
-            base[0] = 1.0
-            ref.set_weights(base)
+        ref, caps = self.ref, self.caps
         self.t = 0.0
         self.ticks = 0
         p0 = self.phase0
@@ -256,30 +228,19 @@ class PhysicsWalker:
         legacy = np.where(sp_st > 0.5, sp_st - 1.0, sp_st)  # phase 0: the rule the walker always had
         self.step_start = np.where(p0 == 0.0, legacy, p0 - since)
         self.heading = np.array([p.yaw for p in self.poses], dtype=float)
-        self.yaw_cmd = self.heading.copy()  # the heading the controller walks in now (rate-limited)
-        self.yaw_target = self.heading.copy()  # the commanded heading
-        self._steering = False
-        rate = float(getattr(ref, "yaw_rate", 0.0))
-        turning = rate != 0.0 or (self._cpg_styles is not None and self._cpg_styles["rates"].any())
-        self._style_rate = np.full(self.n, rate) if turning else None
-        self.speed_cmd = np.full(self.n, getattr(ref, "speed_mps", 1.0))
+        self.steering.reset(self.heading)
+        self.speed_cmd = np.full(self.n, caps.speed_mps)
         self._cadence = None  # from speed_cmd at the first tick
         self._cadence_sent = False
         same = bool(np.all(p0 == p0[0]))
-        if getattr(ref, "live", False):  # a running CPG supplies the targets: start it at the start phases
+        if caps.live:  # a running CPG supplies the targets: start it at the start phases
             ref.begin(self.n, self.dt, float(p0[0]) if same else p0)
-        if self._cpg_styles is not None:
-            self._straight_w = np.tile(self._cpg_styles["base"], (self.n, 1))  # (n, K) straight style weights
-            self._style_w = self._straight_w.copy()  # (n, K) weights last sent to the CPG
-            self.turn_blend = np.zeros(self.n)  # u in [-1, 1]: left > 0, right < 0
-            self._hinge_extra = np.zeros_like(self._style_w)
-            self._hinge_any = np.zeros(self.n, dtype=bool)
-        v0 = getattr(ref, "speed_mps", 1.0)
+        v0 = caps.speed_mps
         starts = {}  # start phase -> (q0, qd0, pitch0, roll0, vh): characters on one phase share it
         for ph in np.unique(p0):
             q0, qd0 = ref.sample(float(ph))
             pitch0, roll0 = ref.root_tilt(float(ph))
-            vh = ref.root_velocity(float(ph)) if hasattr(ref, "root_velocity") else np.array([v0, 0.0, 0.0])
+            vh = ref.root_velocity(float(ph)) if caps.root_velocity else np.array([v0, 0.0, 0.0])
             starts[float(ph)] = (q0, qd0, pitch0, roll0, vh)
         for c, (idx, pose) in enumerate(zip(self.idx, self.poses)):
             q0, qd0, pitch0, roll0, vh = starts[float(p0[c])]
@@ -339,119 +300,45 @@ class PhysicsWalker:
         balance feedback.
         """
         if yaw is not None:
-            self.yaw_target[:] = yaw
-            self._steering = True
+            self.steering.command(yaw)
         if speed is not None:
             self.speed_cmd[:] = speed
             self._cadence = None  # recomputed at the next tick
 
-    def _steer(self) -> None:
-        """Advance the walking heading toward the commanded one (and set morph weights)."""
-        err = (self.yaw_target - self.yaw_cmd + np.pi) % (2.0 * np.pi) - np.pi  # (n,)
-        ref = self.ref
-        if hasattr(ref, "set_weights") and len(ref.refs) == 3:
-            u = float(np.clip(err[0] / self.config.turn_blend_rad, -1.0, 1.0))
-            ref.set_weights([1.0 - abs(u), max(u, 0.0), max(-u, 0.0)])
-            rate = abs(ref.yaw_rate - ref.weights[0] * ref._yaw_rates[0])
-        elif self._cpg_styles is not None and self._cpg_styles["left"] is not None:
-            rate = self._steer_cpg(err)
-        else:
-            rate = self.config.max_turn_rate
-        step = rate * self.dt
-        self.yaw_cmd += np.clip(err, -step, step)
+    @property
+    def yaw_cmd(self) -> np.ndarray:
+        """(n,) heading each character walks in now [rad] (rate-limited toward the command)."""
+        return self.steering.yaw_cmd
 
-    def _steer_cpg(self, err: np.ndarray) -> np.ndarray:
-        """Per-character turn blend of the live CPG: u = err / turn_blend_rad clipped to
-        +-``cpg_turn_blend_max`` and quantised to ``style_weight_step``; weights ``(1 - |u|) straight
-        + max(u, 0) left + max(-u, 0) right`` (applied only when they change). Returns the heading
-        rates (n,) [rad/s]: ``max(u, 0) rate_left + max(-u, 0) rate_right``."""
-        cs, cfg = self._cpg_styles, self.config
-        q = cfg.style_weight_step
-        u = np.clip(err / cfg.turn_blend_rad, -cfg.cpg_turn_blend_max, cfg.cpg_turn_blend_max)  # (n,)
-        if q > 0:
-            u = np.round(u / q) * q
-        if (u != self.turn_blend).any():  # the blend moves in steps of style_weight_step: rarely
-            self.turn_blend = u
-            self._send_style_weights(np.arange(self.n))
-        return np.maximum(u, 0.0) * cs["rate_left"] + np.maximum(-u, 0.0) * cs["rate_right"]
+    @property
+    def yaw_target(self) -> np.ndarray:
+        """(n,) commanded heading [rad]."""
+        return self.steering.yaw_target
 
-    def _send_style_weights(self, idx: np.ndarray) -> None:
-        """Compose the selected characters' weights (straight style + turn blend); the rows that
-        changed go to the CPG's morph (``"parameters"``: each call re-morphs its parameters) or to
-        the hinge-space blend of the tick (``"hinges"``: the other styles' tables are built on first use)."""
-        cs = self._cpg_styles
-        u = self.turn_blend[idx]
-        if cs["left"] is None:
-            W = self._straight_w[idx].copy()
-        else:
-            W = (1.0 - np.abs(u))[:, None] * self._straight_w[idx]  # (n_sel, K)
-            W[:, cs["left"]] += np.maximum(u, 0.0)
-            W[:, cs["right"]] += np.maximum(-u, 0.0)
-        changed = np.any(np.abs(W - self._style_w[idx]) > 1e-12, axis=1)
-        if changed.any():
-            rows = idx[changed]
-            if cs["hinges"]:  # the CPG keeps its style; the tick blends the other styles' cycles
-                for k in np.flatnonzero(W[changed].max(0) > 0.0):
-                    self._style_table(int(k))
-                self._style_w[rows] = W[changed]
-                extra = self._style_w.copy()
-                extra[:, cs["k0"]] = 0.0
-                self._hinge_extra = extra  # (n, K) weights of the styles other than the CPG's own
-                self._hinge_any = extra.max(1) > 0.0  # (n,)
-            else:
-                self.ref.set_style_weights(W[changed], rows)
-                self._style_w[rows] = W[changed]
+    @property
+    def turn_yaw_rates(self):
+        """[rad/s] of the live CPG's (left, right) turn styles (None without them)."""
+        return self.steering.turn_yaw_rates
 
-    def _style_table(self, k: int):
-        """(features function, phase shift) of style k's CPG limit cycle (built once, on first use)."""
-        cs = self._cpg_styles
-        tab = cs["tables"].get(k)
-        if tab is None:
-            ref = self.ref
-            if k == cs["k0"]:
-                other = ref
-            else:
-                other = type(ref)(model=ref.model, style=cs["styles"][k], styles=(cs["styles"][k],))
-            # the CPG's own time shift of that style onto this style's foot strikes (one alignment
-            # for both blends): style k plays at phase p what its clip plays at p - shift_k
-            shift = -getattr(ref, "style_phase_shift", {}).get(cs["styles"][k], 0.0)
-            tab = cs["tables"][k] = (other.features, float(shift))
-        return tab
-
-    def _hinge_delta(self, c: int, phi: float, row0: np.ndarray) -> np.ndarray:
-        """Sum over the other styles k of w_ck (row_k(phi + shift_k) - row0): the hinge-space style
-        blend of character c added to the live CPG's targets and the pelvis-attitude row."""
-        tables = self._cpg_styles["tables"]
-        wrow = self._hinge_extra[c]
-        delta = np.zeros_like(row0)
-        for k in np.flatnonzero(wrow):
-            f, shift = tables[int(k)]
-            delta += wrow[k] * (f((phi + shift) % 1.0) - row0)
-        return delta
+    @property
+    def turn_blend(self) -> np.ndarray:
+        return self.steering.turn_blend
 
     def set_straight_style(self, weights, chars=None) -> None:
         """The style weights (n_sel, K) or (K,) over the live CPG reference's ``styles`` that each
         selected character walks straight ahead in (a scenario's style change); with turn styles the
         turn blend of :meth:`set_command`'s heading error goes on top. Rows: non-negative, sum 1."""
-        if self._cpg_styles is None:
-            raise ValueError("set_straight_style needs a live CPG reference (CPGReference) whose styles include "
-                             "its own style")
-        idx = np.arange(self.n) if chars is None else np.arange(self.n)[chars]
-        w = np.broadcast_to(np.asarray(weights, dtype=float), (len(idx), self._cpg_styles["K"]))
-        if np.any(w < -1e-12) or np.any(np.abs(w.sum(1) - 1.0) > 1e-9):
-            raise ValueError(f"straight style weights must be non-negative and sum to 1, got {w[:1]}")
-        self._straight_w[idx] = w
-        self._send_style_weights(idx)
+        self.steering.set_straight_style(weights, chars)
 
     @property
     def straight_style_weights(self) -> np.ndarray | None:
         """(n, K) straight-ahead style weights of each character (None without a live CPG)."""
-        return None if self._cpg_styles is None else self._straight_w.copy()
+        return None if self.steering.styles is None else self.steering.straight_w.copy()
 
     @property
     def style_weights(self) -> np.ndarray | None:
         """(n, K) style weights last sent to the live CPG (None without one)."""
-        return None if self._cpg_styles is None else self._style_w.copy()
+        return None if self.steering.styles is None else self.steering.style_w.copy()
 
     # ------------------------------------------------------------------ the tick
     def control(self) -> np.ndarray:
@@ -463,22 +350,18 @@ class PhysicsWalker:
         m, d, g, ref = self.model, self.data, self.gains, self.ref
         cfg = self.config
         mujoco.mj_subtreeVel(m, d)
-        if self._steering:
-            self._steer()
-        elif self._style_rate is not None:  # a turning style walks its circle: the heading follows it
-            if self._cpg_styles is not None:
-                self._style_rate = self._straight_w @ self._cpg_styles["rates"]
-            self.yaw_cmd += self._style_rate * self.dt
-            self.yaw_target[:] = self.yaw_cmd
+        steer = self.steering
+        steer.advance()
         if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
-            self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / getattr(ref, "speed_mps", 1.0))
+            self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False
         qrefs = np.empty((self.n, self.H))
         period = ref.period_s
         H = self.H
-        feat = getattr(ref, "features", None)
-        live = getattr(ref, "live", False)
-        hinge_blend = self._cpg_styles is not None and self._cpg_styles["hinges"] and feat is not None
+        feat = ref.features if self.caps.features else None
+        live = self.caps.live
+        hinge_blend = steer.styles is not None and steer.styles["hinges"] and feat is not None
+        yaw_cmd, turn_rate = steer.yaw_cmd, steer.turn_rate
         if live:  # one CPG tick for every character; its phase is the gait phase, reset at contact
             if not self._cadence_sent:
                 ref.set_speed(self._cadence)
@@ -526,8 +409,8 @@ class PhysicsWalker:
                 d_nom = 0.0
             if live:
                 q_ref = q_live[c]
-                if hinge_blend and self._hinge_any[c]:
-                    delta = self._hinge_delta(c, phi, row)
+                if hinge_blend and steer.hinge_any[c]:
+                    delta = steer.hinge_delta(c, phi, row)
                     q_ref = q_ref + delta[:H]
                     pitch_r, roll_r, yaw_r = pitch_r + delta[H], roll_r + delta[H + 1], yaw_r + delta[H + 2]
                     d_nom = d_nom + delta[H + 3 + 2 * s_i]
@@ -543,8 +426,8 @@ class PhysicsWalker:
             omega = R3 @ w_loc
             com = d.subtree_com[pel]
             comv = d.subtree_linvel[pel]
-            hy = self.yaw_cmd[c] + g.yaw_scale * yaw_r
-            ch, sh = math.cos(self.yaw_cmd[c]), math.sin(self.yaw_cmd[c])  # heading frame
+            hy = yaw_cmd[c] + g.yaw_scale * yaw_r
+            ch, sh = math.cos(yaw_cmd[c]), math.sin(yaw_cmd[c])  # heading frame
             stance_foot = idx.body[st + "_foot"]
             ankle = xpos[stance_foot]
             dx, dy = com[0] - ankle[0], com[1] - ankle[1]
@@ -566,16 +449,19 @@ class PhysicsWalker:
                 e_v = v_des - v_f
                 vi = self.v_int[c] + e_v * self.dt
                 vi = self.v_int[c] = min(max(vi, -g.speed_int_max), g.speed_int_max)
-                tx = (g.ip_sag * balance.ip_step(v_f, h) + g.sag_offset - g.ip_speed_gain * e_v
-                      - g.speed_ki * vi)
-                ty = g.ip_lat * balance.ip_step(v_l, h) + lat_sign * g.step_width
+                hg = h / GRAVITY
+                tx = (g.ip_sag * v_f * math.sqrt(hg + v_f * v_f * IG2) + g.sag_offset - g.ip_speed_gain * e_v
+                      - g.speed_ki * vi)  # balance.placement_target, fused
+                ty = (g.ip_lat * v_l * math.sqrt(hg + v_l * v_l * IG2) + lat_sign * g.step_width
+                      - g.turn_placement * v_f * turn_rate[c] * hg)  # outward of a curve
                 foot = xpos[idx.body[sw + "_foot"]]
                 fxw, fyw = foot[0] - com[0], foot[1] - com[1]
                 fn_f, fn_l = ch * fxw + sh * fyw, -sh * fxw + ch * fyw  # heading frame, from the COM
                 if self.switch_time[c] != self.t_switch_seen[c]:
                     self.liftoff[c] = (fn_f, fn_l)
                     self.t_switch_seen[c] = self.switch_time[c]
-                sm = balance.smoothstep(progress)
+                sp = min(max(progress, 0.0), 1.0)
+                sm = sp * sp * (3.0 - 2.0 * sp)  # balance.smoothstep
                 lo_f, lo_l = self.liftoff[c]
                 fd_f = lo_f + (tx - lo_f) * sm
                 fd_l = lo_l + (ty - lo_l) * sm
@@ -745,7 +631,7 @@ class PhysicsWalker:
             "mean_speed_mps": float(dist.mean() / max(sim_t, 1e-9)),
             "path_length_m": float(path.mean()),
             "path_speed_mps": float(path.mean() / max(sim_t, 1e-9)),
-            "reference_speed_mps": float(getattr(self.ref, "speed_mps", float("nan"))),
+            "reference_speed_mps": self.caps.speed_mps,
             "tracking_rmse_rad": float(np.sqrt(np.mean((qp_a - qr_a) ** 2))),
             "foot_slip_mps": float(slip_sum / max(slip_n, 1)),
             "realtime_factor": float(sim_t / max(wall, 1e-9)),

@@ -19,6 +19,7 @@ densely once so that sampling in the tick is a table lookup with linear interpol
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -58,6 +59,88 @@ class GaitReference(ABC):
     def root_yaw(self, phase):
         """Pelvis yaw about the heading [rad]; zero by default."""
         return np.zeros_like(np.asarray(phase, dtype=float))
+
+
+# ---------------------------------------------------------------------------------------------
+# optional capabilities of a reference, checked once by the walker (:func:`capabilities`)
+
+
+@runtime_checkable
+class FeatureReference(Protocol):
+    """One table row per tick: ``[q_ref (H), pitch, roll, yaw, com_off_left (2), com_off_right (2),
+    com_vel (2)]`` at a scalar phase."""
+
+    def features(self, phase: float) -> np.ndarray: ...
+
+
+@runtime_checkable
+class RootVelocityReference(Protocol):
+    def root_velocity(self, phase): ...
+
+
+@runtime_checkable
+class LiveReference(Protocol):
+    """A reference that runs (the synergy CPG): started once, stepped every tick, its phase reset at
+    foot contact and held while a late foot has not landed, its cadence set by a factor."""
+
+    live: bool
+
+    def begin(self, n_characters: int, dt: float, phase01=0.0) -> None: ...
+
+    def advance(self): ...
+
+    def reset_phase(self, chars, phase01) -> None: ...
+
+    def hold(self, chars) -> None: ...
+
+    def set_speed(self, factor, chars=None) -> None: ...
+
+
+@runtime_checkable
+class StyleReference(LiveReference, Protocol):
+    """A live reference with morphable styles (the CPG's ``styles``, its own ``style`` among them)."""
+
+    styles: tuple
+    style: str
+    style_phase_shift: dict
+
+    def set_style_weights(self, weights, chars=None) -> None: ...
+
+    def style_yaw_rate(self, name: str) -> float: ...
+
+    def style_reference(self, name: str): ...
+
+
+@runtime_checkable
+class ClipMorph(Protocol):
+    """A weighted blend of clip references (``refs[0]`` the base, then the left and right turn clips)."""
+
+    refs: list
+    weights: np.ndarray
+    clip_yaw_rates: np.ndarray
+
+    def set_weights(self, w) -> None: ...
+
+
+class ReferenceCaps(NamedTuple):
+    """What a reference offers beyond :class:`GaitReference`, resolved once."""
+
+    features: bool
+    root_velocity: bool
+    live: bool
+    styles: bool  # live with morphable styles that include its own
+    clip_morph: bool
+    speed_mps: float  # [m/s], 1.0 when the reference has none
+    yaw_rate: float  # heading rate of the gait [rad/s], 0 when the reference has none
+
+
+def capabilities(ref) -> ReferenceCaps:
+    """The optional capabilities of ``ref`` (the protocols above), checked once."""
+    live = isinstance(ref, LiveReference) and bool(ref.live)
+    styles = live and isinstance(ref, StyleReference) and ref.style in tuple(ref.styles)
+    return ReferenceCaps(features=isinstance(ref, FeatureReference), root_velocity=isinstance(ref, RootVelocityReference),
+                         live=live, styles=styles, clip_morph=isinstance(ref, ClipMorph),
+                         speed_mps=float(getattr(ref, "speed_mps", 1.0)), yaw_rate=float(getattr(ref, "yaw_rate", 0.0)))
 
 
 def _table_lookup(table: np.ndarray, phase):
@@ -271,7 +354,7 @@ class MorphReference(GaitReference):
         self._shift = np.array([r.strike_phase["right"] - base.strike_phase["right"] for r in self.refs])
         self._periods = np.array([r.period_s for r in self.refs])
         self._speeds = np.array([r.speed_mps for r in self.refs])
-        self._yaw_rates = np.array([r.clip.cycle_yaw_delta / r.period_s for r in self.refs])
+        self.clip_yaw_rates = np.array([r.clip.cycle_yaw_delta / r.period_s for r in self.refs])
         self.weights = np.zeros(len(self.refs))
         self.weights[0] = 1.0
         self.period_s = float(self._periods[0])
@@ -286,7 +369,7 @@ class MorphReference(GaitReference):
     @property
     def yaw_rate(self) -> float:
         """Heading rate [rad/s] of the blend (the clips' turn per cycle over their periods)."""
-        return float(self._yaw_rates @ self.weights)
+        return float(self.clip_yaw_rates @ self.weights)
 
     def _blend(self, fn, phase):
         out = None

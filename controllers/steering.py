@@ -1,0 +1,184 @@
+"""Steering of the physics walker: the walking heading, its rate, and the style weights that turn.
+
+:class:`Steering` owns, per character, the commanded heading (``yaw_target``), the heading the
+balance controller walks in now (``yaw_cmd``, rate-limited toward the command) and the heading rate
+(``turn_rate``, for the placement's centripetal term). Without a heading command a turning style walks
+its circle: the heading advances at the style blend's own turn rate (each style's clip's turn per
+cycle, :meth:`CPGReference.style_yaw_rate`). With a command:
+
+* a :class:`~synergait.controllers.reference.MorphReference` (straight walk + left + right turn clips):
+  the turn clips are blended in by character 0's heading error, the heading turns at the blend's rate;
+* a live CPG reference whose styles include ``WalkerConfig.cpg_turn_styles``: per character, its style
+  weights blend its straight style with the turn style by its own heading error (quantised, sent only
+  when they change: ``"parameters"`` to the CPG's eq. 5.4 morph, ``"hinges"`` as a hinge-space blend of
+  the other styles' limit cycles added in the tick, :meth:`hinge_delta`);
+* any other reference: the heading turns at ``WalkerConfig.max_turn_rate``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from synergait.controllers.balance import wrap
+from synergait.controllers.reference import ReferenceCaps
+
+
+class SteeringError(ValueError):
+    """A steering call that the walker's reference or configuration cannot serve."""
+
+
+class Steering:
+    def __init__(self, ref, caps: ReferenceCaps, config, n: int, dt: float):
+        self.ref, self.caps, self.config, self.n, self.dt = ref, caps, config, int(n), float(dt)
+        self.styles = None  # the live CPG's style resolution (None without one)
+        self.turn_yaw_rates = None  # [rad/s] of the (left, right) turn styles
+        if caps.styles:
+            self._init_styles()
+
+    def _init_styles(self) -> None:
+        ref, cfg = self.ref, self.config
+        styles = tuple(ref.styles)
+        K = len(styles)
+        base = np.zeros(K)
+        base[styles.index(ref.style)] = 1.0
+        if cfg.cpg_style_blend not in ("parameters", "hinges"):
+            raise SteeringError(f"WalkerConfig.cpg_style_blend = {cfg.cpg_style_blend!r}: expected 'parameters' or 'hinges'")
+        cs = {"K": K, "styles": styles, "base": base, "left": None, "right": None,
+              "hinges": cfg.cpg_style_blend == "hinges", "k0": styles.index(ref.style), "tables": {},
+              "rates": np.array([ref.style_yaw_rate(k) for k in styles])}
+        turn = tuple(cfg.cpg_turn_styles or ())
+        if len(turn) == 2 and all(t in styles for t in turn):
+            rates = [abs(float(ref.style_yaw_rate(name))) for name in turn]
+            cs.update(left=styles.index(turn[0]), right=styles.index(turn[1]), rate_left=rates[0], rate_right=rates[1])
+            self.turn_yaw_rates = (rates[0], rates[1])
+        self.styles = cs
+
+    # ------------------------------------------------------------------ state
+    def reset(self, headings) -> None:
+        n = self.n
+        self.yaw_cmd = np.array(headings, dtype=float)  # the heading the controller walks in now
+        self.yaw_target = self.yaw_cmd.copy()  # the commanded heading
+        self.turn_rate = np.zeros(n)  # [rad/s]
+        self.commanded = False
+        if self.caps.clip_morph:  # a morph starts on its base reference
+            base = np.zeros(len(self.ref.weights))
+            base[0] = 1.0
+            self.ref.set_weights(base)
+        rate = float(self.caps.yaw_rate)
+        self._style_rate = np.full(n, rate)
+        self._turning = rate != 0.0 or (self.styles is not None and bool(self.styles["rates"].any()))
+        if self.styles is not None:
+            self.straight_w = np.tile(self.styles["base"], (n, 1))  # (n, K) straight style weights
+            self.style_w = self.straight_w.copy()  # (n, K) weights last sent to the CPG
+            self.turn_blend = np.zeros(n)  # u in [-1, 1]: left > 0, right < 0
+            self.hinge_extra = np.zeros_like(self.style_w)
+            self.hinge_any = np.zeros(n, dtype=bool)
+
+    def command(self, yaw) -> None:
+        self.yaw_target[:] = yaw
+        self.commanded = True
+
+    def advance(self) -> None:
+        """One tick: the walking heading toward the command (and the turn blend), or along the style's
+        own turn when there is no command."""
+        if self.commanded:
+            self._steer()
+        elif self._turning:
+            if self.styles is not None:
+                self._style_rate = self.straight_w @ self.styles["rates"]
+            self.yaw_cmd += self._style_rate * self.dt
+            self.yaw_target[:] = self.yaw_cmd
+            self.turn_rate = self._style_rate
+
+    def _steer(self) -> None:
+        err = wrap(self.yaw_target - self.yaw_cmd)  # (n,)
+        ref = self.ref
+        if self.caps.clip_morph and len(ref.refs) == 3:
+            u = float(np.clip(err[0] / self.config.turn_blend_rad, -1.0, 1.0))
+            ref.set_weights([1.0 - abs(u), max(u, 0.0), max(-u, 0.0)])
+            rate = abs(ref.yaw_rate - ref.weights[0] * ref.clip_yaw_rates[0])
+        elif self.styles is not None and self.styles["left"] is not None:
+            rate = self._steer_cpg(err)
+        else:
+            rate = self.config.max_turn_rate
+        step = rate * self.dt
+        turn = np.clip(err, -step, step)
+        self.yaw_cmd += turn
+        self.turn_rate = turn / self.dt
+
+    def _steer_cpg(self, err: np.ndarray) -> np.ndarray:
+        """Per-character turn blend of the live CPG: u = err / turn_blend_rad clipped to
+        +-``cpg_turn_blend_max`` and quantised to ``style_weight_step``; weights ``(1 - |u|) straight
+        + max(u, 0) left + max(-u, 0) right`` (applied only when they change). Returns the heading
+        rates (n,) [rad/s]: ``max(u, 0) rate_left + max(-u, 0) rate_right``."""
+        cs, cfg = self.styles, self.config
+        q = cfg.style_weight_step
+        u = np.clip(err / cfg.turn_blend_rad, -cfg.cpg_turn_blend_max, cfg.cpg_turn_blend_max)  # (n,)
+        if q > 0:
+            u = np.round(u / q) * q
+        if (u != self.turn_blend).any():  # the blend moves in steps of style_weight_step: rarely
+            self.turn_blend = u
+            self._send_style_weights(np.arange(self.n))
+        return np.maximum(u, 0.0) * cs["rate_left"] + np.maximum(-u, 0.0) * cs["rate_right"]
+
+    def _send_style_weights(self, idx: np.ndarray) -> None:
+        """Compose the selected characters' weights (straight style + turn blend); the rows that
+        changed go to the CPG's morph (``"parameters"``: each call re-morphs its parameters) or to
+        the hinge-space blend of the tick (``"hinges"``: the other styles' tables are built on first use)."""
+        cs = self.styles
+        u = self.turn_blend[idx]
+        if cs["left"] is None:
+            W = self.straight_w[idx].copy()
+        else:
+            W = (1.0 - np.abs(u))[:, None] * self.straight_w[idx]  # (n_sel, K)
+            W[:, cs["left"]] += np.maximum(u, 0.0)
+            W[:, cs["right"]] += np.maximum(-u, 0.0)
+        changed = np.any(np.abs(W - self.style_w[idx]) > 1e-12, axis=1)
+        if changed.any():
+            rows = idx[changed]
+            if cs["hinges"]:  # the CPG keeps its style; the tick blends the other styles' cycles
+                for k in np.flatnonzero(W[changed].max(0) > 0.0):
+                    self._style_table(int(k))
+                self.style_w[rows] = W[changed]
+                extra = self.style_w.copy()
+                extra[:, cs["k0"]] = 0.0
+                self.hinge_extra = extra  # (n, K) weights of the styles other than the CPG's own
+                self.hinge_any = extra.max(1) > 0.0  # (n,)
+            else:
+                self.ref.set_style_weights(W[changed], rows)
+                self.style_w[rows] = W[changed]
+
+    def _style_table(self, k: int):
+        """(features function, phase shift) of style k's CPG limit cycle (built once, on first use)."""
+        cs = self.styles
+        tab = cs["tables"].get(k)
+        if tab is None:
+            ref = self.ref
+            other = ref if k == cs["k0"] else ref.style_reference(cs["styles"][k])
+            # the CPG's own time shift of that style onto this style's foot strikes (one alignment
+            # for both blends): style k plays at phase p what its clip plays at p - shift_k
+            shift = -ref.style_phase_shift.get(cs["styles"][k], 0.0)
+            tab = cs["tables"][k] = (other.features, float(shift))
+        return tab
+
+    def hinge_delta(self, c: int, phi: float, row0: np.ndarray) -> np.ndarray:
+        """Sum over the other styles k of w_ck (row_k(phi + shift_k) - row0): the hinge-space style
+        blend of character c added to the live CPG's targets and the pelvis-attitude row."""
+        tables = self.styles["tables"]
+        wrow = self.hinge_extra[c]
+        delta = np.zeros_like(row0)
+        for k in np.flatnonzero(wrow):
+            f, shift = tables[int(k)]
+            delta += wrow[k] * (f((phi + shift) % 1.0) - row0)
+        return delta
+
+    def set_straight_style(self, weights, chars=None) -> None:
+        if self.styles is None:
+            raise SteeringError("set_straight_style needs a live CPG reference (CPGReference) whose styles include "
+                                "its own style")
+        idx = np.arange(self.n) if chars is None else np.arange(self.n)[chars]
+        w = np.broadcast_to(np.asarray(weights, dtype=float), (len(idx), self.styles["K"]))
+        if np.any(w < -1e-12) or np.any(np.abs(w.sum(1) - 1.0) > 1e-9):
+            raise SteeringError(f"straight style weights must be non-negative and sum to 1, got {w[:1]}")
+        self.straight_w[idx] = w
+        self._send_style_weights(idx)
