@@ -47,6 +47,8 @@ class BalanceGains:
     # 0..1: the stance hip's yaw stays on its servo tracking the reference's (a turning gait rotates the
     # pelvis over the stance foot by it), the torso yaw torque on that axis scaled by 1 - this
     stance_yaw_servo: float = 0.0
+    lean_speed: float = 0.0  # [rad s/m]: added pelvis pitch per unit of (desired - actual) forward speed
+    lean_speed_max: float = 0.5  # [m/s] the speed error of lean_speed is clamped to this
     lean: float = 0.0  # added pelvis pitch target [rad] (forward positive)
     roll_scale: float = 1.0  # scale of the reference's pelvis roll
     # swing-hip placement (SIMBICON): sagittal and lateral c_d, c_v
@@ -82,10 +84,14 @@ class BalanceGains:
     swing_track: float = 1.0  # fraction of the foot-position error corrected per tick
     ip_speed_gain: float = 0.0  # [s]: forward step shortened by this x (desired - actual speed)
     swing_yaw_world: float = 0.0  # 0..1: swing hip yaw aims the foot at the walking heading (turning)
+    swing_pelvis_frame: float = 0.0  # 1: the swing hip's rigid-leg rotation in the pelvis's yaw frame
     # Raibert-style speed regulation by foot placement: the forward step is also shortened by
     # speed_ki x the integral of (desired - actual speed) [m], the integral clamped to +-speed_int_max
     speed_ki: float = 0.0  # [1/s]
     speed_int_max: float = 0.3  # [m]
+    # speed commands change the step length with the cadence: the forward step grows by this x
+    # (desired - the style's own speed) [s] (feed-forward; v = step length x cadence)
+    step_speed_ff: float = 0.0
     # walking a curve at speed v and heading rate w: the swing foot lands this x v w h / g outward, so
     # that the ground force carries the centripetal acceleration (0 off, 1 the pendulum's value)
     turn_placement: float = 0.0
@@ -193,26 +199,34 @@ class SwingState(NamedTuple):
     v_int: np.ndarray  # (n,) integral of the speed error [m]
 
 
-def placement_target(g: BalanceGains, v_h, h, v_des, lateral_sign, v_int, dt: float):
+def placement_target(g: BalanceGains, v_h, h, v_des, lateral_sign, v_int, dt: float, turn_rate=0.0, v_nom=None):
     """Swing-foot target (n, 2) from the COM in the heading frame [m]: the inverted-pendulum step of the
     COM velocity ``v_h`` (n, 2) at height ``h`` (n,), plus the forward offset, step width and the speed
-    regulation (``ip_speed_gain`` x error + ``speed_ki`` x its clamped integral). Returns (target, v_int)."""
+    regulation (``ip_speed_gain`` x error + ``speed_ki`` x its clamped integral) and, walking a curve at
+    ``turn_rate`` (n,) [rad/s], ``turn_placement`` x the pendulum's outward offset ``v w h / g``.
+    Returns (target, v_int)."""
     e_v = v_des - v_h[:, 0]
     v_int = np.clip(v_int + e_v * dt, -g.speed_int_max, g.speed_int_max)
     tx = g.ip_sag * ip_step(v_h[:, 0], h) + g.sag_offset - g.ip_speed_gain * e_v - g.speed_ki * v_int
-    ty = g.ip_lat * ip_step(v_h[:, 1], h) + lateral_sign * g.step_width
+    if v_nom is not None:  # a commanded speed other than the style's own: steps longer or shorter by
+        tx = tx + g.step_speed_ff * (v_des - v_nom)  # step_speed_ff x the difference
+    ty = (g.ip_lat * ip_step(v_h[:, 1], h) + lateral_sign * g.step_width
+          - g.turn_placement * v_h[:, 0] * turn_rate * h / GRAVITY)
     return np.stack([tx, ty], axis=1), v_int
 
 
-def swing_hip_offsets(g: BalanceGains, foot_h, liftoff, target, progress, leg_h, leg_down):
+def swing_hip_offsets(g: BalanceGains, foot_h, liftoff, target, progress, leg_h, leg_down, frame_yaw=None):
     """Swing-hip (pitch, roll) changes (n,), (n,) [rad] that move the swing foot toward its path point:
     the path runs from the lift-off point to ``target`` (both (n, 2) from the COM, heading frame) by a
     smoothstep of the step's ``progress``; the foot ``foot_h`` (n, 2) from the COM; the leg by rigid
-    rotation about the hip (``leg_h`` (n, 2) hip-to-foot horizontal, ``leg_down`` (n,) its height)."""
+    rotation about the hip (``leg_h`` (n, 2) hip-to-foot horizontal, ``leg_down`` (n,) its height);
+    ``frame_yaw`` (n,): ``leg_h`` is given in the pelvis's frame, turned by this from the heading's."""
     sm = smoothstep(progress)[:, None]
     want = liftoff + (target - liftoff) * sm
     down = np.maximum(leg_down, 0.2)
     e = g.swing_track * (want - foot_h)
+    if frame_yaw is not None:  # leg_h is in a frame turned by frame_yaw from the heading's: so is the error
+        e = to_heading(frame_yaw, e)
     dpitch = np.arctan2(leg_h[:, 0] + e[:, 0], down) - np.arctan2(leg_h[:, 0], down)
     droll = np.arctan2(leg_h[:, 1] + e[:, 1], down) - np.arctan2(leg_h[:, 1], down)
     return dpitch, droll
@@ -296,6 +310,8 @@ class TickInputs(NamedTuple):
     swing_foot_R: np.ndarray  # (n, 9) swing foot rotation
     yaw_cmd: np.ndarray  # (n,) walking heading [rad]
     v_des: np.ndarray  # (n,) desired forward speed [m/s]
+    turn_rate: np.ndarray  # (n,) heading rate [rad/s]
+    v_nom: np.ndarray  # (n,) the style's own speed x speed_scale [m/s]
     liftoff: np.ndarray  # (n, 2) the stored lift-off point (heading frame, from the COM) [m]
     new_step: np.ndarray  # (n,) bool: a step began since the lift-off point was stored
     v_int: np.ndarray  # (n,) speed-error integral [m]
@@ -332,7 +348,8 @@ def control_arrays(g: BalanceGains, x: TickInputs, limbs: Limbs, kp, kv, mass: f
     lat_sign = np.where(sw == 0, 1.0, -1.0)
     yaw, pitch, roll = pelvis_angles(x.R)
     omega = np.einsum("nij,nj->ni", x.R.reshape(n, 3, 3), x.omega_local)
-    pitch_d = x.tilt_ref[:, 0] + g.lean
+    pitch_d = x.tilt_ref[:, 0] + g.lean + g.lean_speed * np.clip(x.v_des - to_heading(x.yaw_cmd, x.comv)[:, 0],
+                                                                 -g.lean_speed_max, g.lean_speed_max)
     roll_d = x.tilt_ref[:, 1] * g.roll_scale
     hy = x.yaw_cmd + g.yaw_scale * x.tilt_ref[:, 2]
     d_h = to_heading(x.yaw_cmd, x.com - x.ankle)
@@ -342,11 +359,16 @@ def control_arrays(g: BalanceGains, x: TickInputs, limbs: Limbs, kp, kv, mass: f
     liftoff, v_int = x.liftoff, x.v_int
     if g.ip_placement:
         h = np.maximum(x.com[:, 2] - x.ankle[:, 2], 0.3)
-        target, v_int = placement_target(g, v_h, h, x.v_des, lat_sign, x.v_int, dt)
+        target, v_int = placement_target(g, v_h, h, x.v_des, lat_sign, x.v_int, dt, x.turn_rate, x.v_nom)
         foot_h = to_heading(x.yaw_cmd, x.swing_foot - x.com)
         liftoff = np.where(x.new_step[:, None], foot_h, x.liftoff)
         leg = x.swing_foot - x.swing_hip
-        dpitch, droll = swing_hip_offsets(g, foot_h, liftoff, target, x.progress, to_heading(x.yaw_cmd, leg), -leg[:, 2])
+        if g.swing_pelvis_frame:  # the hip moves the foot in the pelvis's frame
+            dpitch, droll = swing_hip_offsets(g, foot_h, liftoff, target, x.progress, to_heading(yaw, leg), -leg[:, 2],
+                                              frame_yaw=yaw - x.yaw_cmd)
+        else:
+            dpitch, droll = swing_hip_offsets(g, foot_h, liftoff, target, x.progress, to_heading(x.yaw_cmd, leg),
+                                              -leg[:, 2])
         tgt[rows, hs[:, 0]] = x.q[rows, hs[:, 0]] - dpitch
         tgt[rows, hs[:, 1]] = x.q[rows, hs[:, 1]] + droll
     else:

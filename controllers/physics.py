@@ -362,6 +362,7 @@ class PhysicsWalker:
         live = self.caps.live
         hinge_blend = steer.styles is not None and steer.styles["hinges"] and feat is not None
         yaw_cmd, turn_rate = steer.yaw_cmd, steer.turn_rate
+        v_nom = self.caps.speed_mps * g.speed_scale  # the style's own speed
         if live:  # one CPG tick for every character; its phase is the gait phase, reset at contact
             if not self._cadence_sent:
                 ref.set_speed(self._cadence)
@@ -434,9 +435,10 @@ class PhysicsWalker:
             d_f, d_l = ch * dx + sh * dy, -sh * dx + ch * dy
             v_f, v_l = ch * comv[0] + sh * comv[1], -sh * comv[0] + ch * comv[1]
             lat_sign = 1.0 if sw == "left" else -1.0
-            pitch_d = pitch_r + g.lean
-            roll_d = roll_r * g.roll_scale
             v_des = self.speed_cmd[c] * g.speed_scale
+            e_lean = min(max(v_des - v_f, -g.lean_speed_max), g.lean_speed_max)
+            pitch_d = pitch_r + g.lean + g.lean_speed * e_lean  # leaning into a speed-up
+            roll_d = roll_r * g.roll_scale
             q = qpos[idx.qpos]
             qd = qvel[idx.qvel]
             hs = self.hip[sw]
@@ -451,7 +453,7 @@ class PhysicsWalker:
                 vi = self.v_int[c] = min(max(vi, -g.speed_int_max), g.speed_int_max)
                 hg = h / GRAVITY
                 tx = (g.ip_sag * v_f * math.sqrt(hg + v_f * v_f * IG2) + g.sag_offset - g.ip_speed_gain * e_v
-                      - g.speed_ki * vi)  # balance.placement_target, fused
+                      - g.speed_ki * vi + g.step_speed_ff * (v_des - v_nom))  # balance.placement_target, fused
                 ty = (g.ip_lat * v_l * math.sqrt(hg + v_l * v_l * IG2) + lat_sign * g.step_width
                       - g.turn_placement * v_f * turn_rate[c] * hg)  # outward of a curve
                 foot = xpos[idx.body[sw + "_foot"]]
@@ -467,11 +469,19 @@ class PhysicsWalker:
                 fd_l = lo_l + (ty - lo_l) * sm
                 hip = d.xanchor[self.jnt[c][hs0]]
                 lx, ly, lz = foot[0] - hip[0], foot[1] - hip[1], foot[2] - hip[2]
-                l_f, l_l = ch * lx + sh * ly, -sh * lx + ch * ly
                 down = max(-lz, 0.2)
                 e = g.swing_track
-                dpitch = math.atan2(l_f + e * (fd_f - fn_f), down) - math.atan2(l_f, down)
-                droll = math.atan2(l_l + e * (fd_l - fn_l), down) - math.atan2(l_l, down)
+                ef, el = e * (fd_f - fn_f), e * (fd_l - fn_l)
+                if g.swing_pelvis_frame:  # the hip moves the foot in the pelvis's frame, not the heading's
+                    cp_, sp_ = math.cos(yaw), math.sin(yaw)
+                    l_f, l_l = cp_ * lx + sp_ * ly, -sp_ * lx + cp_ * ly
+                    dyw = yaw - yaw_cmd[c]
+                    cd_, sd_ = math.cos(dyw), math.sin(dyw)
+                    ef, el = cd_ * ef + sd_ * el, -sd_ * ef + cd_ * el
+                else:
+                    l_f, l_l = ch * lx + sh * ly, -sh * lx + ch * ly
+                dpitch = math.atan2(l_f + ef, down) - math.atan2(l_f, down)
+                droll = math.atan2(l_l + el, down) - math.atan2(l_l, down)
                 tgt[hs0] = q[hs0] - dpitch
                 tgt[hs1] = q[hs1] + droll
             else:

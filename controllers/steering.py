@@ -58,7 +58,6 @@ class Steering:
         n = self.n
         self.yaw_cmd = np.array(headings, dtype=float)  # the heading the controller walks in now
         self.yaw_target = self.yaw_cmd.copy()  # the commanded heading
-        self.turn_rate = np.zeros(n)  # [rad/s]
         self.commanded = False
         if self.caps.clip_morph:  # a morph starts on its base reference
             base = np.zeros(len(self.ref.weights))
@@ -67,6 +66,9 @@ class Steering:
         rate = float(self.caps.yaw_rate)
         self._style_rate = np.full(n, rate)
         self._turning = rate != 0.0 or (self.styles is not None and bool(self.styles["rates"].any()))
+        self._rate_stale = self.styles is not None  # the style blend's turn rate is due
+        self._still = rate == 0.0
+        self.turn_rate = self._style_rate.copy()
         if self.styles is not None:
             self.straight_w = np.tile(self.styles["base"], (n, 1))  # (n, K) straight style weights
             self.style_w = self.straight_w.copy()  # (n, K) weights last sent to the CPG
@@ -84,11 +86,14 @@ class Steering:
         if self.commanded:
             self._steer()
         elif self._turning:
-            if self.styles is not None:
+            if self._rate_stale:  # the straight styles changed: their blend's turn rate
                 self._style_rate = self.straight_w @ self.styles["rates"]
-            self.yaw_cmd += self._style_rate * self.dt
-            self.yaw_target[:] = self.yaw_cmd
-            self.turn_rate = self._style_rate
+                self._rate_stale = False
+                self.turn_rate = self._style_rate
+                self._still = not self._style_rate.any()
+            if not self._still:
+                self.yaw_cmd += self._style_rate * self.dt
+                self.yaw_target[:] = self.yaw_cmd
 
     def _steer(self) -> None:
         err = wrap(self.yaw_target - self.yaw_cmd)  # (n,)
@@ -181,4 +186,5 @@ class Steering:
         if np.any(w < -1e-12) or np.any(np.abs(w.sum(1) - 1.0) > 1e-9):
             raise SteeringError(f"straight style weights must be non-negative and sum to 1, got {w[:1]}")
         self.straight_w[idx] = w
+        self._rate_stale = True
         self._send_style_weights(idx)

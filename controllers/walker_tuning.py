@@ -60,6 +60,7 @@ SPACE: dict[str, tuple[float, float]] = {
     "ip_speed_gain": (0.0, 0.4),
     "speed_ki": (0.0, 1.5),
     "stance_yaw_servo": (0.0, 1.0),
+    "turn_placement": (0.0, 2.0),
 }
 
 

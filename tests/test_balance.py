@@ -41,6 +41,7 @@ def _gather(w: PhysicsWalker, pre: dict, progress: np.ndarray, q_ref: np.ndarray
     s_i = w.stance.astype(int)
     return TickInputs(q_ref=q_ref, tilt_ref=feats[:, H:H + 3], d_nom=feats[np.arange(n), H + 3 + 2 * s_i],
                       stance=s_i, progress=progress, yaw_cmd=w.yaw_cmd.copy(), v_des=w.speed_cmd * w.gains.speed_scale,
+                      turn_rate=w.steering.turn_rate.copy(), v_nom=np.full(n, w.ref.speed_mps * w.gains.speed_scale),
                       liftoff=pre["liftoff"], new_step=w.switch_time != pre["t_switch_seen"], v_int=pre["v_int"],
                       q_switch=w.q_switch.copy(), since_switch=w.t - w.switch_time, **stack)
 
@@ -79,16 +80,20 @@ def _check_ticks(w: PhysicsWalker, ticks: int, start_ticks: int) -> int:
     return switches
 
 
-@pytest.mark.parametrize("gains", [
-    None,  # the shipped gains (Cartesian placement)
-    BalanceGains(ip_placement=0.0, swing_foot_flat=0.5, swing_yaw_world=0.3, stance_yaw_servo=0.5,
-                 speed_ki=0.5, torso_yaw_max=30.0),  # SIMBICON offsets and every optional term
+@pytest.mark.parametrize("clip, gains", [
+    ("walk_forward", None),  # the shipped gains (Cartesian placement)
+    ("walk_forward", BalanceGains(ip_placement=0.0, swing_foot_flat=0.5, swing_yaw_world=0.3, stance_yaw_servo=0.5,
+                 speed_ki=0.5, torso_yaw_max=30.0, turn_placement=1.0, step_speed_ff=0.3,
+                                  lean_speed=0.2)),
+    # a turning clip (its heading turns at 0.42 rad/s): the curve's placement term, the pelvis frame
+    ("turn_left0", BalanceGains(ip_placement=1.0, swing_pelvis_frame=1.0, turn_placement=1.0, swing_yaw_world=0.3)),  # SIMBICON offsets and every optional term
 ])
-def test_fused_tick_equals_the_array_functions(gains):
-    ref = ClipReference(mocap.shipped_clip("walk_forward"))
+def test_fused_tick_equals_the_array_functions(clip, gains):
+    ref = ClipReference(mocap.shipped_clip(clip))
     w = PhysicsWalker(ref, gains, n_characters=2, phase0=np.array([0.0, 0.3]), seed=0)
     w.set_command(speed=0.8 * ref.speed_mps)
     switches = _check_ticks(w, ticks=90, start_ticks=20)
+    assert ref.yaw_rate == 0.0 or np.all(np.abs(w.steering.turn_rate) > 0.3)
     assert switches >= 2  # touch-downs (stance switches, lift-off points, leg blends) were covered
 
 

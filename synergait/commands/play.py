@@ -21,7 +21,8 @@ def register(sub) -> None:
     p.add_argument("--kinematic", action="store_true",
                    help="the synergy CPG's poses moved over the ground by stance-foot pinning (no dynamics); "
                         "prints foot skate and propagation speed")
-    p.add_argument("--clip", default="walk", help="looping clip for the gait reference (name or file)")
+    p.add_argument("--clip", default="walk", help="looping clip for the gait reference: a style of the model or a "
+                   "looping clip file (DeepMimic JSON, BVH), refitted into the model's sources as a new CPG style")
     p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
                    help="gait targets: humanoid: 'cpg' (default; the live synergy CPG, shipped model, style = "
                         "--clip, phase reset at foot contact) or 'clip' (the clip's phase-indexed spline); "
@@ -62,7 +63,8 @@ def format_text(m: dict) -> str:
         f"physics walk ({m['clip']}, {_REFERENCE_NAMES.get(m.get('reference'), m.get('reference'))}, "
         f"{m['n_characters']} character(s)): {state} over {m['seconds']:.1f} s",
         f"  distance        {m['distance_m']:.2f} m",
-        f"  mean speed      {m['mean_speed_mps']:.3f} m/s (reference {m['reference_speed_mps']:.3f} m/s)",
+        f"  mean speed      {m['mean_speed_mps']:.3f} m/s start to end, path {m['path_speed_mps']:.3f} m/s "
+        f"(reference {m['reference_speed_mps']:.3f} m/s)",
         f"  tracking RMSE   {m['tracking_rmse_rad']:.3f} rad (joints vs reference targets)",
         f"  foot slip       {m['foot_slip_mps']:.3f} m/s (feet in contact)",
         f"  realtime factor {m['realtime_factor']:.1f}x",
@@ -99,7 +101,7 @@ def run(args) -> int:
     if args.video:
         m["video"] = args.video
     print(json.dumps(m, indent=2) if args.json else format_text(m))
-    return 0
+    return 1 if m["fell"] else 0  # a character that fell is a failed run
 
 
 def _camera(model, data, body_id):
