@@ -57,10 +57,11 @@ SPACE: dict[str, tuple[float, float]] = {
     "step_width": (-0.02, 0.15),
     "swing_track": (0.2, 1.6),
     "swing_yaw_world": (0.0, 1.0),
-    "ip_speed_gain": (0.0, 0.4),
-    "speed_ki": (0.0, 1.5),
+    "ip_speed_gain": (-0.4, 0.4),
+    "speed_ki": (-1.0, 1.0),
     "stance_yaw_servo": (0.0, 1.0),
     "turn_placement": (0.0, 2.0),
+    "lean_speed": (0.0, 0.4),
 }
 
 

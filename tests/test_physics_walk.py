@@ -118,7 +118,7 @@ def test_shipped_gains_carry_their_command():
     from synergait.paths import DATA_DIR
 
     doc = json.loads((DATA_DIR / "balance_gains.json").read_text())
-    assert doc["command"].startswith("nice -n 10 .venv/bin/python -m synergait.controllers.tuning")
+    assert doc["command"].startswith(".venv/bin/python -m synergait.controllers.walker_tuning")
     assert set(doc["gains"]) == {f.name for f in balance.fields(balance.BalanceGains)}
 
 
