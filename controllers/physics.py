@@ -90,6 +90,14 @@ class WalkerConfig:
     cpg_style_blend: str = "hinges"
 
 
+class _Slices(NamedTuple):
+    qpos: object
+    qvel: object
+    servo: object
+    motor: object
+    jnt: object
+
+
 class RolloutResult(NamedTuple):
     """Arrays sampled every control tick; character axis first where there is one."""
 
@@ -177,6 +185,9 @@ class PhysicsWalker:
         self._jacp = np.zeros((3, m.nv))
         self._touch_adr = [{s: i.sensor_adr[f"{s}_foot_touch"][0] for s in SIDES} for i in self.idx]
         self._leg_dof = [{s: self._as_slice(i.qvel[self.leg[s]]) for s in SIDES} for i in self.idx]
+        # per character: views (slices) where the index sets are contiguous, for the tick's gathers
+        self._slices = [_Slices(self._as_slice(i.qpos), self._as_slice(i.qvel), self._as_slice(i.servo),
+                                self._as_slice(i.motor), self._as_slice(j)) for i, j in zip(self.idx, self.jnt)]
         self._not_leg_mask = {s: np.isin(np.arange(H), self.not_leg[s]).astype(float) for s in SIDES}
         # gravity compensation per hinge: gravity_comp * subtree mass * g, zero on the stance leg
         self._gc_weight = [{s: self.gains.gravity_comp * ms * balance.GRAVITY * self._not_leg_mask[s] for s in SIDES}
@@ -370,7 +381,7 @@ class PhysicsWalker:
             q_live, _, phase_live = ref.advance()
         sensordata, xmat, xpos, qpos, qvel = d.sensordata, d.xmat, d.xpos, d.qpos, d.qvel
         for c in range(self.n):
-            idx = self.idx[c]
+            idx, sl = self.idx[c], self._slices[c]
             pel = idx.body["pelvis"]
             s_i = int(self.stance[c])
             st, sw = SIDES[s_i], SIDES[1 - s_i]
@@ -392,7 +403,7 @@ class PhysicsWalker:
                     ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
                 progress = 0.0
                 self.switch_time[c] = self.t
-                self.q_switch[c] = qpos[idx.qpos]
+                self.q_switch[c] = qpos[sl.qpos]
             elif progress > cfg.max_step_fraction:
                 self.phase[c] = self.step_start[c] + cfg.max_step_fraction * half
                 if live:  # hold the CPG's targets too while waiting for touch-down
@@ -439,8 +450,8 @@ class PhysicsWalker:
             e_lean = min(max(v_des - v_f, -g.lean_speed_max), g.lean_speed_max)
             pitch_d = pitch_r + g.lean + g.lean_speed * e_lean  # leaning into a speed-up
             roll_d = roll_r * g.roll_scale
-            q = qpos[idx.qpos]
-            qd = qvel[idx.qvel]
+            q = qpos[sl.qpos]
+            qd = qvel[sl.qvel]
             hs = self.hip[sw]
             hs0, hs1 = hs[0], hs[1]
             # ---- swing hip in the heading frame
@@ -506,12 +517,11 @@ class PhysicsWalker:
                 tgt[a_y] -= w_flat * fp
                 tgt[a_y + 1] -= w_flat * fr
             # ---- torques
-            jnt = self.jnt[c]
-            axes = d.xaxis[jnt]  # (H, 3)
+            axes = d.xaxis[sl.jnt]  # (H, 3)
             if not g.gravity_comp:
                 tau = np.zeros(H)
             else:  # balance.gravity_compensation on every hinge, the stance leg's masked out (fused)
-                r = d.subtree_com[self.jbody[c]] - d.xanchor[jnt]  # (H, 3)
+                r = d.subtree_com[self.jbody[c]] - d.xanchor[sl.jnt]  # (H, 3)
                 tau = self._gc_weight[c][st] * (axes[:, 0] * r[:, 1] - axes[:, 1] * r[:, 0])
             # pelvis attitude PD (world frame)
             cy, sy = math.cos(yaw), math.sin(yaw)
@@ -541,11 +551,11 @@ class PhysicsWalker:
             tau[leg] -= fw @ self._jacp[:, self._leg_dof[c][st]]  # (a slice: the leg's dofs are contiguous)
             # ---- write
             ctrl = d.ctrl
-            ctrl[idx.servo] = tgt
+            ctrl[sl.servo] = tgt
             ctrl[idx.servo[hst]] = q[hst]
             if g.stance_yaw_servo:
                 ctrl[idx.servo[hst[2]]] = q[hst[2]] + g.stance_yaw_servo * (tgt[hst[2]] - q[hst[2]])
-            ctrl[idx.motor] = tau
+            ctrl[sl.motor] = tau
             if self._servo_stance[c] != s_i:
                 self._set_hip_servos(c, s_i)
         return qrefs
