@@ -88,6 +88,8 @@ class WalkerConfig:
     # style's limit cycle (synthesized by the same CPG) is blended in hinge space, shifted by the
     # CPG's ``style_phase_shift`` (the same alignment as the parameter morph's)
     cpg_style_blend: str = "hinges"
+    # start root velocity: 1 the reference's at the start phase (with its sway), 0 the gait's mean
+    start_velocity_blend: float = 1.0
 
 
 class _Slices(NamedTuple):
@@ -225,7 +227,7 @@ class PhysicsWalker:
     def reset(self) -> None:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        ref, caps = self.ref, self.caps
+        ref, caps, cfg = self.ref, self.caps, self.config
         self.t = 0.0
         self.ticks = 0
         p0 = self.phase0
@@ -252,6 +254,8 @@ class PhysicsWalker:
             q0, qd0 = ref.sample(float(ph))
             pitch0, roll0 = ref.root_tilt(float(ph))
             vh = ref.root_velocity(float(ph)) if caps.root_velocity else np.array([v0, 0.0, 0.0])
+            if cfg.start_velocity_blend < 1.0:  # toward the gait's mean velocity (forward, no sway)
+                vh = cfg.start_velocity_blend * np.asarray(vh) + (1.0 - cfg.start_velocity_blend) * np.array([v0, 0.0, 0.0])
             starts[float(ph)] = (q0, qd0, pitch0, roll0, vh)
         for c, (idx, pose) in enumerate(zip(self.idx, self.poses)):
             q0, qd0, pitch0, roll0, vh = starts[float(p0[c])]
