@@ -52,12 +52,15 @@ import numpy as np
 
 from synergait.controllers import balance
 from synergait.controllers.balance import BalanceGains
-from synergait.controllers.reference import GaitReference
+from synergait.controllers.reference import GaitReference, capabilities
+from synergait.controllers.steering import Steering
 from synergait.mjcf import gains as gain_table
 from synergait.mjcf.scene import Pose, build_scene, character_indices
 from .errors import ControllerError
 
 SIDES = ("left", "right")
+GRAVITY = balance.GRAVITY
+IG2 = 1.0 / (4.0 * GRAVITY * GRAVITY)
 
 
 class ControlPeriodError(ControllerError, ValueError):
@@ -86,6 +89,16 @@ class WalkerConfig:
     # style's limit cycle (synthesized by the same CPG) is blended in hinge space, shifted by the
     # CPG's ``style_phase_shift`` (the same alignment as the parameter morph's)
     cpg_style_blend: str = "hinges"
+    # start root velocity: 1 the reference's at the start phase (with its sway), 0 the gait's mean
+    start_velocity_blend: float = 1.0
+
+
+class _Slices(NamedTuple):
+    qpos: object
+    qvel: object
+    servo: object
+    motor: object
+    jnt: object
 
 
 class RolloutResult(NamedTuple):
@@ -158,6 +171,9 @@ class PhysicsWalker:
         self.ankle_y = {s: hi[f"{s}_ankle_y"] for s in SIDES}
         self.chest = np.array([hi["chest_y"], hi["chest_x"], hi["chest_z"]])
         self.not_leg = {s: np.setdiff1d(np.arange(H), self.leg[s]) for s in SIDES}
+        self.limbs = balance.Limbs(np.stack([self.hip[s] for s in SIDES]), np.stack([self.leg[s] for s in SIDES]),
+                                   np.array([self.knee[s] for s in SIDES]), np.array([self.ankle_y[s] for s in SIDES]),
+                                   self.chest)
         self.mass = float(m.body_subtreemass[self.idx[0].body["pelvis"]])
         # per character: joint ids for axes/anchors, body ids per hinge
         self.jnt = []
@@ -172,6 +188,9 @@ class PhysicsWalker:
         self._jacp = np.zeros((3, m.nv))
         self._touch_adr = [{s: i.sensor_adr[f"{s}_foot_touch"][0] for s in SIDES} for i in self.idx]
         self._leg_dof = [{s: self._as_slice(i.qvel[self.leg[s]]) for s in SIDES} for i in self.idx]
+        # per character: views (slices) where the index sets are contiguous, for the tick's gathers
+        self._slices = [_Slices(self._as_slice(i.qpos), self._as_slice(i.qvel), self._as_slice(i.servo),
+                                self._as_slice(i.motor), self._as_slice(j)) for i, j in zip(self.idx, self.jnt)]
         self._not_leg_mask = {s: np.isin(np.arange(H), self.not_leg[s]).astype(float) for s in SIDES}
         # gravity compensation per hinge: gravity_comp * subtree mass * g, zero on the stance leg
         self._gc_weight = [{s: self.gains.gravity_comp * ms * balance.GRAVITY * self._not_leg_mask[s] for s in SIDES}
@@ -180,7 +199,8 @@ class PhysicsWalker:
         self._servo_stance = np.full(self.n, -1)
         self.controller_time = 0.0
         self.physics_time = 0.0
-        self._init_cpg_steering()
+        self.caps = capabilities(reference)  # the reference's optional capabilities, checked once
+        self.steering = Steering(reference, self.caps, config, self.n, self.dt)
         self.reset()
 
     @staticmethod
@@ -204,45 +224,11 @@ class PhysicsWalker:
             raise ValueError(f"phase0 must lie in [0, 1), got {p[~((p >= 0) & (p < 1))][:3]}")
         return p.copy()
 
-    def _init_cpg_steering(self) -> None:
-        """Resolve the live CPG's styles once: the straight style and, when both are among the
-        reference's styles, the (left, right) turn styles with their yaw rates [rad/s]
-        (``cycle_yaw_delta / duration`` of the shipped turn clips). None without a live CPG."""
-        ref, cfg = self.ref, self.config
-        self._cpg_styles = None
-        self.turn_yaw_rates = None
-        styles = tuple(getattr(ref, "styles", ()) or ())
-        if not (getattr(ref, "live", False) and hasattr(ref, "set_style_weights")
-                and getattr(ref, "style", None) in styles):
-            return
-        K = len(styles)
-        base = np.zeros(K)
-        base[styles.index(ref.style)] = 1.0
-        if cfg.cpg_style_blend not in ("parameters", "hinges"):
-            raise ValueError(f"WalkerConfig.cpg_style_blend = {cfg.cpg_style_blend!r}: expected 'parameters' or 'hinges'")
-        cs = {"K": K, "styles": styles, "base": base, "left": None, "right": None,
-              "hinges": cfg.cpg_style_blend == "hinges", "k0": styles.index(ref.style), "tables": {}}
-        turn = tuple(cfg.cpg_turn_styles or ())
-        if len(turn) == 2 and all(t in styles for t in turn):
-            from synergait.learning import mocap
-
-            rates = []
-            for name in turn:
-                clip = mocap.shipped_clip(name)
-                rates.append(abs(float(clip.cycle_yaw_delta)) / float(clip.duration))
-            cs.update(left=styles.index(turn[0]), right=styles.index(turn[1]), rate_left=rates[0], rate_right=rates[1])
-            self.turn_yaw_rates = (rates[0], rates[1])  # [rad/s] of the (left, right) turn styles
-        self._cpg_styles = cs
-
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        ref = self.ref
-        if hasattr(ref, "set_weights"):  # a morph starts on its base reference
-            base = np.zeros(len(ref.weights))
-            base[0] = 1.0
-            ref.set_weights(base)
+        ref, caps, cfg = self.ref, self.caps, self.config
         self.t = 0.0
         self.ticks = 0
         p0 = self.phase0
@@ -256,27 +242,21 @@ class PhysicsWalker:
         legacy = np.where(sp_st > 0.5, sp_st - 1.0, sp_st)  # phase 0: the rule the walker always had
         self.step_start = np.where(p0 == 0.0, legacy, p0 - since)
         self.heading = np.array([p.yaw for p in self.poses], dtype=float)
-        self.yaw_cmd = self.heading.copy()  # the heading the controller walks in now (rate-limited)
-        self.yaw_target = self.heading.copy()  # the commanded heading
-        self._steering = False
-        self.speed_cmd = np.full(self.n, getattr(ref, "speed_mps", 1.0))
+        self.steering.reset(self.heading)
+        self.speed_cmd = np.full(self.n, caps.speed_mps)
         self._cadence = None  # from speed_cmd at the first tick
         self._cadence_sent = False
         same = bool(np.all(p0 == p0[0]))
-        if getattr(ref, "live", False):  # a running CPG supplies the targets: start it at the start phases
+        if caps.live:  # a running CPG supplies the targets: start it at the start phases
             ref.begin(self.n, self.dt, float(p0[0]) if same else p0)
-        if self._cpg_styles is not None:
-            self._straight_w = np.tile(self._cpg_styles["base"], (self.n, 1))  # (n, K) straight style weights
-            self._style_w = self._straight_w.copy()  # (n, K) weights last sent to the CPG
-            self.turn_blend = np.zeros(self.n)  # u in [-1, 1]: left > 0, right < 0
-            self._hinge_extra = np.zeros_like(self._style_w)
-            self._hinge_any = np.zeros(self.n, dtype=bool)
-        v0 = getattr(ref, "speed_mps", 1.0)
+        v0 = caps.speed_mps
         starts = {}  # start phase -> (q0, qd0, pitch0, roll0, vh): characters on one phase share it
         for ph in np.unique(p0):
             q0, qd0 = ref.sample(float(ph))
             pitch0, roll0 = ref.root_tilt(float(ph))
-            vh = ref.root_velocity(float(ph)) if hasattr(ref, "root_velocity") else np.array([v0, 0.0, 0.0])
+            vh = ref.root_velocity(float(ph)) if caps.root_velocity else np.array([v0, 0.0, 0.0])
+            if cfg.start_velocity_blend < 1.0:  # toward the gait's mean velocity (forward, no sway)
+                vh = cfg.start_velocity_blend * np.asarray(vh) + (1.0 - cfg.start_velocity_blend) * np.array([v0, 0.0, 0.0])
             starts[float(ph)] = (q0, qd0, pitch0, roll0, vh)
         for c, (idx, pose) in enumerate(zip(self.idx, self.poses)):
             q0, qd0, pitch0, roll0, vh = starts[float(p0[c])]
@@ -300,6 +280,7 @@ class PhysicsWalker:
         for c, idx in enumerate(self.idx):
             d.ctrl[idx.servo] = starts[float(p0[c])][0]
         mujoco.mj_forward(m, d)
+        self.v_int = np.zeros(self.n)  # integral of the speed error [m] (speed regulation by placement)
         self.switch_time = np.full(self.n, -1e9)
         self.t_switch_seen = np.full(self.n, np.nan)
         self.liftoff = np.zeros((self.n, 2))
@@ -335,119 +316,45 @@ class PhysicsWalker:
         balance feedback.
         """
         if yaw is not None:
-            self.yaw_target[:] = yaw
-            self._steering = True
+            self.steering.command(yaw)
         if speed is not None:
             self.speed_cmd[:] = speed
             self._cadence = None  # recomputed at the next tick
 
-    def _steer(self) -> None:
-        """Advance the walking heading toward the commanded one (and set morph weights)."""
-        err = (self.yaw_target - self.yaw_cmd + np.pi) % (2.0 * np.pi) - np.pi  # (n,)
-        ref = self.ref
-        if hasattr(ref, "set_weights") and len(ref.refs) == 3:
-            u = float(np.clip(err[0] / self.config.turn_blend_rad, -1.0, 1.0))
-            ref.set_weights([1.0 - abs(u), max(u, 0.0), max(-u, 0.0)])
-            rate = abs(ref.yaw_rate - ref.weights[0] * ref._yaw_rates[0])
-        elif self._cpg_styles is not None and self._cpg_styles["left"] is not None:
-            rate = self._steer_cpg(err)
-        else:
-            rate = self.config.max_turn_rate
-        step = rate * self.dt
-        self.yaw_cmd += np.clip(err, -step, step)
+    @property
+    def yaw_cmd(self) -> np.ndarray:
+        """(n,) heading each character walks in now [rad] (rate-limited toward the command)."""
+        return self.steering.yaw_cmd
 
-    def _steer_cpg(self, err: np.ndarray) -> np.ndarray:
-        """Per-character turn blend of the live CPG: u = err / turn_blend_rad clipped to
-        +-``cpg_turn_blend_max`` and quantised to ``style_weight_step``; weights ``(1 - |u|) straight
-        + max(u, 0) left + max(-u, 0) right`` (applied only when they change). Returns the heading
-        rates (n,) [rad/s]: ``max(u, 0) rate_left + max(-u, 0) rate_right``."""
-        cs, cfg = self._cpg_styles, self.config
-        q = cfg.style_weight_step
-        u = np.clip(err / cfg.turn_blend_rad, -cfg.cpg_turn_blend_max, cfg.cpg_turn_blend_max)  # (n,)
-        if q > 0:
-            u = np.round(u / q) * q
-        if (u != self.turn_blend).any():  # the blend moves in steps of style_weight_step: rarely
-            self.turn_blend = u
-            self._send_style_weights(np.arange(self.n))
-        return np.maximum(u, 0.0) * cs["rate_left"] + np.maximum(-u, 0.0) * cs["rate_right"]
+    @property
+    def yaw_target(self) -> np.ndarray:
+        """(n,) commanded heading [rad]."""
+        return self.steering.yaw_target
 
-    def _send_style_weights(self, idx: np.ndarray) -> None:
-        """Compose the selected characters' weights (straight style + turn blend); the rows that
-        changed go to the CPG's morph (``"parameters"``: each call re-morphs its parameters) or to
-        the hinge-space blend of the tick (``"hinges"``: the other styles' tables are built on first use)."""
-        cs = self._cpg_styles
-        u = self.turn_blend[idx]
-        if cs["left"] is None:
-            W = self._straight_w[idx].copy()
-        else:
-            W = (1.0 - np.abs(u))[:, None] * self._straight_w[idx]  # (n_sel, K)
-            W[:, cs["left"]] += np.maximum(u, 0.0)
-            W[:, cs["right"]] += np.maximum(-u, 0.0)
-        changed = np.any(np.abs(W - self._style_w[idx]) > 1e-12, axis=1)
-        if changed.any():
-            rows = idx[changed]
-            if cs["hinges"]:  # the CPG keeps its style; the tick blends the other styles' cycles
-                for k in np.flatnonzero(W[changed].max(0) > 0.0):
-                    self._style_table(int(k))
-                self._style_w[rows] = W[changed]
-                extra = self._style_w.copy()
-                extra[:, cs["k0"]] = 0.0
-                self._hinge_extra = extra  # (n, K) weights of the styles other than the CPG's own
-                self._hinge_any = extra.max(1) > 0.0  # (n,)
-            else:
-                self.ref.set_style_weights(W[changed], rows)
-                self._style_w[rows] = W[changed]
+    @property
+    def turn_yaw_rates(self):
+        """[rad/s] of the live CPG's (left, right) turn styles (None without them)."""
+        return self.steering.turn_yaw_rates
 
-    def _style_table(self, k: int):
-        """(features function, phase shift) of style k's CPG limit cycle (built once, on first use)."""
-        cs = self._cpg_styles
-        tab = cs["tables"].get(k)
-        if tab is None:
-            ref = self.ref
-            if k == cs["k0"]:
-                other = ref
-            else:
-                other = type(ref)(model=ref.model, style=cs["styles"][k], styles=(cs["styles"][k],))
-            # the CPG's own time shift of that style onto this style's foot strikes (one alignment
-            # for both blends): style k plays at phase p what its clip plays at p - shift_k
-            shift = -getattr(ref, "style_phase_shift", {}).get(cs["styles"][k], 0.0)
-            tab = cs["tables"][k] = (other.features, float(shift))
-        return tab
-
-    def _hinge_delta(self, c: int, phi: float, row0: np.ndarray) -> np.ndarray:
-        """Sum over the other styles k of w_ck (row_k(phi + shift_k) - row0): the hinge-space style
-        blend of character c added to the live CPG's targets and the pelvis-attitude row."""
-        tables = self._cpg_styles["tables"]
-        wrow = self._hinge_extra[c]
-        delta = np.zeros_like(row0)
-        for k in np.flatnonzero(wrow):
-            f, shift = tables[int(k)]
-            delta += wrow[k] * (f((phi + shift) % 1.0) - row0)
-        return delta
+    @property
+    def turn_blend(self) -> np.ndarray:
+        return self.steering.turn_blend
 
     def set_straight_style(self, weights, chars=None) -> None:
         """The style weights (n_sel, K) or (K,) over the live CPG reference's ``styles`` that each
         selected character walks straight ahead in (a scenario's style change); with turn styles the
         turn blend of :meth:`set_command`'s heading error goes on top. Rows: non-negative, sum 1."""
-        if self._cpg_styles is None:
-            raise ValueError("set_straight_style needs a live CPG reference (CPGReference) whose styles include "
-                             "its own style")
-        idx = np.arange(self.n) if chars is None else np.arange(self.n)[chars]
-        w = np.broadcast_to(np.asarray(weights, dtype=float), (len(idx), self._cpg_styles["K"]))
-        if np.any(w < -1e-12) or np.any(np.abs(w.sum(1) - 1.0) > 1e-9):
-            raise ValueError(f"straight style weights must be non-negative and sum to 1, got {w[:1]}")
-        self._straight_w[idx] = w
-        self._send_style_weights(idx)
+        self.steering.set_straight_style(weights, chars)
 
     @property
     def straight_style_weights(self) -> np.ndarray | None:
         """(n, K) straight-ahead style weights of each character (None without a live CPG)."""
-        return None if self._cpg_styles is None else self._straight_w.copy()
+        return None if self.steering.styles is None else self.steering.straight_w.copy()
 
     @property
     def style_weights(self) -> np.ndarray | None:
         """(n, K) style weights last sent to the live CPG (None without one)."""
-        return None if self._cpg_styles is None else self._style_w.copy()
+        return None if self.steering.styles is None else self.steering.style_w.copy()
 
     # ------------------------------------------------------------------ the tick
     def control(self) -> np.ndarray:
@@ -459,17 +366,19 @@ class PhysicsWalker:
         m, d, g, ref = self.model, self.data, self.gains, self.ref
         cfg = self.config
         mujoco.mj_subtreeVel(m, d)
-        if self._steering:
-            self._steer()
+        steer = self.steering
+        steer.advance()
         if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
-            self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / getattr(ref, "speed_mps", 1.0))
+            self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False
         qrefs = np.empty((self.n, self.H))
         period = ref.period_s
         H = self.H
-        feat = getattr(ref, "features", None)
-        live = getattr(ref, "live", False)
-        hinge_blend = self._cpg_styles is not None and self._cpg_styles["hinges"] and feat is not None
+        feat = ref.features if self.caps.features else None
+        live = self.caps.live
+        hinge_blend = steer.styles is not None and steer.styles["hinges"] and feat is not None
+        yaw_cmd, turn_rate = steer.yaw_cmd, steer.turn_rate
+        v_nom = self.caps.speed_mps * g.speed_scale  # the style's own speed
         if live:  # one CPG tick for every character; its phase is the gait phase, reset at contact
             if not self._cadence_sent:
                 ref.set_speed(self._cadence)
@@ -477,7 +386,7 @@ class PhysicsWalker:
             q_live, _, phase_live = ref.advance()
         sensordata, xmat, xpos, qpos, qvel = d.sensordata, d.xmat, d.xpos, d.qpos, d.qvel
         for c in range(self.n):
-            idx = self.idx[c]
+            idx, sl = self.idx[c], self._slices[c]
             pel = idx.body["pelvis"]
             s_i = int(self.stance[c])
             st, sw = SIDES[s_i], SIDES[1 - s_i]
@@ -499,7 +408,7 @@ class PhysicsWalker:
                     ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
                 progress = 0.0
                 self.switch_time[c] = self.t
-                self.q_switch[c] = qpos[idx.qpos]
+                self.q_switch[c] = qpos[sl.qpos]
             elif progress > cfg.max_step_fraction:
                 self.phase[c] = self.step_start[c] + cfg.max_step_fraction * half
                 if live:  # hold the CPG's targets too while waiting for touch-down
@@ -517,8 +426,8 @@ class PhysicsWalker:
                 d_nom = 0.0
             if live:
                 q_ref = q_live[c]
-                if hinge_blend and self._hinge_any[c]:
-                    delta = self._hinge_delta(c, phi, row)
+                if hinge_blend and steer.hinge_any[c]:
+                    delta = steer.hinge_delta(c, phi, row)
                     q_ref = q_ref + delta[:H]
                     pitch_r, roll_r, yaw_r = pitch_r + delta[H], roll_r + delta[H + 1], yaw_r + delta[H + 2]
                     d_nom = d_nom + delta[H + 3 + 2 * s_i]
@@ -534,19 +443,20 @@ class PhysicsWalker:
             omega = R3 @ w_loc
             com = d.subtree_com[pel]
             comv = d.subtree_linvel[pel]
-            hy = self.yaw_cmd[c] + g.yaw_scale * yaw_r
-            ch, sh = math.cos(self.yaw_cmd[c]), math.sin(self.yaw_cmd[c])  # heading frame
+            hy = yaw_cmd[c] + g.yaw_scale * yaw_r
+            ch, sh = math.cos(yaw_cmd[c]), math.sin(yaw_cmd[c])  # heading frame
             stance_foot = idx.body[st + "_foot"]
             ankle = xpos[stance_foot]
             dx, dy = com[0] - ankle[0], com[1] - ankle[1]
             d_f, d_l = ch * dx + sh * dy, -sh * dx + ch * dy
             v_f, v_l = ch * comv[0] + sh * comv[1], -sh * comv[0] + ch * comv[1]
             lat_sign = 1.0 if sw == "left" else -1.0
-            pitch_d = pitch_r + g.lean
-            roll_d = roll_r * g.roll_scale
             v_des = self.speed_cmd[c] * g.speed_scale
-            q = qpos[idx.qpos]
-            qd = qvel[idx.qvel]
+            e_lean = min(max(v_des - v_f, -g.lean_speed_max), g.lean_speed_max)
+            pitch_d = pitch_r + g.lean + g.lean_speed * e_lean  # leaning into a speed-up
+            roll_d = roll_r * g.roll_scale
+            q = qpos[sl.qpos]
+            qd = qvel[sl.qvel]
             hs = self.hip[sw]
             hs0, hs1 = hs[0], hs[1]
             # ---- swing hip in the heading frame
@@ -554,25 +464,40 @@ class PhysicsWalker:
                 # Cartesian placement: foot target relative to the COM from the inverted pendulum,
                 # reached along a smooth path from lift-off; hip pitch/roll by rigid leg rotation.
                 h = max(com[2] - ankle[2], 0.3)
-                tx = g.ip_sag * balance.ip_step(v_f, h) + g.sag_offset - g.ip_speed_gain * (v_des - v_f)
-                ty = g.ip_lat * balance.ip_step(v_l, h) + lat_sign * g.step_width
+                e_v = v_des - v_f
+                vi = self.v_int[c] + e_v * self.dt
+                vi = self.v_int[c] = min(max(vi, -g.speed_int_max), g.speed_int_max)
+                hg = h / GRAVITY
+                tx = (g.ip_sag * v_f * math.sqrt(hg + v_f * v_f * IG2) + g.sag_offset - g.ip_speed_gain * e_v
+                      - g.speed_ki * vi + g.step_speed_ff * (v_des - v_nom))  # balance.placement_target, fused
+                ty = (g.ip_lat * v_l * math.sqrt(hg + v_l * v_l * IG2) + lat_sign * g.step_width
+                      - g.turn_placement * v_f * turn_rate[c] * hg)  # outward of a curve
                 foot = xpos[idx.body[sw + "_foot"]]
                 fxw, fyw = foot[0] - com[0], foot[1] - com[1]
                 fn_f, fn_l = ch * fxw + sh * fyw, -sh * fxw + ch * fyw  # heading frame, from the COM
                 if self.switch_time[c] != self.t_switch_seen[c]:
                     self.liftoff[c] = (fn_f, fn_l)
                     self.t_switch_seen[c] = self.switch_time[c]
-                sm = balance.smoothstep(progress)
+                sp = min(max(progress, 0.0), 1.0)
+                sm = sp * sp * (3.0 - 2.0 * sp)  # balance.smoothstep
                 lo_f, lo_l = self.liftoff[c]
                 fd_f = lo_f + (tx - lo_f) * sm
                 fd_l = lo_l + (ty - lo_l) * sm
                 hip = d.xanchor[self.jnt[c][hs0]]
                 lx, ly, lz = foot[0] - hip[0], foot[1] - hip[1], foot[2] - hip[2]
-                l_f, l_l = ch * lx + sh * ly, -sh * lx + ch * ly
                 down = max(-lz, 0.2)
                 e = g.swing_track
-                dpitch = math.atan2(l_f + e * (fd_f - fn_f), down) - math.atan2(l_f, down)
-                droll = math.atan2(l_l + e * (fd_l - fn_l), down) - math.atan2(l_l, down)
+                ef, el = e * (fd_f - fn_f), e * (fd_l - fn_l)
+                if g.swing_pelvis_frame:  # the hip moves the foot in the pelvis's frame, not the heading's
+                    cp_, sp_ = math.cos(yaw), math.sin(yaw)
+                    l_f, l_l = cp_ * lx + sp_ * ly, -sp_ * lx + cp_ * ly
+                    dyw = yaw - yaw_cmd[c]
+                    cd_, sd_ = math.cos(dyw), math.sin(dyw)
+                    ef, el = cd_ * ef + sd_ * el, -sd_ * ef + cd_ * el
+                else:
+                    l_f, l_l = ch * lx + sh * ly, -sh * lx + ch * ly
+                dpitch = math.atan2(l_f + ef, down) - math.atan2(l_f, down)
+                droll = math.atan2(l_l + el, down) - math.atan2(l_l, down)
                 tgt[hs0] = q[hs0] - dpitch
                 tgt[hs1] = q[hs1] + droll
             else:
@@ -597,12 +522,11 @@ class PhysicsWalker:
                 tgt[a_y] -= w_flat * fp
                 tgt[a_y + 1] -= w_flat * fr
             # ---- torques
-            jnt = self.jnt[c]
-            axes = d.xaxis[jnt]  # (H, 3)
+            axes = d.xaxis[sl.jnt]  # (H, 3)
             if not g.gravity_comp:
                 tau = np.zeros(H)
             else:  # balance.gravity_compensation on every hinge, the stance leg's masked out (fused)
-                r = d.subtree_com[self.jbody[c]] - d.xanchor[jnt]  # (H, 3)
+                r = d.subtree_com[self.jbody[c]] - d.xanchor[sl.jnt]  # (H, 3)
                 tau = self._gc_weight[c][st] * (axes[:, 0] * r[:, 1] - axes[:, 1] * r[:, 0])
             # pelvis attitude PD (world frame)
             cy, sy = math.cos(yaw), math.sin(yaw)
@@ -612,12 +536,15 @@ class PhysicsWalker:
             t_p = g.torso_kp_pitch * (pitch_d - pitch) - g.torso_kd_pitch * wy
             e_y = (hy - yaw + math.pi) % (2.0 * math.pi) - math.pi
             t_y = g.torso_kp_yaw * e_y - g.torso_kd_yaw * omega[2]
+            t_y = min(max(t_y, -g.torso_yaw_max), g.torso_yaw_max)
             tau_torso = np.array([cy * t_r - sy * t_p, sy * t_r + cy * t_p, t_y])
             both = self._hip_chest[sw]
             servo = self.kp[both] * (tgt[both] - q[both]) - self.kv[both] * qd[both]  # predicted servo torques
             tau_other = (servo + tau[both]) @ axes[both]  # swing hip + chest torque on the pelvis side, world
             hst = self.hip[st]
             tau[hst] = axes[hst] @ (-tau_torso - tau_other)
+            if g.stance_yaw_servo:  # the stance hip's yaw tracks the reference on its servo, the torso
+                tau[hst[2]] *= 1.0 - g.stance_yaw_servo  # yaw torque shares it
             # virtual force on the COM through the stance leg (Jacobian transpose)
             fx = self.mass * g.vf_kv_sag * (v_des - v_f)
             fy = self.mass * (g.vf_kd_lat * (lat_sign * g.lat_offset - d_l) - g.vf_kv_lat * v_l)
@@ -629,9 +556,11 @@ class PhysicsWalker:
             tau[leg] -= fw @ self._jacp[:, self._leg_dof[c][st]]  # (a slice: the leg's dofs are contiguous)
             # ---- write
             ctrl = d.ctrl
-            ctrl[idx.servo] = tgt
+            ctrl[sl.servo] = tgt
             ctrl[idx.servo[hst]] = q[hst]
-            ctrl[idx.motor] = tau
+            if g.stance_yaw_servo:
+                ctrl[idx.servo[hst[2]]] = q[hst[2]] + g.stance_yaw_servo * (tgt[hst[2]] - q[hst[2]])
+            ctrl[sl.motor] = tau
             if self._servo_stance[c] != s_i:
                 self._set_hip_servos(c, s_i)
         return qrefs
@@ -643,6 +572,9 @@ class PhysicsWalker:
         m.actuator_gainprm[idx.servo[hst], 0] = 0.0
         m.actuator_biasprm[idx.servo[hst], 1] = 0.0
         m.actuator_biasprm[idx.servo[hst], 2] = -self.gains.stance_hip_kv
+        if self.gains.stance_yaw_servo:  # the stance hip's yaw servo keeps its stiffness
+            m.actuator_gainprm[idx.servo[hst[2]], 0] = self.kp[hst[2]]
+            m.actuator_biasprm[idx.servo[hst[2]], 1] = -self.kp[hst[2]]
         m.actuator_gainprm[idx.servo[hsw], 0] = self.kp[hsw]
         m.actuator_biasprm[idx.servo[hsw], 1] = -self.kp[hsw]
         m.actuator_biasprm[idx.servo[hsw], 2] = -self.kv[hsw]
@@ -713,13 +645,18 @@ class PhysicsWalker:
         start = np.array([[p.x, p.y] for p in self.poses])
         dist = np.linalg.norm(pel_a[:, -1, :2] - start, axis=-1)
         sim_t = T[-1] if T else 0.0
+        # pelvis horizontal path length (a turning style walking a circle counts), from the start pose
+        track = np.concatenate([start[:, None, :], pel_a[:, :, :2]], axis=1)
+        path = np.linalg.norm(np.diff(track, axis=1), axis=-1).sum(axis=1)  # (n,)
         metrics = {
             "seconds": float(sim_t),
             "fell": bool(self.fell.any()),
             "fall_time_s": None if not self.fell.any() else float(np.nanmin(self.fall_time)),
             "distance_m": float(dist.mean()),
             "mean_speed_mps": float(dist.mean() / max(sim_t, 1e-9)),
-            "reference_speed_mps": float(getattr(self.ref, "speed_mps", float("nan"))),
+            "path_length_m": float(path.mean()),
+            "path_speed_mps": float(path.mean() / max(sim_t, 1e-9)),
+            "reference_speed_mps": self.caps.speed_mps,
             "tracking_rmse_rad": float(np.sqrt(np.mean((qp_a - qr_a) ** 2))),
             "foot_slip_mps": float(slip_sum / max(slip_n, 1)),
             "realtime_factor": float(sim_t / max(wall, 1e-9)),

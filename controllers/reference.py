@@ -19,6 +19,7 @@ densely once so that sampling in the tick is a table lookup with linear interpol
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -26,6 +27,16 @@ from scipy.spatial.transform import Rotation
 
 from synergait.learning import mocap
 from .errors import ControllerError
+
+
+# a foot strikes this much of a cycle before the feet are furthest apart (measured on walk.txt:
+# sole touch-down 0.44 / 0.94, spread extremes 0.50 / 0.99)
+STRIKE_LEAD = 0.06
+# heading rates below this [rad/s] (a circle of 6.7 m radius at 1 m/s) are a clip's yaw drift, not a
+# turn (walk.txt: 0.095 rad/s of yaw over a straight cycle, a mirrored half cycle)
+TURN_DEADBAND = 0.15
+# the sole-height touch-down is kept where it lies within this of the spread's estimate [cycles]
+STRIKE_AGREE = 0.06
 
 
 class GaitReferenceError(ControllerError, ValueError):
@@ -49,6 +60,88 @@ class GaitReference(ABC):
     def root_yaw(self, phase):
         """Pelvis yaw about the heading [rad]; zero by default."""
         return np.zeros_like(np.asarray(phase, dtype=float))
+
+
+# ---------------------------------------------------------------------------------------------
+# optional capabilities of a reference, checked once by the walker (:func:`capabilities`)
+
+
+@runtime_checkable
+class FeatureReference(Protocol):
+    """One table row per tick: ``[q_ref (H), pitch, roll, yaw, com_off_left (2), com_off_right (2),
+    com_vel (2)]`` at a scalar phase."""
+
+    def features(self, phase: float) -> np.ndarray: ...
+
+
+@runtime_checkable
+class RootVelocityReference(Protocol):
+    def root_velocity(self, phase): ...
+
+
+@runtime_checkable
+class LiveReference(Protocol):
+    """A reference that runs (the synergy CPG): started once, stepped every tick, its phase reset at
+    foot contact and held while a late foot has not landed, its cadence set by a factor."""
+
+    live: bool
+
+    def begin(self, n_characters: int, dt: float, phase01=0.0) -> None: ...
+
+    def advance(self): ...
+
+    def reset_phase(self, chars, phase01) -> None: ...
+
+    def hold(self, chars) -> None: ...
+
+    def set_speed(self, factor, chars=None) -> None: ...
+
+
+@runtime_checkable
+class StyleReference(LiveReference, Protocol):
+    """A live reference with morphable styles (the CPG's ``styles``, its own ``style`` among them)."""
+
+    styles: tuple
+    style: str
+    style_phase_shift: dict
+
+    def set_style_weights(self, weights, chars=None) -> None: ...
+
+    def style_yaw_rate(self, name: str) -> float: ...
+
+    def style_reference(self, name: str): ...
+
+
+@runtime_checkable
+class ClipMorph(Protocol):
+    """A weighted blend of clip references (``refs[0]`` the base, then the left and right turn clips)."""
+
+    refs: list
+    weights: np.ndarray
+    clip_yaw_rates: np.ndarray
+
+    def set_weights(self, w) -> None: ...
+
+
+class ReferenceCaps(NamedTuple):
+    """What a reference offers beyond :class:`GaitReference`, resolved once."""
+
+    features: bool
+    root_velocity: bool
+    live: bool
+    styles: bool  # live with morphable styles that include its own
+    clip_morph: bool
+    speed_mps: float  # [m/s], 1.0 when the reference has none
+    yaw_rate: float  # heading rate of the gait [rad/s], 0 when the reference has none
+
+
+def capabilities(ref) -> ReferenceCaps:
+    """The optional capabilities of ``ref`` (the protocols above), checked once."""
+    live = isinstance(ref, LiveReference) and bool(ref.live)
+    styles = live and isinstance(ref, StyleReference) and ref.style in tuple(ref.styles)
+    return ReferenceCaps(features=isinstance(ref, FeatureReference), root_velocity=isinstance(ref, RootVelocityReference),
+                         live=live, styles=styles, clip_morph=isinstance(ref, ClipMorph),
+                         speed_mps=float(getattr(ref, "speed_mps", 1.0)), yaw_rate=float(getattr(ref, "yaw_rate", 0.0)))
 
 
 def _table_lookup(table: np.ndarray, phase):
@@ -108,6 +201,9 @@ class ClipReference(GaitReference):
         com_fine = _table_lookup(com_tab, grid)  # onto the fine grid
         self._features = np.concatenate([self._q, self._tilt, com_fine], axis=1)  # (N+1, H + 9)
         self.speed_mps = clip.mean_speed
+        rate = float(clip.cycle_yaw_delta) / self.period_s
+        # heading rate of the gait [rad/s]; below TURN_DEADBAND a clip's yaw drift is no turn
+        self.yaw_rate = rate if abs(rate) >= TURN_DEADBAND else 0.0
 
     def sample(self, phase):
         return _table_lookup(self._q, phase), _table_lookup(self._qd, phase)
@@ -195,22 +291,46 @@ class ClipReference(GaitReference):
         vh = np.stack([c * vel[:, 0] + s_ * vel[:, 1], -s_ * vel[:, 0] + c * vel[:, 1]], axis=1)  # (N, 2)
         self._com_off = np.concatenate([off, off[:1]])  # (N+1, 2, 2) [side: left, right]
         self._com_vel = np.concatenate([vh, vh[:1]])  # (N+1, 2)
+        # foot spread: forward distance of the left ankle ahead of the right, pelvis frame (root fixed);
+        # its maximum marks the left foot's strike, its minimum the right's, for any gait whose feet
+        # alternate (robust where the clip's root height makes the feet's heights unreliable)
+        spread = self._foot_spread(model, data, idx, q)
+        by_spread = {"left": (np.argmax(spread) / N - STRIKE_LEAD) % 1.0,
+                     "right": (np.argmin(spread) / N - STRIKE_LEAD) % 1.0}
         out = {}
         for j, side in enumerate(("left", "right")):
             hgt = heights[:, j]
             low = hgt < hgt.min() + 0.015
             onset = np.flatnonzero(low & ~np.roll(low, 1))
-            if onset.size == 0:
-                raise GaitReferenceError(f"clip {self.clip.name!r}: no touch-down of the {side} foot found")
-            # the onset that starts the longest low stretch
-            best, best_len = onset[0], -1
-            for o in onset:
+            best, best_len = (onset[0] if onset.size else 0), -1
+            for o in onset:  # the onset that starts the longest low stretch
                 L = 0
                 while low[(o + L) % N] and L < N:
                     L += 1
                 if L > best_len:
                     best, best_len = o, L
-            out[side] = float(phases[best])
+            h_phase = float(phases[best])
+            gap = abs((h_phase - by_spread[side] + 0.5) % 1.0 - 0.5)
+            # the sole's touch-down where it agrees with the spread, else the spread's estimate
+            out[side] = h_phase if onset.size and gap <= STRIKE_AGREE else round(float(by_spread[side]), 3)
+        return out
+
+    @staticmethod
+    def _foot_spread(model, data, idx, q: np.ndarray) -> np.ndarray:
+        """Forward offset (N,) [m] of the left foot from the right one with the pelvis at the origin,
+        unrotated, for the hinge poses ``q`` (N, H)."""
+        import mujoco
+
+        out = np.zeros(len(q))
+        root = idx.qpos_root
+        lf, rf = idx.body["left_foot"], idx.body["right_foot"]
+        for k in range(len(q)):
+            data.qpos[root:root + 7] = (0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0)
+            data.qpos[idx.qpos] = q[k]
+            mujoco.mj_kinematics(model, data)
+            out[k] = data.xpos[lf][0] - data.xpos[rf][0]
+        return out
+
         return out
 
 
@@ -235,7 +355,7 @@ class MorphReference(GaitReference):
         self._shift = np.array([r.strike_phase["right"] - base.strike_phase["right"] for r in self.refs])
         self._periods = np.array([r.period_s for r in self.refs])
         self._speeds = np.array([r.speed_mps for r in self.refs])
-        self._yaw_rates = np.array([r.clip.cycle_yaw_delta / r.period_s for r in self.refs])
+        self.clip_yaw_rates = np.array([r.clip.cycle_yaw_delta / r.period_s for r in self.refs])
         self.weights = np.zeros(len(self.refs))
         self.weights[0] = 1.0
         self.period_s = float(self._periods[0])
@@ -250,7 +370,7 @@ class MorphReference(GaitReference):
     @property
     def yaw_rate(self) -> float:
         """Heading rate [rad/s] of the blend (the clips' turn per cycle over their periods)."""
-        return float(self._yaw_rates @ self.weights)
+        return float(self.clip_yaw_rates @ self.weights)
 
     def _blend(self, fn, phase):
         out = None

@@ -30,7 +30,8 @@ def register(sub) -> None:
                    help="the synergy CPG's poses moved over the ground by stance-foot pinning (no dynamics); "
                         "prints foot skate and propagation speed")
     p.add_argument("--clip", type=ct.clip(), default=None,
-                   help="looping clip for the gait reference (shipped name or file, .bvh included; default walk)")
+                   help="looping clip for the gait reference (default walk): a style of the model or a looping clip "
+                        "file (DeepMimic JSON, BVH), refitted into the model's sources as a new CPG style")
     p.add_argument("--mapping", type=ct.input_file("mapping file", text=True), default=None, metavar="FILE.toml",
                    help="joint mapping for BVH rigs that are not recognised (default: detect the rig)")
     p.add_argument("--cycle", type=ct.cycle_spec(), default=None, metavar="SPEC",
@@ -183,7 +184,8 @@ def format_text(m: dict) -> str:
         f"physics walk ({m['clip']}, {_REFERENCE_NAMES.get(m.get('reference'), m.get('reference'))}, "
         f"{m['n_characters']} character(s)): {state} over {m['seconds']:.1f} s",
         f"  distance        {m['distance_m']:.2f} m",
-        f"  mean speed      {m['mean_speed_mps']:.3f} m/s (reference {m['reference_speed_mps']:.3f} m/s)",
+        f"  mean speed      {m['mean_speed_mps']:.3f} m/s start to end, path {m['path_speed_mps']:.3f} m/s "
+        f"(reference {m['reference_speed_mps']:.3f} m/s)",
         f"  tracking RMSE   {m['tracking_rmse_rad']:.3f} rad (joints vs reference targets)",
         f"  foot slip       {m['foot_slip_mps']:.3f} m/s (feet in contact)",
         f"  realtime factor {m['realtime_factor']:.1f}x",
@@ -234,7 +236,7 @@ def run(args) -> int:
     if record is not None:
         m["bvh"] = _export(args, record.frames, walker.dt)
     print(to_json(m) if args.json else format_text(m))
-    return 0
+    return 1 if m["fell"] else 0  # a character that fell is a failed run
 
 
 def _camera(model, data, body_id):
