@@ -24,7 +24,7 @@ def _walk(ref, seconds=SECONDS):
 
 
 # turn_right0 (99 deg per cycle) falls in its first stance and turn_left1 after 8.6 s with the shipped gains:
-# not listed here (see notes/physics-log.md, session 4)
+# not listed here (see docs/tuning/physics-log.md, session 4)
 @pytest.mark.parametrize("style", ["walk", "walk_forward", "turn_left0", "turn_right1"])
 def test_looping_styles_walk_as_the_starting_style(style):
     ref = make_reference("cpg", style)
