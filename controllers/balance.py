@@ -19,6 +19,7 @@ quantities read from ``mujoco.MjData``. All angles [rad], torques [N m], forces 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import NamedTuple

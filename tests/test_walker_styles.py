@@ -12,7 +12,7 @@ import pytest
 from synergait.controllers import balance
 from synergait.controllers.cpg_reference import CPGReference, make_reference, refit_style
 from synergait.controllers.physics import PhysicsWalker
-from synergait.controllers.reference import ClipReference, ReferenceError
+from synergait.controllers.reference import ClipReference, GaitReferenceError
 from synergait.learning import mocap
 
 CLIPS = Path(__file__).parent / "data" / "clips"
@@ -73,11 +73,11 @@ def test_a_clip_file_outside_the_model_becomes_a_cpg_style_with_the_clips_timing
 def test_refit_keeps_a_file_named_like_a_model_style_apart():
     clip = mocap.shipped_clip("walk")
     model, name, q = refit_style(clip)
-    assert name == "walk*" and "walk" in model.styles and q > 0.9
+    assert name == "walk_refit" and "walk" in model.styles and q > 0.9
 
 
 def test_refit_rejects_a_one_shot_clip():
-    with pytest.raises(ReferenceError, match="'punch'.*one-shot"):
+    with pytest.raises(GaitReferenceError, match="'punch'.*one-shot"):
         refit_style(mocap.shipped_clip("punch"))
 
 

@@ -18,10 +18,25 @@ STYLES = ("walk", "walk_forward", "turn_left0", "turn_left1", "turn_right0", "tu
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--styles", nargs="+", default=list(STYLES))
-    p.add_argument("--weights", nargs="+", type=float, default=[0.25, 0.5, 0.75])
-    p.add_argument("--seconds", type=float, default=20.0)
-    p.add_argument("--gains", default=None, help="balance gains JSON (default: shipped)")
+    from synergait import cli_types as ct
+
+    p.add_argument("--styles", nargs="+", type=ct.clip(), default=list(STYLES))
+    p.add_argument("--weights", nargs="+", type=ct.real(0.0, 1.0), default=[0.25, 0.5, 0.75])
+    p.add_argument("--seconds", type=ct.seconds(0.5), default=20.0)
+    p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
+                   help="balance gains JSON (default: shipped)")
+
+
+def check_args(args) -> None:
+    """At least two styles to morph; a bad gains file is reported before any rollout."""
+    from synergait.errors import UsageError
+
+    if len(set(args.styles)) < 2:
+        raise UsageError("--styles: give at least two different styles")
+    if args.gains:
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.gains)
 
 
 def run(args) -> dict:

@@ -17,12 +17,27 @@ RATIOS = (0.6, 0.8, 1.0, 1.2, 1.4)
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--clip", default="walk", help="starting style (a model style or a looping clip file)")
+    from synergait import cli_types as ct
+
+    p.add_argument("--clip", type=ct.clip(), default="walk", help="starting style (a model style or a looping clip file)")
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg")
-    p.add_argument("--gains", default=None, help="balance gains JSON (default: shipped)")
-    p.add_argument("--ratios", nargs="+", type=float, default=list(RATIOS))
-    p.add_argument("--seconds", type=float, default=20.0)
-    p.add_argument("--window", type=float, default=10.0, help="measurement window at the end [s]")
+    p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
+                   help="balance gains JSON (default: shipped)")
+    p.add_argument("--ratios", nargs="+", type=ct.real(0.0, 3.0, lo_open=True), default=list(RATIOS))
+    p.add_argument("--seconds", type=ct.seconds(0.5), default=20.0)
+    p.add_argument("--window", type=ct.seconds(0.1), default=10.0, help="measurement window at the end [s]")
+
+
+def check_args(args) -> None:
+    """The window lies inside the run; a bad gains file is reported before any rollout."""
+    from synergait.errors import UsageError
+
+    if args.window > args.seconds:
+        raise UsageError(f"--window {args.window} s is longer than --seconds {args.seconds} s")
+    if args.gains:
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.gains)
 
 
 def path_speed(pelvis: np.ndarray, dt: float, window: float) -> float:
