@@ -23,11 +23,7 @@ STYLES = ("walk", "walk_forward", "turn_left0", "turn_right1")
 
 
 def _cfg(name, **changes):
-    cfg = sc.load_scenario(name)
-    for key, value in changes.items():
-        section, _, k = key.rpartition(".")
-        (cfg[section] if section else cfg)[k] = value
-    return cfg
+    return sc.load_scenario(name).changed(**changes)
 
 
 def _cli(argv):
@@ -134,7 +130,7 @@ def test_hinge_blend_gives_the_other_styles_limit_cycle():
 
 
 def test_navigation_on_measured_positions_matches_the_heading_rate_function():
-    cfg = _cfg("folk_dance")
+    cfg = _cfg("folk_dance", **{"nav.avoid_weight": 1.0})  # the file's 0.3 scales the others' repellers
     rng = np.random.default_rng(3)
     pos = rng.uniform(-3.0, 3.0, (6, 2))
     yaw = rng.uniform(-1.0, 1.0, 6)
@@ -207,15 +203,17 @@ def test_small_physics_emotion_groups_stay_up_and_spread_styles():
         assert key in m
     assert m["characters"] == 4 and m["all_standing"] is True and m["fallen"] == 0
     assert m["duration_s"] == pytest.approx(6.0)
-    assert m["physics_styles"]["style_b"] == "walk_forward" and m["physics_styles"]["start"] == "walk"
+    assert m["physics_styles"]["styles"] == ["walk", "walk_forward"] and m["physics_styles"]["start"] == "walk"
+    assert m["model"]["method"] == "anechoic"
     # the groups met (6 m apart, about 1 m/s each): contagion moved both groups' style weights
     assert m["style_b_weight_group_a"]["initial"] == 0.0 and m["style_b_weight_group_a"]["final"] > 0.05
     assert m["style_b_weight_group_b"]["initial"] == 1.0 and m["style_b_weight_group_b"]["final"] < 0.95
     # group b walks walk_forward from hold_s on (ramped in from walk): the walker's straight style weights
     w = tr["walker"]
     k = w.ref.styles.index("walk_forward")
-    np.testing.assert_allclose(w.straight_style_weights[:, k], tr["eta_sent"][-1], atol=1e-12)
-    assert tr["eta_sent"][0].max() == 0.0  # everyone starts in walk
+    np.testing.assert_allclose(w.straight_style_weights[:, k], tr["styles_sent"][-1][:, k], atol=1e-12)
+    assert tr["styles_sent"][0][:, k].max() == 0.0  # everyone starts in walk
+    np.testing.assert_allclose(tr["styles_sent"][-1][:, k], np.round(tr["eta"][-1] / 0.02) * 0.02, atol=1e-9)
     assert np.all(w.data.qfrc_applied == 0.0) and np.all(w.data.xfrc_applied == 0.0)
     # walk_forward never below its nominal cadence
     W = w.straight_style_weights

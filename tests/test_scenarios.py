@@ -3,7 +3,9 @@ metrics come from the run (lock-step sync against its uncoupled baseline, PCA vs
 convergence, soldiers forming up); determinism; the crowd command's modes and errors."""
 
 import argparse
+import dataclasses
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -12,11 +14,7 @@ from synergait.controllers import scenarios as sc
 
 
 def _cfg(name, **changes):
-    cfg = sc.load_scenario(name)
-    for key, value in changes.items():
-        section, _, k = key.rpartition(".")
-        (cfg[section] if section else cfg)[k] = value
-    return cfg
+    return sc.load_scenario(name).changed(**changes)
 
 
 def test_every_shipped_scenario_validates():
@@ -24,7 +22,10 @@ def test_every_shipped_scenario_validates():
     assert set(names) >= {"lockstep", "emotion_groups", "soldiers", "folk_dance", "pca_vs_sources"}
     for name in names:
         cfg = sc.load_scenario(name)
-        assert cfg["kind"] in sc.SCHEMA and cfg["name"] == name
+        assert cfg.kind in sc.SCHEMA and cfg.name == name
+        assert type(cfg).__name__ == "".join(p.capitalize() for p in cfg.kind.split("_")) + "Scenario"
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            cfg.seed = 3
 
 
 @pytest.mark.parametrize("text, message", [
@@ -42,6 +43,13 @@ def test_every_shipped_scenario_validates():
 def test_validation_errors_name_the_key(text, message):
     with pytest.raises(sc.ScenarioError, match=message):
         sc.parse_scenario(text, "<t>")
+
+
+def test_changed_config_is_validated_again():
+    cfg = sc.load_scenario("lockstep")
+    assert cfg.changed(**{"crowd.followers": 4}).crowd.followers == 4 and cfg.crowd.followers == 8
+    with pytest.raises(sc.ScenarioError, match=r"lockstep.toml: unknown key 'crowd.folowers'"):
+        cfg.changed(**{"crowd.folowers": 4})
 
 
 def test_unknown_scenario_name_lists_the_shipped_ones():
@@ -62,18 +70,24 @@ def test_lockstep_crowd_synchronises_and_its_baseline_does_not():
 
 
 def test_soldiers_form_up():
-    res = sc.run_scenario("soldiers", seconds=20.0)
-    m = res.metrics
-    assert m["along_error_final_m"] < 0.5 * m["along_error_initial_m"]
-    assert m["lateral_error_final_m"] < 0.3 and m["collisions"] == 0
+    m = sc.run_scenario("soldiers").metrics  # 30 s; measured: formed up at 21.4 s (README)
+    assert m["along_error_final_m"] < 0.1 * m["along_error_initial_m"]
+    assert m["lateral_error_final_m"] < 0.15 and m["collisions"] == 0 and m["arrived"] == 6
+    assert m["formed_up_time_s"] is not None and 15.0 < m["formed_up_time_s"] < 25.0
+    assert m["model"]["method"] == "anechoic"
 
 
-def test_pca_and_three_source_characters_both_converge():
-    cfg = _cfg("pca_vs_sources", **{"models.trials": 1})
-    m = sc.run_scenario(cfg, seconds=15.0).metrics
+def test_pca_and_three_source_characters_both_converge_and_the_anechoic_one_is_faster():
+    m = sc.run_scenario("pca_vs_sources", seconds=12.0).metrics  # the file's 5 trials, the real models
     for key in ("three_source", "pca"):
         assert m[key]["convergence_time_s"] is not None and m[key]["phase_error_final_rad_max"] < 0.1
     assert m["three_source"]["oscillators"] == 3 and m["pca"]["oscillators"] == 7
+    assert m["three_source"]["model"]["method"] == "anechoic" and m["three_source"]["model"]["sources"] == 3
+    assert m["three_source"]["model"]["file"].endswith("synergy_model.npz")
+    assert m["pca"]["model"]["method"] == "pca" and m["pca"]["model"]["sources"] == 7
+    # measured (README): 3-source 5.97 s, PCA-7 7.50 s over the 5 trials
+    assert m["faster"] == "three_source"
+    assert m["three_source"]["convergence_time_s"] < m["pca"]["convergence_time_s"]
 
 
 def test_same_seed_same_run():
@@ -105,14 +119,13 @@ def _cli(argv):
 
 
 def test_crowd_command_json_and_physics_mode(capsys, tmp_path):
-    assert _cli(["lockstep", "--seconds", "1", "--json"]) == 0
-    m = json.loads(capsys.readouterr().out)
-    assert m["scenario"] == "lockstep" and m["duration_s"] == pytest.approx(1.0, abs=0.02)
-    from synergait.controllers import physics
-
-    if not hasattr(physics, "run_crowd"):
-        assert _cli(["lockstep", "--physics"]) == 2
-        assert "physics crowd mode not available yet" in capsys.readouterr().err
+    for name in ("lockstep", "folk_dance", "soldiers", "emotion_groups"):
+        assert _cli([name, "--seconds", "1", "--json"]) == 0
+        m = json.loads(capsys.readouterr().out)
+        assert m["scenario"] == name and m["duration_s"] == pytest.approx(1.0, abs=0.02)
+        assert m["model"]["method"] == "anechoic" and m["model"]["sources"] == 3
+        assert m["model"]["file"].endswith("synergait/data/synergy_model.npz")
+        assert m["steering"]["mode"] == "morph"
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "b"\nkind = "lockstep"\n[crowd]\nspacing = "wide"\n')
     assert _cli([str(bad)]) == 1
@@ -121,7 +134,81 @@ def test_crowd_command_json_and_physics_mode(capsys, tmp_path):
 
 def test_folk_dance_corridor_locks_to_the_music():
     m = sc.run_scenario("folk_dance", seconds=22.0).metrics
-    assert m["characters"] == 16 and m["collisions"] == 0
+    assert m["characters"] == 16 and m["collisions"] == 0 and m["model"]["method"] == "anechoic"
     assert m["corridor_order_parameter_initial"] < 0.8
     assert m["corridor_order_parameter"] > 0.99 and m["corridor_music_locking"] > 0.99
     assert m["corridor_certificate"]["contracting"]
+
+
+def test_emotion_groups_swap_styles_without_collisions():
+    m = sc.run_scenario(_cfg("emotion_groups", **{"groups.per_group": 3}), seconds=35.0).metrics  # fig. 5.14
+    assert m["contagion_mode"] == "swap" and m["thesis_figure"] == "5.14"
+    assert m["style_b_weight_group_a"]["initial"] == 0.0 and m["style_b_weight_group_a"]["final"] > 0.9
+    assert m["style_b_weight_group_b"]["initial"] == 1.0 and m["style_b_weight_group_b"]["final"] < 0.1
+    assert m["collisions"] == 0 and m["column_collisions"] == 0
+    assert m["model"]["method"] == "anechoic"
+
+
+def test_diffuse_contagion_ends_both_groups_on_one_mix():
+    m = sc.run_scenario(_cfg("emotion_groups", **{"contagion.mode": "diffuse", "groups.per_group": 3}), seconds=25.0).metrics
+    assert abs(m["style_gap_final"]) < 0.05  # the old behaviour: no swap
+
+
+def _turn_world(steering="morph"):
+    cfg = _cfg("lockstep", **{"nav.steering": steering})
+    make, _ = sc.kinematic_backend(cfg)
+    w = make(np.array([[0.0, 0.0]]), np.zeros(1), np.zeros(1), ["walk"])
+    return cfg, w
+
+
+def test_steering_by_morph_turns_at_the_blend_of_the_turn_styles_yaw_rates():
+    cfg, w = _turn_world()
+    from synergait.learning import mocap
+
+    rl, rr = (abs(mocap.shipped_clip(n).cycle_yaw_delta) / mocap.shipped_clip(n).duration
+              for n in ("turn_left1", "turn_right1"))
+    assert w.turn_rates == pytest.approx((rl, rr))
+    goal = np.array([[0.0, 20.0]])  # 90 deg to the left
+    k_left, k_right = w.turn_index
+    seen = []
+    for _ in range(120):
+        w.step(goal)
+        W = w.cpg.style_weights[0]
+        seen.append((W[k_left], W[k_right], w.turn_rate[0]))
+        # the heading rate is the blend of the measured yaw rates, nothing else
+        assert w.turn_rate[0] == pytest.approx(W[k_left] * rl - W[k_right] * rr, abs=1e-12)
+        assert W.sum() == pytest.approx(1.0)
+    s = np.array(seen)
+    assert s[:, 0].max() > 0.3 and s[:, 1].max() == 0.0  # left turn style blended in, right not
+    assert np.degrees(w.kc.yaw[0]) > 30.0  # the character turned left by the blend
+    # back to straight walking once on course: the turn weight fades
+    for _ in range(600):
+        w.step(goal)
+    assert w.cpg.style_weights[0, k_left] < 0.1
+
+
+def test_balanced_mixture_at_zero_turn_rate_does_not_turn():
+    cfg = _cfg("lockstep", **{"nav.balanced": True})
+    make, _ = sc.kinematic_backend(cfg)
+    w = make(np.array([[0.0, 0.0]]), np.zeros(1), np.zeros(1), ["walk"])
+    w.turn_rate[:] = 0.0
+    w._apply_styles()
+    W = w.cpg.style_weights[0]
+    k_left, k_right = w.turn_index
+    assert W[w.style_names.index("walk")] == pytest.approx(0.75)  # eq. 5.12
+    assert W[k_left] == pytest.approx((1 + w.beta) / 8) and W[k_right] == pytest.approx((1 - w.beta) / 8)
+    assert w.turn_rate[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_unknown_turn_style_is_named():
+    with pytest.raises(sc.ScenarioError, match=r"key 'nav.turn_styles' names 'spin'"):
+        cfg = _cfg("lockstep", **{"nav.turn_styles": ["spin", "turn_right1"]})
+        sc.kinematic_backend(cfg)[0](np.zeros((1, 2)), np.zeros(1), np.zeros(1), ["walk"])
+
+
+def test_folk_dance_dancers_reach_every_zone_and_resync_on_the_correct_leg():
+    m = sc.run_scenario(_cfg("folk_dance", **{"dance.couples": 3}), seconds=60.0).metrics
+    assert m["zone_reached"] == [3] * 6 and m["reached_resync_zone"] == 6
+    assert m["separation_style_weight_max"] == 1.0 and m["separation_partner_gap_m"] > 3.0
+    assert m["hurry_speed_ratio"] > 1.15 and m["collisions"] == 0
+    assert m["resync_correct_leg_fraction"] == 1.0 and m["resync_time_s"]["synced"] == 6

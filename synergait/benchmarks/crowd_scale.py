@@ -33,17 +33,16 @@ def run(args) -> dict:
     from synergait.controllers import coupling as cpl
     from synergait.controllers.scenarios import World, load_scenario, scenario_model
 
-    cfg = load_scenario("lockstep")
-    cfg["dt"] = float(args.dt)
-    cfg["nav"]["gain_pcoll"] = 5.0  # the full heading dynamics
-    cfg["nav"]["gain_avoid"] = 1.0
+    # the full heading dynamics; steering by morph on the shipped anechoic model
+    cfg = load_scenario("lockstep").changed(**{"dt": float(args.dt), "nav.gain_pcoll": 5.0, "nav.gain_avoid": 1.0,
+                                               "nav.avoid_weight": 1.0})
     n = int(args.characters)
     per_row = int(np.ceil(np.sqrt(n)))
     i = np.arange(n)
     start = np.stack([-1.5 * (i // per_row), 1.5 * (i % per_row - (per_row - 1) / 2.0)], 1)
-    model = scenario_model(tuple(cfg["model"]["gaits"]), cfg["model"]["n_periodic"])
+    model = scenario_model(cfg)
     rng = np.random.default_rng(0)
-    w = World(model, start, np.zeros(n), cfg, styles=[cfg["model"]["gaits"][0]],
+    w = World(model, start, np.zeros(n), cfg, styles=[cfg.model.gaits[0]],
               phase0=rng.uniform(-np.pi, np.pi, n))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -62,6 +61,8 @@ def run(args) -> dict:
     return {"characters": n, "tick_us": tick * 1e6, "cpu_tick_us": cpu * 1e6, "dt_s": args.dt,
             "realtime_factor": args.dt / tick, "target_realtime_factor": 1.0,
             "passed": bool(args.dt / tick >= 1.0), "ticks": args.ticks, "repeats": args.repeats,
+            "model": {"method": model.method, "sources": int(model.source_periodic.sum())},
+            "steering": cfg.nav.steering,
             "threads_env": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
                             if os.environ.get(k)}}
 

@@ -59,7 +59,7 @@ def run(args) -> int:
 
     if args.list:
         for name in sc.list_scenarios():
-            print(f"{name}: {sc.load_scenario(name).get('description', '')}")
+            print(f"{name}: {sc.load_scenario(name).description}")
         return 0
     if not args.scenario:
         print("synergait crowd: error: a SCENARIO is required (see --list)", file=sys.stderr)

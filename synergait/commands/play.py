@@ -103,15 +103,9 @@ def run(args) -> int:
 
 
 def _camera(model, data, body_id):
-    import mujoco
+    from synergait.controllers.camera import follow_camera
 
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.distance = 3.5
-    cam.azimuth = 120.0
-    cam.elevation = -15.0
-    cam.lookat[:] = data.xpos[body_id]
-    return cam
+    return follow_camera(model, data, body_id)
 
 
 def _render(walker, args):
