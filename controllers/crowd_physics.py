@@ -112,7 +112,7 @@ from .scenarios.render import RenderError
 from .scenarios.world import World
 
 TWO_PI = 2.0 * np.pi
-SUPPORTED_KINDS = ("folk_dance", "lockstep", "emotion_groups", "soldiers")
+SUPPORTED_KINDS = ("folk_dance", "lockstep", "emotion_groups", "soldiers", "following")
 
 
 class PhysicsCrowdError(ValueError):
@@ -762,6 +762,10 @@ def run_crowd(cfg, seconds: float | None = None, viewer: bool = False, video=Non
         raise PhysicsCrowdError(f"scenario {cfg.name!r} ({cfg.source}): kind {kind!r} has no physics mode; "
                                 f"physics mode runs the kinds {', '.join(SUPPORTED_KINDS)}{why} "
                                 f"(run it without --physics)")
+    if kind == "folk_dance" and cfg.dance.route == "return":
+        raise PhysicsCrowdError(f"scenario {cfg.name!r} ({cfg.source}): key 'dance.route' = 'return' has no physics "
+                                f"mode: the physics walker's heading is held within heading_limit of its start heading "
+                                f"(no turning back); run it without --physics, or with route = \"line\"")
     if viewer and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         raise ViewerError("--viewer needs a display (DISPLAY is not set); use --video out.mp4 (or run under xvfb-run)")
     limits = PhysicsLimits() if limits is None else limits

@@ -238,14 +238,21 @@ def test_contraction_command_user_matrix(tmp_path, capsys):
     assert "diagonal entry [1, 1]" in capsys.readouterr().err
 
 
-def test_measured_slopes_follow_theory_small():
+def test_measured_slopes_follow_theory_for_every_graph_at_the_reported_precision():
     from synergait.benchmarks import convergence
 
-    r = convergence.measure(graphs=("all-to-all", "chain"), ns=range(3, 7), k_factors=(1.5, 3.0), runs=12, seed=1,
+    r = convergence.measure(graphs=convergence.GRAPHS, ns=range(3, 7), k_factors=(1.5, 3.0), runs=12, seed=1,
                             dt=0.01, t_end=12.0)
-    for g in ("all-to-all", "chain"):
+    for g in convergence.GRAPHS:  # all-to-all, chain, ring and star
         for n in range(3, 7):
             v = r["slopes"][g][str(n)]
-            assert abs(v["measured"] - v["theory"]) <= 0.25 * v["theory"], (g, n, v)
+            assert abs(v["measured"] - v["theory"]) <= 0.017 * v["theory"], (g, n, v)  # README: within 1.7 %
     assert r["trends"]["all-to-all"]["measured"] == "rising"
     assert r["trends"]["chain"]["measured"] == "falling"
+    assert r["trends"]["ring"]["measured"] == "falling"
+    assert r["trends"]["star"]["measured"] == "flat"
+    # fig. 6.10 b: the offset time shrinks with the coupling strength (all-to-all and ring, as measured)
+    for g in ("all-to-all", "ring"):
+        for n in range(3, 7):
+            o = r["offset_times"][g][str(n)]
+            assert len(o["offset_time"]) == 2 and o["offset_time"][1] < o["offset_time"][0], (g, n, o)

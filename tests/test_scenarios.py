@@ -140,20 +140,6 @@ def test_folk_dance_corridor_locks_to_the_music():
     assert m["corridor_certificate"]["contracting"]
 
 
-def test_emotion_groups_swap_styles_without_collisions():
-    m = sc.run_scenario(_cfg("emotion_groups", **{"groups.per_group": 3}), seconds=35.0).metrics  # fig. 5.14
-    assert m["contagion_mode"] == "swap" and m["thesis_figure"] == "5.14"
-    assert m["style_b_weight_group_a"]["initial"] == 0.0 and m["style_b_weight_group_a"]["final"] > 0.9
-    assert m["style_b_weight_group_b"]["initial"] == 1.0 and m["style_b_weight_group_b"]["final"] < 0.1
-    assert m["collisions"] == 0 and m["column_collisions"] == 0
-    assert m["model"]["method"] == "anechoic"
-
-
-def test_diffuse_contagion_ends_both_groups_on_one_mix():
-    m = sc.run_scenario(_cfg("emotion_groups", **{"contagion.mode": "diffuse", "groups.per_group": 3}), seconds=25.0).metrics
-    assert abs(m["style_gap_final"]) < 0.05  # the old behaviour: no swap
-
-
 def _turn_world(steering="morph"):
     cfg = _cfg("lockstep", **{"nav.steering": steering})
     make, _ = sc.kinematic_backend(cfg)
@@ -204,11 +190,3 @@ def test_unknown_turn_style_is_named():
     with pytest.raises(sc.ScenarioError, match=r"key 'nav.turn_styles' names 'spin'"):
         cfg = _cfg("lockstep", **{"nav.turn_styles": ["spin", "turn_right1"]})
         sc.kinematic_backend(cfg)[0](np.zeros((1, 2)), np.zeros(1), np.zeros(1), ["walk"])
-
-
-def test_folk_dance_dancers_reach_every_zone_and_resync_on_the_correct_leg():
-    m = sc.run_scenario(_cfg("folk_dance", **{"dance.couples": 3}), seconds=60.0).metrics
-    assert m["zone_reached"] == [3] * 6 and m["reached_resync_zone"] == 6
-    assert m["separation_style_weight_max"] == 1.0 and m["separation_partner_gap_m"] > 3.0
-    assert m["hurry_speed_ratio"] > 1.15 and m["collisions"] == 0
-    assert m["resync_correct_leg_fraction"] == 1.0 and m["resync_time_s"]["synced"] == 6

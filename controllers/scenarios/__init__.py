@@ -8,7 +8,7 @@ Modules: :mod:`.config` (TOML schema, validation, one frozen dataclass per kind)
 (the shipped or a learned anechoic model; the PCA model of pca_vs_sources), :mod:`.metrics`,
 :mod:`.world` (kinematic backend), :mod:`.render` (videos and viewer of kinematic runs), and one
 module per kind: :mod:`.lockstep`, :mod:`.emotion_groups`, :mod:`.soldiers`, :mod:`.folk_dance`,
-:mod:`.pca_vs_sources`. A new kind: a module with ``run(cfg, make, rng, seconds) -> (metrics,
+:mod:`.pca_vs_sources`, :mod:`.following` (father and son, fig. 5.8). A new kind: a module with ``run(cfg, make, rng, seconds) -> (metrics,
 trace)``, its schema section in :data:`SCHEMA`, an entry in :data:`KINDS`, a TOML file.
 
 :func:`run_scenario` runs a scenario kinematically and returns a :class:`ScenarioResult` whose
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import emotion_groups, folk_dance, lockstep, pca_vs_sources, soldiers
+from . import emotion_groups, folk_dance, following, lockstep, pca_vs_sources, soldiers
 from .backend import Backend, ScenarioResult, base_metrics, ticks
 from .config import (CONFIG_CLASSES, SCENARIO_DIR, SCHEMA, ScenarioError, list_scenarios, load_scenario,
                      parse_scenario, scenario_path, validate)
@@ -34,7 +34,8 @@ folk_dance_layout = folk_dance.layout
 grid_behind = lockstep.grid_behind
 
 #: kind -> the module whose ``run(cfg, make, rng, seconds)`` runs it on a backend
-KINDS = {"lockstep": lockstep, "emotion_groups": emotion_groups, "soldiers": soldiers, "folk_dance": folk_dance}
+KINDS = {"lockstep": lockstep, "emotion_groups": emotion_groups, "soldiers": soldiers, "folk_dance": folk_dance,
+         "following": following}
 
 __all__ = ["Backend", "BONES", "CONFIG_CLASSES", "KINDS", "RenderError", "SCENARIO_DIR", "SCHEMA", "ScenarioError",
            "ScenarioResult", "World", "base_metrics", "collision_count", "cycle_mean", "emotion_groups_layout",

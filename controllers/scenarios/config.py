@@ -108,7 +108,13 @@ SCHEMA: dict[str, dict[str, dict[str, tuple]]] = {
                   "zones": (list, [-16.0, 8.0, 22.0, 34.0, 48.0], lambda v: len(v) == 5 and all(
                       isinstance(x, _NUM) for x in v) and all(a < b for a, b in zip(v, v[1:]))),
                   "phase_spread": (_NUM, 1.5, _nonneg), "ahead": (_NUM, 2.3, _pos),
-                  "final_gap_m": (_NUM, 1.0, _nonneg)},  # the first couple stops this far past the last border
+                  "final_gap_m": (_NUM, 1.0, _nonneg),  # the first couple stops this far past the last border
+                  # "line": the zones along one line, the couples stop past the last; "return": at the
+                  # last border they turn outwards and walk back to the entrance on lanes +-return_lane_m
+                  "route": (str, "line", lambda v: v in ("line", "return")), "return_lane_m": (_NUM, 3.0, _pos)},
+        # partners: Osc1 coupling between partners (k) and waiting (the partner ahead slows down:
+        # pace 1 - clip(wait d, 0, wait_max), d its along-track lead [m]; hurry zone and return)
+        "couple": {"k": (_NUM, 0.0, _nonneg), "wait": (_NUM, 0.0, _nonneg), "wait_max": (_NUM, 0.3, _nonneg)},
         "music": {"gain": (_NUM, 1.5, _nonneg), "group_k": (_NUM, 0.0, None), "tempo": (_NUM, 1.0, _pos),
                   "freq_gain": (_NUM, 0.3, _nonneg), "freq_clip": (_NUM, 0.2, _nonneg),
                   "capture": (_NUM, np.pi / 3, _pos)},
@@ -117,6 +123,13 @@ SCHEMA: dict[str, dict[str, dict[str, tuple]]] = {
                      "ramp_in_m": (_NUM, 3.0, _pos), "ramp_out_m": (_NUM, 5.0, _pos)},
         "hurry": {"speed": (_NUM, 1.3, _pos)},
         "resync": {"speed": (_NUM, 1.0, _pos), "tolerance": (_NUM, 0.3, _pos)},
+    },
+    "following": {
+        "pair": {"start_gap": (_NUM, 1.5, _pos), "lateral": (_NUM, 1.0, _nonneg), "distance": (_NUM, 80.0, _pos),
+                 "father_pace": (_NUM, 1.0, _pos)},
+        "follow": {"law": (str, "sigmoid", lambda v: v in ("sigmoid", "linear")), "slow": (_NUM, 0.8, _pos),
+                   "fast": (_NUM, 1.25, _pos), "gamma": (_NUM, 2.0, None), "d0": (_NUM, 3.0, None),
+                   "m": (_NUM, 1.0, None), "max_rel": (_NUM, 0.3, _nonneg), "tolerance": (_NUM, 0.2, _pos)},
     },
     "pca_vs_sources": {
         "models": {"sources": (int, 3, _pos), "pca_components": (int, 7, _pos), "trials": (int, 5, _pos)},

@@ -4,6 +4,14 @@ a style change; (3) hurry up (eigenfrequency raised); (4) slow down and re-synch
 on the correct leg. Metrics: order parameter and music locking in the corridor, separation, speed
 ratio, zones reached, correct-leg fraction and re-sync times, collisions, arrival.
 
+``dance.route = "return"`` (the thesis' dance comes back to the entrance): at the last border each
+partner turns outwards and walks back on its return lane (``+-return_lane_m``) to the entrance,
+the couples stopping one behind the other. ``[couple]``: partners are coupled (Osc1 gain ``k``
+between partners, on top of ``music.group_k`` all-to-all) and wait for each other (``wait``: the
+partner ahead slows down, by ``wait`` per metre of its lead, at most ``wait_max``, where partners
+re-join: in the hurry zone after the separation and on the way back). Metrics add the dancers back at the entrance, the
+partners' along-track gap and phase difference.
+
 Music zones (corridor, re-sync): the eigenfrequency follows the music tempo corrected by the phase
 error (ahead: slower, behind: faster; ``freq_gain``, clipped to +-``freq_clip``), and the diffusive
 drive of Osc1 engages once the error is within ``capture`` (a large-error diffusive pull drags the
@@ -65,29 +73,55 @@ def run(cfg, make, rng, seconds=None):
     be = make(start, np.zeros(n), phase0, names)
     w_music = mu.tempo * be.gait_frequency()
     music = lambda t: w_music * t  # noqa: E731  music beat phase [rad]
-    be.set_coupling(cpl.all_to_all(n, mu.group_k) if mu.group_k != 0 else None, context="", check=False)
+    K = np.zeros((n, n))
+    if mu.group_k != 0:
+        K += mu.group_k * (1.0 - np.eye(n))
+    pair = np.arange(n) ^ 1  # partner index
+    K[np.arange(n), pair] += cfg.couple.k
+    be.set_coupling(cpl.from_adjacency(K, name="couples") if K.any() else None, context="", check=False)
     be.set_drive(music, 0.0)
     # the certificate of the corridor: music as a leader (gain alpha) feeding an all-to-all group
-    cert = certify(cpl.leader_group(n, mu.group_k, mu.gain), f"{cfg.source}: corridor coupling",
+    L = np.zeros((n + 1, n + 1))
+    L[1:, 0] = mu.gain
+    L[1:, 1:] = K
+    cert = certify(cpl.from_adjacency(L, name="music + dancers"), f"{cfg.source}: corridor coupling",
                    jacobian_bound=be.osc1_jacobian_bound())
     x_final = z[4] + dn.final_gap_m + dn.couple_spacing * (nc - 1 - np.repeat(np.arange(nc), 2))  # couples keep their order
     lim = getattr(be, "dance_limits", None)  # a backend's own limits (physics: see crowd_physics)
     ahead = max(dn.ahead, lim.lookahead_min_m) if lim else dn.ahead
     scale = lim.separation_scale if lim else 1.0
     gain = min(mu.gain, lim.drive_gain_max) if lim else mu.gain
-    st = {"entered": np.full((3, n), np.inf)}  # entry times of zones 1, 2, 3 [s]
-    rec = {"zone": [], "speed": [], "err": [], "eta": []}
+    back = cfg.dance.route == "return"
+    if back:
+        x_final = np.full(n, np.inf)
+        couple_i = np.repeat(np.arange(nc), 2)
+        x_home = z[0] - dn.couple_spacing * (nc - 1 - couple_i)  # the first couple back walks farthest
+        y_back = side * dn.return_lane_m
+    st = {"entered": np.full((3, n), np.inf), "back": np.zeros(n, bool), "turned": np.full(n, np.inf),
+          "err_turn": np.full(n, np.pi)}
+    rec = {"zone": [], "speed": [], "err": [], "eta": [], "back": []}
     prev = {"pos": start.copy()}
 
     def tick(b):
         pos = b.positions()
         x = pos[:, 0]
         zone = np.clip(np.searchsorted(z, x, side="right") - 1, 0, 3)
+        if back:
+            turn = ~st["back"] & (x >= z[4])
+            st["turned"] = np.where(turn, b.t, st["turned"])
+            st["err_turn"] = np.where(turn, nav.wrap(b.gait_phase() - music(b.t)), st["err_turn"])
+            st["back"] |= turn
+            zone = np.where(st["back"], 4, zone)  # on the way back: no music, no zone commands
         err = nav.wrap(b.gait_phase() - music(b.t))
         in_music = (zone == 0) | (zone == 3)
         b.set_drive(music, np.where(in_music & (np.abs(err) < mu.capture) & b.standing(), gain, 0.0))
         corr = mu.tempo * np.clip(1.0 - mu.freq_gain * err / np.pi, 1.0 - mu.freq_clip, 1.0 + mu.freq_clip)
-        b.set_pace(np.where(zone == 2, hu.speed, np.where(zone == 3, rs.speed * corr, np.where(zone == 0, corr, 1.0))))
+        pace = np.where(zone == 2, hu.speed, np.where(zone == 3, rs.speed * corr, np.where(zone == 0, corr, 1.0)))
+        if cfg.couple.wait > 0:  # partners wait for each other: after the separation and on the way back
+            lead = np.where(st["back"], -1.0, 1.0) * (x[pair] - x)
+            f = 1.0 - np.clip(cfg.couple.wait * -lead, 0.0, cfg.couple.wait_max)  # the partner ahead waits
+            pace = np.where((zone == 2) | (zone == 4), pace * f, pace)
+        b.set_pace(pace)
         for k in range(3):
             st["entered"][k] = np.where((zone >= k + 1) & ~np.isfinite(st["entered"][k]), b.t, st["entered"][k])
         eta = style_weight(b.t, st["entered"], sp)
@@ -98,7 +132,12 @@ def run(cfg, make, rng, seconds=None):
         prev["pos"] = pos.copy()
         rec["err"].append(err)
         rec["eta"].append(eta)
-        b.step(lane_goal(x, lane0, side, z, sp, ahead, x_final, scale))
+        goal = lane_goal(x, lane0, side, z, sp, ahead, x_final, scale)
+        if back:
+            gb = np.stack([np.maximum(x - ahead, x_home), y_back], 1)
+            goal = np.where(st["back"][:, None], gb, goal)
+        rec["back"].append(st["back"].copy())
+        b.step(goal)
 
     m = be.run(seconds, tick)
     arr = be.arrays()
@@ -118,10 +157,12 @@ def run(cfg, make, rng, seconds=None):
     in2 = (Z[:, 0::2] == 1) & (Z[:, 1::2] == 1)
     entered4 = st["entered"][2]
     r4 = np.isfinite(entered4)
-    corr_leg = np.abs(E[-1]) < np.pi / 2
+    corr_leg = np.abs(st["err_turn"] if back else E[-1]) < np.pi / 2  # on the beat's leg (at the turn, returning)
     rt = []
     for i in np.flatnonzero(r4):  # per character, after the run (metrics only)
         sel = t >= entered4[i]
+        if back:  # the re-sync zone ends at the turn
+            sel &= t < st["turned"][i]
         v = settle_time(t[sel], np.abs(E[sel, i]) < rs.tolerance) if sel.any() else None
         if v is not None:
             rt.append(v - entered4[i])
@@ -145,6 +186,19 @@ def run(cfg, make, rng, seconds=None):
         "resync_correct_leg_fraction": float(corr_leg[r4].mean()) if r4.any() else None,
         "resync_time_s": {"median": float(np.median(rt)), "max": float(np.max(rt)), "synced": len(rt)} if rt else None,
     })
+    gap = np.abs(pos[:, 0::2, 0] - pos[:, 1::2, 0])  # partners' along-track gap (T, couples) [m]
+    dphi = np.abs(nav.wrap(arr["phase"][:, 0::2] - arr["phase"][:, 1::2]))
+    m.update({"route": dn.route, "couple_k": cfg.couple.k, "couple_wait": cfg.couple.wait,
+              "partner_gap_along_mean_m": float(gap.mean()), "partner_gap_along_max_m": float(gap.max()),
+              "partner_gap_along_final_m": float(gap[-1].max()),
+              "partner_phase_difference_final_rad": float(dphi[-1].mean()),
+              "thesis_section": "5.2.2 (fig. 5.7)"})
+    if back:
+        home = np.isfinite(be.arrival_time) & st["back"]
+        m.update({"turned_back": int(st["back"].sum()), "returned_to_entrance": int(home.sum()),
+                  "return_time_s": {"median": float(np.median(be.arrival_time[home] - st["turned"][home])),
+                                    "max": float(np.max(be.arrival_time[home] - st["turned"][home]))}
+                  if home.any() else None})
     if m["speed_corridor_mps"] and m["speed_hurry_mps"]:
         m["hurry_speed_ratio"] = m["speed_hurry_mps"] / m["speed_corridor_mps"]
     return m, {**arr, **{k: np.array(v) for k, v in rec.items()}, "backend": be}

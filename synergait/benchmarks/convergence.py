@@ -1,4 +1,5 @@
-"""``synergait bench convergence``: measured vs. theoretical synchronisation rates (thesis ch. 6.1.4, fig. 6.10-6.11).
+"""``synergait bench convergence``: measured vs. theoretical synchronisation rates (thesis ch. 6.1.4, fig. 6.10-6.11),
+and the offset times against the coupling strength (fig. 6.10 b, ``offset_times``).
 
 For every graph type, N = n_min..n_max and several coupling strengths k, ``--runs`` seeded random
 initial conditions of N coupled Hopf oscillators (thesis normalisation, omega = 2 pi, so one time
@@ -128,6 +129,16 @@ def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0)
             rel = None if slope is None else abs(slope - theory) / theory
             slopes[g][str(n)] = {"measured": slope, "theory": float(theory), "rel_error": rel,
                                  "within_25pct": bool(rel is not None and rel <= 0.25)}
+    # fig. 6.10 b: the offset time (in gait cycles) against the coupling strength, per graph and N
+    offsets: dict = {}
+    for g in graphs:
+        offsets[g] = {}
+        for n in ns:
+            rows = sorted((r for r in per_case if r["graph"] == g and r["N"] == n and r["offset_time"] is not None),
+                          key=lambda r: r["k"])
+            vals = [r["offset_time"] for r in rows]
+            offsets[g][str(n)] = {"k": [r["k"] for r in rows], "offset_time": vals,
+                                  "trend": _trend(vals) if len(vals) >= 2 else "undetermined"}
     trends = {}
     for g in graphs:
         meas = [slopes[g][str(n)]["measured"] for n in ns]
@@ -143,6 +154,8 @@ def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0)
         "cases": per_case,
         "slopes": slopes,
         "trends": trends,
+        "offset_times": offsets,  # thesis fig. 6.10 b
+        "offset_times_falling_with_k": all(v["trend"] == "falling" for g in offsets.values() for v in g.values()),
         "all_within_25pct": all(v["within_25pct"] for g in slopes.values() for v in g.values()),
         "simulation_wall_s": wall,
         "nodes": n_nodes,
