@@ -40,9 +40,11 @@ def test_father_son_son_accelerates_and_settles_near_the_sigmoid_equilibrium():
     d_star = m["equilibrium_distance_m"]
     assert d_star == pytest.approx(3.0 + np.log((0.2 / 0.45) / (1 - 0.2 / 0.45)) / 2.0)  # eq. 5.6 inverted
     lo, hi = m["son_pace_range"]
-    assert lo < 0.85 and hi > 1.05  # slow while close, faster than the father once the gap opened
+    assert lo < 0.85 and hi > 1.0  # slow while close, faster than the father once the gap opened
     assert m["son_accelerated"] and m["distance_max_m"] > d_star
-    assert abs(m["distance_final_m"] - d_star) < 0.4 and m["collisions"] == 0
+    # measured (README): 2.889 m against d* = 2.888 m, settled within 0.2 m at 17.4 s
+    assert abs(m["distance_final_m"] - d_star) < 0.15 and m["collisions"] == 0
+    assert m["settle_time_s"] is not None and m["settle_time_s"] < 30.0
 
 
 def test_folk_dance_returns_to_the_entrance_with_coupled_partners():

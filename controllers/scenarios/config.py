@@ -73,7 +73,7 @@ _COMMON = {
             # blend of their measured yaw rates); "direct" sets the walking heading (no turn styles)
             "steering": (str, "morph", lambda v: v in ("morph", "direct")),
             "turn_styles": (list, ["turn_left1", "turn_right1"], lambda v: len(v) == 2 and _strings(v)),
-            "balanced": (bool, False, None),  # eq. 5.12 balanced mixture at zero turn rate (see world.py)
+            "balanced": (bool, True, None),  # eq. 5.12 balanced mixture at zero turn rate
             "align_strikes": (bool, True, None)},  # shift each style's pattern so its foot strikes fall on the first's  # eq. 5.12 balanced mixture at zero turn rate
 }
 

@@ -1,13 +1,15 @@
 """``synergait crowd SCENARIO``: run a many-character scenario (a TOML file shipped in
 ``synergait/data/scenarios`` or a user path) headless and print its metrics.
 
-Kinematic mode (default): SynergyCPG + kinematic characters (:mod:`synergait.controllers.scenarios`).
-Physics mode (``--physics``): MuJoCo humanoids that walk only through their actuators, driven by the
-live synergy CPG and the balance controller, steered by the same navigation
-(:func:`synergait.controllers.crowd_physics.run_crowd`; kinds ``folk_dance``, ``lockstep``,
-``emotion_groups`` and ``soldiers``; ``pca_vs_sources`` is kinematic only);
-progress on stderr; the metrics add per-character falls, ``all_standing``, the real-time factor
-and the physics-mode command limits).
+Each scenario kind is written once (:mod:`synergait.controllers.scenarios`) and runs on either backend.
+Kinematic mode (default): SynergyCPG on the shipped anechoic model (or one the file learns), kinematic
+characters steered by turn-style morph. Physics mode (``--physics``): MuJoCo humanoids that walk only
+through their actuators, driven by the live synergy CPG and the balance controller, steered by the same
+navigation (:func:`synergait.controllers.crowd_physics.run_crowd`; kinds ``folk_dance`` (route
+"line"), ``lockstep``, ``emotion_groups``, ``soldiers`` and ``following``; ``pca_vs_sources`` and the
+folk dance's return route are kinematic only). Every JSON reports ``"model": {"method", "sources",
+"file"}``. Physics mode prints progress on stderr; its metrics add per-character falls,
+``all_standing``, the real-time factor and the physics-mode command limits.
 
 Options: ``--seconds S`` (override the duration), ``--json``, ``--video out.mp4`` (offscreen MuJoCo
 rendering, MUJOCO_GL=osmesa by default: the kinematic skeletons, or the physics scene with
@@ -25,8 +27,8 @@ import sys
 
 
 def register(sub) -> None:
-    p = sub.add_parser("crowd", help="run a many-character scenario (lock-step crowd, groups, soldiers, folk dance, "
-                                     "PCA vs 3-source) and print its metrics")
+    p = sub.add_parser("crowd", help="run a many-character scenario (lock-step crowd, emotion groups, soldiers, folk dance, "
+                                     "father and son, anechoic 3-source vs PCA-7) and print its metrics")
     p.add_argument("scenario", nargs="?", help="shipped scenario name or path to a scenario .toml")
     p.add_argument("--list", action="store_true", help="list the shipped scenarios")
     p.add_argument("--seconds", type=float, default=None, help="duration [s] (default: the file's)")
