@@ -96,7 +96,11 @@ def run(args) -> int:
         from synergait.controllers.scenarios import render_video
 
         w, h = (int(v) for v in args.size.lower().split("x"))
-        res.metrics["video"] = render_video(res, args.video, fps=args.fps, width=w, height=h)
+        try:
+            res.metrics["video"] = render_video(res, args.video, fps=args.fps, width=w, height=h)
+        except sc.RenderError as exc:
+            print(f"synergait crowd: error: {exc}", file=sys.stderr)
+            return 2
     if args.viewer:
         from synergait.controllers.scenarios import show_viewer
 
