@@ -45,8 +45,8 @@ below was found by a run that fell without it (the numbers are the defaults):
   shipped model's styles differ by up to +-3 rad in their delays, so mid-morph poses are far from
   either style), the pure styles walk; in hinge space the blend walks at every weight. The turn
   styles ``turn_styles`` are blended by the heading error, at most ``turn_blend_max``; the folk
-  dance's style change follows the kinematic ramp (``style_weight_max``, ``style_ramp_s`` can cap it
-  or make it a timed switch).
+  dance's style change follows the scenario's ramp (``separate.style_ramp_s``, the same in both
+  backends).
 * Music (folk dance): ``music.tempo`` is relative to the *physics* gait's frequency at nominal
   cadence (:func:`calibrate`; the contact resets make the body's cycle slower than the CPG's
   eigenfrequency). The drive on Osc1 (``set_drive``) is capped at ``drive_gain_max`` 0.15 (0.4 and

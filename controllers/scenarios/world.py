@@ -14,6 +14,8 @@ duration``, as the physics walker's turn styles), applied about the pinned conta
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from synergait.learning import mocap
@@ -106,8 +108,6 @@ class World:
         self.kc = KinematicCharacters(n, np.asarray(start, dtype=float), np.asarray(yaw, dtype=float))
         self.phi = np.array(yaw, dtype=float)
         self.theta = self.phi.copy()
-        from dataclasses import replace
-
         self.navp = replace(nav.NavParams(), gain_goal=nv.gain_goal, gain_avoid=nv.gain_avoid,
                             gain_pcoll=nv.gain_pcoll, max_turn_rate=nv.max_turn_rate)
         self.columns = np.zeros((0, 2)) if columns is None else np.asarray(columns, dtype=float).reshape(-1, 2)
