@@ -191,3 +191,19 @@ def test_unknown_turn_style_is_named():
     with pytest.raises(sc.ScenarioError, match=r"key 'nav.turn_styles' names 'spin'"):
         cfg = _cfg("lockstep", **{"nav.turn_styles": ["spin", "turn_right1"]})
         sc.kinematic_backend(cfg)[0](np.zeros((1, 2)), np.zeros(1), np.zeros(1), ["walk"])
+
+
+def test_a_scenario_can_learn_its_model_from_named_clips_with_the_anechoic_method():
+    cfg = _cfg("lockstep", **{"model.learn": ["walk", "turn_left1", "turn_right1"], "model.gaits": ["walk"],
+                              "crowd.followers": 2, "coupling.baseline": False, "nav.balanced": False})
+    res = sc.run_scenario(cfg, seconds=4.0)
+    m = res.metrics
+    assert m["model"] == {"method": "anechoic", "sources": 3, "non_periodic_sources": 0,
+                          "file": "learned from clips walk, turn_left1, turn_right1 (3 sources, anechoic)"}
+    walked = res.trace["pos"][-1, :, 0] - res.trace["pos"][0, :, 0]
+    # the learned model walks and steers by its turn styles (the balanced mixture is off: this branch's
+    # learning code fits without the canonical alignment of learn d2d8633, and its mixtures walk slowly)
+    assert walked.min() > 1.5  # measured 1.8 .. 2.9 m in 4 s (fade-in included)
+    assert m["steering"]["mode"] == "morph" and m["order_parameter_final"] > 0.95
+    with pytest.raises(sc.ScenarioError, match=r"key 'model.gaits' = 'walk_forward' is not a periodic style"):
+        sc.run_scenario(cfg.changed(**{"model.gaits": ["walk_forward"]}), seconds=0.1)
