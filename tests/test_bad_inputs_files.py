@@ -46,8 +46,8 @@ GOOD = balance.BalanceGains().to_dict()
 GAINS_CASES = [
     ("nan", {**GOOD, "lean": float("nan")}, "key 'gains.lean' = nan is not a finite number"),
     ("inf", {**GOOD, "torso_kp_roll": float("inf")}, "key 'gains.torso_kp_roll' = inf is not a finite number"),
-    ("empty", {}, "'gains' lacks 35 of 35 balance gains: torso_kp_pitch"),
-    ("one missing", {k: v for k, v in GOOD.items() if k != "cd_sag"}, "'gains' lacks 1 of 35 balance gains: cd_sag"),
+    ("empty", {}, f"'gains' lacks {len(GOOD)} of {len(GOOD)} balance gains: torso_kp_pitch"),
+    ("one missing", {k: v for k, v in GOOD.items() if k != "cd_sag"}, f"'gains' lacks 1 of {len(GOOD)} balance gains: cd_sag"),
     ("typo", {**{k: v for k, v in GOOD.items() if k != "stance_hip_kv"}, "stance_hip_kV": 10.0},
      "unknown balance gain(s) 'stance_hip_kV' (did you mean 'stance_hip_kv'?)"),
     ("string", {**GOOD, "cv_sag": "0.2"}, "key 'gains.cv_sag': '0.2' is not of type 'number'"),
@@ -235,10 +235,10 @@ def test_binary_scenario_file_is_a_scenario_error(tmp_path):
 
 def test_shipped_scenarios_pass_the_checks():
     names = sc.list_scenarios()
-    assert len(names) == 5
+    assert len(names) == 7  # lockstep, emotion_groups, soldiers, folk_dance, folk_dance_return, father_son, pca_vs_sources
     for name in names:
         cfg = sc.load_scenario(name)
-        assert 0 < cfg["dt"] <= 0.1 and cfg["seconds"] >= 10 * cfg["dt"]
+        assert 0 < cfg.dt <= 0.1 and cfg.seconds >= 10 * cfg.dt
 
 
 # --- adjacency matrices --------------------------------------------------------------------------

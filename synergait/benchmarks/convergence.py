@@ -1,4 +1,5 @@
-"""``synergait bench convergence``: measured vs. theoretical synchronisation rates (thesis ch. 6.1.4, fig. 6.10-6.11).
+"""``synergait bench convergence``: measured vs. theoretical synchronisation rates (thesis ch. 6.1.4, fig. 6.10-6.11),
+and the offset times against the coupling strength (fig. 6.10 b, ``offset_times``).
 
 For every graph type, N = n_min..n_max and several coupling strengths k, ``--runs`` seeded random
 initial conditions of N coupled Hopf oscillators (thesis normalisation, omega = 2 pi, so one time
@@ -134,7 +135,7 @@ def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0)
                          "rate": fit["rate"], "offset_time": fit["offset"], "fit_points": fit["points"],
                          "theory_phase_rate": k * lam, "bound_rate": k * lam - c, "R0": float(rbar[0, i]),
                          "R_end": float(rbar[-1, i])})
-    slopes, trends = summarise(graphs, ns, per_case)
+    slopes, trends, offsets = summarise(graphs, ns, per_case)
     return {
         "oscillator": "Andronov-Hopf, zeta = a = 1, omega = 2 pi (time in gait cycles)",
         "jacobian_bound": c,
@@ -144,14 +145,17 @@ def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0)
         "cases": per_case,
         "slopes": slopes,
         "trends": trends,
+        "offset_times": offsets,  # thesis fig. 6.10 b
+        "offset_times_falling_with_k": _all_falling(offsets),
         "all_within_25pct": all(v["within_25pct"] for g in slopes.values() for v in g.values()),
         "simulation_wall_s": wall,
         "nodes": n_nodes,
     }
 
 
-def summarise(graphs, ns, per_case) -> tuple[dict, dict]:
-    """Slopes d(rate)/dk per (graph, N) against lambda_L+, and the trend over N per graph."""
+def summarise(graphs, ns, per_case) -> tuple[dict, dict, dict]:
+    """Slopes d(rate)/dk per (graph, N) against lambda_L+, the trend over N per graph, and the offset
+    times against k per (graph, N) (thesis fig. 6.10 b)."""
     from synergait.controllers import contraction
 
     slopes: dict = {}
@@ -169,13 +173,27 @@ def summarise(graphs, ns, per_case) -> tuple[dict, dict]:
             rel = None if slope is None else abs(slope - theory) / theory
             slopes[g][str(n)] = {"measured": slope, "theory": float(theory), "rel_error": rel,
                                  "within_25pct": bool(rel is not None and rel <= 0.25)}
+    # fig. 6.10 b: the offset time (in gait cycles) against the coupling strength, per graph and N
+    offsets: dict = {}
+    for g in graphs:
+        offsets[g] = {}
+        for n in ns:
+            rows = sorted((r for r in per_case if r["graph"] == g and r["N"] == n and r["offset_time"] is not None),
+                          key=lambda r: r["k"])
+            vals = [r["offset_time"] for r in rows]
+            offsets[g][str(n)] = {"k": [r["k"] for r in rows], "offset_time": vals,
+                                  "trend": _trend(vals) if len(vals) >= 2 else "undetermined"}
     trends = {}
     for g in graphs:
         meas = [slopes[g][str(n)]["measured"] for n in ns]
         theo = [slopes[g][str(n)]["theory"] for n in ns]
         trends[g] = {"expected": EXPECTED_TREND.get(g, "?"), "measured": _trend(meas), "theory": _trend(theo),
                      "follows_theory": _trend(meas) == _trend(theo)}
-    return slopes, trends
+    return slopes, trends, offsets
+
+
+def _all_falling(offsets: dict) -> bool:
+    return all(v["trend"] == "falling" for g in offsets.values() for v in g.values())
 
 
 def _trend(values) -> str:
@@ -258,12 +276,13 @@ def measure_sweep(graphs, ns, k_factors, runs: int, seeds, dt: float, t_end: flo
                     row[key] = None if any(v is None for v in vals) else float(np.mean(vals))
                 row["fit_points"] = min(r["fit_points"] for r in same)
                 per_case.append(row)
-    slopes, trends = summarise(graphs, ns, per_case)
+    slopes, trends, offsets = summarise(graphs, ns, per_case)
     return {"oscillator": "Andronov-Hopf, zeta = a = 1, omega = 2 pi (time in gait cycles)",
             "jacobian_bound": contraction.hopf_symmetric_bound().value, "runs": runs, "seed": None,
             "seeds": [int(s) for s in seeds], "dt": dt, "t_end": t_end, "N": list(ns),
             "k_factors": None if k_values is not None else list(task.k_factors), "k_values": task.k_values and list(task.k_values),
             "cases": per_case, "slopes": slopes, "trends": trends,
+            "offset_times": offsets, "offset_times_falling_with_k": _all_falling(offsets),
             "all_within_25pct": all(v["within_25pct"] for g in slopes.values() for v in g.values()),
             "simulation_wall_s": sum(r["metrics"]["simulation_wall_s"] for r in rows.values()),
             "nodes": sum(r["metrics"]["nodes"] for r in rows.values()), "sweep": info}

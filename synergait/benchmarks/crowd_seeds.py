@@ -49,15 +49,18 @@ def check_args(args) -> None:
 
 @dataclass(frozen=True)
 class CrowdRun:
-    """Sweep task: the scenario ``cfg`` (a validated config dict) run with ``seed`` for ``seconds``."""
+    """Sweep task: the scenario ``scenario`` (a shipped name or a file) run with ``seed`` for ``seconds``;
+    each task loads and validates the file itself, so only two plain values travel to the workers."""
 
-    cfg: dict
+    scenario: str
     seconds: float
 
     def __call__(self, params, seed):
         from synergait.controllers import crowd_physics
+        from synergait.controllers import scenarios as sc
 
-        m = crowd_physics.run_crowd({**self.cfg, "seed": int(seed)}, seconds=self.seconds, progress=False)
+        cfg = sc.load_scenario(self.scenario).changed(seed=int(seed))
+        m = crowd_physics.run_crowd(cfg, seconds=self.seconds, progress=False)
         standing = 1.0 - m["fallen"] / max(m["characters"], 1)
         return standing, _untimed(m)
 
@@ -73,13 +76,14 @@ def run(args) -> dict:
     from synergait.controllers import scenarios as sc
 
     cfg = sc.load_scenario(args.scenario)
-    tasks = [sweeps.Task(int(s), {"scenario": cfg["name"], "seconds": args.seconds}, int(s)) for s in args.seeds]
-    rows, info = sweeps.run_tasks(CrowdRun(cfg, float(args.seconds)), tasks, args, desc=f"crowd {cfg['name']}")
+    tasks = [sweeps.Task(int(s), {"scenario": cfg.name, "seconds": args.seconds}, int(s)) for s in args.seeds]
+    rows, info = sweeps.run_tasks(CrowdRun(str(args.scenario), float(args.seconds)), tasks, args,
+                                  desc=f"crowd {cfg.name}")
     per_seed = {str(s): {"standing_fraction": r["score"], "fallen": r["metrics"]["fallen"],
                          "distance_m": r["metrics"]["distance_m"], "wall_s": r["wall_s"]}
                 for s, r in zip(args.seeds, rows.values())}
     scores = np.array([r["score"] for r in rows.values()], dtype=float)
-    return {"scenario": cfg["name"], "kind": cfg["kind"], "seconds": args.seconds, "seeds": list(args.seeds),
+    return {"scenario": cfg.name, "kind": cfg.kind, "seconds": args.seconds, "seeds": list(args.seeds),
             "characters": next(iter(rows.values()))["metrics"]["characters"],
             "all_standing_runs": int(sum(r["metrics"]["all_standing"] for r in rows.values())),
             "standing_fraction_mean": float(scores.mean()), "standing_fraction_min": float(scores.min()),

@@ -1,13 +1,15 @@
 """``synergait crowd SCENARIO``: run a many-character scenario (a TOML file shipped in
 ``synergait/data/scenarios`` or a user path) headless and print its metrics.
 
-Kinematic mode (default): SynergyCPG + kinematic characters (:mod:`synergait.controllers.scenarios`).
-Physics mode (``--physics``): MuJoCo humanoids that walk only through their actuators, driven by the
-live synergy CPG and the balance controller, steered by the same navigation
-(:func:`synergait.controllers.crowd_physics.run_crowd`; kinds ``folk_dance``, ``lockstep``,
-``emotion_groups`` and ``soldiers``; ``pca_vs_sources`` is kinematic only);
-progress on stderr; the metrics add per-character falls, ``all_standing``, the real-time factor
-and the physics-mode command limits).
+Each scenario kind is written once (:mod:`synergait.controllers.scenarios`) and runs on either backend.
+Kinematic mode (default): SynergyCPG on the shipped anechoic model (or one the file learns), kinematic
+characters steered by turn-style morph. Physics mode (``--physics``): MuJoCo humanoids that walk only
+through their actuators, driven by the live synergy CPG and the balance controller, steered by the same
+navigation (:func:`synergait.controllers.crowd_physics.run_crowd`; kinds ``folk_dance`` (route
+"line"), ``lockstep``, ``emotion_groups``, ``soldiers`` and ``following``; ``pca_vs_sources`` and the
+folk dance's return route are kinematic only). Every JSON reports ``"model": {"method", "sources",
+"file"}``. Physics mode prints progress on stderr; its metrics add per-character falls,
+``all_standing``, the real-time factor and the physics-mode command limits.
 
 Options: ``--seconds S`` (override the duration), ``--json``, ``--video out.mp4`` (offscreen MuJoCo
 rendering, MUJOCO_GL=osmesa by default: the kinematic skeletons, or the physics scene with
@@ -28,8 +30,8 @@ from synergait.output import to_json
 def register(sub) -> None:
     from synergait import cli_types as ct
 
-    p = sub.add_parser("crowd", help="run a many-character scenario (lock-step crowd, groups, soldiers, folk dance, "
-                                     "PCA vs 3-source) and print its metrics")
+    p = sub.add_parser("crowd", help="run a many-character scenario (lock-step crowd, emotion groups, soldiers, "
+                                     "folk dance, father and son, anechoic 3-source vs PCA-7) and print its metrics")
     p.add_argument("scenario", nargs="?", type=ct.named_or_file(_scenario_path, "scenario"),
                    help="shipped scenario name or path to a scenario .toml")
     p.add_argument("--list", action="store_true", help="list the shipped scenarios")
@@ -97,7 +99,7 @@ def run(args) -> int:
 
     if args.list:
         for name in sc.list_scenarios():
-            print(f"{name}: {sc.load_scenario(name).get('description', '')}")
+            print(f"{name}: {sc.load_scenario(name).description}")
         return 0
     if not args.scenario:
         print("synergait crowd: error: a SCENARIO is required (see --list)", file=sys.stderr)
@@ -109,11 +111,11 @@ def run(args) -> int:
         return 1
     from synergait.controllers.scenario_checks import MIN_STEPS
 
-    if args.seconds is not None and args.seconds < MIN_STEPS * cfg["dt"]:
+    if args.seconds is not None and args.seconds < MIN_STEPS * cfg.dt:
         from synergait.errors import UsageError
 
         raise UsageError(f"--seconds {args.seconds:g} gives fewer than {MIN_STEPS} steps of the scenario's "
-                         f"dt = {cfg['dt']:g} s")
+                         f"dt = {cfg.dt:g} s")
     if args.physics:
         from synergait.controllers import crowd_physics as cp
 
@@ -139,7 +141,11 @@ def run(args) -> int:
         from synergait.controllers.scenarios import render_video
 
         w, h = (int(v) for v in args.size.lower().split("x"))
-        res.metrics["video"] = render_video(res, args.video, fps=args.fps, width=w, height=h)
+        try:
+            res.metrics["video"] = render_video(res, args.video, fps=args.fps, width=w, height=h)
+        except sc.RenderError as exc:
+            print(f"synergait crowd: error: {exc}", file=sys.stderr)
+            return 2
     if args.viewer:
         from synergait.controllers.scenarios import show_viewer
 
