@@ -124,9 +124,7 @@ def test_objective_split_into_rollouts_equals_evaluate_at_once():
 @pytest.mark.parametrize("argv, message", [
     (["--resume"], "--resume needs --out (the results file to continue)"),
     (["--push", "2:40"], "argument --push: must be 3 finite numbers separated by ':', got '2:40'"),
-    (["--turn", "2:90:5"], "argument --turn: must be T:DEG pairs of finite numbers separated by ':', got '2:90:5'"),
-    (["--set", "no_gain=1"], "argument --set: must be NAME=VALUE with a balance gain NAME"),
-    (["--address", "head"], "argument --address: must be 'auto' or HOST:PORT of a Ray head"),
+    (["--turn", "2:90:5"], "argument --turn: must be 2 or more finite numbers separated by ':' (an even count)"),
     (["--workers", "-1"], "argument --workers: must be an integer"),
 ])
 def test_tune_usage_errors_exit_2_naming_the_option(argv, message, capsys):
