@@ -28,6 +28,7 @@ import hashlib
 import json
 import math
 import os
+import signal
 import socket
 import sys
 import time
@@ -141,10 +142,18 @@ class ResultsFile:
                 fh.truncate(keep)
 
     def append(self, row: dict) -> None:
-        """Write one row as a strict-JSON line, flushed and fsynced before returning."""
-        self._fh.write(dumps(row) + "\n")
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
+        """Write one row as a strict-JSON line, flushed and fsynced before returning; SIGINT and
+        SIGTERM wait until the line is whole (a kill -9 can still tear it: the next resume cuts it)."""
+        line = dumps(row) + "\n"
+        hold = {signal.SIGINT, signal.SIGTERM} if hasattr(signal, "pthread_sigmask") else set()
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, hold) if hold else None
+        try:
+            self._fh.write(line)
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+        finally:
+            if hold:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
         self.rows[row["eval"]] = row
         self.lines[row["eval"]] = len(self.lines) + 1
 

@@ -28,7 +28,7 @@ def _rows(path):
 def test_sigint_then_resume_ends_with_every_evaluation_once(tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "t.jsonl"
-    n = 10  # the start point and three generations of 3
+    n = 13  # the start point and four generations of 3
     local = tuning.tune(tuning.Objective(balance.load_gains().to_dict(), tuning.RolloutSettings(seconds=2.0)), NAMES,
                         evals=n, seed=3, sigma0=0.3, popsize=3, progress=False)
     cmd = [sys.executable, "-m", "synergait.cli", "tune", "--evals", str(n), "--popsize", "3", "--rng", "3",
@@ -44,8 +44,10 @@ def test_sigint_then_resume_ends_with_every_evaluation_once(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err.decode()[-2000:]
+    text = out.read_text()
+    assert text.endswith("\n")  # SIGINT waits for a whole line
     before = _rows(out)
-    assert 2 <= len(before) < n
+    assert 2 <= len(before) < n, f"{len(before)} rows when interrupted"
     done = subprocess.run(cmd + ["--resume"], capture_output=True, env=env, cwd=tmp_path, timeout=120)
     assert done.returncode == 0, done.stderr.decode()[-2000:]
     summary = json.loads(done.stdout)
