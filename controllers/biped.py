@@ -422,7 +422,7 @@ class BipedWalker:
 
     reference: callable phase (...,) -> (..., 20) [rad]; default :class:`StepPattern` of ``params``.
         A reference with an ``advance(dt) -> phase`` method owns the clock (the synergy CPG,
-        :class:`synergait.controllers.retarget.CPGReference`): the walker calls it once per tick.
+        :class:`synergait.controllers.retarget.BipedCPGReference`): the walker calls it once per tick.
     stance: (20,) [rad] pose faded from (default: ``reference.stance`` or the reference at phase 0).
     period: gait period [s] (default ``params.period``).  seed: noise on the initial pose and gyro.
     """

@@ -8,7 +8,7 @@ the scene has no equality constraints. Body geoms do not collide with each other
 so the navigation keeps the characters apart and the metrics count body-radius overlaps.
 
 The scenario logic is written once (:mod:`synergait.controllers.scenarios`, one module per kind);
-:class:`Crowd` is its physics backend (:class:`~synergait.controllers.scenarios.backend.Backend`):
+:class:`PhysicsCrowd` is its physics backend (:class:`~synergait.controllers.scenarios.backend.Backend`):
 the heading dynamics of eq. 5.7 (:class:`PhysicsNav` subclasses the kinematic
 :class:`~synergait.controllers.scenarios.world.World` for its neighbour lists, heading rate,
 turn-away, speed factor and the heading low pass) run on the pelvis positions of the *physics*
@@ -291,7 +291,7 @@ def calibrate(style: str = "walk", seconds: float = 10.0, base: str = "walk", sw
                        float(math.atan2(d[1], d[0])))
 
 
-class Crowd:
+class PhysicsCrowd:
     """The physics backend of a scenario (:class:`~synergait.controllers.scenarios.backend.Backend`):
     walker, navigation, commands, progress, video/viewer, timing.
 
@@ -732,11 +732,11 @@ _NO_PHYSICS = {"pca_vs_sources": ("; the shipped 4-source synergy model drives e
 
 def physics_backend(cfg, limits: PhysicsLimits, progress=False, video=None, viewer=False, fps=30, size=(640, 360)):
     """The factory ``make(start, yaw, phase0, styles, columns=None, column_radius=0.3, media=True,
-    label="")`` of physics crowds (:class:`Crowd`); ``media`` False: no video / viewer / progress."""
+    label="")`` of physics crowds (:class:`PhysicsCrowd`); ``media`` False: no video / viewer / progress."""
 
     def make(start, yaw, phase0, styles, columns=None, column_radius=0.3, media=True, label=""):
         md = {"progress": progress, "video": video, "viewer": viewer, "fps": fps, "size": size} if media else {}
-        return Crowd(cfg, start, yaw, phase0, styles, limits, columns=columns, column_radius=column_radius,
+        return PhysicsCrowd(cfg, start, yaw, phase0, styles, limits, columns=columns, column_radius=column_radius,
                      label=label or cfg.name, media=md)
 
     return make
@@ -746,7 +746,7 @@ def run_crowd(cfg, seconds: float | None = None, viewer: bool = False, video=Non
               limits: PhysicsLimits | None = None, rng: np.random.Generator | None = None,
               fps: int = 30, size=(640, 360), trace: dict | None = None) -> dict:
     """Run a scenario (name, path or validated config) with MuJoCo physics characters: the
-    scenario module of its kind (:data:`synergait.controllers.scenarios.KINDS`) on :class:`Crowd`.
+    scenario module of its kind (:data:`synergait.controllers.scenarios.KINDS`) on :class:`PhysicsCrowd`.
 
     seconds: override the file's duration [s]; viewer: show it in the interactive MuJoCo viewer
     (:class:`ViewerError` without a display); video: write an MP4 (offscreen, MUJOCO_GL=osmesa by

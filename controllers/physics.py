@@ -57,14 +57,11 @@ from synergait.controllers.steering import Steering
 from synergait.mjcf import gains as gain_table
 from synergait.mjcf.scene import Pose, build_scene, character_indices
 from .errors import ControllerError
+from .timing import ControlPeriodError, substeps_per_tick  # noqa: F401  (re-exported: the walker's errors)
 
 SIDES = ("left", "right")
 GRAVITY = balance.GRAVITY
 IG2 = 1.0 / (4.0 * GRAVITY * GRAVITY)
-
-
-class ControlPeriodError(ControllerError, ValueError):
-    """The control period is not a positive integer multiple of the physics step."""
 
 
 @dataclass(frozen=True)
@@ -114,16 +111,6 @@ class RolloutResult(NamedTuple):
     fell: np.ndarray  # (n,) bool
     fall_time: np.ndarray  # (n,) [s], nan if standing
     metrics: dict
-
-
-def substeps_per_tick(control_period: float, timestep: float, error=ControlPeriodError) -> int:
-    """Physics steps per control tick; raises ``error`` unless the control period [s] is a positive
-    integer multiple of the physics step [s]."""
-    k = control_period / timestep if timestep > 0 else 0.0
-    if timestep <= 0 or k < 1 or abs(k - round(k)) > 1e-9:
-        raise error(f"control period {control_period} s is not a positive integer multiple "
-                    f"of the physics step {timestep} s")
-    return int(round(k))
 
 
 def _steps(config: WalkerConfig) -> int:
@@ -679,10 +666,3 @@ def rollout(seconds: float = 10.0, clip: str = "walk", gains: BalanceGains | Non
     ref = make_reference(reference, clip)
     walker = PhysicsWalker(ref, gains, n_characters=n_characters, config=config, seed=seed, init_noise=init_noise)
     return walker.run(seconds, stop_on_fall=stop_on_fall)
-
-
-def run_crowd(cfg, seconds=None, viewer=False, video=None, progress=True, **kwargs) -> dict:
-    """A scenario with physics characters: see :func:`synergait.controllers.crowd_physics.run_crowd`."""
-    from synergait.controllers.crowd_physics import run_crowd as _run
-
-    return _run(cfg, seconds=seconds, viewer=viewer, video=video, progress=progress, **kwargs)

@@ -189,7 +189,7 @@ class ClipRetargetReference:
         return (1.0 - w) * self.table[i0] + w * self.table[i1]
 
 
-class CPGReference:
+class BipedCPGReference:
     """The online synergy CPG driving the biped: each control tick the CPG steps (one character), its
     hinge targets (1, 28) are retargeted to (1, 20), and the CPG's gait phase is the walker's phase.
 
@@ -231,18 +231,18 @@ class CPGReference:
         return self._q.copy()
 
 
-def synergy_cpg_reference(params: GaitParams = GaitParams(), dt: float = 0.008) -> CPGReference:
-    """A :class:`CPGReference` on the shipped anechoic synergy model (the humanoid's CPG)."""
+def synergy_cpg_reference(params: GaitParams = GaitParams(), dt: float = 0.008) -> BipedCPGReference:
+    """A :class:`BipedCPGReference` on the shipped anechoic synergy model (the humanoid's CPG)."""
     from synergait.controllers.cpg_reference import load_default_model
 
-    return CPGReference(load_default_model(), "walk", params, dt)
+    return BipedCPGReference(load_default_model(), "walk", params, dt)
 
 
-def pca_cpg_reference(params: GaitParams = GaitParams(), dt: float = 0.008) -> CPGReference:
-    """A :class:`CPGReference` on the PCA stand-in synergy model of the shipped walk (no anechoic fit;
+def pca_cpg_reference(params: GaitParams = GaitParams(), dt: float = 0.008) -> BipedCPGReference:
+    """A :class:`BipedCPGReference` on the PCA stand-in synergy model of the shipped walk (no anechoic fit;
     ``learning.primitive_maps.pca_cpg_model`` with fitted maps; a few seconds to build)."""
     from synergait.learning.primitive_maps import attach_maps, fit_primitive_maps, pca_cpg_model
 
     model = pca_cpg_model(one_shot=None)
     model = attach_maps(model, fit_primitive_maps(model))
-    return CPGReference(model, "walk", params, dt)
+    return BipedCPGReference(model, "walk", params, dt)

@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import ControllerError
+
 from synergait.controllers.balance import wrap
 from synergait.controllers.reference import ReferenceCaps
 
 
-class SteeringError(ValueError):
+class SteeringError(ControllerError, ValueError):
     """A steering call that the walker's reference or configuration cannot serve."""
 
 

@@ -71,7 +71,7 @@ def _path_speed(pelvis: np.ndarray, dt: float, k0: int) -> float:
     return float(np.linalg.norm(seg, axis=1).sum() / max((len(seg)) * dt, 1e-9))
 
 
-class Objective:
+class AllGaitsObjective:
     """The rollouts of one candidate; references are built once."""
 
     def __init__(self, styles=STYLES, seconds=10.0, speeds=(0.6, 1.4), push=40.0, push_at=4.0, morphs=(),
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     if args.set:
         start = BalanceGains.from_dict({**start.to_dict(), **dict(kv.split("=", 1) for kv in args.set)}, "--set")
     morphs = [(m.split(":")[0], m.split(":")[1], float(m.split(":")[2])) for m in args.morph]
-    obj = Objective(args.styles, args.seconds, args.speeds, args.push, args.push_at, morphs, args.speed_weight)
+    obj = AllGaitsObjective(args.styles, args.seconds, args.speeds, args.push, args.push_at, morphs, args.speed_weight)
     names = list(args.params)
     lo = np.array([SPACE[k][0] for k in names])
     hi = np.array([SPACE[k][1] for k in names])

@@ -2,7 +2,7 @@
 array (n_joints,) in the robot config's joint order).
 
 * :class:`ClosedLoopCPGGait` -- the humanoid synergy CPG retargeted to the biped
-  (:class:`synergait.controllers.retarget.CPGReference`, the reference the MuJoCo walker runs in
+  (:class:`synergait.controllers.retarget.BipedCPGReference`, the reference the MuJoCo walker runs in
   ``controllers/biped.py``), stepped once per control cycle, with the walker's own gyro / tilt
   feedback and heading steering (:class:`synergait.controllers.biped.BalanceFeedback`) fed from the
   IMU the loop bulk-reads from the OP3 sub-controller each cycle: ``synergait deploy --gait cpg``
@@ -99,7 +99,7 @@ def hold_pose(config: RobotConfig, pose: Mapping[str, float] | None = None) -> T
 def synergy_cpg_gait(config: RobotConfig, rate_hz: float = 100.0, *, reference=None) -> TargetProvider:
     """The retargeted synergy CPG as a provider (array in the joint order of ``config``).
 
-    reference: a :class:`~synergait.controllers.retarget.CPGReference` ticking every ``1 / rate_hz``
+    reference: a :class:`~synergait.controllers.retarget.BipedCPGReference` ticking every ``1 / rate_hz``
     seconds (default: ``pca_cpg_reference`` -- the PCA stand-in synergy model of the shipped walk with
     fitted primitive maps; about 2 s to build). ``provider(t)`` advances the CPG to tick
     ``round(t * rate_hz)`` (one tick per control cycle: the loop asks ``t = k / rate_hz``) and returns
@@ -151,7 +151,7 @@ class ClosedLoopCPGGait:
     of the simulator's sensors. The desired heading is the first reading's yaw. ``imu`` None (a bus
     without the sub-controller) raises :class:`DeployError`. Stateful: one per run.
 
-    reference: a :class:`~synergait.controllers.retarget.CPGReference` ticking every ``1 / rate_hz``
+    reference: a :class:`~synergait.controllers.retarget.BipedCPGReference` ticking every ``1 / rate_hz``
     (default: :func:`~synergait.controllers.retarget.synergy_cpg_reference`, the shipped synergy model,
     as ``play --robot servo_biped --physics``).
     """

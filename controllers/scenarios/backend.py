@@ -5,7 +5,7 @@ it lays the characters out, then every tick reads positions and gait phases, sen
 size, style mixture, music drive, Osc1 coupling or distance-frequency following, and calls
 :meth:`Backend.step` with the goals; its metrics come from :meth:`Backend.arrays` and its own
 records. Two backends implement it: the kinematic :class:`~.world.World` (SynergyCPG + stance-foot
-propagation) and the physics :class:`~synergait.controllers.crowd_physics.Crowd` (MuJoCo humanoids
+propagation) and the physics :class:`~synergait.controllers.crowd_physics.PhysicsCrowd` (MuJoCo humanoids
 on the live CPG). What a backend cannot do as asked (a physics walker cannot stop, nor slow below
 its cadence floor) it says in its own metrics.
 """
