@@ -640,14 +640,14 @@ class PhysicsCrowd:
 
 class _VideoRecorder:
     """Offscreen frames of the physics scene into an MP4 (imageio-ffmpeg), the camera set up as
-    ``synergait play --physics`` does (:func:`synergait.controllers.camera.follow_camera`) and following the
+    ``synergait play --physics`` does (:func:`synergait.render.tracking_camera`) and following the
     crowd's centre, backing off with its spread. Called after every control tick."""
 
     def __init__(self, walker: PhysicsWalker, path, fps: int, size):
         os.environ.setdefault("MUJOCO_GL", "osmesa")
         import mujoco
 
-        from .camera import follow_camera
+        from synergait.render import tracking_camera
 
         try:
             import imageio_ffmpeg
@@ -664,7 +664,7 @@ class _VideoRecorder:
                                  f"{exc}; install libosmesa6 (apt-get install -y libosmesa6) or set MUJOCO_GL=egl") from None
         self.walker, self.path, self.size = walker, str(path), (width, height)
         self.pelvis = np.array([i.body["pelvis"] for i in walker.idx])
-        self.cam = follow_camera(m, walker.data, int(self.pelvis[0]))
+        self.cam = tracking_camera(walker.data, int(self.pelvis[0]))
         self.cam.elevation = -25.0
         self.every = max(1, int(round(1.0 / (fps * walker.dt))))
         self.fps = 1.0 / (self.every * walker.dt)  # a whole number of control ticks per frame: real time

@@ -240,9 +240,9 @@ def run(args) -> int:
 
 
 def _camera(model, data, body_id):
-    from synergait.controllers.camera import follow_camera
+    from synergait.render import tracking_camera
 
-    return follow_camera(model, data, body_id)
+    return tracking_camera(data, body_id)
 
 
 def _recorder(walker):
