@@ -36,21 +36,18 @@ from synergait.controllers import sweeps
 from synergait.controllers.balance import BalanceGains, load_gains
 from synergait.controllers.sweeps import LocalBackend, Outcome, ResultsFile, ResultsFileError, Sweep, Task, make_backend
 
-# name: (low, high)
+# name: (low, high): the one search-space table, for `synergait tune` and the all-gaits tuner (walker_tuning)
 SPACE: dict[str, tuple[float, float]] = {
-    "torso_kp_pitch": (200.0, 2500.0),
+    "torso_kp_pitch": (150.0, 2500.0),
     "torso_kd_pitch": (10.0, 250.0),
     "torso_kp_roll": (200.0, 2500.0),
     "torso_kd_roll": (10.0, 250.0),
     "torso_kp_yaw": (50.0, 1200.0),
     "torso_kd_yaw": (5.0, 120.0),
-    "lean": (-0.15, 0.25),
-    "cd_sag": (0.0, 1.5),
-    "cv_sag": (0.0, 1.0),
-    "cd_lat": (0.0, 2.0),
-    "cv_lat": (0.0, 1.5),
+    "torso_yaw_max": (8.0, 80.0),
+    "lean": (-0.2, 0.25),
     "lat_offset": (-0.05, 0.12),
-    "vf_kv_sag": (0.0, 60.0),
+    "vf_kv_sag": (0.0, 30.0),
     "vf_kd_lat": (0.0, 60.0),
     "vf_kv_lat": (0.0, 30.0),
     "stance_hip_kv": (0.0, 60.0),
@@ -58,14 +55,23 @@ SPACE: dict[str, tuple[float, float]] = {
     "swing_foot_flat": (0.0, 1.0),
     "swing_blend_s": (0.01, 0.3),
     "stance_ankle_pitch": (-0.2, 0.2),
-    "swing_knee_lift": (-0.4, 0.1),
+    "swing_knee_lift": (-0.45, 0.1),
     "ip_sag": (0.3, 1.6),
     "ip_lat": (0.3, 2.5),
     "sag_offset": (-0.2, 0.2),
     "step_width": (-0.02, 0.15),
-    "swing_track": (0.2, 1.5),
+    "swing_track": (0.2, 1.6),
     "swing_yaw_world": (0.0, 1.0),
-    "ip_speed_gain": (0.0, 0.3),
+    "ip_speed_gain": (-0.4, 0.4),
+    "speed_ki": (-1.0, 1.0),
+    "stance_yaw_servo": (0.0, 1.0),
+    "turn_placement": (0.0, 2.0),
+    "lean_speed": (0.0, 0.4),
+    # the SIMBICON-mode (joint-space placement) gains, searched only by the older rounds
+    "cd_sag": (0.0, 1.5),
+    "cv_sag": (0.0, 1.0),
+    "cd_lat": (0.0, 2.0),
+    "cv_lat": (0.0, 1.5),
 }
 IP_PARAMS = [k for k in SPACE if k not in ("cd_sag", "cv_sag", "cd_lat", "cv_lat")]
 

@@ -26,43 +26,45 @@ from pathlib import Path
 
 import numpy as np
 
+from synergait.controllers import tuning
 from synergait.controllers.balance import BalanceGains, load_gains
 
 STYLES = ("walk", "walk_forward", "turn_left0", "turn_left1", "turn_right0", "turn_right1")
 PUSH_DIRECTIONS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
 
-# name: (low, high)
-SPACE: dict[str, tuple[float, float]] = {
-    "torso_kp_pitch": (150.0, 2500.0),
-    "torso_kd_pitch": (10.0, 250.0),
-    "torso_kp_roll": (200.0, 2500.0),
-    "torso_kd_roll": (10.0, 250.0),
-    "torso_kp_yaw": (50.0, 1200.0),
-    "torso_kd_yaw": (5.0, 120.0),
-    "torso_yaw_max": (8.0, 80.0),
-    "lean": (-0.2, 0.25),
-    "lat_offset": (-0.05, 0.12),
-    "vf_kv_sag": (0.0, 30.0),
-    "vf_kd_lat": (0.0, 60.0),
-    "vf_kv_lat": (0.0, 30.0),
-    "stance_hip_kv": (0.0, 60.0),
-    "weight_support": (0.0, 1.0),
-    "swing_foot_flat": (0.0, 1.0),
-    "swing_blend_s": (0.01, 0.3),
-    "stance_ankle_pitch": (-0.2, 0.2),
-    "swing_knee_lift": (-0.45, 0.1),
-    "ip_sag": (0.3, 1.6),
-    "ip_lat": (0.3, 2.5),
-    "sag_offset": (-0.2, 0.2),
-    "step_width": (-0.02, 0.15),
-    "swing_track": (0.2, 1.6),
-    "swing_yaw_world": (0.0, 1.0),
-    "ip_speed_gain": (-0.4, 0.4),
-    "speed_ki": (-1.0, 1.0),
-    "stance_yaw_servo": (0.0, 1.0),
-    "turn_placement": (0.0, 2.0),
-    "lean_speed": (0.0, 0.4),
-}
+# the gains the all-gaits objective tunes; their bounds are the one table, tuning.SPACE
+PARAMS: tuple[str, ...] = (
+    "torso_kp_pitch",
+    "torso_kd_pitch",
+    "torso_kp_roll",
+    "torso_kd_roll",
+    "torso_kp_yaw",
+    "torso_kd_yaw",
+    "torso_yaw_max",
+    "lean",
+    "lat_offset",
+    "vf_kv_sag",
+    "vf_kd_lat",
+    "vf_kv_lat",
+    "stance_hip_kv",
+    "weight_support",
+    "swing_foot_flat",
+    "swing_blend_s",
+    "stance_ankle_pitch",
+    "swing_knee_lift",
+    "ip_sag",
+    "ip_lat",
+    "sag_offset",
+    "step_width",
+    "swing_track",
+    "swing_yaw_world",
+    "ip_speed_gain",
+    "speed_ki",
+    "stance_yaw_servo",
+    "turn_placement",
+    "lean_speed",
+)
+SPACE: dict[str, tuple[float, float]] = {k: tuning.SPACE[k] for k in PARAMS}
 
 
 def _path_speed(pelvis: np.ndarray, dt: float, k0: int) -> float:
