@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import signal
 import socket
@@ -36,6 +35,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, NamedTuple
 
 import numpy as np
+
+from synergait.output import jsonable as _jsonable
 
 from .errors import ControllerError
 
@@ -70,25 +71,9 @@ class Outcome(NamedTuple):
 
 
 def jsonable(obj):
-    """A strict-JSON copy of ``obj``: numpy scalars and arrays to Python, tuples to lists, NaN/inf to None."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if obj is None or isinstance(obj, str):
-        return obj
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return jsonable(dataclasses.asdict(obj))
-    raise TypeError(f"sweep result field of type {type(obj).__name__} is not JSON-ready: {obj!r}")
+    """A strict-JSON copy of a sweep row (:func:`synergait.output.jsonable` with ``strict``: a type
+    that is not JSON-ready is a TypeError, so rows replay exactly)."""
+    return _jsonable(obj, strict=True)
 
 
 def dumps(obj) -> str:

@@ -8,6 +8,7 @@ strings. Every command's ``--json`` output and every JSON file a command writes 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import warnings
@@ -21,13 +22,13 @@ class NonFiniteOutputWarning(UserWarning):
     """A NaN or infinity was written as JSON ``null``."""
 
 
-def _clean(obj: Any, where: str, bad: list[str]) -> Any:
+def _clean(obj: Any, where: str, bad: list[str], strict: bool = False) -> Any:
     if isinstance(obj, dict):
-        return {str(k): _clean(v, f"{where}.{k}" if where else str(k), bad) for k, v in obj.items()}
+        return {str(k): _clean(v, f"{where}.{k}" if where else str(k), bad, strict) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v, f"{where}[{i}]", bad) for i, v in enumerate(obj)]
+        return [_clean(v, f"{where}[{i}]", bad, strict) for i, v in enumerate(obj)]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist(), where, bad)
+        return _clean(obj.tolist(), where, bad, strict)
     if isinstance(obj, (bool, np.bool_)):
         return bool(obj)
     if isinstance(obj, (int, np.integer)):
@@ -40,9 +41,20 @@ def _clean(obj: Any, where: str, bad: list[str]) -> Any:
         return v
     if obj is None or isinstance(obj, str):
         return obj
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return _clean(dataclasses.asdict(obj), where, bad, strict)
     if isinstance(obj, Path):
         return str(obj)
+    if strict:
+        raise TypeError(f"{where or 'value'} of type {type(obj).__name__} is not JSON-ready: {obj!r}")
     return str(obj)
+
+
+def jsonable(obj: Any, *, strict: bool = False) -> Any:
+    """A standard-JSON copy of ``obj``: numpy scalars and arrays to Python, tuples to lists, dataclasses
+    to dicts, NaN / inf to None (silently); other types to ``str``, or TypeError with ``strict``
+    (a sweep's results file, which must replay exactly)."""
+    return _clean(obj, "", [], strict)
 
 
 def to_json(obj: Any, *, indent: int | None = 2, what: str = "JSON output", **kwargs) -> str:
