@@ -1024,6 +1024,21 @@ def _canonical_refit(model: SynergyModel, style: Style, data: DataMatrix, X: np.
     return replace(style, weights=state.W, delays=state.T), O
 
 
+def _source_step(X, state, per, use, st) -> None:
+    """One source update with the delays fixed: sources re-estimated and scaled to unit RMS, weights
+    refitted by least squares (``state`` modified in place)."""
+    _update_sources(X, state, per, use, st)
+    rms = np.sqrt(np.mean(state.S ** 2, axis=1))
+    state.S /= np.where(rms > 0, rms, 1.0)[:, None]
+    state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
+
+
+def _better(best, X, state, per):
+    """``best`` = (Q, state copy), replaced by ``state`` where it reconstructs X better."""
+    q = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))[0]
+    return (q, _State(state.S.copy(), state.W.copy(), state.T.copy())) if q > best[0] else best
+
+
 def near_period_order(source: np.ndarray, threshold: float = 0.7) -> int:
     """n such that a periodic source (N,) has near-period N/n (1 if none), from its circular
     autocorrelation: the highest local maximum at a lag 0 < L <= N/2 that reaches ``threshold``
@@ -1082,13 +1097,8 @@ def correct_delay_ambiguity(model: SynergyModel, data: DataMatrix, threshold: fl
     q_w, ev_w = quality(X, O)
     best = (q_w, _State(state.S.copy(), state.W.copy(), state.T.copy()))
     for _ in range(refine_iter):
-        _update_sources(X, state, per, use, st)
-        rms = np.sqrt(np.mean(state.S ** 2, axis=1))
-        state.S /= np.where(rms > 0, rms, 1.0)[:, None]
-        state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
-        q_r = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))[0]
-        if q_r > best[0]:
-            best = (q_r, _State(state.S.copy(), state.W.copy(), state.T.copy()))
+        _source_step(X, state, per, use, st)
+        best = _better(best, X, state, per)
     state = best[1]
     info = dict(model.info)
     new = _model_from_state(data, state, per, model.method, info)
@@ -1402,16 +1412,9 @@ def _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight
     for _ in range(refine_iter):
         _polish_fixed_branch(X, state, per, use, st, looping, polish_iter)
         state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
-        q_r = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))[0]
-        if q_r > best[0]:
-            best = (q_r, _State(state.S.copy(), state.W.copy(), state.T.copy()))
-        _update_sources(X, state, per, use, st)
-        rms = np.sqrt(np.mean(state.S ** 2, axis=1))
-        state.S /= np.where(rms > 0, rms, 1.0)[:, None]
-        state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
-        q_r = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))[0]
-        if q_r > best[0]:
-            best = (q_r, _State(state.S.copy(), state.W.copy(), state.T.copy()))
+        best = _better(best, X, state, per)
+        _source_step(X, state, per, use, st)
+        best = _better(best, X, state, per)
     state = best[1]
     info = dict(model.info)
     new = _model_from_state(data, state, per, model.method, info)
