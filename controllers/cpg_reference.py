@@ -186,6 +186,7 @@ class CPGReference(GaitReference):
         self._pa = self.cpg.phase01.copy()  # (n,)
         self._speed = self.cpg.speed.copy()
         self._held = np.zeros(n_characters, dtype=bool)  # characters frozen by hold()
+        self._any_held = False
         self._q_out = self._qa
         self._p_out = self._pa
         self._step_ahead()
@@ -222,7 +223,7 @@ class CPGReference(GaitReference):
         else:
             f = k / every
             q, qd, p = self._qa + f * self._dq, self._qd_live, (self._pa + f * self._dp) % 1.0
-        if self._held.any():  # frozen characters keep the pose and phase they were held at
+        if self._any_held:  # frozen characters keep the pose and phase they were held at
             held = self._held
             q, qd, p = q.copy(), qd.copy(), p.copy()
             q[held], qd[held], p[held] = self._q_out[held], 0.0, self._p_out[held]
@@ -233,6 +234,7 @@ class CPGReference(GaitReference):
         """Freeze the selected characters' targets and phase at their last values until the next
         :meth:`reset_phase` (the walker waits for a late touch-down); costs nothing per tick."""
         self._held[chars] = True
+        self._any_held = bool(self._held.any())
 
     def reset_phase(self, chars, phase01) -> None:
         """Put the selected characters' oscillators at gait phase ``phase01`` in [0, 1) now (foot
@@ -253,6 +255,7 @@ class CPGReference(GaitReference):
         self._pa[idx] = p_a
         self._differences()
         self._held[idx] = False
+        self._any_held = bool(self._held.any())
 
     def set_speed(self, factor, chars=None) -> None:
         """Cadence factor through the eigenfrequency (eq. 5.5); no work when nothing changes

@@ -42,7 +42,6 @@ by up to +-3 rad), the hinge blend walks at every weight.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
@@ -56,12 +55,12 @@ from synergait.controllers.reference import GaitReference, capabilities
 from synergait.controllers.steering import Steering
 from synergait.mjcf import gains as gain_table
 from synergait.mjcf.scene import Pose, build_scene, character_indices
+from . import tick_kernel as tk
 from .errors import ControllerError
 from .timing import ControlPeriodError, substeps_per_tick  # noqa: F401  (re-exported: the walker's errors)
 
 SIDES = ("left", "right")
 GRAVITY = balance.GRAVITY
-IG2 = 1.0 / (4.0 * GRAVITY * GRAVITY)
 
 
 @dataclass(frozen=True)
@@ -172,9 +171,7 @@ class PhysicsWalker:
         self.subtree_mass = [m.body_subtreemass[b] for b in self.jbody]
         self.foot_geom = [{s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, p + f"{s}_foot") for s in SIDES}
                           for p in self.prefixes]
-        self._jacp = np.zeros((3, m.nv))
         self._touch_adr = [{s: i.sensor_adr[f"{s}_foot_touch"][0] for s in SIDES} for i in self.idx]
-        self._leg_dof = [{s: self._as_slice(i.qvel[self.leg[s]]) for s in SIDES} for i in self.idx]
         # per character: views (slices) where the index sets are contiguous, for the tick's gathers
         self._slices = [_Slices(self._as_slice(i.qpos), self._as_slice(i.qvel), self._as_slice(i.servo),
                                 self._as_slice(i.motor), self._as_slice(j)) for i, j in zip(self.idx, self.jnt)]
@@ -182,7 +179,12 @@ class PhysicsWalker:
         # gravity compensation per hinge: gravity_comp * subtree mass * g, zero on the stance leg
         self._gc_weight = [{s: self.gains.gravity_comp * ms * balance.GRAVITY * self._not_leg_mask[s] for s in SIDES}
                            for ms in self.subtree_mass]
-        self._hip_chest = {s: np.concatenate([self.hip[s], self.chest]) for s in SIDES}
+        # the compiled tick's tables (controllers/tick_kernel.py)
+        self._hinge_idx, self._body_idx = tk.pack_indices(self.idx, self.jnt, self.jbody)
+        self._gc_table = np.array([[self._gc_weight[c][s] for s in SIDES] for c in range(self.n)])  # (n, 2, H)
+        self._tick = np.zeros((self.n, tk.N_TICK_INPUTS))
+        self._jac = np.zeros((self.n, 3, m.nv))
+        self._gains_src = None
         self._servo_stance = np.full(self.n, -1)
         self.controller_time = 0.0
         self.physics_time = 0.0
@@ -358,7 +360,10 @@ class PhysicsWalker:
         if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
             self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False
+        if self._gains_src is not g:  # the kernel reads the gains as one array
+            self._gains_vec, self._gains_src = tk.gains_vector(g), g
         qrefs = np.empty((self.n, self.H))
+        tick = self._tick
         period = ref.period_s
         H = self.H
         feat = ref.features if self.caps.features else None
@@ -373,8 +378,7 @@ class PhysicsWalker:
             q_live, _, phase_live = ref.advance()
         sensordata, xmat, xpos, qpos, qvel = d.sensordata, d.xmat, d.xpos, d.qpos, d.qvel
         for c in range(self.n):
-            idx, sl = self.idx[c], self._slices[c]
-            pel = idx.body["pelvis"]
+            sl = self._slices[c]
             s_i = int(self.stance[c])
             st, sw = SIDES[s_i], SIDES[1 - s_i]
             # ---- phase: advance, reset at swing-foot touch-down
@@ -419,137 +423,21 @@ class PhysicsWalker:
                     pitch_r, roll_r, yaw_r = pitch_r + delta[H], roll_r + delta[H + 1], yaw_r + delta[H + 2]
                     d_nom = d_nom + delta[H + 3 + 2 * s_i]
             qrefs[c] = q_ref
-            tgt = q_ref.copy()
-            # ---- body state
-            R = xmat[pel]
-            yaw = math.atan2(R[3], R[0])
-            pitch = -math.asin(min(max(R[6], -1.0), 1.0))
-            roll = math.atan2(R[7], R[8])
-            w_loc = qvel[idx.qvel_root + 3:idx.qvel_root + 6]
-            R3 = R.reshape(3, 3)
-            omega = R3 @ w_loc
-            com = d.subtree_com[pel]
-            comv = d.subtree_linvel[pel]
-            hy = yaw_cmd[c] + g.yaw_scale * yaw_r
-            ch, sh = math.cos(yaw_cmd[c]), math.sin(yaw_cmd[c])  # heading frame
-            stance_foot = idx.body[st + "_foot"]
-            ankle = xpos[stance_foot]
-            dx, dy = com[0] - ankle[0], com[1] - ankle[1]
-            d_f, d_l = ch * dx + sh * dy, -sh * dx + ch * dy
-            v_f, v_l = ch * comv[0] + sh * comv[1], -sh * comv[0] + ch * comv[1]
-            lat_sign = 1.0 if sw == "left" else -1.0
-            v_des = self.speed_cmd[c] * g.speed_scale
-            e_lean = min(max(v_des - v_f, -g.lean_speed_max), g.lean_speed_max)
-            pitch_d = pitch_r + g.lean + g.lean_speed * e_lean  # leaning into a speed-up
-            roll_d = roll_r * g.roll_scale
-            q = qpos[sl.qpos]
-            qd = qvel[sl.qvel]
-            hs = self.hip[sw]
-            hs0, hs1 = hs[0], hs[1]
-            # ---- swing hip in the heading frame
-            if g.ip_placement:
-                # Cartesian placement: foot target relative to the COM from the inverted pendulum,
-                # reached along a smooth path from lift-off; hip pitch/roll by rigid leg rotation.
-                h = max(com[2] - ankle[2], 0.3)
-                e_v = v_des - v_f
-                vi = self.v_int[c] + e_v * self.dt
-                vi = self.v_int[c] = min(max(vi, -g.speed_int_max), g.speed_int_max)
-                hg = h / GRAVITY
-                tx = (g.ip_sag * v_f * math.sqrt(hg + v_f * v_f * IG2) + g.sag_offset - g.ip_speed_gain * e_v
-                      - g.speed_ki * vi + g.step_speed_ff * (v_des - v_nom))  # balance.placement_target, fused
-                ty = (g.ip_lat * v_l * math.sqrt(hg + v_l * v_l * IG2) + lat_sign * g.step_width
-                      - g.turn_placement * v_f * turn_rate[c] * hg)  # outward of a curve
-                foot = xpos[idx.body[sw + "_foot"]]
-                fxw, fyw = foot[0] - com[0], foot[1] - com[1]
-                fn_f, fn_l = ch * fxw + sh * fyw, -sh * fxw + ch * fyw  # heading frame, from the COM
-                if self.switch_time[c] != self.t_switch_seen[c]:
-                    self.liftoff[c] = (fn_f, fn_l)
-                    self.t_switch_seen[c] = self.switch_time[c]
-                sp = min(max(progress, 0.0), 1.0)
-                sm = sp * sp * (3.0 - 2.0 * sp)  # balance.smoothstep
-                lo_f, lo_l = self.liftoff[c]
-                fd_f = lo_f + (tx - lo_f) * sm
-                fd_l = lo_l + (ty - lo_l) * sm
-                hip = d.xanchor[self.jnt[c][hs0]]
-                lx, ly, lz = foot[0] - hip[0], foot[1] - hip[1], foot[2] - hip[2]
-                down = max(-lz, 0.2)
-                e = g.swing_track
-                ef, el = e * (fd_f - fn_f), e * (fd_l - fn_l)
-                if g.swing_pelvis_frame:  # the hip moves the foot in the pelvis's frame, not the heading's
-                    cp_, sp_ = math.cos(yaw), math.sin(yaw)
-                    l_f, l_l = cp_ * lx + sp_ * ly, -sp_ * lx + cp_ * ly
-                    dyw = yaw - yaw_cmd[c]
-                    cd_, sd_ = math.cos(dyw), math.sin(dyw)
-                    ef, el = cd_ * ef + sd_ * el, -sd_ * ef + cd_ * el
-                else:
-                    l_f, l_l = ch * lx + sh * ly, -sh * lx + ch * ly
-                dpitch = math.atan2(l_f + ef, down) - math.atan2(l_f, down)
-                droll = math.atan2(l_l + el, down) - math.atan2(l_l, down)
-                tgt[hs0] = q[hs0] - dpitch
-                tgt[hs1] = q[hs1] + droll
-            else:
-                dp = -(g.cd_sag * (d_f - d_nom) + g.cv_sag * (v_f - v_des))
-                dr = g.cd_lat * (d_l - lat_sign * g.lat_offset) + g.cv_lat * v_l
-                tgt[hs0] += (pitch_d - pitch) + dp
-                tgt[hs1] += (roll_d - roll) + dr
-            tgt[self.knee[sw]] += g.swing_knee_lift
-            if g.swing_yaw_world:
-                tgt[hs[2]] += g.swing_yaw_world * ((hy - yaw + math.pi) % (2.0 * math.pi) - math.pi)
-            beta = (self.t - self.switch_time[c]) / max(g.swing_blend_s, 1e-6)
-            if beta < 1.0:
-                lsw = self.leg[sw]
-                tgt[lsw] = (1.0 - beta) * self.q_switch[c][lsw] + beta * tgt[lsw]
-            tgt[self.ankle_y[st]] += g.stance_ankle_pitch
-            if g.swing_foot_flat:
-                Rf = xmat[idx.body[sw + "_foot"]]
-                fp = -math.asin(min(max(Rf[6], -1.0), 1.0))
-                fr = math.atan2(Rf[7], Rf[8])
-                w_flat = g.swing_foot_flat * min(max(progress, 0.0), 1.0)
-                a_y = self.ankle_y[sw]
-                tgt[a_y] -= w_flat * fp
-                tgt[a_y + 1] -= w_flat * fr
-            # ---- torques
-            axes = d.xaxis[sl.jnt]  # (H, 3)
-            if not g.gravity_comp:
-                tau = np.zeros(H)
-            else:  # balance.gravity_compensation on every hinge, the stance leg's masked out (fused)
-                r = d.subtree_com[self.jbody[c]] - d.xanchor[sl.jnt]  # (H, 3)
-                tau = self._gc_weight[c][st] * (axes[:, 0] * r[:, 1] - axes[:, 1] * r[:, 0])
-            # pelvis attitude PD (world frame)
-            cy, sy = math.cos(yaw), math.sin(yaw)
-            wx = cy * omega[0] + sy * omega[1]
-            wy = -sy * omega[0] + cy * omega[1]
-            t_r = g.torso_kp_roll * (roll_d - roll) - g.torso_kd_roll * wx
-            t_p = g.torso_kp_pitch * (pitch_d - pitch) - g.torso_kd_pitch * wy
-            e_y = (hy - yaw + math.pi) % (2.0 * math.pi) - math.pi
-            t_y = g.torso_kp_yaw * e_y - g.torso_kd_yaw * omega[2]
-            t_y = min(max(t_y, -g.torso_yaw_max), g.torso_yaw_max)
-            tau_torso = np.array([cy * t_r - sy * t_p, sy * t_r + cy * t_p, t_y])
-            both = self._hip_chest[sw]
-            servo = self.kp[both] * (tgt[both] - q[both]) - self.kv[both] * qd[both]  # predicted servo torques
-            tau_other = (servo + tau[both]) @ axes[both]  # swing hip + chest torque on the pelvis side, world
-            hst = self.hip[st]
-            tau[hst] = axes[hst] @ (-tau_torso - tau_other)
-            if g.stance_yaw_servo:  # the stance hip's yaw tracks the reference on its servo, the torso
-                tau[hst[2]] *= 1.0 - g.stance_yaw_servo  # yaw torque shares it
-            # virtual force on the COM through the stance leg (Jacobian transpose)
-            fx = self.mass * g.vf_kv_sag * (v_des - v_f)
-            fy = self.mass * (g.vf_kd_lat * (lat_sign * g.lat_offset - d_l) - g.vf_kv_lat * v_l)
-            fx = min(max(fx, -g.vf_max_sag), g.vf_max_sag)
-            fy = min(max(fy, -g.vf_max_lat), g.vf_max_lat)
-            fw = np.array([ch * fx - sh * fy, sh * fx + ch * fy, g.weight_support * self.mass * balance.GRAVITY])
-            mujoco.mj_jac(m, d, self._jacp, None, ankle, stance_foot)
-            leg = self.leg[st]
-            tau[leg] -= fw @ self._jacp[:, self._leg_dof[c][st]]  # (a slice: the leg's dofs are contiguous)
-            # ---- write
-            ctrl = d.ctrl
-            ctrl[sl.servo] = tgt
-            ctrl[idx.servo[hst]] = q[hst]
-            if g.stance_yaw_servo:
-                ctrl[idx.servo[hst[2]]] = q[hst[2]] + g.stance_yaw_servo * (tgt[hst[2]] - q[hst[2]])
-            ctrl[sl.motor] = tau
-            if self._servo_stance[c] != s_i:
-                self._set_hip_servos(c, s_i)
+            tick[c, tk.PITCH_REF], tick[c, tk.ROLL_REF], tick[c, tk.YAW_REF] = pitch_r, roll_r, yaw_r
+            tick[c, tk.D_NOM], tick[c, tk.PROGRESS], tick[c, tk.STANCE] = d_nom, progress, s_i
+            foot = int(self._body_idx[c, tk.FOOT_LEFT + s_i])
+            mujoco.mj_jac(m, d, self._jac[c], None, xpos[foot], foot)
+        tick[:, tk.YAW_CMD] = yaw_cmd
+        tick[:, tk.TURN_RATE] = turn_rate
+        tick[:, tk.V_DES] = self.speed_cmd * g.speed_scale
+        lb = self.limbs
+        tk.balance_tick(self._gains_vec, tick, qrefs, self._hinge_idx, self._body_idx, lb.hip, lb.leg, lb.knee,
+                        lb.ankle_y, lb.chest, self.kp, self.kv, self._gc_table, self.mass, self.dt, self.t, v_nom,
+                        xmat, xpos, qpos, qvel, d.subtree_com, d.subtree_linvel, d.xaxis, d.xanchor, self._jac,
+                        d.ctrl, self.v_int, self.liftoff, self.t_switch_seen, self.switch_time, self.q_switch)
+        for c in range(self.n):
+            if self._servo_stance[c] != self.stance[c]:
+                self._set_hip_servos(c, int(self.stance[c]))
         return qrefs
 
     def _set_hip_servos(self, c: int, s_i: int) -> None:
