@@ -87,6 +87,12 @@ class WalkerConfig:
     cpg_style_blend: str = "hinges"
     # start root velocity: 1 the reference's at the start phase (with its sway), 0 the gait's mean
     start_velocity_blend: float = 1.0
+    # [1/s]: the walking heading follows the pelvis's yaw at this rate, on top of the style's own turn and
+    # the steering: a turning style's body turns by its own dynamics (the stance foot's friction limits
+    # the pelvis yaw torque), and a heading frame that runs ahead or behind it misplaces the feet
+    # (turn_left0 / turn_left1 fell at 14 / 11 s with 0; with 2 both walk 60 s)
+    heading_follow: float = 2.0
+    heading_follow_commanded: float = 0.0  # the same under a heading command
 
 
 class _Slices(NamedTuple):
@@ -185,6 +191,7 @@ class PhysicsWalker:
         self._tick = np.zeros((self.n, tk.N_TICK_INPUTS))
         self._jac = np.zeros((self.n, 3, m.nv))
         self._gains_src = None
+        tk.warm_up()  # compile (or load the cached machine code) now, not inside the first timed tick
         self._servo_stance = np.full(self.n, -1)
         self.controller_time = 0.0
         self.physics_time = 0.0
@@ -232,6 +239,7 @@ class PhysicsWalker:
         self.step_start = np.where(p0 == 0.0, legacy, p0 - since)
         self.heading = np.array([p.yaw for p in self.poses], dtype=float)
         self.steering.reset(self.heading)
+        self._tick[:, tk.PELVIS_YAW] = self.heading
         self.speed_cmd = np.full(self.n, caps.speed_mps)
         self._cadence = None  # from speed_cmd at the first tick
         self._cadence_sent = False
@@ -356,7 +364,7 @@ class PhysicsWalker:
         cfg = self.config
         mujoco.mj_subtreeVel(m, d)
         steer = self.steering
-        steer.advance()
+        steer.advance(self._tick[:, tk.PELVIS_YAW])
         if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
             self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False

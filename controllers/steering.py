@@ -82,9 +82,19 @@ class Steering:
         self.yaw_target[:] = yaw
         self.commanded = True
 
-    def advance(self) -> None:
+    def advance(self, body_yaw=None) -> None:
         """One tick: the walking heading toward the command (and the turn blend), or along the style's
-        own turn when there is no command."""
+        own turn when there is no command; then toward the pelvis's yaw ``body_yaw`` (n,) [rad] at
+        ``config.heading_follow`` [1/s] (the heading frame stays with the body)."""
+        self._command_step()
+        follow = self.config.heading_follow_commanded if self.commanded else self.config.heading_follow
+        if follow and body_yaw is not None:
+            pull = follow * self.dt * wrap(body_yaw - self.yaw_cmd)
+            self.yaw_cmd += pull
+            if not self.commanded:
+                self.yaw_target[:] = self.yaw_cmd
+
+    def _command_step(self) -> None:
         if self.commanded:
             self._steer()
         elif self._turning:

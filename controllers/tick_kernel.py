@@ -31,9 +31,10 @@ G = IntEnum("G", [(f.name, i) for i, f in enumerate(fields(BalanceGains))])
 QPOS, QVEL, SERVO, MOTOR, JOINT, BODY = range(6)
 #: Columns of the per-character body table (n, 4).
 PELVIS, FOOT_LEFT, FOOT_RIGHT, ROOT_DOF = range(4)
-#: Columns of the per-tick input table (n, 9) the walker fills before the kernel.
-PITCH_REF, ROLL_REF, YAW_REF, D_NOM, PROGRESS, YAW_CMD, TURN_RATE, V_DES, STANCE = range(9)
-N_TICK_INPUTS = 9
+#: Columns of the per-tick table (n, 10): inputs the walker fills before the kernel, and the pelvis
+#: yaw the kernel writes (the steering's heading follows the body with it, next tick).
+PITCH_REF, ROLL_REF, YAW_REF, D_NOM, PROGRESS, YAW_CMD, TURN_RATE, V_DES, STANCE, PELVIS_YAW = range(10)
+N_TICK_INPUTS = 10
 
 IG2 = 1.0 / (4.0 * GRAVITY * GRAVITY)
 
@@ -69,7 +70,7 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
     """One tick for every character; writes ``ctrl`` and updates ``v_int``, ``liftoff`` and
     ``t_switch_seen`` in place. Same expressions, in the same order, as ``control_arrays``.
 
-    gains: (n_gains,) in :data:`G` order. tick: (n, 9) per-tick inputs (columns :data:`PITCH_REF` ..).
+    gains: (n_gains,) in :data:`G` order. tick: (n, 10) per-tick inputs (columns :data:`PITCH_REF` ..).
     q_ref: (n, H) reference targets. hinges (n, 6, H), bodies (n, 4): MjData indices. hip (2, 3),
     leg (2, 7), knee (2,), ankle_y (2,), chest (3,): hinge indices per side (0 left, 1 right).
     kp, kv: (H,) servo gains. gc_weight: (n, 2, H) gravity compensation weight by stance side.
@@ -96,6 +97,7 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
         pel = bodies[c, PELVIS]
         R = xmat[pel]
         yaw = math.atan2(R[3], R[0])
+        tick[c, PELVIS_YAW] = yaw
         pitch = -math.asin(_clamp(R[6], -1.0, 1.0))
         roll = math.atan2(R[7], R[8])
         r0 = bodies[c, ROOT_DOF] + 3
@@ -232,3 +234,20 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
         if gains[G.stance_yaw_servo] != 0.0:
             j = hip[s_i, 2]
             ctrl[hinges[c, SERVO, j]] = q[j] + gains[G.stance_yaw_servo] * (tgt[j] - q[j])
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile :func:`balance_tick` for the walker's argument types once per process, on empty
+    arrays (no character), so that the first control tick is not timed with the compilation."""
+    global _warm
+    if _warm:
+        return
+    f, i = np.zeros, np.int64
+    balance_tick(f(len(G)), f((0, N_TICK_INPUTS)), f((0, 1)), f((0, 6, 1), i), f((0, 4), i), f((2, 3), i),
+                 f((2, 7), i), f(2, i), f(2, i), f(3, i), f(1), f(1), f((0, 2, 1)), 1.0, 0.01, 0.0, 1.0,
+                 f((1, 9)), f((1, 3)), f(1), f(1), f((1, 3)), f((1, 3)), f((1, 3)), f((1, 3)), f((0, 3, 1)), f(1),
+                 f(0), f((0, 2)), f(0), f(0), f((0, 1)))
+    _warm = True

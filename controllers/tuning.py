@@ -66,6 +66,7 @@ SPACE: dict[str, tuple[float, float]] = {
     "speed_ki": (-1.0, 1.0),
     "stance_yaw_servo": (0.0, 1.0),
     "turn_placement": (0.0, 2.0),
+    "step_speed_ff": (-0.3, 0.3),
     "lean_speed": (0.0, 0.4),
     # the SIMBICON-mode (joint-space placement) gains, searched only by the older rounds
     "cd_sag": (0.0, 1.5),

@@ -63,6 +63,7 @@ PARAMS: tuple[str, ...] = (
     "stance_yaw_servo",
     "turn_placement",
     "lean_speed",
+    "step_speed_ff",
 )
 SPACE: dict[str, tuple[float, float]] = {k: tuning.SPACE[k] for k in PARAMS}
 

@@ -23,9 +23,9 @@ def _walk(ref, seconds=SECONDS):
     return PhysicsWalker(ref, balance.load_gains(), seed=0).run(seconds).metrics
 
 
-# turn_right0 (99 deg per cycle) falls in its first stance and turn_left1 after 8.6 s with the shipped gains:
-# not listed here (see docs/tuning/physics-log.md, session 4)
-@pytest.mark.parametrize("style", ["walk", "walk_forward", "turn_left0", "turn_right1"])
+# turn_right0 (99 deg per cycle) falls within seconds with the shipped gains: not listed here (see
+# docs/tuning/physics-log.md, session 5)
+@pytest.mark.parametrize("style", ["walk", "walk_forward", "turn_left0", "turn_left1", "turn_right1"])
 def test_looping_styles_walk_as_the_starting_style(style):
     ref = make_reference("cpg", style)
     m = _walk(ref)
@@ -34,17 +34,25 @@ def test_looping_styles_walk_as_the_starting_style(style):
 
 
 def test_turning_styles_walk_their_curve():
-    """The heading follows the style's own turn (its clip's turn per cycle), in the right direction."""
-    for style in ("turn_left0", "turn_right1"):
+    """A turning style walks a curve in its own direction; the walking heading advances at the style's
+    own turn rate and follows the pelvis (``WalkerConfig.heading_follow``), so it stays with the body."""
+    for style in ("turn_left0", "turn_left1", "turn_right1"):
         ref = make_reference("cpg", style)
         w = PhysicsWalker(ref, balance.load_gains(), seed=0)
-        m = w.run(SECONDS).metrics
+        turned = [0.0, float(w.pelvis_yaw()[0])]  # the pelvis's accumulated yaw, last yaw
+
+        def count(wk):
+            y = float(wk.pelvis_yaw()[0])
+            turned[0] += (y - turned[1] + np.pi) % (2 * np.pi) - np.pi
+            turned[1] = y
+
+        m = w.run(SECONDS, callback=count).metrics
         assert not m["fell"]
-        assert w.yaw_cmd[0] == pytest.approx(ref.yaw_rate * SECONDS, rel=0.02)  # the heading's own turn
-        lag = (w.pelvis_yaw()[0] - w.yaw_cmd[0] + np.pi) % (2 * np.pi) - np.pi
-        # the body follows it, within 35 % of the turn (measured on the shipped canonical model over 6 s:
-        # turn_left0 lags 0.765 of 2.547 rad, turn_right1 0.28 of 4.49 rad; open in issue 10)
-        assert abs(lag) < 0.35 * abs(w.yaw_cmd[0])
+        own = ref.yaw_rate * SECONDS  # the style's clip turn over the run
+        # measured on the shipped model over 6 s: the body turns 0.67-0.69 of the clip's turn
+        # (turn_left0 1.76 of 2.55 rad, turn_left1 3.26 of 4.72, turn_right1 -3.01 of -4.49)
+        assert 0.5 < turned[0] / own < 1.0
+        assert abs(w.yaw_cmd[0] - turned[0]) < 0.15  # the heading frame stays with the body
         assert m["distance_m"] < 0.8 * m["path_length_m"]  # a curve, not a straight line
 
 
