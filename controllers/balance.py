@@ -98,6 +98,13 @@ class BalanceGains:
     # walking a curve at speed v and heading rate w: the swing foot lands this x v w h / g outward, so
     # that the ground force carries the centripetal acceleration (0 off, 1 the pendulum's value)
     turn_placement: float = 0.0
+    # 0..1: the swing knee's added lift fades out over the second half of the step (1: none left at the
+    # step's end), so the foot comes down on the CPG's time instead of being held up until late
+    swing_knee_fade: float = 0.0
+    # swing foot height above the stance foot servoed by the swing knee [rad/m] toward a clearance arc
+    # that lands on the step's end (then presses down): touch-down on the CPG's time
+    swing_height_gain: float = 0.0
+    swing_clearance: float = 0.08  # [m] top of the arc, at mid-step
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -121,7 +128,8 @@ _NONNEGATIVE = ("torso_kp_pitch", "torso_kd_pitch", "torso_kp_roll", "torso_kd_r
                 "swing_track")
 _GAIN_BOUNDS = {**{n: {"minimum": 0} for n in _NONNEGATIVE},
                 "weight_support": {"minimum": 0, "maximum": 1}, "swing_foot_flat": {"minimum": 0, "maximum": 1},
-                "swing_yaw_world": {"minimum": 0, "maximum": 1}, "ip_placement": {"enum": [0, 1]}}
+                "swing_yaw_world": {"minimum": 0, "maximum": 1}, "ip_placement": {"enum": [0, 1]},
+                "swing_knee_fade": {"minimum": 0, "maximum": 1}, "swing_clearance": {"minimum": 0, "maximum": 0.3}}
 
 
 def gains_schema() -> dict:
@@ -208,6 +216,24 @@ def ip_step(v: float, h: float) -> float:
     """Inverted-pendulum step [m] for speed ``v`` [m/s] at COM height ``h`` [m] (Coros et al. 2010);
     scalars or arrays."""
     return v * np.sqrt(np.maximum(h, 0.1) / GRAVITY + v * v / (4.0 * GRAVITY * GRAVITY))
+
+
+def knee_lift_shape(fade: float, progress):
+    """Share of ``swing_knee_lift`` applied at step ``progress``: 1 over the first half, then down to
+    ``1 - fade`` by the step's end (smoothstep), ``1 - fade`` after it."""
+    p = np.clip((np.asarray(progress, dtype=float) - 0.5) * 2.0, 0.0, 1.0)
+    return 1.0 - fade * p * p * (3.0 - 2.0 * p)
+
+
+#: [m] swing foot height target after the step's end (below the stance foot: press down to land)
+PRESS_DOWN_M = -0.03
+
+
+def swing_height_target(clearance: float, progress):
+    """Swing foot height above the stance foot [m] at step ``progress``: ``clearance 4 p (1 - p)``
+    over the step, :data:`PRESS_DOWN_M` after its end."""
+    p = np.maximum(np.asarray(progress, dtype=float), 0.0)
+    return np.where(p < 1.0, clearance * 4.0 * p * (1.0 - p), PRESS_DOWN_M)
 
 
 def smoothstep(s):
@@ -447,7 +473,10 @@ def control_arrays(g: BalanceGains, x: TickInputs, limbs: Limbs, kp, kv, mass: f
         dp, dr = simbicon_offsets(g, d_h, v_h, x.v_des, lat_sign, x.d_nom)
         tgt[rows, hs[:, 0]] += (pitch_d - pitch) + dp
         tgt[rows, hs[:, 1]] += (roll_d - roll) + dr
-    tgt[rows, limbs.knee[sw]] += g.swing_knee_lift
+    tgt[rows, limbs.knee[sw]] += g.swing_knee_lift * knee_lift_shape(g.swing_knee_fade, x.progress)
+    if g.swing_height_gain:
+        tgt[rows, limbs.knee[sw]] += g.swing_height_gain * (x.swing_foot[:, 2] - x.ankle[:, 2]
+                                                            - swing_height_target(g.swing_clearance, x.progress))
     if g.swing_yaw_world:
         tgt[rows, hs[:, 2]] += g.swing_yaw_world * wrap(hy - yaw)
     beta = x.since_switch / max(g.swing_blend_s, 1e-6)

@@ -270,7 +270,9 @@ def calibrate(style: str = "walk", seconds: float = 10.0, base: str = "walk", sw
     from .cpg_reference import CPGReference
 
     styles = tuple(dict.fromkeys([base, style]))
-    w = PhysicsWalker(CPGReference(style=base, styles=styles), config=WalkerConfig(cpg_style_blend=blend))
+    # heading_follow 0: the crowd's characters walk under heading commands (no follow), so their drift is
+    # measured the same way
+    w = PhysicsWalker(CPGReference(style=base, styles=styles), config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0))
     W = np.zeros(len(styles))
     W[styles.index(style)] = 1.0
     k_switch = int(round(switch_s / w.dt))

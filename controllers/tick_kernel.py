@@ -22,7 +22,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
-from .balance import GRAVITY, BalanceGains
+from .balance import GRAVITY, PRESS_DOWN_M, BalanceGains
 
 #: Index of each balance gain in the array :func:`gains_vector` builds.
 G = IntEnum("G", [(f.name, i) for i, f in enumerate(fields(BalanceGains))])
@@ -164,7 +164,12 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
             dr = gains[G.cd_lat] * (d_l - lat_sign * gains[G.lat_offset]) + gains[G.cv_lat] * v_l
             tgt[hs0] += (pitch_d - pitch) + dp
             tgt[hs1] += (roll_d - roll) + dr
-        tgt[knee[w_i]] += gains[G.swing_knee_lift]
+        pk = _clamp((progress - 0.5) * 2.0, 0.0, 1.0)  # balance.knee_lift_shape
+        tgt[knee[w_i]] += gains[G.swing_knee_lift] * (1.0 - gains[G.swing_knee_fade] * pk * pk * (3.0 - 2.0 * pk))
+        if gains[G.swing_height_gain] != 0.0:  # balance.swing_height_target
+            ph = max(progress, 0.0)
+            h_des = gains[G.swing_clearance] * 4.0 * ph * (1.0 - ph) if ph < 1.0 else PRESS_DOWN_M
+            tgt[knee[w_i]] += gains[G.swing_height_gain] * (xpos[swing_foot][2] - ankle[2] - h_des)
         if gains[G.swing_yaw_world] != 0.0:
             tgt[hs2] += gains[G.swing_yaw_world] * _wrap(hy - yaw)
         beta = (t - switch_time[c]) / max(gains[G.swing_blend_s], 1e-6)

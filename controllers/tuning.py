@@ -67,6 +67,9 @@ SPACE: dict[str, tuple[float, float]] = {
     "stance_yaw_servo": (0.0, 1.0),
     "turn_placement": (0.0, 2.0),
     "step_speed_ff": (-0.3, 0.3),
+    "swing_knee_fade": (0.0, 1.0),
+    "swing_height_gain": (0.0, 10.0),
+    "swing_clearance": (0.03, 0.15),
     "lean_speed": (0.0, 0.4),
     # the SIMBICON-mode (joint-space placement) gains, searched only by the older rounds
     "cd_sag": (0.0, 1.5),

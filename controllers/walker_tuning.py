@@ -64,6 +64,9 @@ PARAMS: tuple[str, ...] = (
     "turn_placement",
     "lean_speed",
     "step_speed_ff",
+    "swing_knee_fade",
+    "swing_height_gain",
+    "swing_clearance",
 )
 SPACE: dict[str, tuple[float, float]] = {k: tuning.SPACE[k] for k in PARAMS}
 
