@@ -37,6 +37,7 @@ from typing import Callable, NamedTuple
 import mujoco
 import numpy as np
 
+from synergait.angles import smoothstep, wrap
 from synergait.mjcf.servo_gains import OP3_JOINTS
 
 from .errors import ControllerError
@@ -317,10 +318,6 @@ def tilt_matrix(g: FeedbackGains) -> np.ndarray:
     return M
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def torso_roll_pitch(quat_wxyz: np.ndarray) -> tuple[float, float]:
     """Torso roll (about x, > 0: tipping to the right) and pitch (about y, > 0: leaning forward) [rad]."""
     w, x, y, z = quat_wxyz
@@ -358,7 +355,7 @@ class BalanceFeedback:
             q = q + self.Gt @ np.array(torso_roll_pitch(quat))
         if self.gains.heading:
             # each stance foot turns from +u to -u under the torso: the torso yaws by +2u per step
-            u = float(np.clip(-self.gains.heading * _wrap(quat_heading(quat) - heading_d),
+            u = float(np.clip(-self.gains.heading * wrap(quat_heading(quat) - heading_d),
                               -self.gains.heading_max, self.gains.heading_max))
             prof, _ = self._stride(np.asarray(phase))
             q[self._yaw] += ramp * u * np.array([prof["l"], prof["r"]])
@@ -373,8 +370,7 @@ def quat_heading(quat_wxyz: np.ndarray) -> float:
 
 def fade_in(t: float, ramp_s: float) -> float:
     """The gait's fade-in 0..1 at time ``t`` [s] (smoothstep over ``ramp_s``; 1 when ``ramp_s`` is 0)."""
-    r = min(1.0, t / ramp_s) if ramp_s > 0 else 1.0
-    return r * r * (3 - 2 * r)
+    return smoothstep(t / ramp_s) if ramp_s > 0 else 1.0
 
 
 # ------------------------------------------------------------------------------------ walker

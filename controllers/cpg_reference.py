@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from synergait.angles import TWO_PI, circular_mean, wrap
 from synergait.learning import mocap
 from synergait.learning.synergy_model import SynergyModel
 
 from .cpg import SynergyCPG
 from .reference import ClipReference, GaitReference, GaitReferenceError
 
-TWO_PI = 2.0 * np.pi
 
 
 def default_model_path():
@@ -115,7 +115,7 @@ class CPGReference(GaitReference):
                 continue
             sp = ClipReference(mocap.shipped_clip(name)).strike_phase
             d = np.array([base[f] - sp[f] for f in ("left", "right")])
-            out[name] = float(np.angle(np.exp(1j * TWO_PI * d).mean()) / TWO_PI)
+            out[name] = float(circular_mean(TWO_PI * d) / TWO_PI)
         return out
 
     def style_reference(self, name: str) -> "CPGReference":
@@ -199,7 +199,7 @@ class CPGReference(GaitReference):
 
     def _differences(self) -> None:
         # hinge angles are unwrapped Euler angles: differences on the circle
-        self._dq = (self._qb - self._qa + np.pi) % TWO_PI - np.pi
+        self._dq = wrap(self._qb - self._qa)
         self._dp = (self._pb - self._pa + 0.5) % 1.0 - 0.5
         self._qd_live = self._dq / self.cpg.dt
 

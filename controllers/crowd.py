@@ -33,6 +33,8 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from synergait.angles import TWO_PI, wrap
+
 from . import navigation as nav
 from .contraction import Certificate, check
 from .coupling import CouplingGraph, phases, rk4
@@ -58,7 +60,7 @@ def random_states(n: int, rng: np.random.Generator, batch: tuple = (), r_range=(
     return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
 
 
-def run_sync(graph: CouplingGraph, x0: np.ndarray, t_end: float, dt: float = 0.01, omega=2.0 * np.pi,
+def run_sync(graph: CouplingGraph, x0: np.ndarray, t_end: float, dt: float = 0.01, omega=TWO_PI,
              omega_fn: Callable[[float], np.ndarray] | None = None, couple_from: float = 0.0,
              record_every: int = 5, zeta: float = 1.0, a: float = 1.0, context: str | None = None) -> SyncRun:
     """Integrate the coupled Osc1 Hopf oscillators of all characters (RK4, step dt [s]).
@@ -93,7 +95,7 @@ def max_phase_spread(phi: np.ndarray, axis: int = -1) -> np.ndarray:
     """Largest circular distance [rad] of any phase from the circular mean, over ``axis``."""
     z = np.exp(1j * phi)
     mean = np.angle(z.mean(axis=axis, keepdims=True))
-    return np.abs(nav.wrap(phi - mean)).max(axis=axis)
+    return np.abs(wrap(phi - mean)).max(axis=axis)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -131,7 +133,7 @@ class CrowdParams:
 
     @property
     def omega0(self) -> float:
-        return 2.0 * np.pi / self.cycle
+        return TWO_PI / self.cycle
 
 
 class CrowdRun(NamedTuple):
@@ -182,7 +184,7 @@ class Crowd:
     @property
     def velocity(self) -> np.ndarray:
         """(n, 2) [m/s] walking velocities."""
-        v = self.p.stride * self.omega / (2.0 * np.pi)
+        v = self.p.stride * self.omega / TWO_PI
         return (v * self.active)[:, None] * nav.heading_vectors(self.theta)
 
     def speed_factor(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -249,14 +251,14 @@ class Crowd:
         rate = nav.heading_rate(self.phi, self.pos, vel, self.goal, self.columns, self.column_radius, p.nav,
                                 active=self.active, goal_weight=held_up, present=self.present, avoid_weight=focus)
         # a held-up agent also turns away from what holds it up (right if it is dead ahead)
-        away = nav.wrap(self.phi - self.blocker_bearing)
+        away = wrap(self.phi - self.blocker_bearing)
         rate = rate + (1.0 - self.held) * p.nav.max_turn_rate * np.where(away > 0.0, 1.0, -1.0) * self.active
-        self.phi = nav.wrap(self.phi + dt * rate)
+        self.phi = wrap(self.phi + dt * rate)
         if p.max_goal_deviation < np.pi:  # no loops: stay within +-max_goal_deviation of the goal direction
             g = self.goal - self.pos
             phi_g = np.arctan2(g[:, 1], g[:, 0])
-            dev = np.clip(nav.wrap(self.phi - phi_g), -p.max_goal_deviation, p.max_goal_deviation)
-            self.phi = np.where(self.active, nav.wrap(phi_g + dev), self.phi)
+            dev = np.clip(wrap(self.phi - phi_g), -p.max_goal_deviation, p.max_goal_deviation)
+            self.phi = np.where(self.active, wrap(phi_g + dev), self.phi)
         # low-pass time constant: one step cycle at the nominal pace
         theta, self.turn_rate = nav.lowpass_heading(self.theta, self.phi, dt, p.cycle, p.nav.max_turn_rate)
         self.theta = np.where(self.active, theta, self.theta)
@@ -298,7 +300,7 @@ class Crowd:
 
 def antipodal_circle(n: int, radius: float = 6.0) -> tuple[np.ndarray, np.ndarray]:
     """n agents evenly on a circle, each heading for the opposite point: (start, goal) (n, 2)."""
-    a = 2.0 * np.pi * np.arange(n) / n
+    a = TWO_PI * np.arange(n) / n
     start = radius * np.stack([np.cos(a), np.sin(a)], axis=-1)
     return start, -start
 

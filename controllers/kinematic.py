@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from synergait.angles import wrap
 from synergait.learning import mocap
 
 # ---------------------------------------------------------------------------------------------
@@ -238,10 +239,6 @@ def tilt_matrix(pitch: float = 0.0, roll: float = 0.0) -> np.ndarray:
 # propagation over the ground
 
 
-def _wrap(a):
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 class KinematicCharacters:
     """Kinematic characters moved over flat ground (z = 0) by stance-foot pinning, all at once.
 
@@ -285,18 +282,18 @@ class KinematicCharacters:
             Rw = yaw_matrix(self.yaw)
             anchor = self.root_pos + np.einsum("nij,nj->ni", Rw, self._local_prev[rows, c])  # world contact point
             if self.pin_rotation:
-                dyaw = _wrap(foot_yaw[rows, foot] - self._foot_yaw_prev[rows, foot])
+                dyaw = wrap(foot_yaw[rows, foot] - self._foot_yaw_prev[rows, foot])
                 self.yaw = self.yaw - dyaw
                 Rw = yaw_matrix(self.yaw)
             if turn is not None:
-                self.yaw = _wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
+                self.yaw = wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
                 Rw = yaw_matrix(self.yaw)
             moved = np.einsum("nij,nj->ni", Rw, sole[rows, c])
             root = anchor - moved
         else:
             root = self.root_pos.copy()
             if turn is not None:
-                self.yaw = _wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
+                self.yaw = wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
         self.contact = np.argmin(sole[:, :, 2], axis=1)
         root[:, 2] = -sole[rows, self.contact, 2]
         self.root_pos = root

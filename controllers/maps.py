@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from synergait.angles import TWO_PI
 from synergait.learning.primitive_maps import SVRMap
 
-TWO_PI = 2.0 * np.pi
 
 
 def svr_predict(m: SVRMap, X: np.ndarray, chunk: int = 4096) -> np.ndarray:

@@ -41,6 +41,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from synergait.angles import TWO_PI, wrap
+
 
 @dataclass(frozen=True)
 class NavParams:
@@ -60,11 +62,6 @@ class NavParams:
     side_bias: float = -0.15  # added to phi_i - phi_ij inside the sine: < 0 = pass on the right
     max_nav_rate: float = 1.5  # cap of dphi/dt
     max_turn_rate: float = 1.2  # turn rate of the curved gaits: morph weight 1
-
-
-def wrap(a):
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def heading_vectors(theta: np.ndarray) -> np.ndarray:
@@ -230,7 +227,7 @@ def along_track_distance(leader_pos, follower_pos, heading, gap=0.0):
                      heading_vectors(heading)) - gap
 
 
-def default_step_velocity(phase, pace: float = 1.4 / (2.0 * np.pi), ripple: float = 0.3):
+def default_step_velocity(phase, pace: float = 1.4 / TWO_PI, ripple: float = 0.3):
     """g(phi) of eq. 2.43 [m/rad]: propagation per radian of gait phase, positive, two steps per
     cycle: ``pace (1 + ripple cos(2 phi))`` (mean ``pace``; 1.4 m stride by default)."""
     return pace * (1.0 + ripple * np.cos(2.0 * phase))

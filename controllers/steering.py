@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import ControllerError
 
-from synergait.controllers.balance import wrap
+from synergait.angles import wrap
 from synergait.controllers.reference import ReferenceCaps
 
 

@@ -32,6 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from synergait.angles import wrap
 from synergait.controllers import sweeps
 from synergait.controllers.balance import BalanceGains, load_gains
 from synergait.controllers.sweeps import LocalBackend, Outcome, ResultsFile, ResultsFileError, Sweep, Task, make_backend
@@ -156,7 +157,7 @@ def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip
             R = w.data.xmat[w.idx[0].body["pelvis"]]
             yaw_walked = float(np.arctan2(R[3], R[0]))  # pelvis heading at the end
             final, prev = sched[-1][1], (sched[-2][1] if len(sched) > 1 else 0.0)
-            achieved = 0.0 if m["fell"] else max(0.0, 1.0 - abs((yaw_walked - final + np.pi) % (2 * np.pi) - np.pi)
+            achieved = 0.0 if m["fell"] else max(0.0, 1.0 - abs(wrap(yaw_walked - final))
                                                  / max(abs(final - prev), 1e-9))
             s = m["seconds"] + 0.25 * m["distance_m"] + 2.0 * achieved
             scores.append(s)

@@ -9,13 +9,11 @@ current_unit_a`` (times direction). Raw fields read through the SDK arrive unsig
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from synergait.angles import TWO_PI
 from synergait.hardware.control_table import ServoModel
 
-TWO_PI = 2.0 * math.pi
 
 
 def to_signed(value, size: int):

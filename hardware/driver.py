@@ -19,6 +19,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 import serial
 
+from synergait.angles import wrap
 from synergait.hardware import control_table as ct
 from synergait.hardware import protocol as P
 from synergait.hardware.conversions import to_signed
@@ -69,7 +70,7 @@ def decode_imu(raw: bytes | np.ndarray, error: int = 0) -> ImuState:
     gyro = board * np.radians(v[0:3] / ct.GYRO_LSB_PER_DPS)
     acc = board * v[3:6] / ct.ACC_LSB_PER_G * 9.80665
     rpy = np.radians(v[6:9] / ct.RPY_LSB_PER_DEG)
-    rpy[2] = (rpy[2] + np.pi) % (2 * np.pi) - np.pi  # yaw 0..360 deg -> -pi..pi
+    rpy[2] = wrap(rpy[2])  # yaw 0..360 deg -> -pi..pi
     return ImuState(gyro, acc, rpy, v, int(error))
 
 

@@ -37,6 +37,7 @@ from typing import IO, Callable
 
 import numpy as np
 
+from synergait.angles import smoothstep
 from synergait.hardware.control_table import hardware_error_names
 from synergait.hardware.driver import BusBackend, BusState
 from synergait.hardware.errors import CommError, DeployError, HardwareError, PortError, RobotConfigError
@@ -112,11 +113,6 @@ def _rates(starts: list[float]) -> tuple[float, float]:
     k = np.arange(len(t), dtype=float)
     slope = float(np.polyfit(k, t, 1)[0])
     return (1.0 / slope if slope > 0 else 0.0), (len(t) - 1) / float(t[-1])
-
-
-def _smoothstep(x: float) -> float:
-    x = min(1.0, max(0.0, x))
-    return x * x * (3.0 - 2.0 * x)
 
 
 class _Stop(Exception):
@@ -324,7 +320,7 @@ class ControlLoop:
                     self._check_alerts(state, k)
                     target = self._target(t_nom, state)
                     self._last_target = target
-                    ramp = _smoothstep(t_nom / self.safety.ramp_s) if self.safety.ramp_s > 0 else 1.0
+                    ramp = smoothstep(t_nom / self.safety.ramp_s) if self.safety.ramp_s > 0 else 1.0
                     desired = q_start + ramp * (target - q_start)
                     clamped = np.clip(desired, self.q_min, self.q_max)
                     n_clamped = int(np.count_nonzero(np.abs(clamped - desired) > 1e-12))

@@ -70,6 +70,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from synergait.angles import smoothstep
+
 from . import mocap, rigs
 from .errors import (
     EmptyClipError,
@@ -971,11 +973,6 @@ class IKLegs:
     swing_speed_mps: tuple[float, float] = (0.3, 0.6)  # a foot swings from the first to the second speed
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def _ik_legs(angles: np.ndarray, legs: IKLegs, resolved, pos, glob, C, level: Rotation, their_leg_m: float,
              toe_of, dt: float) -> None:
     """Overwrite the hip, knee and ankle channels of ``angles`` (T, D) in place so that our feet
@@ -1022,7 +1019,7 @@ def _ik_legs(angles: np.ndarray, legs: IKLegs, resolved, pos, glob, C, level: Ro
         if legs.swing_clearance_m > 0:
             speed = k * np.linalg.norm(np.gradient(pos[:, ankle, :2], dt, axis=0), axis=1)
             lo, hi = legs.swing_speed_mps
-            s = _smoothstep((speed - lo) / (hi - lo))
+            s = smoothstep((speed - lo) / (hi - lo))
             sole = np.minimum(foot.apply(np.tile(heel_o, (T, 1)))[:, 2], foot.apply(np.tile(tip_o, (T, 1)))[:, 2])
             low = target[:, 2] + k * mid[:, 2] + sole
             ground = float(np.median(low[s < 0.05])) if (s < 0.05).any() else float(low.min())

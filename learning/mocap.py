@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from synergait.angles import wrap
+
 from .errors import (
     EmptyClipError,
     FrameTimeError,
@@ -314,7 +316,7 @@ def _finish_clip(name, dt, joints, angles, root_pos, root_quat, loops, source) -
     closed = angles - ramp * mismatch
     delta = root_pos[-1] - root_pos[0]
     yaw = yaw_of(root_quat)
-    yaw_delta = float(np.angle(np.exp(1j * (yaw[-1] - yaw[0]))))
+    yaw_delta = wrap(float(yaw[-1] - yaw[0]))
     return Clip(name, dt, tuple(joints), closed[:-1].copy(), root_pos[:-1].copy(), root_quat[:-1].copy(), True,
                 source, cycle_root_delta=delta, cycle_yaw_delta=yaw_delta,
                 loop_residual_rad=float(np.abs(mismatch).max()))

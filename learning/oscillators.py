@@ -36,6 +36,8 @@ from typing import Callable
 
 import numpy as np
 
+from synergait.angles import TWO_PI
+
 
 # ---------------------------------------------------------------------------------------------
 # vector fields; every parameter broadcasts against state[..., 0] (shape (n_chars, n_osc))
@@ -130,7 +132,7 @@ def vdp_limit_cycle(zeta: float, a: float, w0: float, n_samples: int, settle_per
         return s[1]
 
     maximum.direction = -1.0
-    T0 = 2.0 * np.pi / w0
+    T0 = TWO_PI / w0
     sol = solve_ivp(f, (0.0, settle_periods * T0), (2.0 * np.sqrt(a), 0.0), method="DOP853", rtol=rtol,
                     atol=rtol, events=maximum, dense_output=True)
     tm = sol.t_events[0]
@@ -154,4 +156,4 @@ def point_attractor_solution(t: np.ndarray, u: float, t0: float) -> tuple[np.nda
 
 def phase_of(z: np.ndarray) -> np.ndarray:
     """Phase angle in [0, 2 pi) of Sigma-scaled oscillator states z (..., 2) (counter-clockwise)."""
-    return np.mod(np.arctan2(z[..., 1], z[..., 0]), 2.0 * np.pi)
+    return np.mod(np.arctan2(z[..., 1], z[..., 0]), TWO_PI)

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from synergait.angles import TWO_PI
+
 from .backend import base_metrics
 from .lockstep import grid_behind
 
-TWO_PI = 2.0 * np.pi
 
 
 def layout(g, rng: np.random.Generator):

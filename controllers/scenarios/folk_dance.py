@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from synergait.angles import TWO_PI
+from synergait.angles import wrap
+
 from .. import coupling as cpl
-from .. import navigation as nav
 from ..contraction import check as certify
 from .backend import base_metrics
 from .metrics import order_parameter, settle_time, zone_mean
 
-TWO_PI = 2.0 * np.pi
 
 
 def layout(dn):
@@ -109,10 +110,10 @@ def run(cfg, make, rng, seconds=None):
         if back:
             turn = ~st["back"] & (x >= z[4])
             st["turned"] = np.where(turn, b.t, st["turned"])
-            st["err_turn"] = np.where(turn, nav.wrap(b.gait_phase() - music(b.t)), st["err_turn"])
+            st["err_turn"] = np.where(turn, wrap(b.gait_phase() - music(b.t)), st["err_turn"])
             st["back"] |= turn
             zone = np.where(st["back"], 4, zone)  # on the way back: no music, no zone commands
-        err = nav.wrap(b.gait_phase() - music(b.t))
+        err = wrap(b.gait_phase() - music(b.t))
         in_music = (zone == 0) | (zone == 3)
         b.set_drive(music, np.where(in_music & (np.abs(err) < mu.capture) & b.standing(), gain, 0.0))
         corr = mu.tempo * np.clip(1.0 - mu.freq_gain * err / np.pi, 1.0 - mu.freq_clip, 1.0 + mu.freq_clip)
@@ -187,7 +188,7 @@ def run(cfg, make, rng, seconds=None):
         "resync_time_s": {"median": float(np.median(rt)), "max": float(np.max(rt)), "synced": len(rt)} if rt else None,
     })
     gap = np.abs(pos[:, 0::2, 0] - pos[:, 1::2, 0])  # partners' along-track gap (T, couples) [m]
-    dphi = np.abs(nav.wrap(arr["phase"][:, 0::2] - arr["phase"][:, 1::2]))
+    dphi = np.abs(wrap(arr["phase"][:, 0::2] - arr["phase"][:, 1::2]))
     m.update({"route": dn.route, "couple_k": cfg.couple.k, "couple_wait": cfg.couple.wait,
               "partner_gap_along_mean_m": float(gap.mean()), "partner_gap_along_max_m": float(gap.max()),
               "partner_gap_along_final_m": float(gap[-1].max()),

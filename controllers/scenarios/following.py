@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from synergait.angles import TWO_PI
+
 from .. import navigation as nav
 from .backend import base_metrics
 from .metrics import cycle_mean, settle_time
 
-TWO_PI = 2.0 * np.pi
 
 
 def equilibrium(fl) -> float | None:

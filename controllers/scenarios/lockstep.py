@@ -10,8 +10,9 @@ import warnings
 
 import numpy as np
 
+from synergait.angles import wrap
+
 from .. import coupling as cpl
-from .. import navigation as nav
 from ..contraction import ContractionWarning
 from .backend import base_metrics
 from .metrics import order_parameter, settle_time
@@ -56,7 +57,7 @@ def run(cfg, make, rng, seconds=None):
     t, P = arr["t"], arr["phase"]
     r = order_parameter(P, axis=1)
     last = t >= t[-1] - cp.final_window_s
-    err = np.abs(nav.wrap(P[:, 1:] - P[:, :1]))
+    err = np.abs(wrap(P[:, 1:] - P[:, :1]))
     m.update(base_metrics(be, arr, cfg))
     m.update({"order_parameter_initial": float(order_parameter(phase0)),
               "order_parameter_final": float(r[last].mean()),

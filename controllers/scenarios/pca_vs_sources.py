@@ -10,14 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import navigation as nav
+from synergait.angles import TWO_PI
+from synergait.angles import wrap
+
 from ..cpg import SynergyCPG
 from ..kinematic import KinematicCharacters
 from .backend import ticks
 from .metrics import settle_time
 from .models import learned_model, model_file, model_info, pca_model, scenario_model
 
-TWO_PI = 2.0 * np.pi
 
 
 def _convergence(cfg, model, phases, n_ticks, record):
@@ -37,7 +38,7 @@ def _convergence(cfg, model, phases, n_ticks, record):
     for k in range(n_ticks):
         cpg.step()
         p = cpg.oscillator_phases
-        err[k] = np.abs(nav.wrap(p[1] - p[0, 0])).max()
+        err[k] = np.abs(wrap(p[1] - p[0, 0])).max()
         if record:
             pts.append(kc.update(cpg.angles).astype(np.float32))
     t = (np.arange(n_ticks) + 1) * cfg.dt

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from synergait.angles import TWO_PI
 from synergait.render import RenderError  # one class for every render path
 
 from .backend import ScenarioResult
 
-TWO_PI = 2.0 * np.pi
 
 
 #: Bones of the capsule skeleton, as pairs of :data:`kinematic.POINTS` names.

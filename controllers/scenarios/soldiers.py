@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from synergait.angles import TWO_PI
+
 from .. import coupling as cpl
 from .backend import base_metrics
 from .metrics import cycle_mean, order_parameter, settle_time
 
-TWO_PI = 2.0 * np.pi
 
 
 def layout(rk, rng):

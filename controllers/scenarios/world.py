@@ -18,6 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from synergait.angles import TWO_PI, circular_mean, wrap
 from synergait.learning import mocap
 
 from .. import navigation as nav
@@ -26,7 +27,6 @@ from ..kinematic import KinematicCharacters
 from .config import ScenarioError
 from .models import require_style
 
-TWO_PI = 2.0 * np.pi
 
 
 def turn_yaw_rates(names) -> tuple[float, float]:
@@ -55,7 +55,7 @@ def strike_alignment(base: str, styles) -> dict:
             continue
         sp = ClipReference(mocap.shipped_clip(name)).strike_phase
         d = np.array([ref[f] - sp[f] for f in ("left", "right")])
-        out[name] = float(np.angle(np.exp(1j * TWO_PI * d).mean()) / TWO_PI)
+        out[name] = float(circular_mean(TWO_PI * d) / TWO_PI)
     return out
 
 
@@ -299,13 +299,13 @@ class World:
         dt, nv = self.dt, self.cfg.nav
         idx, off, dist = self._neighbours()
         rate = self._heading_rate(goal, idx, off, dist)
-        away = nav.wrap(self.phi - self._blocker)  # a held-up character turns away from what holds it up
+        away = wrap(self.phi - self._blocker)  # a held-up character turns away from what holds it up
         if nv.turn_away:
             rate = rate + (1.0 - self._held) * self.navp.max_turn_rate * np.where(away > 0.0, 1.0, -1.0) * self.active
-        self.phi = nav.wrap(self.phi + dt * rate)
+        self.phi = wrap(self.phi + dt * rate)
         period = TWO_PI / self.cpg.w0
         if self.morph_steering:  # desired turn rate of the one-cycle low pass, achieved by the turn styles' blend
-            desired = np.clip(nav.wrap(self.phi - self.kc.yaw) / period, -nv.max_turn_rate, nv.max_turn_rate)
+            desired = np.clip(wrap(self.phi - self.kc.yaw) / period, -nv.max_turn_rate, nv.max_turn_rate)
             self.turn_rate = np.where(self.active, desired, 0.0)
         else:
             theta, turn_rate = nav.lowpass_heading(self.theta, self.phi, dt, period, nv.max_turn_rate)
@@ -327,7 +327,7 @@ class World:
         if self.morph_steering:
             turn = self.turn_rate * dt
         else:
-            turn = np.clip(nav.wrap(self.theta - self.kc.yaw), -nv.max_turn_rate * dt, nv.max_turn_rate * dt)
+            turn = np.clip(wrap(self.theta - self.kc.yaw), -nv.max_turn_rate * dt, nv.max_turn_rate * dt)
         self.kc.update(angles, turn=np.where(self.active, turn, 0.0))
         if self.morph_steering:
             self.theta = self.kc.yaw.copy()  # the walking heading is where the character turned

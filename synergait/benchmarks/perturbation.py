@@ -18,6 +18,8 @@ import numpy as np
 
 from synergait import cli_types as ct
 
+from synergait.angles import wrap
+
 NAME = "perturbation"
 HELP = "fig. 4.12: dynamic noise on one oscillator, coupled vs uncoupled character"
 
@@ -41,7 +43,7 @@ def phase_error(cpg) -> np.ndarray:
     """Largest |wrapped phase difference| among each character's periodic oscillators (n_chars,) [rad]."""
     ph = cpg.oscillator_phases
     d = ph[:, :, None] - ph[:, None, :]
-    return np.abs((d + np.pi) % (2 * np.pi) - np.pi).max(axis=(1, 2))
+    return np.abs(wrap(d)).max(axis=(1, 2))
 
 
 def simulate(model, k: float, noise_rel: float, noise_cycles: float, settle_cycles: float, after_cycles: float,

@@ -18,6 +18,8 @@ import numpy as np
 
 from synergait import cli_types as ct
 
+from synergait.angles import wrap
+
 NAME = "steer"
 HELP = "heading (90 deg left, then right) and speed (0.7x, 1.3x) commands for 60 s"
 
@@ -91,8 +93,8 @@ def run(args) -> dict:
         mid = np.arange(win, len(t)) - win // 2  # the window's centre
         cmd = np.array(log["cmd"])[mid]
         tgt = np.array(log["target"])[mid]
-        e1 = np.degrees((direction - cmd + np.pi) % (2 * np.pi) - np.pi)
-        e2 = np.degrees((direction - tgt + np.pi) % (2 * np.pi) - np.pi)
+        e1 = np.degrees(wrap(direction - cmd))
+        e2 = np.degrees(wrap(direction - tgt))
         out["heading_rmse_deg"] = float(np.sqrt(np.mean(e1 ** 2)))
         out["heading_rmse_vs_target_deg"] = float(np.sqrt(np.mean(e2 ** 2)))
         # heading reached after the left turn
