@@ -109,7 +109,7 @@ from . import scenarios as sc
 from .contraction import check as _check
 from .physics import PhysicsWalker, WalkerConfig
 from .errors import ControllerError
-from .scenarios.render import RenderError
+from synergait.render import RenderError
 from .scenarios.world import World
 
 TWO_PI = 2.0 * np.pi

@@ -166,6 +166,16 @@ POINTS = ("pelvis", "chest", "neck", "head",
 SOLE_POINTS = (POINTS.index("right_heel"), POINTS.index("right_toe"),
                POINTS.index("left_heel"), POINTS.index("left_toe"))
 SOLE_FOOT = np.array([0, 0, 1, 1])  # 0 right, 1 left
+#: Bones of the drawn skeleton, as pairs of :data:`POINTS` names, and as (B, 2) indices into them.
+BONES = (("pelvis", "chest"), ("chest", "neck"), ("neck", "head"),
+         ("pelvis", "right_hip"), ("right_hip", "right_knee"), ("right_knee", "right_ankle"),
+         ("right_ankle", "right_toe"), ("right_heel", "right_toe"),
+         ("pelvis", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_ankle"),
+         ("left_ankle", "left_toe"), ("left_heel", "left_toe"),
+         ("chest", "right_shoulder"), ("right_shoulder", "right_elbow"), ("right_elbow", "right_hand"),
+         ("chest", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_hand"))
+BONE_INDEX = np.array([[POINTS.index(a), POINTS.index(b)] for a, b in BONES], dtype=np.int64)
+HEAD_POINT = POINTS.index("head")
 
 
 def _channel_slices(joints=mocap.SKELETON) -> dict[str, slice]:

@@ -206,10 +206,10 @@ class EmulatedServo:
         self.a_hwerr = by["hardware_error_status"].address if "hardware_error_status" in by else None
         self.a_registered = by["registered_instruction"].address if "registered_instruction" in by else None
         self.indirect = indirect_data_map(model)  # indirect data address -> its indirect address item
-        self._set("id", servo_id)
-        self._set("baud_rate", baud_index(baud))
+        self.set("id", servo_id)
+        self.set("baud_rate", baud_index(baud))
         if return_delay is not None:
-            self._set("return_delay_time", return_delay)
+            self.set("return_delay_time", return_delay)
         self.id_written = False  # set by a write of the ID item: the bus re-files this device
         self.turn_offset = 0  # ticks (whole turns) removed by Clear Multi-Turn: present = physical - offset
         self.tick_ms = 0.0
@@ -225,15 +225,17 @@ class EmulatedServo:
                                         f"the X-series layout has it at {address}")
             start = model.center if present is None else int(present)
             self.position = float(start)  # ticks, continuous (physical)
-            self._set("present_position", start)
-            self._set("goal_position", start)
+            self.set("present_position", start)
+            self.set("goal_position", start)
 
     # -- raw table access -------------------------------------------------------------------------
     def get(self, name: str) -> int:
         a, e, signed, _ = self._slot(name)
         return int.from_bytes(self.mem[a:e], "little", signed=signed)
 
-    def _set(self, name: str, value: int) -> None:
+    def set(self, name: str, value: int) -> None:
+        """Write a control-table field directly, bypassing the bus's access rules (read-only fields
+        included): how the emulated servo updates its own state, and how a test sets one up."""
         a, e, _, mask = self._slot(name)
         self.mem[a:e] = (int(value) & mask).to_bytes(e - a, "little")
 
@@ -296,8 +298,8 @@ class EmulatedServo:
         self.velocity_raw = 0.0
         if self.model.is_servo:
             pos = int(round(self.position - self.turn_offset))
-            self._set("present_position", pos)
-            self._set("goal_position", pos)
+            self.set("present_position", pos)
+            self.set("goal_position", pos)
 
     def factory_reset(self, option: int) -> None:
         keep_id, keep_baud = self.mem[self.a_id], self.mem[self.a_baud]
@@ -315,8 +317,8 @@ class EmulatedServo:
         value = self.get("bus_watchdog")
         if value > 0 and self.torque and self.last_comm is not None and now - self.last_comm > value * 0.020:
             self.watchdog_tripped = True
-            self._set("bus_watchdog", -1)
-            self._set("goal_position", int(round(self.position - self.turn_offset)))
+            self.set("bus_watchdog", -1)
+            self.set("goal_position", int(round(self.position - self.turn_offset)))
 
     def position_limits(self) -> tuple[int, int]:
         mode = self.mem[11]
@@ -340,8 +342,8 @@ class EmulatedServo:
         turns = (present // self.model.ticks_per_rev) * self.model.ticks_per_rev
         if turns:
             self.turn_offset += turns
-            self._set("present_position", present - turns)
-            self._set("goal_position", self.get("goal_position") - turns)
+            self.set("present_position", present - turns)
+            self.set("goal_position", self.get("goal_position") - turns)
         return 0
 
     def tick(self, dt: float) -> None:
@@ -377,12 +379,12 @@ class EmulatedServo:
         moved = self.position - old
         rpm = moved / dt / self.model.ticks_per_rev * 60.0
         self.velocity_raw = rpm / self.model.velocity_unit_rpm
-        self._set("present_position", int(round(self.position - self.turn_offset)))
-        self._set("present_velocity", int(round(self.velocity_raw)))
+        self.set("present_position", int(round(self.position - self.turn_offset)))
+        self.set("present_velocity", int(round(self.velocity_raw)))
         kt = self.model.torque_constant
         if kt is not None:
             amps = FRICTION_NM / kt if (self.torque and moved != 0.0) else 0.0
-            self._set("present_current", int(round(np.sign(moved) * amps / self.model.current_unit_a)))
+            self.set("present_current", int(round(np.sign(moved) * amps / self.model.current_unit_a)))
         self._update_moving()
 
     def _twin_reading(self, r: TwinReading) -> None:
@@ -629,11 +631,11 @@ class EmulatedSubController(EmulatedServo):
         g = np.clip(np.rint(BOARD_AXES * np.degrees(gyro) * GYRO_LSB_PER_DPS), -32768, 32767).astype(int)
         a = np.clip(np.rint(BOARD_AXES * acc / G * ACC_LSB_PER_G), -32768, 32767).astype(int)
         for name, v in zip(("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z"), (*g, *a)):
-            self._set(name, int(v))
+            self.set(name, int(v))
         for name, angle, wrap360 in (("roll", roll, False), ("pitch", pitch, False), ("yaw", yaw, True)):
             deg = math.degrees(float(angle)) - self.get(f"{name}_offset") / RPY_LSB_PER_DEG
             deg = deg % 360.0 if wrap360 else (deg + 180.0) % 360.0 - 180.0
-            self._set(name, int(round(deg * RPY_LSB_PER_DEG)) % 3600 if wrap360 else int(round(deg * RPY_LSB_PER_DEG)))
+            self.set(name, int(round(deg * RPY_LSB_PER_DEG)) % 3600 if wrap360 else int(round(deg * RPY_LSB_PER_DEG)))
 
 
 @dataclass
@@ -1245,6 +1247,6 @@ def emulator_for_config(config, *, faults: str | None = None, wire_timing: bool 
     for j in config.joints:
         lo, hi = j.tick_limits
         servo = bus.servos[j.servo_id]
-        servo._set("min_position_limit", max(0, lo))
-        servo._set("max_position_limit", min(j.model.ticks_per_rev - 1, hi))
+        servo.set("min_position_limit", max(0, lo))
+        servo.set("max_position_limit", min(j.model.ticks_per_rev - 1, hi))
     return ServoBusEmulator(bus, wire_timing=wire_timing, clock=clock)

@@ -10,6 +10,7 @@ import os
 import numpy as np
 import pytest
 
+from synergait.angles import wrap
 from synergait.controllers import crowd_physics as cp
 from synergait.controllers import navigation as nav
 from synergait.controllers import scenarios as sc
@@ -134,9 +135,11 @@ def test_navigation_on_measured_positions_matches_the_heading_rate_function():
     rng = np.random.default_rng(3)
     pos = rng.uniform(-3.0, 3.0, (6, 2))
     yaw = rng.uniform(-1.0, 1.0, 6)
-    pn = cp.PhysicsNav(cfg, pos, yaw, 0.02, cp.PhysicsLimits(personal_space_m=0.0))
+    dt = 0.02
+    pn = cp.PhysicsNav(cfg, pos, yaw, dt, cp.PhysicsLimits(personal_space_m=0.0))
     goal = pos + [4.0, 0.0]
-    mine = pn._heading_rate(goal, *pn._neighbours())
+    pn.update(pos, goal, np.ones(6))  # standing still (velocity 0), nothing held up: phi += dt * rate
+    mine = wrap(pn.phi - yaw) / dt
     ref = nav.heading_rate(yaw, pos, np.zeros((6, 2)), goal, p=pn.navp)
     np.testing.assert_allclose(mine, ref, atol=1e-12)
 

@@ -180,8 +180,8 @@ def test_driver_pings_configures_and_reads_signed_state(biped):
     driver.configure()
     assert {emu.servo(s).get("return_delay_time") for s in config.ids} == {0}
     servo = emu.servo(config.joint("l_knee").servo_id)
-    servo._set("torque_enable", 1)
-    servo._set("goal_position", servo.get("present_position") - 500)  # moving down: negative readings
+    servo.set("torque_enable", 1)
+    servo.set("goal_position", servo.get("present_position") - 500)  # moving down: negative readings
     driver.read_state()
     state = driver.read_state()
     k = config.names.index("l_knee")
@@ -190,10 +190,10 @@ def test_driver_pings_configures_and_reads_signed_state(biped):
     expected = [emu.servo(s).get("present_position") for s in config.ids]
     assert state.position.tolist() == expected
     assert not state.errors.any()
-    servo._set("torque_enable", 0)
-    fast = DynamixelDriver(config, emu.device, read_mode="fast")
-    fast.port, fast._bulk_read = driver.port, driver._bulk_read
-    fs = fast.read_state()
+    servo.set("torque_enable", 0)
+    driver.close()  # one port per driver: the fast one opens the device afresh
+    with DynamixelDriver(config, emu.device, read_mode="fast") as fast:
+        fs = fast.read_state()
     assert fs.position.tolist() == [emu.servo(s).get("present_position") for s in config.ids]
     assert fs.velocity[k] == 0
     # the IMU came in the same bulk read: level and still, 1 g up (16384 LSB), in both read modes
@@ -236,7 +236,7 @@ def test_driver_errors_name_servo_and_joint(biped):
         driver.read_state()
     emu.servo(13).silent = False
     emu.servo(14).model = XL430_W250
-    emu.servo(14)._set("model_number", 1060)
+    emu.servo(14).set("model_number", 1060)
     with pytest.raises(ServoModelMismatchError, match=r"servo ID 14 \(l_knee\): model number 1060, config says "
                                                       r"XM430-W350 \(1020\)"):
         driver.ping_all()

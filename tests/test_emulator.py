@@ -222,7 +222,7 @@ def test_sdk_sync_write_then_sync_read(emulator):
 
 def test_sdk_fast_sync_read(emulator):
     emu, port, ph = emulator([4, 5, 6])
-    emu.servo(5)._set("present_position", 1234)
+    emu.servo(5).set("present_position", 1234)
     emu.servo(5).position = 1234.0
     read = sdk.GroupSyncRead(port, ph, 132, 4)
     for sid in (4, 5, 6):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -135,12 +136,17 @@ def test_play_text_summary(capsys):
     assert "stayed up" in out and "mean speed" in out and "controller" in out
 
 
-def test_viewer_path_imports_and_skips_without_display():
-    play = importlib.import_module("synergait.commands.play")
-    assert callable(play._view)
+def test_viewer_path_imports_and_refuses_without_display(monkeypatch):
+    from synergait import render
+
+    importlib.import_module("synergait.commands.play")
     if not os.environ.get("DISPLAY"):
-        pytest.skip("no display: the interactive viewer is not opened")
-    importlib.import_module("mujoco.viewer")
+        monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+        monkeypatch.setattr(sys, "platform", "linux")
+        with pytest.raises(render.RenderError, match="--viewer needs a display"):
+            render.open_viewer(None, None)
+    else:
+        assert callable(importlib.import_module("mujoco.viewer").launch_passive)
 
 
 def test_push_and_steer_benchmarks_are_discovered():

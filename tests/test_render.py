@@ -3,6 +3,7 @@ backend exists (runs with `apt-get install libosmesa6` or EGL; skips cleanly els
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -93,3 +94,32 @@ def test_video_has_the_asked_length_and_is_not_blank(tmp_path, clip):
     assert frame.std() > 5.0  # the scene is drawn, not a blank image
     assert [p.name for p in tmp_path.iterdir()] == ["walk.mp4"]
     assert out.stat().st_mode & 0o044  # readable by others like any new file (not mkstemp's 0600)
+
+
+@pytest.mark.skipif(BACKEND is None, reason="no offscreen OpenGL backend here (apt-get install libosmesa6)")
+def test_crowd_video_draws_the_skeletons(tmp_path):
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    out = tmp_path / "crowd.mp4"
+    env = {**os.environ, "MUJOCO_GL": BACKEND}
+    cmd = [sys.executable, "-m", "synergait", "crowd", "father_son", "--seconds", "1", "--fps", "10",
+           "--size", "64x48", "--video", str(out), "--json"]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    video = json.loads(done.stdout)["video"]
+    assert video == {"path": str(out), "frames": 10, "fps": 10, "width": 64, "height": 48}
+    n, secs = imageio_ffmpeg.count_frames_and_secs(str(out))
+    assert n == 10 and secs == pytest.approx(1.0, abs=0.05)
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    assert tuple(meta["size"]) == (64, 48)
+    frame = np.frombuffer(next(reader), dtype=np.uint8).reshape(48, 64, 3)
+    assert frame.std() > 5.0
+    assert [p.name for p in tmp_path.iterdir()] == ["crowd.mp4"]
+
+
+def test_recorded_run_without_skeletons_is_named():
+    from synergait.controllers import scenarios as sc
+
+    res = sc.run_scenario("father_son", seconds=0.5)  # not recorded
+    with pytest.raises(render.RenderError, match="scenario 'father_son': the run has no recorded skeletons"):
+        render.scenario_video(res, "never.mp4")

@@ -177,9 +177,7 @@ def test_steering_by_morph_turns_at_the_blend_of_the_turn_styles_yaw_rates():
 def test_balanced_mixture_at_zero_turn_rate_does_not_turn():
     cfg = _cfg("lockstep", **{"nav.balanced": True})
     make, _ = sc.kinematic_backend(cfg)
-    w = make(np.array([[0.0, 0.0]]), np.zeros(1), np.zeros(1), ["walk"])
-    w.turn_rate[:] = 0.0
-    w._apply_styles()
+    w = make(np.array([[0.0, 0.0]]), np.zeros(1), np.zeros(1), ["walk"])  # weights set at turn rate 0
     W = w.cpg.style_weights[0]
     k_left, k_right = w.turn_index
     assert W[w.style_names.index("walk")] == pytest.approx(0.75)  # eq. 5.12

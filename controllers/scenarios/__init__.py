@@ -6,7 +6,7 @@ steering by style morph eq. 5.12) or the physics crowd (:mod:`synergait.controll
 
 Modules: :mod:`.config` (TOML schema, validation, one frozen dataclass per kind), :mod:`.models`
 (the shipped or a learned anechoic model; the PCA model of pca_vs_sources), :mod:`.metrics`,
-:mod:`.world` (kinematic backend), :mod:`.render` (videos and viewer of kinematic runs), and one
+:mod:`.world` (kinematic backend; videos and the viewer of its runs: :mod:`synergait.render`), and one
 module per kind: :mod:`.lockstep`, :mod:`.emotion_groups`, :mod:`.soldiers`, :mod:`.folk_dance`,
 :mod:`.pca_vs_sources`, :mod:`.following` (father and son, fig. 5.8). A new kind: a module with ``run(cfg, make, rng, seconds) -> (metrics,
 trace)``, its schema section in :data:`SCHEMA`, an entry in :data:`KINDS`, a TOML file.
@@ -26,7 +26,6 @@ from .config import (CONFIG_CLASSES, SCENARIO_DIR, SCHEMA, ScenarioError, list_s
                      parse_scenario, scenario_path, validate)
 from .metrics import collision_count, cycle_mean, order_parameter, settle_time
 from .models import learned_model, model_file, model_info, pca_model, scenario_model
-from .render import BONES, RenderError, render_frames, render_video, show_viewer
 from .world import World, turn_yaw_rates
 
 emotion_groups_layout = emotion_groups.layout
@@ -37,11 +36,11 @@ grid_behind = lockstep.grid_behind
 KINDS = {"lockstep": lockstep, "emotion_groups": emotion_groups, "soldiers": soldiers, "folk_dance": folk_dance,
          "following": following}
 
-__all__ = ["Backend", "BONES", "CONFIG_CLASSES", "KINDS", "RenderError", "SCENARIO_DIR", "SCHEMA", "ScenarioError",
+__all__ = ["Backend", "CONFIG_CLASSES", "KINDS", "SCENARIO_DIR", "SCHEMA", "ScenarioError",
            "ScenarioResult", "World", "base_metrics", "collision_count", "cycle_mean", "emotion_groups_layout",
            "folk_dance_layout", "grid_behind", "learned_model", "list_scenarios", "load_scenario", "model_file",
-           "model_info", "order_parameter", "parse_scenario", "pca_model", "render_frames", "render_video",
-           "run_scenario", "scenario_model", "scenario_path", "settle_time", "show_viewer", "ticks",
+           "model_info", "order_parameter", "parse_scenario", "pca_model",
+           "run_scenario", "scenario_model", "scenario_path", "settle_time", "ticks",
            "turn_yaw_rates", "validate"]
 
 

@@ -16,6 +16,8 @@ from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 
+from ..kinematic import BONE_INDEX, HEAD_POINT
+
 
 class Backend(Protocol):
     """What a scenario needs from a crowd of characters. Arrays are per character (n,)."""
@@ -67,6 +69,8 @@ class ScenarioResult(NamedTuple):
     columns: np.ndarray  # (m, 2) static columns [m]
     dt: float
     trace: dict  # the run's recorded arrays (backend and scenario), for tests and plots
+    bones: np.ndarray = BONE_INDEX  # (B, 2) indices into the points' P axis: the skeleton drawn
+    head: int = HEAD_POINT  # the points' index of the head
 
 
 def ticks(cfg, seconds, dt=None) -> int:

@@ -118,12 +118,12 @@ def run(args) -> int:
                          f"dt = {cfg.dt:g} s")
     if args.physics:
         from synergait.controllers import crowd_physics as cp
+        from synergait.render import RenderError, parse_size
 
         try:
-            w, h = (int(v) for v in args.size.lower().split("x"))
             metrics = cp.run_crowd(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video,
-                                   progress=True, fps=args.fps, size=(w, h))
-        except (cp.PhysicsCrowdError, cp.ViewerError, sc.RenderError) as exc:
+                                   progress=True, fps=args.fps, size=parse_size(args.size))
+        except (cp.PhysicsCrowdError, cp.ViewerError, RenderError) as exc:
             print(f"synergait crowd: error: {exc}", file=sys.stderr)
             return 2
         except sc.ScenarioError as exc:
@@ -137,19 +137,17 @@ def run(args) -> int:
         return 2
     record = bool(args.video or args.viewer)
     res = sc.run_scenario(cfg, seconds=args.seconds, record=record)
-    if args.video:
-        from synergait.controllers.scenarios import render_video
+    if args.video or args.viewer:
+        from synergait.render import RenderError, parse_size, scenario_video, scenario_viewer
 
-        w, h = (int(v) for v in args.size.lower().split("x"))
         try:
-            res.metrics["video"] = render_video(res, args.video, fps=args.fps, width=w, height=h)
-        except sc.RenderError as exc:
+            if args.video:
+                res.metrics["video"] = scenario_video(res, args.video, fps=args.fps, size=parse_size(args.size))
+            else:
+                scenario_viewer(res)
+        except RenderError as exc:
             print(f"synergait crowd: error: {exc}", file=sys.stderr)
             return 2
-    if args.viewer:
-        from synergait.controllers.scenarios import show_viewer
-
-        show_viewer(res)
     if args.json:
         print(to_json(res.metrics))
     else:

@@ -239,12 +239,6 @@ def run(args) -> int:
     return 1 if m["fell"] else 0  # a character that fell is a failed run
 
 
-def _camera(model, data, body_id):
-    from synergait.render import tracking_camera
-
-    return tracking_camera(data, body_id)
-
-
 def _recorder(walker):
     """A per-tick callback recording each character's hinges and root (for --bvh)."""
     idx = walker.idx
@@ -291,9 +285,9 @@ def _render(walker, args, record=None):
 def _view(walker, args) -> int:
     import time
 
-    import mujoco.viewer
+    from synergait.render import open_viewer
 
-    with mujoco.viewer.launch_passive(walker.model, walker.data) as viewer:
+    with open_viewer(walker.model, walker.data) as viewer:
         t_end = time.time() + args.seconds
         while viewer.is_running() and walker.t < args.seconds and time.time() < t_end + 3600:
             t0 = time.perf_counter()
@@ -426,14 +420,12 @@ def _kinematic(args) -> int:
 
 def _show_poses(model, data, idx, pose, n, dt, args, what) -> None:
     """Show poses ``pose(k)`` for k < n, every ``dt`` [s]: the viewer in real time, or an MP4."""
-    import mujoco
-
     if args.viewer:
         import time
 
-        import mujoco.viewer
+        from synergait.render import open_viewer
 
-        with mujoco.viewer.launch_passive(model, data) as viewer:
+        with open_viewer(model, data) as viewer:
             for k in range(n):
                 if not viewer.is_running():
                     break
