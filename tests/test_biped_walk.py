@@ -115,15 +115,6 @@ def test_without_balance_feedback_or_with_flipped_signs_it_falls():
     assert r["fell"] is True and r["fall_time_s"] < 4.0  # measured 1.4 s
 
 
-def test_same_seed_same_arrays_other_seed_differs():
-    runs = [biped.BipedWalker(seed=s).run(2.0) for s in (7, 7, 8)]
-    a, b, c = runs
-    for field in ("time", "torso", "up_z", "qpos", "target", "touch"):
-        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
-    assert not np.array_equal(a.qpos, c.qpos)
-    assert a.qpos.shape == (250, 20) and a.torso.shape == (250, 3)
-
-
 def test_push_is_an_external_disturbance_only_while_it_lasts():
     w = biped.BipedWalker(seed=0)
     out = w.run(1.0, push=biped.Push(0.5, (0.0, 40.0, 0.0), 0.1))  # 4 N s sideways: knocks it over

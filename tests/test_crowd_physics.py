@@ -164,18 +164,6 @@ def test_small_physics_folk_dance_stays_up_and_reports():
     assert tr["pos"].shape == (300, 4, 2) and tr["phase"].shape == (300, 4)
 
 
-def test_same_seed_same_physics_run():
-    cfg = _cfg("folk_dance", **{"dance.couples": 1})
-    runs = []
-    for rng in (None, None, np.random.default_rng(5)):
-        tr = {}
-        cp.run_crowd(cfg, seconds=1.0, progress=False, trace=tr, rng=rng)
-        runs.append(tr)
-    np.testing.assert_array_equal(runs[0]["pos"], runs[1]["pos"])
-    np.testing.assert_array_equal(runs[0]["phase"], runs[1]["phase"])
-    assert np.abs(runs[2]["phase"][0] - runs[0]["phase"][0]).max() > 0.1  # other start phases
-
-
 def test_small_physics_lockstep_is_certified_and_stays_up():
     cfg = _cfg("lockstep", **{"crowd.followers": 2, "crowd.per_row": 2, "coupling.baseline": False})
     m = cp.run_crowd(cfg, seconds=8.0, progress=False)

@@ -1,4 +1,5 @@
-"""Short headless rollouts of the physics walker, determinism, the play command and the viewer path."""
+"""Short headless rollouts of the physics walker, the play command and the viewer path (determinism:
+tests/test_determinism.py)."""
 
 from __future__ import annotations
 
@@ -87,14 +88,6 @@ def test_only_actuators_move_the_character(ref):
     assert w.model.neq == 0  # no welds or other equality constraints
     root = w.idx[0].qvel_root
     assert np.all(d.qfrc_actuator[root:root + 6] == 0.0)  # nothing acts on the free joint
-
-
-def test_seeded_rollout_is_deterministic(ref):
-    runs = [PhysicsWalker(ref, balance.load_gains(), seed=7, init_noise=0.2).run(1.0) for _ in range(2)]
-    np.testing.assert_array_equal(runs[0].qpos, runs[1].qpos)
-    np.testing.assert_array_equal(runs[0].pelvis, runs[1].pelvis)
-    other = PhysicsWalker(ref, balance.load_gains(), seed=8, init_noise=0.2).run(1.0)
-    assert np.abs(other.qpos - runs[0].qpos).max() > 1e-6
 
 
 def test_two_characters_walk_side_by_side(ref):
