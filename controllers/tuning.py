@@ -77,7 +77,7 @@ SPACE: dict[str, tuple[float, float]] = {
 IP_PARAMS = [k for k in SPACE if k not in ("cd_sag", "cv_sag", "cd_lat", "cv_lat")]
 
 
-def _pusher(walker, t0: float, impulse_xy, duration: float = 0.2):
+def pusher(walker, t0: float, impulse_xy, duration: float = 0.2):
     """Callback applying a horizontal pelvis push (heading frame, [N s] over ``duration``) from t0."""
     pel = walker.idx[0].body["pelvis"]
     c, s = np.cos(walker.yaw_cmd[0]), np.sin(walker.yaw_cmd[0])
@@ -165,7 +165,7 @@ def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip
                             "heading_deg": round(float(np.degrees(yaw_walked)), 1)})
             continue
         w = PhysicsWalker(ref, gains, seed=seed, init_noise=init_noise if seed else 0.0)
-        r = w.run(seconds, callback=_pusher(w, push[0], push[1:]) if push else None)
+        r = w.run(seconds, callback=pusher(w, push[0], push[1:]) if push else None)
         m = r.metrics
         forward = float(r.pelvis[0, -1, 0] - r.pelvis[0, 0, 0])
         s = m["seconds"] + 0.5 * max(forward, 0.0)

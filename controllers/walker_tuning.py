@@ -14,6 +14,10 @@ Per candidate (each rollout on the live synergy CPG, ``--seconds`` long):
 The score is the mean; the best candidate is written with the command that made it. Clips outside the
 shipped set (the DeepMimic motions of ``tests/data``) are never rolled out here: they check that the
 gains generalise.
+
+The optimiser is :func:`synergait.controllers.tuning.tune` (pycma's ask/tell, the search space
+:data:`tuning.SPACE`, one backend task per rollout: ``--workers N`` runs them on Ray); every
+evaluation goes to ``OUT.jsonl`` as it finishes (``--resume`` continues it).
 """
 
 from __future__ import annotations
@@ -21,16 +25,18 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from synergait.controllers import tuning
 from synergait.controllers.balance import BalanceGains, load_gains
+from synergait.controllers.sweeps import Outcome, ResultsFile, make_backend
 
 STYLES = ("walk", "walk_forward", "turn_left0", "turn_left1", "turn_right0", "turn_right1")
 PUSH_DIRECTIONS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+PUSH_S = 0.2  # duration of a push [s]
 
 # the gains the all-gaits objective tunes; their bounds are the one table, tuning.SPACE
 PARAMS: tuple[str, ...] = (
@@ -73,77 +79,96 @@ def _path_speed(pelvis: np.ndarray, dt: float, k0: int) -> float:
     return float(np.linalg.norm(seg, axis=1).sum() / max((len(seg)) * dt, 1e-9))
 
 
+@dataclass(frozen=True)
+class AllGaitsSettings:
+    """The rollouts of one candidate (see the module docstring)."""
+
+    styles: tuple = STYLES
+    seconds: float = 10.0
+    speeds: tuple = (0.6, 1.4)
+    push: float = 40.0  # impulse [N s]; 0: no push rollouts
+    push_at: float = 4.0  # [s]
+    morphs: tuple = ()  # (style A, style B, weight of B)
+    speed_weight: float = 4.0
+    seeds: tuple = (0,)  # the walker's seed in every rollout (no init noise)
+
+
+_refs: dict = {}  # per process (each Ray worker builds its own): gait references by style / morph
+
+
+def _reference(key):
+    from synergait.controllers.cpg_reference import CPGReference, make_reference
+
+    if key not in _refs:
+        _refs[key] = CPGReference(style=key[1]) if isinstance(key, tuple) else make_reference("cpg", key)
+    return _refs[key]
+
+
+@dataclass(frozen=True)
 class AllGaitsObjective:
-    """The rollouts of one candidate; references are built once."""
+    """The all-gaits score as a :func:`tuning.tune` objective: ``params`` (the tuned gains) over the
+    ``start`` gains -> the mean over :meth:`parts` (one rollout each) of :meth:`run_part`."""
 
-    def __init__(self, styles=STYLES, seconds=10.0, speeds=(0.6, 1.4), push=40.0, push_at=4.0, morphs=(),
-                 speed_weight=4.0):
-        from synergait.controllers.cpg_reference import make_reference
+    start: dict
+    settings: AllGaitsSettings = AllGaitsSettings()
 
-        self.styles, self.seconds, self.speeds = tuple(styles), float(seconds), tuple(speeds)
-        self.push, self.push_at, self.morphs, self.w = float(push), float(push_at), tuple(morphs), float(speed_weight)
-        self.refs = {s: make_reference("cpg", s) for s in self.styles}
-        if "walk" not in self.refs:
-            self.refs["walk"] = make_reference("cpg", "walk")
+    def gains(self, params: dict) -> BalanceGains:
+        return BalanceGains.from_dict({**self.start, **params}, "tuning parameters")
 
-    def __call__(self, gains: BalanceGains) -> tuple[float, list]:
+    def parts(self, params: dict | None = None) -> list[dict]:
+        st = self.settings
+        return [{"style": s} for s in st.styles] + [{"speed": float(r)} for r in st.speeds] + \
+            ([{"push": [ux, uy]} for ux, uy in PUSH_DIRECTIONS] if st.push > 0 else []) + \
+            [{"morph": [a, b, float(wt)]} for a, b, wt in st.morphs]
+
+    def run_part(self, params: dict, part: dict) -> Outcome:
         from synergait.controllers.physics import PhysicsWalker, WalkerConfig
 
-        scores, rows = [], []
-        T = self.seconds
-        for s in self.styles:
-            ref = self.refs[s]
-            r = PhysicsWalker(ref, gains, seed=0).run(T)
-            m = r.metrics
+        st, gains, T = self.settings, self.gains(params), self.settings.seconds
+        if "style" in part:
+            ref = _reference(part["style"])
+            m = PhysicsWalker(ref, gains, seed=0).run(T).metrics
             err = 1.0 if m["fell"] else abs(m["path_speed_mps"] / ref.speed_mps - 1.0)
-            scores.append(m["seconds"] - self.w * err)
-            rows.append({"style": s, "seconds": round(m["seconds"], 2), "path_speed": round(m["path_speed_mps"], 3)})
-        walk = self.refs["walk"]
-        for ratio in self.speeds:
+            score, row = m["seconds"] - st.speed_weight * err, {"style": part["style"], "seconds": round(m["seconds"], 2),
+                                                                 "path_speed": round(m["path_speed_mps"], 3)}
+        elif "speed" in part:
+            walk, ratio = _reference("walk"), part["speed"]
             w = PhysicsWalker(walk, gains, seed=0)
             w.set_command(speed=ratio * walk.speed_mps)
             r = w.run(T)
             m = r.metrics
             v = _path_speed(r.pelvis[0], w.dt, len(r.time) // 2)
             err = 1.0 if m["fell"] else abs(v / (ratio * walk.speed_mps) - 1.0)
-            scores.append(m["seconds"] - self.w * err)
-            rows.append({"speed": ratio, "seconds": round(m["seconds"], 2), "v": round(v, 3)})
-        if self.push > 0:
-            for ux, uy in PUSH_DIRECTIONS:
-                w = PhysicsWalker(walk, gains, seed=0)
-                pel = w.idx[0].body["pelvis"]
-                f = self.push / 0.2 * np.array([ux, uy, 0.0])
-                t0 = self.push_at
-
-                def cb(wk, f=f, pel=pel, t0=t0):
-                    wk.data.xfrc_applied[pel, :3] = f if t0 - 1e-9 <= wk.t < t0 + 0.2 - 1e-9 else 0.0
-
-                m = w.run(T, callback=cb).metrics
-                scores.append(m["seconds"])
-                rows.append({"push": [ux * self.push, uy * self.push], "seconds": round(m["seconds"], 2)})
-        for a, b, wt in self.morphs:
-            from synergait.controllers.cpg_reference import CPGReference
-
-            key = ("morph", a)
-            ref = self.refs.get(key)
-            if ref is None:
-                ref = self.refs[key] = CPGReference(style=a)
+            score, row = m["seconds"] - st.speed_weight * err, {"speed": ratio, "seconds": round(m["seconds"], 2),
+                                                                 "v": round(v, 3)}
+        elif "push" in part:
+            ux, uy = part["push"]
+            w = PhysicsWalker(_reference("walk"), gains, seed=0)
+            m = w.run(T, callback=tuning.pusher(w, st.push_at, (ux * st.push, uy * st.push), PUSH_S)).metrics
+            score, row = m["seconds"], {"push": [ux * st.push, uy * st.push], "seconds": round(m["seconds"], 2)}
+        else:
+            a, b, wt = part["morph"]
+            ref = _reference(("morph", a))
             w = PhysicsWalker(ref, gains, seed=0, config=WalkerConfig(cpg_style_blend="parameters"))
             wv = np.zeros(len(ref.styles))
             wv[ref.styles.index(a)] = 1.0 - wt
             wv[ref.styles.index(b)] += wt
             w.set_straight_style(wv)
             m = w.run(T).metrics
-            scores.append(m["seconds"])
-            rows.append({"morph": [a, b, wt], "seconds": round(m["seconds"], 2)})
-        return float(np.mean(scores)), rows
+            score, row = m["seconds"], {"morph": [a, b, wt], "seconds": round(m["seconds"], 2)}
+        return Outcome(float(score), {"rollouts": [row]})
+
+    @staticmethod
+    def combine(outcomes) -> Outcome:
+        return tuning.Objective.combine(outcomes)
+
+    def __call__(self, params: dict, seed=None) -> Outcome:
+        return self.combine([self.run_part(params, part) for part in self.parts(params)])
 
 
 def main(argv=None) -> int:
-    import cma
-
     p = argparse.ArgumentParser(prog="python -m synergait.controllers.walker_tuning", description=__doc__.split("\n")[0])
-    p.add_argument("--evals", type=int, default=150)
+    p.add_argument("--evals", type=int, default=150, help="evaluations in all, the start point included")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--styles", nargs="+", default=list(STYLES))
     p.add_argument("--speeds", nargs="*", type=float, default=[0.6, 1.4])
@@ -157,41 +182,32 @@ def main(argv=None) -> int:
     p.add_argument("--start", default=None, help="gains JSON to start from (default: shipped)")
     p.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE", help="start overrides")
     p.add_argument("--params", nargs="+", default=list(SPACE))
+    p.add_argument("--workers", type=int, default=0, help="Ray workers (0: every rollout in this process)")
+    p.add_argument("--address", default=None, help="join a running Ray cluster instead of starting one")
+    p.add_argument("--resume", action="store_true", help="continue OUT.jsonl: skip the evaluations it holds")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     start = load_gains(args.start)
     if args.set:
         start = BalanceGains.from_dict({**start.to_dict(), **dict(kv.split("=", 1) for kv in args.set)}, "--set")
-    morphs = [(m.split(":")[0], m.split(":")[1], float(m.split(":")[2])) for m in args.morph]
-    obj = AllGaitsObjective(args.styles, args.seconds, args.speeds, args.push, args.push_at, morphs, args.speed_weight)
+    morphs = tuple((m.split(":")[0], m.split(":")[1], float(m.split(":")[2])) for m in args.morph)
+    settings = AllGaitsSettings(tuple(args.styles), float(args.seconds), tuple(args.speeds), float(args.push),
+                                float(args.push_at), morphs, float(args.speed_weight))
+    objective = AllGaitsObjective(start.to_dict(), settings)
     names = list(args.params)
-    lo = np.array([SPACE[k][0] for k in names])
-    hi = np.array([SPACE[k][1] for k in names])
-    x0 = np.clip((np.array([getattr(start, k) for k in names]) - lo) / (hi - lo), 0.0, 1.0)
-    es = cma.CMAEvolutionStrategy(x0, args.sigma, {"bounds": [0.0, 1.0], "popsize": args.popsize,
-                                                   "seed": args.seed, "maxfevals": args.evals, "verbose": -9})
-    best = (-np.inf, start, None)
-    t0 = time.time()
-    s0, rows0 = obj(start)
-    best = (s0, start, rows0)
-    print(f"start score {s0:.3f}", flush=True)
-    while not es.stop():
-        xs = es.ask()
-        fs = []
-        for x in xs:
-            g = start.with_vector(names, lo + np.asarray(x) * (hi - lo))
-            s, rows = obj(g)
-            fs.append(-s)
-            if s > best[0]:
-                best = (s, g, rows)
-        es.tell(xs, fs)
-        print(f"evals {es.countevals:4d} best-of-gen {-min(fs):7.3f} best {best[0]:7.3f} [{time.time() - t0:6.0f} s]",
-              flush=True)
-        Path(args.out + ".partial").write_text(json.dumps({"score": best[0], "rollouts": best[2],
-                                                           "gains": best[1].to_dict()}, indent=2))
+    results = ResultsFile(args.out + ".jsonl", resume=args.resume)
+    try:
+        with make_backend(args.workers, args.address) as backend:
+            res = tuning.tune(objective, names, args.evals, seed=args.seed, sigma0=args.sigma, popsize=args.popsize,
+                              backend=backend, results=results, progress=not args.no_progress)
+    finally:
+        results.close()
+    best = res.best
     doc = {"command": ".venv/bin/python -m synergait.controllers.walker_tuning " + " ".join(
-        argv if argv is not None else sys.argv[1:]), "score": best[0], "rollouts": best[2], "tuned": names,
-        "gains": best[1].to_dict()}
+        argv if argv is not None else sys.argv[1:]), "optimiser": tuning.optimiser_name(),
+        "results": args.out + ".jsonl", "eval": best["eval"], "score": best["score"],
+        "rollouts": best["metrics"]["rollouts"], "tuned": names, "gains": objective.gains(best["params"]).to_dict()}
     Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
     print(json.dumps(doc, indent=2))
     return 0

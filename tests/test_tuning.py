@@ -3,12 +3,14 @@
 the tune command (its SIGINT-and-resume test is in test_tuning_resume.py)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from synergait import cli
 from synergait.controllers import balance, sweeps, tuning
+from synergait.controllers.balance import load_gains
 from synergait.controllers.sweeps import ResultsFile, ResultsFileError
 
 SETTINGS = tuning.RolloutSettings(seconds=0.6, seeds=(0, 1))  # two rollouts (Ray tasks) per evaluation
@@ -136,3 +138,26 @@ def test_unreachable_cluster_address_is_named_and_exits_2(capsys):
     assert cli.main(["tune", "--evals", "2", "--address", "127.0.0.1:1", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "--address 127.0.0.1:1: no Ray head answers at 127.0.0.1:1" in err
+
+
+def test_all_gaits_tuner_runs_on_the_tuning_engine_and_resumes(tmp_path, capsys):
+    from synergait.controllers import walker_tuning
+
+    out = tmp_path / "all.json"
+    argv = ["--evals", "3", "--popsize", "2", "--seconds", "0.3", "--styles", "walk", "--speeds", "--push", "0",
+            "--params", "lean", "torso_kp_pitch", "--no-progress", "--out", str(out)]
+    assert walker_tuning.main(argv) == 0
+    doc = json.loads(out.read_text())
+    assert doc["command"] == ".venv/bin/python -m synergait.controllers.walker_tuning " + " ".join(argv)
+    assert doc["tuned"] == ["lean", "torso_kp_pitch"] and doc["optimiser"].startswith("pycma ")
+    assert [r["style"] for r in doc["rollouts"]] == ["walk"] and doc["rollouts"][0]["seconds"] == 0.3
+    rows = [json.loads(line) for line in Path(doc["results"]).read_text().splitlines()]
+    assert [r["eval"] for r in rows] == [0, 1, 2]
+    assert doc["score"] == max(r["score"] for r in rows)
+    objective = walker_tuning.AllGaitsObjective(load_gains().to_dict(), walker_tuning.AllGaitsSettings(
+        styles=("walk",), seconds=0.3, speeds=(), push=0.0))
+    assert objective(rows[0]["params"]).score == rows[0]["score"]  # eval 0: the start point, scored alike
+    assert load_gains(out) == objective.gains(rows[doc["eval"]]["params"])
+    capsys.readouterr()
+    assert walker_tuning.main(argv + ["--resume"]) == 0  # all three read back: the same best
+    assert json.loads(out.read_text())["gains"] == doc["gains"]
