@@ -105,15 +105,13 @@ def _reference(key):
 
 
 @dataclass(frozen=True)
-class AllGaitsObjective:
-    """The all-gaits score as a :func:`tuning.tune` objective: ``params`` (the tuned gains) over the
-    ``start`` gains -> the mean over :meth:`parts` (one rollout each) of :meth:`run_part`."""
+class AllGaitsObjective(tuning.Objective):
+    """The all-gaits score as a :func:`tuning.tune` objective (a :class:`tuning.Objective` with other
+    rollouts): ``params`` (the tuned gains) over the ``start`` gains -> the mean over :meth:`parts`
+    (one rollout each) of :meth:`run_part`."""
 
     start: dict
     settings: AllGaitsSettings = AllGaitsSettings()
-
-    def gains(self, params: dict) -> BalanceGains:
-        return BalanceGains.from_dict({**self.start, **params}, "tuning parameters")
 
     def parts(self, params: dict | None = None) -> list[dict]:
         st = self.settings
@@ -157,13 +155,6 @@ class AllGaitsObjective:
             m = w.run(T).metrics
             score, row = m["seconds"], {"morph": [a, b, wt], "seconds": round(m["seconds"], 2)}
         return Outcome(float(score), {"rollouts": [row]})
-
-    @staticmethod
-    def combine(outcomes) -> Outcome:
-        return tuning.Objective.combine(outcomes)
-
-    def __call__(self, params: dict, seed=None) -> Outcome:
-        return self.combine([self.run_part(params, part) for part in self.parts(params)])
 
 
 def main(argv=None) -> int:

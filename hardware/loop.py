@@ -168,22 +168,22 @@ class ControlLoop:
             try:
                 return self.bus.collect_state(), 0
             except CommError as exc:
-                events.append(str(exc))
-                if tries >= self.safety.retries:
-                    raise _Stop(STOP_COMM_FAILURE, f"{exc}; gave up after {tries + 1} tries",
-                                {"servo_id": exc.servo_id, "joint": self.config.joint_of_servo(exc.servo_id)
-                                 if exc.servo_id is not None else None, "result": exc.result}) from exc
-                tries += 1
+                tries = self._retry(events, exc, tries)
         while True:
             try:
                 return self.bus.read_state(), tries
             except CommError as exc:
-                events.append(str(exc))
-                if tries >= self.safety.retries:
-                    raise _Stop(STOP_COMM_FAILURE, f"{exc}; gave up after {tries + 1} tries",
-                                {"servo_id": exc.servo_id, "joint": self.config.joint_of_servo(exc.servo_id)
-                                 if exc.servo_id is not None else None, "result": exc.result}) from exc
-                tries += 1
+                tries = self._retry(events, exc, tries)
+
+    def _retry(self, events: list[str], exc: CommError, tries: int) -> int:
+        """Note a failed read in ``events``; the next try's count, or a comm-failure stop once
+        ``safety.retries`` retries are spent."""
+        events.append(str(exc))
+        if tries >= self.safety.retries:
+            raise _Stop(STOP_COMM_FAILURE, f"{exc}; gave up after {tries + 1} tries",
+                        {"servo_id": exc.servo_id, "joint": self.config.joint_of_servo(exc.servo_id)
+                         if exc.servo_id is not None else None, "result": exc.result}) from exc
+        return tries + 1
 
     def _check_alerts(self, state: BusState, cycle: int) -> None:
         alert = np.flatnonzero(state.errors & 0x80)

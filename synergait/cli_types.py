@@ -51,40 +51,36 @@ def _bounds_text(lo, hi, lo_open: bool, hi_open: bool) -> str:
 def real(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
          hi_open: bool = False) -> ArgType:
     """A finite float within [lo, hi] (open ends with ``lo_open`` / ``hi_open``); NaN and inf refused."""
-    bounds = _bounds_text(lo, hi, lo_open, hi_open)
-    want = "a finite number" + (f" {bounds}" if bounds else "")
+    def ok(v: float) -> bool:
+        return math.isfinite(v) and not (lo is not None and (v < lo or (lo_open and v == lo))) \
+            and not (hi is not None and (v > hi or (hi_open and v == hi)))
 
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}") from None
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
-        if lo is not None and (v < lo or (lo_open and v == lo)):
-            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
-        if hi is not None and (v > hi or (hi_open and v == hi)):
-            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
-        return v
-
-    return _named(parse, "real")
+    return _number("real", "a finite number", _bounds_text(lo, hi, lo_open, hi_open), float, ok)
 
 
 def integer(lo: int | None = None, hi: int | None = None) -> ArgType:
     """An integer within [lo, hi] (written as digits: ``1.5`` and ``1e3`` are refused)."""
-    bounds = _bounds_text(lo, hi, False, False)
-    want = "an integer" + (f" {bounds}" if bounds else "")
+    def ok(v: int) -> bool:
+        return not ((lo is not None and v < lo) or (hi is not None and v > hi))
 
-    def parse(text: str) -> int:
+    return _number("integer", "an integer", _bounds_text(lo, hi, False, False), int, ok)
+
+
+def _number(name: str, what: str, bounds: str, convert, ok) -> ArgType:
+    """The argument type ``name``: ``convert(text)`` (ValueError: not a number) that ``ok`` accepts;
+    the message says ``must be {what} {bounds}, got '...'`` either way."""
+    want = what + (f" {bounds}" if bounds else "")
+
+    def parse(text: str):
         try:
-            v = int(text)
+            v = convert(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}") from None
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
+        if not ok(v):
             raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
         return v
 
-    return _named(parse, "integer")
+    return _named(parse, name)
 
 
 finite_float = real()
