@@ -117,6 +117,7 @@ class CrowdParams:
     ttc_margin: float = 0.1  # extra clearance added to 2 body radii for the prediction
     min_ttc_speed: float = 0.5  # a predicted collision alone slows an agent to this fraction at most
     stop_radius: float = 0.55  # centre distance at which the approach speed to a neighbour ahead is 0
+    column_stop_margin: float = 0.1  # clearance [m] between the body and a column at which the approach stops
     slow_radius: float = 1.0  # centre distance below which the approach speed is reduced
     min_turn_speed: float = 0.2  # speed fraction kept while turning towards a goal behind
     goal_turn_radius: float = 4.0  # within this distance an agent not facing its goal slows down to turn
@@ -208,7 +209,7 @@ class Crowd:
         present = np.concatenate([self.present, np.ones(len(self.columns), bool)])
         ahead = (cosb > 0.0) & not_self & present[None, :]
         # (1) approach speed towards a neighbour ahead: v cos(b) <= v0 * ramp(distance)
-        stop = np.where(np.arange(len(others)) < self.n, p.stop_radius, p.body_radius + 0.1)[None, :]
+        stop = np.where(np.arange(len(others)) < self.n, p.stop_radius, p.body_radius + p.column_stop_margin)[None, :]
         ramp = np.clip((surf - stop) / (p.slow_radius - p.stop_radius), 0.0, 1.0)
         vel_o = np.vstack([self.velocity, np.zeros_like(self.columns)])  # (n+m, 2) last tick's velocities
         if p.relative_approach:  # a neighbour walking away ahead allows its own speed component

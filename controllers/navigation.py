@@ -63,6 +63,12 @@ class NavParams:
     max_nav_rate: float = 1.5  # cap of dphi/dt
     max_turn_rate: float = 1.2  # turn rate of the curved gaits: morph weight 1
 
+#: eq. 5.12: the emotional straight style's share of the balanced mixture at zero turn rate; the
+#: left / right turn styles share the rest as (1 + beta) / 2 and (1 - beta) / 2 of it
+BALANCED_STRAIGHT = 0.75
+#: phase samples of one cycle when the mean of the step velocity g is taken numerically
+PACE_SAMPLES = 256
+
 
 def heading_vectors(theta: np.ndarray) -> np.ndarray:
     """Unit vectors (..., 2) of headings theta (...) [rad] (counter-clockwise from +x)."""
@@ -190,7 +196,8 @@ def balanced_turn_weights(turn_rate: np.ndarray, max_turn_rate: float, beta_lr) 
     w = turn_weights(turn_rate, max_turn_rate)
     eta = w[:, 1] + w[:, 2]
     beta = np.broadcast_to(np.asarray(beta_lr, dtype=float), eta.shape)
-    base = np.stack([np.full_like(eta, 0.75), (1.0 + beta) / 8.0, (1.0 - beta) / 8.0], axis=-1)
+    turn = 0.5 * (1.0 - BALANCED_STRAIGHT)
+    base = np.stack([np.full_like(eta, BALANCED_STRAIGHT), (1.0 + beta) * turn, (1.0 - beta) * turn], axis=-1)
     return (1.0 - eta)[:, None] * base + w[:, 1:2] * np.array([0.0, 1.0, 0.0]) + w[:, 2:3] * np.array([0.0, 0.0, 1.0])
 
 
@@ -254,7 +261,7 @@ def simulate_following(z0, phase0, leader0: float, leader_speed: float, t_end: f
     z = np.array(z0, dtype=float)
     ph = np.array(phase0, dtype=float)
     if omega0 is None:
-        pace = float(np.mean(g(np.linspace(0.0, 2.0 * np.pi, 256, endpoint=False))))
+        pace = float(np.mean(g(np.linspace(0.0, TWO_PI, PACE_SAMPLES, endpoint=False))))
         omega0 = leader_speed / pace
 
     def freq(t, zz):

@@ -73,7 +73,7 @@ _COMMON = {
             "steering": (str, "morph", lambda v: v in ("morph", "direct")),
             "turn_styles": (list, ["turn_left1", "turn_right1"], lambda v: len(v) == 2 and _strings(v)),
             "balanced": (bool, True, None),  # eq. 5.12 balanced mixture at zero turn rate
-            "align_strikes": (bool, True, None)},  # shift each style's pattern so its foot strikes fall on the first's  # eq. 5.12 balanced mixture at zero turn rate
+            "align_strikes": (bool, True, None)},  # shift each style's pattern so its foot strikes fall on the first's
 }
 
 SCHEMA: dict[str, dict[str, dict[str, tuple]]] = {
@@ -98,7 +98,8 @@ SCHEMA: dict[str, dict[str, dict[str, tuple]]] = {
     "soldiers": {
         "rank": {"soldiers": (int, 6, lambda v: v >= 2), "spacing": (_NUM, 1.2, _pos), "scatter": (_NUM, 1.5, _nonneg),
                  "lateral_scatter": (_NUM, 0.4, _nonneg), "ahead": (_NUM, 2.3, _pos), "distance": (_NUM, 25.0, _pos),
-                 "tolerance": (_NUM, 0.25, _pos), "overshoot": (_NUM, 5.0, _nonneg)},
+                 "tolerance": (_NUM, 0.25, _pos), "overshoot": (_NUM, 5.0, _nonneg),
+                 "final_window_s": (_NUM, 2.0, _pos)},  # the final order parameter: mean over the last seconds
         "coupling": {"m_freq": (_NUM, 1.0, None), "m_step": (_NUM, 0.15, None), "alpha": (_NUM, 0.0, None),
                      "max_step_change": (_NUM, 0.3, _nonneg), "max_freq_change": (_NUM, 0.3, _nonneg)},
     },

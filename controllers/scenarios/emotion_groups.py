@@ -18,6 +18,11 @@ from .backend import base_metrics
 from .lockstep import grid_behind
 
 
+#: "styles_swapped": at the end every dancer of group A walks at least this much of style B, and
+#: every one of group B at most 1 - this (the weights need not reach 0 / 1 exactly: contagion is
+#: a first-order approach)
+SWAPPED_WEIGHT = 0.9
+
 
 def layout(g, rng: np.random.Generator):
     """The two head-on groups from the ``[groups]`` table: start (n, 2) [m] (group b jittered by
@@ -79,7 +84,7 @@ def run(cfg, make, rng, seconds=None):
               "style_b_weight_group_a": {"initial": float(eta0[a].mean()), "final": float(E[-1, a].mean())},
               "style_b_weight_group_b": {"initial": float(eta0[bb].mean()), "final": float(E[-1, bb].mean())},
               "style_gap_final": float(E[-1, bb].mean() - E[-1, a].mean()),
-              "styles_swapped": bool(E[-1, a].min() > 0.9 and E[-1, bb].max() < 0.1),
+              "styles_swapped": bool(E[-1, a].min() > SWAPPED_WEIGHT and E[-1, bb].max() < 1.0 - SWAPPED_WEIGHT),
               "mean_arrival_time_s": float(be.arrival_time[arrived].mean()) if arrived.any() else None,
               "straight_distance_m": float(np.hypot(*(goal - start).T).mean()),
               "thesis_figure": "5.14"})

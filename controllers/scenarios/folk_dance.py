@@ -31,6 +31,13 @@ from .backend import base_metrics
 from .metrics import order_parameter, settle_time, zone_mean
 
 
+#: The zones between the five borders ``dance.zones`` along x, and the state past the last border
+#: on the way back (route "return": no music, no zone commands).
+CORRIDOR, SEPARATION, HURRY, RESYNC, RETURNING = range(5)
+LAST_BORDER = 4  # index of the last of the five borders
+MUSIC_ZONES = (CORRIDOR, RESYNC)  # the zones whose pace follows the music
+SETTLED_HALF = 0.5  # corridor metrics over its second half (the first is the lock-in transient)
+
 
 def layout(dn):
     """side (n,) (+1 partner A on the left, -1 partner B), home lanes (n,) [m], start positions
@@ -59,7 +66,7 @@ def lane_goal(x, lane0, side, z, sp, ahead, x_final, scale=1.0):
     sep = scale * (sp.offset + sp.amplitude * np.sin(TWO_PI * (xa - z[1]) / sp.wavelength))
     ramp = np.clip((xa - z[1]) / sp.ramp_in_m, 0, 1) * np.clip((z[2] - xa) / sp.ramp_out_m, 0, 1)
     goal = np.stack([np.minimum(xa, x_final), lane0 + side * ramp * sep], 1)
-    goal[:, 1] = np.where(xa >= z[4], lane0, goal[:, 1])
+    goal[:, 1] = np.where(xa >= z[LAST_BORDER], lane0, goal[:, 1])
     return goal
 
 
@@ -87,7 +94,7 @@ def run(cfg, make, rng, seconds=None):
     L[1:, 1:] = K
     cert = certify(cpl.from_adjacency(L, name="music + dancers"), f"{cfg.source}: corridor coupling",
                    jacobian_bound=be.osc1_jacobian_bound())
-    x_final = z[4] + dn.final_gap_m + dn.couple_spacing * (nc - 1 - np.repeat(np.arange(nc), 2))  # couples keep their order
+    x_final = z[LAST_BORDER] + dn.final_gap_m + dn.couple_spacing * (nc - 1 - np.repeat(np.arange(nc), 2))  # couples keep their order
     lim = getattr(be, "dance_limits", None)  # a backend's own limits (physics: see crowd_physics)
     ahead = max(dn.ahead, lim.lookahead_min_m) if lim else dn.ahead
     scale = lim.separation_scale if lim else 1.0
@@ -98,7 +105,7 @@ def run(cfg, make, rng, seconds=None):
         couple_i = np.repeat(np.arange(nc), 2)
         x_home = z[0] - dn.couple_spacing * (nc - 1 - couple_i)  # the first couple back walks farthest
         y_back = side * dn.return_lane_m
-    st = {"entered": np.full((3, n), np.inf), "back": np.zeros(n, bool), "turned": np.full(n, np.inf),
+    st = {"entered": np.full((RESYNC, n), np.inf), "back": np.zeros(n, bool), "turned": np.full(n, np.inf),
           "err_turn": np.full(n, np.pi)}
     rec = {"zone": [], "speed": [], "err": [], "eta": [], "back": []}
     prev = {"pos": start.copy()}
@@ -106,24 +113,25 @@ def run(cfg, make, rng, seconds=None):
     def tick(b):
         pos = b.positions()
         x = pos[:, 0]
-        zone = np.clip(np.searchsorted(z, x, side="right") - 1, 0, 3)
+        zone = np.clip(np.searchsorted(z, x, side="right") - 1, CORRIDOR, RESYNC)
         if back:
-            turn = ~st["back"] & (x >= z[4])
+            turn = ~st["back"] & (x >= z[LAST_BORDER])
             st["turned"] = np.where(turn, b.t, st["turned"])
             st["err_turn"] = np.where(turn, wrap(b.gait_phase() - music(b.t)), st["err_turn"])
             st["back"] |= turn
-            zone = np.where(st["back"], 4, zone)  # on the way back: no music, no zone commands
+            zone = np.where(st["back"], RETURNING, zone)  # on the way back: no music, no zone commands
         err = wrap(b.gait_phase() - music(b.t))
-        in_music = (zone == 0) | (zone == 3)
+        in_music = np.isin(zone, MUSIC_ZONES)
         b.set_drive(music, np.where(in_music & (np.abs(err) < mu.capture) & b.standing(), gain, 0.0))
         corr = mu.tempo * np.clip(1.0 - mu.freq_gain * err / np.pi, 1.0 - mu.freq_clip, 1.0 + mu.freq_clip)
-        pace = np.where(zone == 2, hu.speed, np.where(zone == 3, rs.speed * corr, np.where(zone == 0, corr, 1.0)))
+        pace = np.where(zone == HURRY, hu.speed,
+                        np.where(zone == RESYNC, rs.speed * corr, np.where(zone == CORRIDOR, corr, 1.0)))
         if cfg.couple.wait > 0:  # partners wait for each other: after the separation and on the way back
             lead = np.where(st["back"], -1.0, 1.0) * (x[pair] - x)
             f = 1.0 - np.clip(cfg.couple.wait * -lead, 0.0, cfg.couple.wait_max)  # the partner ahead waits
-            pace = np.where((zone == 2) | (zone == 4), pace * f, pace)
+            pace = np.where((zone == HURRY) | (zone == RETURNING), pace * f, pace)
         b.set_pace(pace)
-        for k in range(3):
+        for k in range(RESYNC):  # entry times into zones SEPARATION..RESYNC
             st["entered"][k] = np.where((zone >= k + 1) & ~np.isfinite(st["entered"][k]), b.t, st["entered"][k])
         eta = style_weight(b.t, st["entered"], sp)
         if sp.style != style0:
@@ -147,16 +155,16 @@ def run(cfg, make, rng, seconds=None):
     S[0] = S[min(1, len(S) - 1)]
     up = arr["standing"]
     m.update(base_metrics(be, arr, cfg))
-    inz = (Z == 0) & up
+    inz = (Z == CORRIDOR) & up
     cnt = inz.sum(1)
-    half = (t > 0.5 * t[inz.any(1)].max()) if inz.any() else np.zeros_like(t, bool)
-    use = half & (cnt >= 2)
+    half = (t > SETTLED_HALF * t[inz.any(1)].max()) if inz.any() else np.zeros_like(t, bool)
+    use = half & (cnt >= 2)  # an order parameter needs two dancers
     ph = np.exp(1j * arr["phase"])
     r_group = np.abs((ph * inz).sum(1)) / np.maximum(cnt, 1)
     r_music = (np.cos(E) * inz).sum(1) / np.maximum(cnt, 1)  # mean cos of the phase error to the beat
     partner_sep = np.abs(pos[:, 0::2, 1] - pos[:, 1::2, 1])  # (T, couples)
-    in2 = (Z[:, 0::2] == 1) & (Z[:, 1::2] == 1)
-    entered4 = st["entered"][2]
+    in2 = (Z[:, 0::2] == SEPARATION) & (Z[:, 1::2] == SEPARATION)
+    entered4 = st["entered"][RESYNC - 1]
     r4 = np.isfinite(entered4)
     corr_leg = np.abs(st["err_turn"] if back else E[-1]) < np.pi / 2  # on the beat's leg (at the turn, returning)
     rt = []
@@ -178,11 +186,11 @@ def run(cfg, make, rng, seconds=None):
         "separation_partner_gap_max_m": float(partner_sep[in2].max()) if in2.any() else None,
         "separation_style": sp.style,
         "separation_style_weight_max": float(np.array(rec["eta"]).max()) if rec["eta"] else 0.0,
-        "speed_corridor_mps": zone_mean(S, Z, 0), "speed_separation_mps": zone_mean(S, Z, 1),
-        "speed_hurry_mps": zone_mean(S, Z, 2), "speed_resync_mps": zone_mean(S, Z, 3),
+        "speed_corridor_mps": zone_mean(S, Z, CORRIDOR), "speed_separation_mps": zone_mean(S, Z, SEPARATION),
+        "speed_hurry_mps": zone_mean(S, Z, HURRY), "speed_resync_mps": zone_mean(S, Z, RESYNC),
         "zone_reached": [int(v) for v in Z.max(0)] if len(Z) else [],
-        "reached_separation_zone": int((Z.max(0) >= 1).sum()) if len(Z) else 0,
-        "reached_hurry_zone": int((Z.max(0) >= 2).sum()) if len(Z) else 0,
+        "reached_separation_zone": int((Z.max(0) >= SEPARATION).sum()) if len(Z) else 0,
+        "reached_hurry_zone": int((Z.max(0) >= HURRY).sum()) if len(Z) else 0,
         "reached_resync_zone": int(r4.sum()),
         "resync_correct_leg_fraction": float(corr_leg[r4].mean()) if r4.any() else None,
         "resync_time_s": {"median": float(np.median(rt)), "max": float(np.max(rt)), "synced": len(rt)} if rt else None,

@@ -19,6 +19,10 @@ from .backend import ticks
 from .metrics import settle_time
 from .models import learned_model, model_file, model_info, pca_model, scenario_model
 
+#: the recorded skeletons: leader and follower side by side at y = +-PAIR_Y [m]; the PCA pair
+#: PCA_PAIR_X [m] beside the anechoic one (one video shows both)
+PAIR_Y = 1.0
+PCA_PAIR_X = 3.0
 
 
 def _convergence(cfg, model, phases, n_ticks, record):
@@ -33,7 +37,7 @@ def _convergence(cfg, model, phases, n_ticks, record):
     cpg.state[1, :cpg.Jp, 1] = -(mp.amp_v * cpg.w0[1] / mp.w0_ref) * np.sin(ph)
     cert = cpg.set_coupling(np.array([[0.0, 0.0], [cfg.coupling.alpha, 0.0]]),
                             context=f"{cfg.source}: {cpg.Jp}-oscillator follower")
-    kc = KinematicCharacters(2, np.array([[0.0, 1.0], [0.0, -1.0]])) if record else None
+    kc = KinematicCharacters(2, np.array([[0.0, PAIR_Y], [0.0, -PAIR_Y]])) if record else None
     err, pts = np.empty(n_ticks), []
     for k in range(n_ticks):
         cpg.step()
@@ -82,13 +86,13 @@ def run(cfg, rng, seconds=None, record=False):
                       "convergence_time_s_trials": times, "converged_trials": len(ok),
                       "phase_error_final_rad_max": float(max(final)),
                       "certificate": {"contracting": cert.contracting, "margin": cert.margin}}
-    m = {"characters": 4, "trials": md.trials, "tolerance_rad": cp.tolerance, **out, "duration_s": float(n_ticks * cfg.dt)}
+    m = {"characters": 2 * len(mods), "trials": md.trials, "tolerance_rad": cp.tolerance, **out, "duration_s": float(n_ticks * cfg.dt)}
     ts, tp = out["three_source"]["convergence_time_s"], out["pca"]["convergence_time_s"]
     m["faster"] = None if ts is None or tp is None else ("three_source" if ts < tp else "pca")
     m["speedup"] = None if ts is None or tp is None else float(tp / ts)
     points = None
     if record:
         b = pts[1].copy()
-        b[..., 0] += 3.0
+        b[..., 0] += PCA_PAIR_X
         points = np.concatenate([pts[0], b], axis=1)
     return m, points, (np.arange(n_ticks) + 1) * cfg.dt

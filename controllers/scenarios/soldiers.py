@@ -67,7 +67,7 @@ def run(cfg, make, rng, seconds=None):
     up = arr["standing"][:, followers].all(1)
     ok = (Ac.max(1) < rk.tolerance) & (Lc.max(1) < rk.tolerance) & up
     r = order_parameter(arr["phase"], axis=1)
-    last = t >= t[-1] - 2.0
+    last = t >= t[-1] - rk.final_window_s
     m.update({"along_error_initial_m": float(np.sqrt(np.mean(A[0] ** 2))),
               "along_error_final_m": float(np.sqrt(np.mean(Ac[-1] ** 2))),
               "lateral_error_initial_m": float(np.sqrt(np.mean(L[0] ** 2))),

@@ -28,6 +28,10 @@ from .config import ScenarioError
 from .models import require_style
 
 
+NEIGHBOUR_REFRESH_TICKS = 6  # ticks between neighbour-list refreshes (crowds larger than max_neighbours)
+#: floor of the CPG's eigenfrequency factor: a held-up character's oscillators keep running
+MIN_SPEED_FACTOR = 1e-3
+
 
 def turn_yaw_rates(names) -> tuple[float, float]:
     """Measured yaw rates [rad/s] (both > 0) of the (left, right) turn styles: the shipped clips'
@@ -122,7 +126,7 @@ class World:
         self.max_neighbours = int(max_neighbours)
         self._held = np.ones(n)
         self._blocker = self.phi.copy()
-        self.neighbour_every = 6  # ticks between neighbour-list refreshes (large crowds only)
+        self.neighbour_every = NEIGHBOUR_REFRESH_TICKS
         self._nb = None
         self._tick = 0
         self._diag = np.arange(n)
@@ -318,7 +322,7 @@ class World:
         # "step": shorter steps only (the gait keeps its rhythm: formations, dancing to music)
         by_step = nv.slow_by == "step"
         fmin = nv.min_frequency
-        self.cpg.speed[:] = np.maximum(self.speed_cmd * (1.0 if by_step else np.maximum(s, fmin)), 1e-3)
+        self.cpg.speed[:] = np.maximum(self.speed_cmd * (1.0 if by_step else np.maximum(s, fmin)), MIN_SPEED_FACTOR)
         self.fade = np.where(self.active, np.minimum(1.0, self.fade + dt / nv.fade_in_s),
                              np.maximum(0.0, self.fade - dt / nv.fade_out_s))
         self.cpg.amplitude[:] = self.fade * self.step_cmd * (s if by_step else np.clip(s / fmin, 0.0, 1.0))
