@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from synergait.angles import TWO_PI, circular_mean, wrap
+from synergait.angles import TWO_PI, wrap
 from synergait.learning import mocap
 from synergait.learning.synergy_model import SynergyModel
 
 from .cpg import SynergyCPG
-from .reference import ClipReference, GaitReference, GaitReferenceError
+from .reference import ClipReference, GaitReference, GaitReferenceError, strike_alignment
 
 
 
@@ -48,7 +48,7 @@ class CPGReference(GaitReference):
     clip: the style's looping clip when it is not a shipped gait (a user's BVH loop refitted as a
         style); its spline gives the pelvis attitude and the strike phases.
     align_strikes: shift every other style in time so that its foot strikes fall on this style's
-        (:meth:`_strike_alignment`); the walker resets the phase to this style's strikes.
+        (:func:`reference.strike_alignment`); the walker resets the phase to this style's strikes.
     clip: the style's clip (pelvis attitude, strike phases, speed, turn rate); default the shipped
         clip of that name (a refitted clip's style: :func:`refit_style`).
     """
@@ -83,7 +83,7 @@ class CPGReference(GaitReference):
         self.speed_mps = float(self._clip_ref.speed_mps)
         self.yaw_rate = float(self._clip_ref.yaw_rate)  # heading rate of the style [rad/s]
         self._style_rates: dict = {}
-        self.style_phase_shift = self._strike_alignment() if align_strikes else {}
+        self.style_phase_shift = strike_alignment(self.strike_phase, style, self.styles) if align_strikes else {}
         # static table on the limit cycle: one CPG "character" per table phase, synthesized once
         grid = np.arange(table_size + 1) / table_size
         table_cpg = SynergyCPG(self.model, n_chars=len(grid), dt=self.period_s / table_size, styles=self.styles,
@@ -101,22 +101,6 @@ class CPGReference(GaitReference):
         self._features = feats
         self.cpg: SynergyCPG | None = None
         self._prev_q = None
-
-    def _strike_alignment(self) -> dict:
-        """Per morphable style with a shipped clip, the phase shift [cycles] that puts its two foot
-        strikes closest (circular mean of both feet) to this style's: the walker resets the phase to
-        this style's strike phases at every touch-down, and the turn clips start at other events of
-        the cycle (turn_left0's right strike is 0.1 cycle from walk's), so a morph would otherwise
-        play the turn pattern mis-phased."""
-        base = self.strike_phase
-        out = {}
-        for name in self.styles:
-            if name == self.style or name not in mocap.SHIPPED_GAITS:
-                continue
-            sp = ClipReference(mocap.shipped_clip(name)).strike_phase
-            d = np.array([base[f] - sp[f] for f in ("left", "right")])
-            out[name] = float(circular_mean(TWO_PI * d) / TWO_PI)
-        return out
 
     def style_reference(self, name: str) -> "CPGReference":
         """This model's CPG reference of another morphable style (its limit-cycle table; for the

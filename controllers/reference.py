@@ -25,7 +25,9 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from synergait.angles import TWO_PI, circular_mean
 from synergait.learning import mocap
+
 from .errors import ControllerError
 
 
@@ -395,3 +397,20 @@ class MorphReference(GaitReference):
 
     def root_velocity(self, phase):
         return self._blend(lambda r, p: r.root_velocity(p), phase)
+
+
+def strike_alignment(base_strike: dict, base: str, styles) -> dict:
+    """Per style of ``styles`` with a shipped clip (``base`` itself left out), the phase shift
+    [cycles] that puts its two foot strikes closest (circular mean of both feet) to ``base_strike``
+    (``{"left", "right"}`` strike phases [cycles] of the base style). The clips start at different
+    events of the step cycle (turn_left0's right strike is 0.1 cycle from walk's), so a morph would
+    otherwise mix mis-phased patterns; the walker also resets the phase to the base style's strikes
+    at every touch-down."""
+    out = {}
+    for name in styles:
+        if name == base or name not in mocap.SHIPPED_GAITS:
+            continue
+        sp = ClipReference(mocap.shipped_clip(name)).strike_phase
+        d = np.array([base_strike[f] - sp[f] for f in ("left", "right")])
+        out[name] = float(circular_mean(TWO_PI * d) / TWO_PI)
+    return out

@@ -18,12 +18,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from synergait.angles import TWO_PI, circular_mean, wrap
+from synergait.angles import TWO_PI, wrap
 from synergait.learning import mocap
 
 from .. import navigation as nav
 from ..cpg import SynergyCPG
 from ..kinematic import KinematicCharacters
+from ..reference import ClipReference, strike_alignment
 from .config import ScenarioError
 from .models import require_style
 
@@ -43,24 +44,12 @@ def turn_yaw_rates(names) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def strike_alignment(base: str, styles) -> dict:
-    """Per style with a shipped clip, the phase shift [cycles] that puts its two foot strikes
-    closest (circular mean of both feet) to ``base``'s (the clips start at different events of
-    the step cycle; a morph would otherwise mix mis-phased patterns), as the physics reference
-    aligns its styles (:meth:`CPGReference._strike_alignment`)."""
-    from ..reference import ClipReference
-
+def shipped_strike_alignment(base: str, styles) -> dict:
+    """:func:`reference.strike_alignment` of ``styles`` to the shipped clip of ``base`` (none when
+    ``base`` has no shipped clip), as the physics reference aligns its styles."""
     if base not in mocap.SHIPPED_GAITS:
         return {}
-    ref = ClipReference(mocap.shipped_clip(base)).strike_phase
-    out = {}
-    for name in styles:
-        if name == base or name not in mocap.SHIPPED_GAITS:
-            continue
-        sp = ClipReference(mocap.shipped_clip(name)).strike_phase
-        d = np.array([ref[f] - sp[f] for f in ("left", "right")])
-        out[name] = float(circular_mean(TWO_PI * d) / TWO_PI)
-    return out
+    return strike_alignment(ClipReference(mocap.shipped_clip(base)).strike_phase, base, styles)
 
 
 class World:
@@ -95,7 +84,7 @@ class World:
                                     f"model (styles: {', '.join(model.styles)}); or set nav.steering = \"direct\"")
         names = list(dict.fromkeys(straight + turn))
         self.style_names = tuple(names)
-        self.style_phase_shift = strike_alignment(names[0], names) if nv.align_strikes else {}
+        self.style_phase_shift = shipped_strike_alignment(names[0], names) if nv.align_strikes else {}
         self.cpg = SynergyCPG(model, None, n, self.dt, styles=names, phase0=phase0, coupling_k=cfg.model.intra_k,
                               style_phase_shift=self.style_phase_shift or None)
         K = len(names)
