@@ -12,8 +12,8 @@ folk dance's return route are kinematic only). Every JSON reports ``"model": {"m
 ``all_standing``, the real-time factor and the physics-mode command limits.
 
 Options: ``--seconds S`` (override the duration), ``--json``, ``--video out.mp4`` (offscreen MuJoCo
-rendering, MUJOCO_GL=osmesa by default: the kinematic skeletons, or the physics scene with
-``--physics``), ``--viewer`` (interactive MuJoCo viewer; needs a display), ``--physics``,
+rendering on the GL backend :func:`synergait.render.ensure_backend` finds: the kinematic skeletons,
+or the physics scene with ``--physics``), ``--viewer`` (interactive MuJoCo viewer; needs a display), ``--physics``,
 ``--list`` (shipped scenarios).
 Exit codes: 0 ok, 1 bad scenario file, 2 mode not available (no display for ``--viewer``, a kind
 without a physics mode, no offscreen GL / ffmpeg for ``--video``).
@@ -21,7 +21,6 @@ without a physics mode, no offscreen GL / ffmpeg for ``--video``).
 
 from __future__ import annotations
 
-import os
 import sys
 
 from synergait.output import to_json
@@ -93,8 +92,18 @@ def _print_text(m: dict) -> None:
 
 def run(args) -> int:
     _fill_defaults(args)  # when called without the CLI's check_args
-    if args.video:  # MuJoCo picks its GL backend when it is first imported: headless by default
-        os.environ.setdefault("MUJOCO_GL", "osmesa")
+    if args.video or args.viewer:  # before mujoco is imported: the GL backend is chosen at import
+        from synergait.render import RenderError, check_display, ensure_backend, ensure_ffmpeg
+
+        try:
+            if args.viewer:
+                check_display()
+            else:
+                ensure_backend()
+                ensure_ffmpeg()
+        except RenderError as exc:
+            print(f"synergait crowd: error: {exc}", file=sys.stderr)
+            return 2
     from synergait.controllers import scenarios as sc
 
     if args.list:
@@ -131,10 +140,6 @@ def run(args) -> int:
             return 1
         print(to_json(metrics)) if args.json else _print_text(metrics)
         return 0
-    if args.viewer and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        print("synergait crowd: error: --viewer needs a display (DISPLAY is not set); use --video out.mp4",
-              file=sys.stderr)
-        return 2
     record = bool(args.video or args.viewer)
     res = sc.run_scenario(cfg, seconds=args.seconds, record=record)
     if args.video or args.viewer:
