@@ -37,7 +37,7 @@ from typing import Callable, NamedTuple
 import mujoco
 import numpy as np
 
-from synergait.angles import smoothstep, wrap
+from synergait.angles import TWO_PI, smoothstep, wrap
 from synergait.mjcf.servo_gains import OP3_JOINTS
 
 from .errors import ControllerError
@@ -209,14 +209,14 @@ class StepPattern:
         """Ankle targets (..., 3) [m] per side, relative to each hip roll/pitch point, level frame."""
         p = self.params
         ph = np.mod(np.asarray(phase, dtype=float), 1.0)
-        sway = amplitude * p.sway * np.sin(2 * np.pi * (ph + p.sway_lead))
+        sway = amplitude * p.sway * np.sin(TWO_PI * (ph + p.sway_lead))
         out = {}
         prof, prog = self.stride(ph)
         for side in SIDES:
             u = prog[side]
             swinging = (u > 0.0) & (u < 1.0)
             x = amplitude * p.step_length * 0.5 * prof[side] + p.foot_x
-            lift = amplitude * p.foot_lift * np.where(swinging, 0.5 - 0.5 * np.cos(2 * np.pi * np.clip(u, 0, 1)), 0.0)
+            lift = amplitude * p.foot_lift * np.where(swinging, 0.5 - 0.5 * np.cos(TWO_PI * np.clip(u, 0, 1)), 0.0)
             outward = p.foot_y if side == "l" else -p.foot_y
             y = sway + outward
             z = -p.hip_height + lift
@@ -232,7 +232,7 @@ class StepPattern:
             for name in ("hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll"):
                 q[..., J[f"{side}_{name}"]] = angles[f"{side}_{name}"]
         # each arm furthest back when its own leg is furthest forward (the end of that leg's swing)
-        swing = amplitude * p.arm_swing * np.sin(2 * np.pi * (ph - 0.25))
+        swing = amplitude * p.arm_swing * np.sin(TWO_PI * (ph - 0.25))
         q[..., J["l_shoulder_pitch"]] = swing
         q[..., J["r_shoulder_pitch"]] = swing
         return q

@@ -38,6 +38,8 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from synergait.angles import TWO_PI
+
 from .coupling import CouplingGraph, CouplingError, hopf_rhs, laplacian
 
 TOL = 1e-9
@@ -128,7 +130,7 @@ def _hopf_bound_cached(zeta: float, a: float, omega: float, use_fd: bool) -> Jac
     return symmetric_jacobian_bound(jac, [-r, -r], [r, r])
 
 
-def hopf_symmetric_bound(zeta: float = 1.0, a: float = 1.0, omega: float = 2.0 * np.pi,
+def hopf_symmetric_bound(zeta: float = 1.0, a: float = 1.0, omega: float = TWO_PI,
                          use_fd: bool = False) -> JacobianBound:
     """Numerically computed ``sup_x lambda_max((J + J^T)/2)`` of the Hopf oscillator
     ``x' = zeta (a - r^2) x - omega y, y' = zeta (a - r^2) y + omega x`` (cached).
@@ -280,7 +282,7 @@ def closed_form_lambda_plus(name: str, n: int) -> float:
     if name == "chain":
         return 2.0 * (1.0 - np.cos(np.pi / n))
     if name == "ring":
-        return 2.0 * (1.0 - np.cos(2.0 * np.pi / n))
+        return 2.0 * (1.0 - np.cos(TWO_PI / n))
     if name == "star":
         return 1.0 if n > 2 else 2.0
     raise CouplingError(f"no closed form of lambda_L+ for graph {name!r}")

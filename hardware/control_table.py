@@ -6,11 +6,11 @@ Addresses, sizes, EEPROM/RAM area, access, defaults and value ranges from the RO
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping
 
+from synergait.angles import TWO_PI
 from synergait.hardware.errors import ControlTableError, UnknownServoModelError
 
 EEPROM = "EEPROM"
@@ -194,7 +194,7 @@ class ServoModel:
     center: int = 2048
     velocity_unit_rpm: float = 0.229
     current_unit_a: float | None = 0.00269
-    no_load_speed_rad_s: float = 46.0 * 2 * math.pi / 60  # at 12 V
+    no_load_speed_rad_s: float = 46.0 * TWO_PI / 60  # at 12 V
     stall_torque_nm: float = 4.1
     stall_current_a: float | None = 2.3  # at 12 V (e-Manual): with the stall torque, the torque constant
     table_size: int = 662
@@ -247,14 +247,14 @@ XM430_W350 = ServoModel(
     "XM430-W350", 1020,
     tuple(_fields_common(1020, temperature_limit=80, max_voltage=160, min_voltage=95, velocity_limit=200,
                          pos_gains=(0, 0, 800), has_current=True, modes=(0, 1, 3, 4, 5, 16))),
-    current_unit_a=0.00269, no_load_speed_rad_s=46.0 * 2 * math.pi / 60, stall_torque_nm=4.1,
+    current_unit_a=0.00269, no_load_speed_rad_s=46.0 * TWO_PI / 60, stall_torque_nm=4.1,
 )
 
 XL430_W250 = ServoModel(
     "XL430-W250", 1060,
     tuple(_fields_common(1060, temperature_limit=72, max_voltage=140, min_voltage=60, velocity_limit=265,
                          pos_gains=(4000, 0, 640), has_current=False, modes=(1, 3, 4, 16))),
-    current_unit_a=None, no_load_speed_rad_s=57.0 * 2 * math.pi / 60, stall_torque_nm=1.4, stall_current_a=1.3,
+    current_unit_a=None, no_load_speed_rad_s=57.0 * TWO_PI / 60, stall_torque_nm=1.4, stall_current_a=1.3,
 )
 
 # ---- the OP3's sub-controller -----------------------------------------------------------------------

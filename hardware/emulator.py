@@ -63,6 +63,7 @@ from typing import Callable, Iterable, NamedTuple
 
 import numpy as np
 
+from synergait.angles import TWO_PI
 from synergait.hardware import protocol as P
 from synergait.hardware.control_table import (
     BAUD_RATES, EEPROM, HW_OVERLOAD, MODE_CURRENT_POSITION, MODE_EXTENDED_POSITION, MODE_POSITION,
@@ -370,7 +371,7 @@ class EmulatedServo:
             goal = self.physical_goal()
             speed = self.get("profile_velocity")
             if speed <= 0:
-                speed_ticks = self.model.no_load_speed_rad_s * self.model.ticks_per_rev / (2 * np.pi)
+                speed_ticks = self.model.no_load_speed_rad_s * self.model.ticks_per_rev / TWO_PI
             else:
                 speed_ticks = speed * self.model.velocity_unit_rpm / 60.0 * self.model.ticks_per_rev
             max_move = speed_ticks * dt

@@ -38,6 +38,7 @@ from typing import Sequence
 
 import numpy as np
 
+from synergait.angles import TWO_PI
 from synergait.hardware.control_table import BAUD_RATES, ServoModel, servo_model
 from synergait.hardware.conversions import rad_to_ticks, ticks_to_rad
 from synergait.hardware.errors import RobotConfigError, UnknownServoModelError
@@ -144,7 +145,7 @@ class RobotConfig:
         """center+offset (n,), direction (n,), ticks per rad (n,) for vectorised conversions."""
         base = np.array([j.model.center + j.zero_offset for j in self.joints], dtype=float)
         direction = np.array([j.direction for j in self.joints], dtype=float)
-        per_rad = np.array([j.model.ticks_per_rev / (2 * math.pi) for j in self.joints])
+        per_rad = np.array([j.model.ticks_per_rev / TWO_PI for j in self.joints])
         return base, direction, per_rad
 
     def rad_to_ticks(self, q: np.ndarray) -> np.ndarray:

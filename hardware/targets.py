@@ -22,6 +22,7 @@ from typing import Callable, Mapping, Union
 
 import numpy as np
 
+from synergait.angles import TWO_PI
 from synergait.hardware.errors import DeployError
 from synergait.hardware.robot_config import RobotConfig
 
@@ -79,7 +80,7 @@ def op3_stepping_gait(config: RobotConfig, params: SteppingGait = SteppingGait()
         put(f"{side}_ankle_roll", 2, -params.sway)
     put("l_shoulder_pitch", 2, params.arm_swing)
     put("r_shoulder_pitch", 2, params.arm_swing)
-    omega = 2 * math.pi / params.period
+    omega = TWO_PI / params.period
 
     def provider(t: float) -> np.ndarray:
         s = math.sin(omega * t)

@@ -50,6 +50,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from synergait.angles import TWO_PI
 from synergait.hardware.emulator import TwinReading
 from synergait.hardware.errors import HardwareError
 from synergait.hardware.robot_config import RobotConfig
@@ -105,8 +106,8 @@ class ServoTwin:
         self.damping = m.dof_damping[self.vadr].copy()  # (n,) [N m s / rad]
         self.base = np.array([j.model.center + j.zero_offset for j in config.joints], dtype=float)
         self.direction = np.array([j.direction for j in config.joints], dtype=float)
-        self.per_rad = np.array([j.model.ticks_per_rev / (2 * math.pi) for j in config.joints])
-        self.vel_unit = np.array([j.model.velocity_unit_rpm * 2 * math.pi / 60.0 for j in config.joints])
+        self.per_rad = np.array([j.model.ticks_per_rev / TWO_PI for j in config.joints])
+        self.vel_unit = np.array([j.model.velocity_unit_rpm * TWO_PI / 60.0 for j in config.joints])
         kt = [torque_constant(j.model) for j in config.joints]
         self.has_current = np.array([k is not None for k in kt])
         self.amp_unit = np.array([j.model.current_unit_a or 1.0 for j in config.joints])

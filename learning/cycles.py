@@ -29,6 +29,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from synergait.angles import TWO_PI
+
 from . import mocap
 from .errors import EmptyClipError, MocapError
 
@@ -147,7 +149,7 @@ def find_cycles(clip: mocap.Clip, max_cycles: int = 8) -> list[Cycle]:
     for L in lengths:
         s = np.arange(0, T - L)
         e = s + L
-        tau = L * dt / (2.0 * math.pi)
+        tau = L * dt / TWO_PI
         res = np.sqrt(np.mean((q[e] - q[s]) ** 2, axis=1)) + tau * np.sqrt(np.mean((dq[e] - dq[s]) ** 2, axis=1))
         # hip-pitch range inside each window (sliding max - min)
         win = np.lib.stride_tricks.sliding_window_view(q[:, hips], L + 1, axis=0)  # (T-L, n_hips, L+1)
@@ -173,7 +175,7 @@ def loop_residual(clip: mocap.Clip, start: int, end: int) -> float:
     """The residual [rad] of the window [start, end] (see the module notes)."""
     q = mocap.channels_to_hinges(clip.angles, clip.joints)
     dq = np.gradient(q, clip.dt, axis=0)
-    tau = (end - start) * clip.dt / (2.0 * math.pi)
+    tau = (end - start) * clip.dt / TWO_PI
     return float(np.sqrt(np.mean((q[end] - q[start]) ** 2)) + tau * np.sqrt(np.mean((dq[end] - dq[start]) ** 2)))
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from synergait.angles import wrap
+from synergait.angles import TWO_PI, wrap
 
 from .errors import (
     EmptyClipError,
@@ -408,7 +408,6 @@ def _continuous_euler(euler: np.ndarray) -> np.ndarray:
     returns the one with ``|b| <= pi/2``. When the roll ``b`` passes +-pi/2 (e.g. an arm raised
     sideways past horizontal) that choice jumps to the other branch; here each frame takes the
     solution (and the multiple of 2 pi per angle) nearest the previous frame's."""
-    two_pi = 2.0 * np.pi
     out = np.array(euler, dtype=float, copy=True)
     alt = out + np.array([np.pi, 0.0, np.pi])
     alt[:, 1] = np.pi - out[:, 1]
@@ -416,7 +415,7 @@ def _continuous_euler(euler: np.ndarray) -> np.ndarray:
         prev = out[t - 1]
         best, best_d = None, np.inf
         for cand in (out[t], alt[t]):
-            cand = cand + two_pi * np.round((prev - cand) / two_pi)
+            cand = cand + TWO_PI * np.round((prev - cand) / TWO_PI)
             d = float(np.sum((cand - prev) ** 2))
             if d < best_d:
                 best, best_d = cand, d

@@ -38,6 +38,8 @@ from typing import Sequence
 
 import numpy as np
 
+from synergait.angles import TWO_PI
+
 from .errors import ModelArtifactError, ShapeError
 from .synergy_model import SynergyModel, Style
 
@@ -259,7 +261,7 @@ def fit_primitive_maps(model: SynergyModel, *, period_s: float | None = None, ep
             raise ShapeError("fit_primitive_maps: no periodic style to take the reference period from")
         period_s = float(periods[0])
     N = model.n_samples
-    w_guess = 2.0 * np.pi / period_s
+    w_guess = TWO_PI / period_s
     cycle, T = vdp_limit_cycle(eps * w_guess / a, a, w_guess, N)
     # time scaling: with zeta = eps w0 / a, y(t) at w0 is y(t w0 / w_guess) at w_guess, so the period
     # is exactly proportional to 1 / w0 and y' scales with w0
@@ -378,13 +380,13 @@ def synthetic_model(seed: int | np.random.Generator = 0, n_samples: int = 64, n_
     for _ in range(n_periodic):
         s = np.zeros(N)
         for h in range(1, 5):
-            s += rng.normal() / h * np.cos(2 * np.pi * h * t + rng.uniform(0, 2 * np.pi))
+            s += rng.normal() / h * np.cos(TWO_PI * h * t + rng.uniform(0, TWO_PI))
         src.append(s / np.sqrt(np.mean(s ** 2)))
     J = n_periodic + (1 if one_shot else 0)
     periodic = [True] * n_periodic
     if one_shot:
         tw = np.arange(N) / (N - 1)
-        bump = np.sin(np.pi * tw) ** 2 * (1.0 + 0.5 * np.sin(2 * np.pi * tw))
+        bump = np.sin(np.pi * tw) ** 2 * (1.0 + 0.5 * np.sin(TWO_PI * tw))
         src.append(bump / np.sqrt(np.mean(bump ** 2)))
         periodic.append(False)
     out: dict[str, Style] = {}

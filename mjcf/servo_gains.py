@@ -27,16 +27,17 @@ frictionloss 0.03 N m.
 ``servo_biped.xml`` carries the same numbers (``actuator_xml()`` wrote its actuator block);
 :func:`check_model` compares a compiled model with this table and raises
 :class:`ServoGainMismatchError` naming the actuator or joint at fault. This module depends on
-nothing else of ours (mjcf/ imports point nowhere); tests check its servo constants against
+nothing of ours but the leaf modules (``synergait.angles``, ``synergait.errors``); tests check its servo constants against
 ``synergait.hardware.control_table``.
 """
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
+
+from synergait.angles import TWO_PI
 
 from .errors import MjcfError
 
@@ -45,19 +46,19 @@ TICKS_PER_REV = 4096
 PWM_LIMIT = 885  # goal PWM range 0..885 = 0..100 %
 KPP_DIVISOR = 128  # KPP = KPP(TBL) / 128
 STALL_TORQUE_NM = 4.1
-NO_LOAD_SPEED_RAD_S = 46.0 * 2.0 * math.pi / 60.0
+NO_LOAD_SPEED_RAD_S = 46.0 * TWO_PI / 60.0
 OP3_POSITION_P_GAIN = 800  # control table address 84 on the ROBOTIS OP3
 
 
 def kp_from_p_gain(p_gain: float, stall_torque: float = STALL_TORQUE_NM) -> float:
     """Dynamixel position P gain (control table units) -> position stiffness [N m / rad]."""
     kpp = p_gain / KPP_DIVISOR  # [PWM / tick]
-    return kpp * (TICKS_PER_REV / (2.0 * math.pi)) * (stall_torque / PWM_LIMIT)
+    return kpp * (TICKS_PER_REV / TWO_PI) * (stall_torque / PWM_LIMIT)
 
 
 def saturation_error_rad(p_gain: float) -> float:
     """Position error [rad] at which the P loop reaches 100 % PWM (the torque limit)."""
-    return PWM_LIMIT / (p_gain / KPP_DIVISOR) * (2.0 * math.pi / TICKS_PER_REV)
+    return PWM_LIMIT / (p_gain / KPP_DIVISOR) * (TWO_PI / TICKS_PER_REV)
 
 
 class ServoParams(NamedTuple):

@@ -18,6 +18,8 @@ import numpy as np
 
 from synergait import cli_types as ct
 
+from synergait.angles import TWO_PI
+
 NAME = "controller"
 HELP = "time per tick and per character of the synergy CPG (oscillators, maps, synthesis, morph)"
 
@@ -59,7 +61,7 @@ def time_controller(model, n: int, ticks: int, repeats: int, dt: float, evaluato
     periodic = [s.name for s in model.styles.values() if s.periodic]
     a, b = periodic[0], periodic[min(1, len(periodic) - 1)]
     cpg = SynergyCPG(model, None, n, dt, styles=list(dict.fromkeys([a, b])), evaluator=evaluator,
-                     phase0=np.linspace(0.0, 2 * np.pi, n, endpoint=False))
+                     phase0=np.linspace(0.0, TWO_PI, n, endpoint=False))
     if cpg.has_one_shot:
         cpg.trigger_one_shot(np.arange(0, n, 3))
     eta0 = np.linspace(0.0, 1.0, n)

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from synergait import cli_types as ct
+from synergait.angles import TWO_PI
 from synergait.output import write_json
 
 NAME = "convergence"
@@ -106,7 +107,7 @@ def measure(graphs=GRAPHS, ns=range(3, 11), k_factors=(1.25, 1.5, 2.0, 2.5, 3.0)
     if t_end is None:
         slowest = min(cs[2] for cs in cases)
         t_end = min(14.0 / max(slowest, 0.05) + 4.0, 200.0)
-    omega = 2.0 * np.pi
+    omega = TWO_PI
     wfn = lambda t: omega  # noqa: E731
     n_steps = int(round(t_end / dt))
     rec_t, rec_r = [], []

@@ -17,6 +17,8 @@ import numpy as np
 
 from synergait import cli_types as ct
 
+from synergait.angles import TWO_PI
+
 NAME = "reconstruction"
 HELP = "offline vs online (oscillator + SVR) reconstruction error of the neutral walk, propagation speed"
 
@@ -113,8 +115,8 @@ def online_cycle(model, style: str, ticks_per_sample: int = 4, settle_cycles: fl
         ph[t] = cpg.phase[0]
     un = np.unwrap(ph)
     # first crossing of a multiple of 2 pi
-    start = np.ceil(un[0] / (2 * np.pi)) * 2 * np.pi
-    targets = start + np.arange(N) * (2 * np.pi / N)
+    start = np.ceil(un[0] / TWO_PI) * TWO_PI
+    targets = start + np.arange(N) * (TWO_PI / N)
     res = np.stack([np.interp(targets, un, out[:, d]) for d in range(out.shape[1])], axis=1)
     return res, cpg
 
