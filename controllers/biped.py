@@ -41,7 +41,7 @@ from synergait.angles import TWO_PI, smoothstep, wrap
 from synergait.mjcf.servo_gains import OP3_JOINTS
 
 from .errors import ControllerError
-from .timing import ControlPeriodError, substeps_per_tick  # noqa: F401  (ControlPeriodError: re-exported)
+from .timing import substeps_per_tick
 
 MODEL_NAME = "servo_biped"
 

@@ -25,16 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ControllerError
+from synergait.learning.oscillators import hopf_field
 
-try:  # the CPG's Hopf field (eq. 2.3) when the oscillator module provides it
-    from .oscillators import hopf_field as _hopf_field
-except ImportError:  # pragma: no cover - fallback with the same signature
-    def _hopf_field(state, zeta, a, w):
-        x = state[..., 0]
-        y = state[..., 1]
-        g = zeta * (a - (x * x + y * y))
-        return np.stack([g * x - w * y, g * y + w * x], axis=-1)
+from .errors import ControllerError
 
 
 GRAPH_NAMES = ("all-to-all", "chain", "ring", "star", "leader")
@@ -247,7 +240,7 @@ def couple_osc1(lap, state: np.ndarray, osc: int = 0) -> np.ndarray:
 def hopf_rhs(x: np.ndarray, omega, zeta=1.0, a=1.0) -> np.ndarray:
     """Andronov-Hopf field (eq. 2.16 for zeta = a = 1): x (..., 2) -> (..., 2); omega [rad/s]
     broadcasts against x[..., 0]."""
-    return _hopf_field(x, zeta, a, omega)
+    return hopf_field(x, zeta, a, omega)
 
 
 def network_rhs(lap, x: np.ndarray, omega, zeta=1.0, a=1.0) -> np.ndarray:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from synergait.controllers import biped, biped_rollout, retarget
+from synergait.controllers.timing import ControlPeriodError
 from synergait.hardware.targets import OP3_STANCE
 from synergait.learning import mocap
 
@@ -87,7 +88,7 @@ def test_feedback_matrices():
 
 
 def test_control_period_must_be_a_multiple_of_the_step():
-    with pytest.raises(biped.ControlPeriodError, match="control period 0.005 s is not a positive integer multiple "
+    with pytest.raises(ControlPeriodError, match="control period 0.005 s is not a positive integer multiple "
                                                        "of the physics step 0.002 s"):
         biped.BipedWalker(config=biped.BipedConfig(control_period=0.005))
 

@@ -6,7 +6,7 @@ import pytest
 from sklearn.svm import SVR
 
 from synergait.controllers.maps import LineTable, PolarTable, svr_predict
-from synergait.controllers.oscillators import vdp_limit_cycle
+from synergait.learning.oscillators import vdp_limit_cycle
 from synergait.learning.errors import ModelArtifactError
 from synergait.learning.primitive_maps import (SVRMap, attach_maps, fit_primitive_maps, maps_from_extras,
                                                one_shot_trajectory, periodic_training_set, synthetic_model)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from synergait.controllers import oscillators as osc
+from synergait.learning import oscillators as osc
 
 
 def _settled_vdp(zeta, a, w0, dt, n_settle, n_run, start=None):
