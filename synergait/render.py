@@ -110,6 +110,17 @@ def check_display() -> None:
                           "--video FILE.mp4 instead (or run under xvfb-run)")
 
 
+def prepare(viewer: bool) -> None:
+    """Before mujoco is imported (it picks its GL backend at import): the viewer needs a display
+    (:func:`check_display`), offscreen video a GL backend and ffmpeg (:func:`ensure_backend`,
+    :func:`ensure_ffmpeg`). RenderError naming what is missing."""
+    if viewer:
+        check_display()
+    else:
+        ensure_backend()
+        ensure_ffmpeg()
+
+
 def tracking_camera(data, body_id: int, distance: float = 3.5, azimuth: float = 120.0, elevation: float = -15.0):
     """A free camera looking at a body, for :class:`FrameRenderer` (lookat updated per frame)."""
     import mujoco

@@ -93,14 +93,10 @@ def _print_text(m: dict) -> None:
 def run(args) -> int:
     _fill_defaults(args)  # when called without the CLI's check_args
     if args.video or args.viewer:  # before mujoco is imported: the GL backend is chosen at import
-        from synergait.render import RenderError, check_display, ensure_backend, ensure_ffmpeg
+        from synergait.render import RenderError, prepare
 
         try:
-            if args.viewer:
-                check_display()
-            else:
-                ensure_backend()
-                ensure_ffmpeg()
+            prepare(viewer=args.viewer)
         except RenderError as exc:
             print(f"synergait crowd: error: {exc}", file=sys.stderr)
             return 2

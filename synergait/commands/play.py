@@ -200,14 +200,10 @@ def run(args) -> int:
         print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
         return 2
     if args.video or args.viewer:  # before mujoco is imported: the GL backend is chosen at import
-        from synergait.render import RenderError, check_display, ensure_backend, ensure_ffmpeg
+        from synergait.render import RenderError, prepare
 
         try:
-            if args.viewer:
-                check_display()
-            else:
-                ensure_backend()
-                ensure_ffmpeg()
+            prepare(viewer=args.viewer)
         except RenderError as exc:
             print(f"synergait: error: {exc}", file=sys.stderr)
             return 2
