@@ -37,10 +37,11 @@ from typing import Callable, NamedTuple
 import mujoco
 import numpy as np
 
+from synergait.angles import TWO_PI, smoothstep, wrap
 from synergait.mjcf.servo_gains import OP3_JOINTS
 
 from .errors import ControllerError
-from .timing import ControlPeriodError, substeps_per_tick  # noqa: F401  (ControlPeriodError: re-exported)
+from .timing import substeps_per_tick
 
 MODEL_NAME = "servo_biped"
 
@@ -208,14 +209,14 @@ class StepPattern:
         """Ankle targets (..., 3) [m] per side, relative to each hip roll/pitch point, level frame."""
         p = self.params
         ph = np.mod(np.asarray(phase, dtype=float), 1.0)
-        sway = amplitude * p.sway * np.sin(2 * np.pi * (ph + p.sway_lead))
+        sway = amplitude * p.sway * np.sin(TWO_PI * (ph + p.sway_lead))
         out = {}
         prof, prog = self.stride(ph)
         for side in SIDES:
             u = prog[side]
             swinging = (u > 0.0) & (u < 1.0)
             x = amplitude * p.step_length * 0.5 * prof[side] + p.foot_x
-            lift = amplitude * p.foot_lift * np.where(swinging, 0.5 - 0.5 * np.cos(2 * np.pi * np.clip(u, 0, 1)), 0.0)
+            lift = amplitude * p.foot_lift * np.where(swinging, 0.5 - 0.5 * np.cos(TWO_PI * np.clip(u, 0, 1)), 0.0)
             outward = p.foot_y if side == "l" else -p.foot_y
             y = sway + outward
             z = -p.hip_height + lift
@@ -231,7 +232,7 @@ class StepPattern:
             for name in ("hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll"):
                 q[..., J[f"{side}_{name}"]] = angles[f"{side}_{name}"]
         # each arm furthest back when its own leg is furthest forward (the end of that leg's swing)
-        swing = amplitude * p.arm_swing * np.sin(2 * np.pi * (ph - 0.25))
+        swing = amplitude * p.arm_swing * np.sin(TWO_PI * (ph - 0.25))
         q[..., J["l_shoulder_pitch"]] = swing
         q[..., J["r_shoulder_pitch"]] = swing
         return q
@@ -317,10 +318,6 @@ def tilt_matrix(g: FeedbackGains) -> np.ndarray:
     return M
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def torso_roll_pitch(quat_wxyz: np.ndarray) -> tuple[float, float]:
     """Torso roll (about x, > 0: tipping to the right) and pitch (about y, > 0: leaning forward) [rad]."""
     w, x, y, z = quat_wxyz
@@ -358,7 +355,7 @@ class BalanceFeedback:
             q = q + self.Gt @ np.array(torso_roll_pitch(quat))
         if self.gains.heading:
             # each stance foot turns from +u to -u under the torso: the torso yaws by +2u per step
-            u = float(np.clip(-self.gains.heading * _wrap(quat_heading(quat) - heading_d),
+            u = float(np.clip(-self.gains.heading * wrap(quat_heading(quat) - heading_d),
                               -self.gains.heading_max, self.gains.heading_max))
             prof, _ = self._stride(np.asarray(phase))
             q[self._yaw] += ramp * u * np.array([prof["l"], prof["r"]])
@@ -373,8 +370,7 @@ def quat_heading(quat_wxyz: np.ndarray) -> float:
 
 def fade_in(t: float, ramp_s: float) -> float:
     """The gait's fade-in 0..1 at time ``t`` [s] (smoothstep over ``ramp_s``; 1 when ``ramp_s`` is 0)."""
-    r = min(1.0, t / ramp_s) if ramp_s > 0 else 1.0
-    return r * r * (3 - 2 * r)
+    return smoothstep(t / ramp_s) if ramp_s > 0 else 1.0
 
 
 # ------------------------------------------------------------------------------------ walker

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from synergait.angles import wrap
 from synergait.learning import mocap
 
 # ---------------------------------------------------------------------------------------------
@@ -165,6 +166,16 @@ POINTS = ("pelvis", "chest", "neck", "head",
 SOLE_POINTS = (POINTS.index("right_heel"), POINTS.index("right_toe"),
                POINTS.index("left_heel"), POINTS.index("left_toe"))
 SOLE_FOOT = np.array([0, 0, 1, 1])  # 0 right, 1 left
+#: Bones of the drawn skeleton, as pairs of :data:`POINTS` names, and as (B, 2) indices into them.
+BONES = (("pelvis", "chest"), ("chest", "neck"), ("neck", "head"),
+         ("pelvis", "right_hip"), ("right_hip", "right_knee"), ("right_knee", "right_ankle"),
+         ("right_ankle", "right_toe"), ("right_heel", "right_toe"),
+         ("pelvis", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_ankle"),
+         ("left_ankle", "left_toe"), ("left_heel", "left_toe"),
+         ("chest", "right_shoulder"), ("right_shoulder", "right_elbow"), ("right_elbow", "right_hand"),
+         ("chest", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_hand"))
+BONE_INDEX = np.array([[POINTS.index(a), POINTS.index(b)] for a, b in BONES], dtype=np.int64)
+HEAD_POINT = POINTS.index("head")
 
 
 def _channel_slices(joints=mocap.SKELETON) -> dict[str, slice]:
@@ -238,10 +249,6 @@ def tilt_matrix(pitch: float = 0.0, roll: float = 0.0) -> np.ndarray:
 # propagation over the ground
 
 
-def _wrap(a):
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 class KinematicCharacters:
     """Kinematic characters moved over flat ground (z = 0) by stance-foot pinning, all at once.
 
@@ -285,18 +292,18 @@ class KinematicCharacters:
             Rw = yaw_matrix(self.yaw)
             anchor = self.root_pos + np.einsum("nij,nj->ni", Rw, self._local_prev[rows, c])  # world contact point
             if self.pin_rotation:
-                dyaw = _wrap(foot_yaw[rows, foot] - self._foot_yaw_prev[rows, foot])
+                dyaw = wrap(foot_yaw[rows, foot] - self._foot_yaw_prev[rows, foot])
                 self.yaw = self.yaw - dyaw
                 Rw = yaw_matrix(self.yaw)
             if turn is not None:
-                self.yaw = _wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
+                self.yaw = wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
                 Rw = yaw_matrix(self.yaw)
             moved = np.einsum("nij,nj->ni", Rw, sole[rows, c])
             root = anchor - moved
         else:
             root = self.root_pos.copy()
             if turn is not None:
-                self.yaw = _wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
+                self.yaw = wrap(self.yaw + np.broadcast_to(np.asarray(turn, dtype=float), (self.n_chars,)))
         self.contact = np.argmin(sole[:, :, 2], axis=1)
         root[:, 2] = -sole[rows, self.contact, 2]
         self.root_pos = root

@@ -41,6 +41,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from synergait.angles import TWO_PI, wrap
+
 
 @dataclass(frozen=True)
 class NavParams:
@@ -61,10 +63,11 @@ class NavParams:
     max_nav_rate: float = 1.5  # cap of dphi/dt
     max_turn_rate: float = 1.2  # turn rate of the curved gaits: morph weight 1
 
-
-def wrap(a):
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+#: eq. 5.12: the emotional straight style's share of the balanced mixture at zero turn rate; the
+#: left / right turn styles share the rest as (1 + beta) / 2 and (1 - beta) / 2 of it
+BALANCED_STRAIGHT = 0.75
+#: phase samples of one cycle when the mean of the step velocity g is taken numerically
+PACE_SAMPLES = 256
 
 
 def heading_vectors(theta: np.ndarray) -> np.ndarray:
@@ -193,7 +196,8 @@ def balanced_turn_weights(turn_rate: np.ndarray, max_turn_rate: float, beta_lr) 
     w = turn_weights(turn_rate, max_turn_rate)
     eta = w[:, 1] + w[:, 2]
     beta = np.broadcast_to(np.asarray(beta_lr, dtype=float), eta.shape)
-    base = np.stack([np.full_like(eta, 0.75), (1.0 + beta) / 8.0, (1.0 - beta) / 8.0], axis=-1)
+    turn = 0.5 * (1.0 - BALANCED_STRAIGHT)
+    base = np.stack([np.full_like(eta, BALANCED_STRAIGHT), (1.0 + beta) * turn, (1.0 - beta) * turn], axis=-1)
     return (1.0 - eta)[:, None] * base + w[:, 1:2] * np.array([0.0, 1.0, 0.0]) + w[:, 2:3] * np.array([0.0, 0.0, 1.0])
 
 
@@ -230,7 +234,7 @@ def along_track_distance(leader_pos, follower_pos, heading, gap=0.0):
                      heading_vectors(heading)) - gap
 
 
-def default_step_velocity(phase, pace: float = 1.4 / (2.0 * np.pi), ripple: float = 0.3):
+def default_step_velocity(phase, pace: float = 1.4 / TWO_PI, ripple: float = 0.3):
     """g(phi) of eq. 2.43 [m/rad]: propagation per radian of gait phase, positive, two steps per
     cycle: ``pace (1 + ripple cos(2 phi))`` (mean ``pace``; 1.4 m stride by default)."""
     return pace * (1.0 + ripple * np.cos(2.0 * phase))
@@ -257,7 +261,7 @@ def simulate_following(z0, phase0, leader0: float, leader_speed: float, t_end: f
     z = np.array(z0, dtype=float)
     ph = np.array(phase0, dtype=float)
     if omega0 is None:
-        pace = float(np.mean(g(np.linspace(0.0, 2.0 * np.pi, 256, endpoint=False))))
+        pace = float(np.mean(g(np.linspace(0.0, TWO_PI, PACE_SAMPLES, endpoint=False))))
         omega0 = leader_speed / pace
 
     def freq(t, zz):

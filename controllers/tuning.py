@@ -32,6 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from synergait.angles import wrap
 from synergait.controllers import sweeps
 from synergait.controllers.balance import BalanceGains, load_gains
 from synergait.controllers.sweeps import LocalBackend, Outcome, ResultsFile, ResultsFileError, Sweep, Task, make_backend
@@ -80,7 +81,7 @@ SPACE: dict[str, tuple[float, float]] = {
 IP_PARAMS = [k for k in SPACE if k not in ("cd_sag", "cv_sag", "cd_lat", "cv_lat")]
 
 
-def _pusher(walker, t0: float, impulse_xy, duration: float = 0.2):
+def pusher(walker, t0: float, impulse_xy, duration: float = 0.2):
     """Callback applying a horizontal pelvis push (heading frame, [N s] over ``duration``) from t0."""
     pel = walker.idx[0].body["pelvis"]
     c, s = np.cos(walker.yaw_cmd[0]), np.sin(walker.yaw_cmd[0])
@@ -160,7 +161,7 @@ def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip
             R = w.data.xmat[w.idx[0].body["pelvis"]]
             yaw_walked = float(np.arctan2(R[3], R[0]))  # pelvis heading at the end
             final, prev = sched[-1][1], (sched[-2][1] if len(sched) > 1 else 0.0)
-            achieved = 0.0 if m["fell"] else max(0.0, 1.0 - abs((yaw_walked - final + np.pi) % (2 * np.pi) - np.pi)
+            achieved = 0.0 if m["fell"] else max(0.0, 1.0 - abs(wrap(yaw_walked - final))
                                                  / max(abs(final - prev), 1e-9))
             s = m["seconds"] + 0.25 * m["distance_m"] + 2.0 * achieved
             scores.append(s)
@@ -168,7 +169,7 @@ def evaluate(gains: BalanceGains, seconds: float, seeds, init_noise: float, clip
                             "heading_deg": round(float(np.degrees(yaw_walked)), 1)})
             continue
         w = PhysicsWalker(ref, gains, seed=seed, init_noise=init_noise if seed else 0.0)
-        r = w.run(seconds, callback=_pusher(w, push[0], push[1:]) if push else None)
+        r = w.run(seconds, callback=pusher(w, push[0], push[1:]) if push else None)
         m = r.metrics
         forward = float(r.pelvis[0, -1, 0] - r.pelvis[0, 0, 0])
         s = m["seconds"] + 0.5 * max(forward, 0.0)

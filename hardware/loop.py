@@ -37,6 +37,7 @@ from typing import IO, Callable
 
 import numpy as np
 
+from synergait.angles import smoothstep
 from synergait.hardware.control_table import hardware_error_names
 from synergait.hardware.driver import BusBackend, BusState
 from synergait.hardware.errors import CommError, DeployError, HardwareError, PortError, RobotConfigError
@@ -114,11 +115,6 @@ def _rates(starts: list[float]) -> tuple[float, float]:
     return (1.0 / slope if slope > 0 else 0.0), (len(t) - 1) / float(t[-1])
 
 
-def _smoothstep(x: float) -> float:
-    x = min(1.0, max(0.0, x))
-    return x * x * (3.0 - 2.0 * x)
-
-
 class _Stop(Exception):
     def __init__(self, reason: str, detail: str, fault: dict | None = None):
         super().__init__(detail)
@@ -172,22 +168,22 @@ class ControlLoop:
             try:
                 return self.bus.collect_state(), 0
             except CommError as exc:
-                events.append(str(exc))
-                if tries >= self.safety.retries:
-                    raise _Stop(STOP_COMM_FAILURE, f"{exc}; gave up after {tries + 1} tries",
-                                {"servo_id": exc.servo_id, "joint": self.config.joint_of_servo(exc.servo_id)
-                                 if exc.servo_id is not None else None, "result": exc.result}) from exc
-                tries += 1
+                tries = self._retry(events, exc, tries)
         while True:
             try:
                 return self.bus.read_state(), tries
             except CommError as exc:
-                events.append(str(exc))
-                if tries >= self.safety.retries:
-                    raise _Stop(STOP_COMM_FAILURE, f"{exc}; gave up after {tries + 1} tries",
-                                {"servo_id": exc.servo_id, "joint": self.config.joint_of_servo(exc.servo_id)
-                                 if exc.servo_id is not None else None, "result": exc.result}) from exc
-                tries += 1
+                tries = self._retry(events, exc, tries)
+
+    def _retry(self, events: list[str], exc: CommError, tries: int) -> int:
+        """Note a failed read in ``events``; the next try's count, or a comm-failure stop once
+        ``safety.retries`` retries are spent."""
+        events.append(str(exc))
+        if tries >= self.safety.retries:
+            raise _Stop(STOP_COMM_FAILURE, f"{exc}; gave up after {tries + 1} tries",
+                        {"servo_id": exc.servo_id, "joint": self.config.joint_of_servo(exc.servo_id)
+                         if exc.servo_id is not None else None, "result": exc.result}) from exc
+        return tries + 1
 
     def _check_alerts(self, state: BusState, cycle: int) -> None:
         alert = np.flatnonzero(state.errors & 0x80)
@@ -324,7 +320,7 @@ class ControlLoop:
                     self._check_alerts(state, k)
                     target = self._target(t_nom, state)
                     self._last_target = target
-                    ramp = _smoothstep(t_nom / self.safety.ramp_s) if self.safety.ramp_s > 0 else 1.0
+                    ramp = smoothstep(t_nom / self.safety.ramp_s) if self.safety.ramp_s > 0 else 1.0
                     desired = q_start + ramp * (target - q_start)
                     clamped = np.clip(desired, self.q_min, self.q_max)
                     n_clamped = int(np.count_nonzero(np.abs(clamped - desired) > 1e-12))

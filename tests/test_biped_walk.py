@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from synergait.controllers import biped, biped_rollout, retarget
+from synergait.controllers.timing import ControlPeriodError
 from synergait.hardware.targets import OP3_STANCE
 from synergait.learning import mocap
 
@@ -87,7 +88,7 @@ def test_feedback_matrices():
 
 
 def test_control_period_must_be_a_multiple_of_the_step():
-    with pytest.raises(biped.ControlPeriodError, match="control period 0.005 s is not a positive integer multiple "
+    with pytest.raises(ControlPeriodError, match="control period 0.005 s is not a positive integer multiple "
                                                        "of the physics step 0.002 s"):
         biped.BipedWalker(config=biped.BipedConfig(control_period=0.005))
 
@@ -113,15 +114,6 @@ def test_without_balance_feedback_or_with_flipped_signs_it_falls():
     flipped = g.with_values(hip_roll=-g.hip_roll, ankle_roll=-g.ankle_roll, ankle_pitch=-g.ankle_pitch)
     r = biped_rollout.rollout(seconds=6.0, seed=0, gains=flipped)
     assert r["fell"] is True and r["fall_time_s"] < 4.0  # measured 1.4 s
-
-
-def test_same_seed_same_arrays_other_seed_differs():
-    runs = [biped.BipedWalker(seed=s).run(2.0) for s in (7, 7, 8)]
-    a, b, c = runs
-    for field in ("time", "torso", "up_z", "qpos", "target", "touch"):
-        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
-    assert not np.array_equal(a.qpos, c.qpos)
-    assert a.qpos.shape == (250, 20) and a.torso.shape == (250, 3)
 
 
 def test_push_is_an_external_disturbance_only_while_it_lasts():

@@ -1,10 +1,12 @@
-"""Short headless rollouts of the physics walker, determinism, the play command and the viewer path."""
+"""Short headless rollouts of the physics walker, the play command and the viewer path (determinism:
+tests/test_determinism.py)."""
 
 from __future__ import annotations
 
 import importlib
 import json
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -88,14 +90,6 @@ def test_only_actuators_move_the_character(ref):
     assert np.all(d.qfrc_actuator[root:root + 6] == 0.0)  # nothing acts on the free joint
 
 
-def test_seeded_rollout_is_deterministic(ref):
-    runs = [PhysicsWalker(ref, balance.load_gains(), seed=7, init_noise=0.2).run(1.0) for _ in range(2)]
-    np.testing.assert_array_equal(runs[0].qpos, runs[1].qpos)
-    np.testing.assert_array_equal(runs[0].pelvis, runs[1].pelvis)
-    other = PhysicsWalker(ref, balance.load_gains(), seed=8, init_noise=0.2).run(1.0)
-    assert np.abs(other.qpos - runs[0].qpos).max() > 1e-6
-
-
 def test_two_characters_walk_side_by_side(ref):
     w = PhysicsWalker(ref, balance.load_gains(), n_characters=2, seed=0)
     r = w.run(2.0)
@@ -135,12 +129,17 @@ def test_play_text_summary(capsys):
     assert "stayed up" in out and "mean speed" in out and "controller" in out
 
 
-def test_viewer_path_imports_and_skips_without_display():
-    play = importlib.import_module("synergait.commands.play")
-    assert callable(play._view)
+def test_viewer_path_imports_and_refuses_without_display(monkeypatch):
+    from synergait import render
+
+    importlib.import_module("synergait.commands.play")
     if not os.environ.get("DISPLAY"):
-        pytest.skip("no display: the interactive viewer is not opened")
-    importlib.import_module("mujoco.viewer")
+        monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+        monkeypatch.setattr(sys, "platform", "linux")
+        with pytest.raises(render.RenderError, match="--viewer needs a display"):
+            render.open_viewer(None, None)
+    else:
+        assert callable(importlib.import_module("mujoco.viewer").launch_passive)
 
 
 def test_push_and_steer_benchmarks_are_discovered():

@@ -18,15 +18,20 @@ from dataclasses import replace
 
 import numpy as np
 
+from synergait.angles import TWO_PI, wrap
 from synergait.learning import mocap
 
 from .. import navigation as nav
 from ..cpg import SynergyCPG
 from ..kinematic import KinematicCharacters
+from ..reference import ClipReference, strike_alignment
 from .config import ScenarioError
 from .models import require_style
 
-TWO_PI = 2.0 * np.pi
+
+NEIGHBOUR_REFRESH_TICKS = 6  # ticks between neighbour-list refreshes (crowds larger than max_neighbours)
+#: floor of the CPG's eigenfrequency factor: a held-up character's oscillators keep running
+MIN_SPEED_FACTOR = 1e-3
 
 
 def turn_yaw_rates(names) -> tuple[float, float]:
@@ -39,24 +44,12 @@ def turn_yaw_rates(names) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def strike_alignment(base: str, styles) -> dict:
-    """Per style with a shipped clip, the phase shift [cycles] that puts its two foot strikes
-    closest (circular mean of both feet) to ``base``'s (the clips start at different events of
-    the step cycle; a morph would otherwise mix mis-phased patterns), as the physics reference
-    aligns its styles (:meth:`CPGReference._strike_alignment`)."""
-    from ..reference import ClipReference
-
+def shipped_strike_alignment(base: str, styles) -> dict:
+    """:func:`reference.strike_alignment` of ``styles`` to the shipped clip of ``base`` (none when
+    ``base`` has no shipped clip), as the physics reference aligns its styles."""
     if base not in mocap.SHIPPED_GAITS:
         return {}
-    ref = ClipReference(mocap.shipped_clip(base)).strike_phase
-    out = {}
-    for name in styles:
-        if name == base or name not in mocap.SHIPPED_GAITS:
-            continue
-        sp = ClipReference(mocap.shipped_clip(name)).strike_phase
-        d = np.array([ref[f] - sp[f] for f in ("left", "right")])
-        out[name] = float(np.angle(np.exp(1j * TWO_PI * d).mean()) / TWO_PI)
-    return out
+    return strike_alignment(ClipReference(mocap.shipped_clip(base)).strike_phase, base, styles)
 
 
 class World:
@@ -91,7 +84,7 @@ class World:
                                     f"model (styles: {', '.join(model.styles)}); or set nav.steering = \"direct\"")
         names = list(dict.fromkeys(straight + turn))
         self.style_names = tuple(names)
-        self.style_phase_shift = strike_alignment(names[0], names) if nv.align_strikes else {}
+        self.style_phase_shift = shipped_strike_alignment(names[0], names) if nv.align_strikes else {}
         self.cpg = SynergyCPG(model, None, n, self.dt, styles=names, phase0=phase0, coupling_k=cfg.model.intra_k,
                               style_phase_shift=self.style_phase_shift or None)
         K = len(names)
@@ -122,7 +115,7 @@ class World:
         self.max_neighbours = int(max_neighbours)
         self._held = np.ones(n)
         self._blocker = self.phi.copy()
-        self.neighbour_every = 6  # ticks between neighbour-list refreshes (large crowds only)
+        self.neighbour_every = NEIGHBOUR_REFRESH_TICKS
         self._nb = None
         self._tick = 0
         self._diag = np.arange(n)
@@ -299,13 +292,13 @@ class World:
         dt, nv = self.dt, self.cfg.nav
         idx, off, dist = self._neighbours()
         rate = self._heading_rate(goal, idx, off, dist)
-        away = nav.wrap(self.phi - self._blocker)  # a held-up character turns away from what holds it up
+        away = wrap(self.phi - self._blocker)  # a held-up character turns away from what holds it up
         if nv.turn_away:
             rate = rate + (1.0 - self._held) * self.navp.max_turn_rate * np.where(away > 0.0, 1.0, -1.0) * self.active
-        self.phi = nav.wrap(self.phi + dt * rate)
+        self.phi = wrap(self.phi + dt * rate)
         period = TWO_PI / self.cpg.w0
         if self.morph_steering:  # desired turn rate of the one-cycle low pass, achieved by the turn styles' blend
-            desired = np.clip(nav.wrap(self.phi - self.kc.yaw) / period, -nv.max_turn_rate, nv.max_turn_rate)
+            desired = np.clip(wrap(self.phi - self.kc.yaw) / period, -nv.max_turn_rate, nv.max_turn_rate)
             self.turn_rate = np.where(self.active, desired, 0.0)
         else:
             theta, turn_rate = nav.lowpass_heading(self.theta, self.phi, dt, period, nv.max_turn_rate)
@@ -318,7 +311,7 @@ class World:
         # "step": shorter steps only (the gait keeps its rhythm: formations, dancing to music)
         by_step = nv.slow_by == "step"
         fmin = nv.min_frequency
-        self.cpg.speed[:] = np.maximum(self.speed_cmd * (1.0 if by_step else np.maximum(s, fmin)), 1e-3)
+        self.cpg.speed[:] = np.maximum(self.speed_cmd * (1.0 if by_step else np.maximum(s, fmin)), MIN_SPEED_FACTOR)
         self.fade = np.where(self.active, np.minimum(1.0, self.fade + dt / nv.fade_in_s),
                              np.maximum(0.0, self.fade - dt / nv.fade_out_s))
         self.cpg.amplitude[:] = self.fade * self.step_cmd * (s if by_step else np.clip(s / fmin, 0.0, 1.0))
@@ -327,7 +320,7 @@ class World:
         if self.morph_steering:
             turn = self.turn_rate * dt
         else:
-            turn = np.clip(nav.wrap(self.theta - self.kc.yaw), -nv.max_turn_rate * dt, nv.max_turn_rate * dt)
+            turn = np.clip(wrap(self.theta - self.kc.yaw), -nv.max_turn_rate * dt, nv.max_turn_rate * dt)
         self.kc.update(angles, turn=np.where(self.active, turn, 0.0))
         if self.morph_steering:
             self.theta = self.kc.yaw.copy()  # the walking heading is where the character turned

@@ -200,14 +200,10 @@ def run(args) -> int:
         print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
         return 2
     if args.video or args.viewer:  # before mujoco is imported: the GL backend is chosen at import
-        from synergait.render import RenderError, check_display, ensure_backend, ensure_ffmpeg
+        from synergait.render import RenderError, prepare
 
         try:
-            if args.viewer:
-                check_display()
-            else:
-                ensure_backend()
-                ensure_ffmpeg()
+            prepare(viewer=args.viewer)
         except RenderError as exc:
             print(f"synergait: error: {exc}", file=sys.stderr)
             return 2
@@ -237,12 +233,6 @@ def run(args) -> int:
         m["bvh"] = _export(args, record.frames, walker.dt)
     print(to_json(m) if args.json else format_text(m))
     return 1 if m["fell"] else 0  # a character that fell is a failed run
-
-
-def _camera(model, data, body_id):
-    from synergait.render import tracking_camera
-
-    return tracking_camera(data, body_id)
 
 
 def _recorder(walker):
@@ -291,9 +281,9 @@ def _render(walker, args, record=None):
 def _view(walker, args) -> int:
     import time
 
-    import mujoco.viewer
+    from synergait.render import open_viewer
 
-    with mujoco.viewer.launch_passive(walker.model, walker.data) as viewer:
+    with open_viewer(walker.model, walker.data) as viewer:
         t_end = time.time() + args.seconds
         while viewer.is_running() and walker.t < args.seconds and time.time() < t_end + 3600:
             t0 = time.perf_counter()
@@ -426,14 +416,12 @@ def _kinematic(args) -> int:
 
 def _show_poses(model, data, idx, pose, n, dt, args, what) -> None:
     """Show poses ``pose(k)`` for k < n, every ``dt`` [s]: the viewer in real time, or an MP4."""
-    import mujoco
-
     if args.viewer:
         import time
 
-        import mujoco.viewer
+        from synergait.render import open_viewer
 
-        with mujoco.viewer.launch_passive(model, data) as viewer:
+        with open_viewer(model, data) as viewer:
             for k in range(n):
                 if not viewer.is_running():
                     break
