@@ -26,6 +26,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from synergait.angles import smoothstep, wrap  # noqa: F401  (the tick's angle helpers, one definition)
+
 from .errors import ControllerError
 
 GRAVITY = 9.81
@@ -207,11 +209,6 @@ def load_gains(path: str | Path | None = None) -> BalanceGains:
     return BalanceGains.from_dict(read_gains_file(p), str(p))
 
 
-def wrap(a):
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def ip_step(v: float, h: float) -> float:
     """Inverted-pendulum step [m] for speed ``v`` [m/s] at COM height ``h`` [m] (Coros et al. 2010);
     scalars or arrays."""
@@ -234,11 +231,6 @@ def swing_height_target(clearance: float, progress):
     over the step, :data:`PRESS_DOWN_M` after its end."""
     p = np.maximum(np.asarray(progress, dtype=float), 0.0)
     return np.where(p < 1.0, clearance * 4.0 * p * (1.0 - p), PRESS_DOWN_M)
-
-
-def smoothstep(s):
-    s = np.clip(s, 0.0, 1.0)
-    return s * s * (3.0 - 2.0 * s)
 
 
 # ---------------------------------------------------------------------------------------------
