@@ -53,6 +53,7 @@ import numpy as np
 from synergait.controllers import balance
 from synergait.controllers.balance import BalanceGains
 from synergait.controllers.reference import GaitReference, capabilities
+from synergait.controllers.standing import STANDING, STARTING, STOPPING, WALKING, Standing, StandingGains, stand_pose
 from synergait.controllers.steering import Steering
 from synergait.mjcf import gains as gain_table
 from synergait.mjcf.scene import Pose, build_scene, character_indices
@@ -129,7 +130,11 @@ class PhysicsWalker:
 
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
                  poses: Sequence[Pose] | None = None, config: WalkerConfig = WalkerConfig(),
-                 seed: int | None = 0, init_noise: float = 0.0, phase0=None):
+                 seed: int | None = 0, init_noise: float = 0.0, phase0=None,
+                 standing_gains: StandingGains | None = None, start: str = "walking"):
+        if start not in ("walking", "standing"):
+            raise ControllerError(f"PhysicsWalker start={start!r}: expected 'walking' or 'standing'")
+        self.start = start
         self.ref = reference
         self.gains = gains or balance.load_gains()
         self.config = config
@@ -188,6 +193,9 @@ class PhysicsWalker:
         self.physics_time = 0.0
         self.caps = capabilities(reference)  # the reference's optional capabilities, checked once
         self.steering = Steering(reference, self.caps, config, self.n, self.dt)
+        # per character: WALKING / STOPPING (the walking tick) or STANDING / STARTING (controllers/standing.py)
+        self.mode = np.zeros(self.n, dtype=int)
+        self.standing = Standing(self, standing_gains)
         self.reset()
 
     @staticmethod
@@ -276,6 +284,50 @@ class PhysicsWalker:
         self.fall_time = np.full(self.n, np.nan)
         self._restore_servos()
         self._servo_stance = np.full(self.n, -1)
+        self.mode[:] = WALKING
+        self.standing.reset()
+        if self.start == "standing":
+            self._reset_standing()
+
+    def _reset_standing(self) -> None:
+        """Every character at rest on both feet, side by side (:func:`standing.stand_pose` of the
+        reference's mean posture; the live CPG's amplitude at 0), in the standing controller."""
+        m, d, st = self.model, self.data, self.standing
+        if self.caps.live:
+            self.ref.cpg.set_amplitude(0.0)
+        q0 = stand_pose(st.mean_posture, st.hinge_index, st.g.knee)
+        for idx, pose in zip(self.idx, self.poses):
+            qa = idx.qpos_root
+            d.qpos[qa:qa + 3] = [pose.x, pose.y, pose.z]
+            d.qpos[qa + 3:qa + 7] = [math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2)]
+            d.qpos[idx.qpos] = q0
+            d.qvel[idx.qvel_root:idx.qvel_root + 6] = 0.0
+            d.qvel[idx.qvel] = 0.0
+        mujoco.mj_kinematics(m, d)
+        for c, idx in enumerate(self.idx):
+            low = min(self._foot_low(c, s) for s in SIDES)
+            d.qpos[idx.qpos_root + 2] -= low - 0.001
+            d.ctrl[idx.servo] = q0
+        mujoco.mj_forward(m, d)
+        for c in range(self.n):
+            st.begin_standing(c)
+
+    def _resume_walking(self, c: int, foot: int) -> None:
+        """Character ``c`` walks on from a weight shift onto ``foot`` (0 left, 1 right): that foot in
+        stance at its strike phase (the live CPG reset there), the other foot's swing begins now."""
+        ref = self.ref
+        st = SIDES[foot]
+        self.stance[c] = foot
+        target = ref.strike_phase[st]
+        self.phase[c] = target + round(self.phase[c] - target)
+        self.step_start[c] = self.phase[c]
+        self.switch_time[c] = self.t
+        self.q_switch[c] = self.data.qpos[self.idx[c].qpos]
+        self.v_int[c] = 0.0
+        if self.caps.live:
+            ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
+        self.mode[c] = WALKING
+        self._servo_stance[c] = -1
 
     def _foot_low(self, c: int, side: str) -> float:
         g = self.foot_geom[c][side]
@@ -305,7 +357,12 @@ class PhysicsWalker:
         if yaw is not None:
             self.steering.command(yaw)
         if speed is not None:
-            self.speed_cmd[:] = speed
+            s = np.broadcast_to(np.asarray(speed, dtype=float), (self.n,))
+            stop = s <= self.standing.g.stop_speed_mps  # these stop (controllers/standing.py); the walking
+            self.speed_cmd[~stop] = s[~stop]  # tick finishes their step at the speed they walked
+            self.mode[stop & (self.mode == WALKING)] = STOPPING
+            self.mode[~stop & (self.mode == STOPPING)] = WALKING
+            self.standing.request(~stop)
             self._cadence = None  # recomputed at the next tick
 
     @property
@@ -355,6 +412,9 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         steer = self.steering
         steer.advance()
+        standing = self.mode.any()  # some character is not walking: the standing controller's transitions
+        if standing:
+            self.standing.transitions(np.flatnonzero(self.mode >= STANDING))
         if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
             self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False
@@ -373,6 +433,8 @@ class PhysicsWalker:
             q_live, _, phase_live = ref.advance()
         sensordata, xmat, xpos, qpos, qvel = d.sensordata, d.xmat, d.xpos, d.qpos, d.qvel
         for c in range(self.n):
+            if standing and self.mode[c] >= STANDING:
+                continue  # controllers/standing.py, after this loop
             idx, sl = self.idx[c], self._slices[c]
             pel = idx.body["pelvis"]
             s_i = int(self.stance[c])
@@ -550,6 +612,12 @@ class PhysicsWalker:
             ctrl[sl.motor] = tau
             if self._servo_stance[c] != s_i:
                 self._set_hip_servos(c, s_i)
+        if standing:
+            for c in np.flatnonzero((self.mode == STOPPING) & (self.switch_time == self.t)):
+                self.standing.begin_stop(int(c))  # the last walking step landed: the closing step
+            chars = np.flatnonzero(self.mode >= STANDING)
+            if len(chars):
+                qrefs[chars] = self.standing.tick(chars, q_live if live else None)
         return qrefs
 
     def _set_hip_servos(self, c: int, s_i: int) -> None:

@@ -1,0 +1,451 @@
+"""Standing balance, gait termination and gait initiation for the physics walker.
+
+The walker (:class:`synergait.controllers.physics.PhysicsWalker`) keeps one mode per character
+(:data:`WALKING`, :data:`STOPPING`, :data:`STANDING`, :data:`STARTING`); its walking tick serves
+``WALKING`` and ``STOPPING``, this module the other two. The sequence:
+
+* ``set_command(speed=0)`` -> ``STOPPING``: the walking tick finishes the present step (its balance
+  and speed feedback unchanged, still at the last walking speed).
+* At that touch-down -> ``STANDING``, closing step (:data:`CLOSING`): single support on the foot that
+  just landed; the centre of mass is braked over it by the ankle (and hip) strategy, and the rear foot
+  swings to beside it (``stance_width`` apart, along the heading). At its touch-down -> double support
+  (:data:`DOUBLE`): the centre-of-mass target moves to the middle of the feet over ``shift_s``.
+* ``set_command(speed>0)`` from standing -> ``STARTING`` (:data:`SHIFT`): the centre-of-mass target
+  moves over the first stance foot (and ``start_lead_m`` ahead of it) over ``start_shift_s``, the
+  weight shift of gait initiation; then the walking tick takes over with that foot in stance, its
+  phase at the foot's strike (the first step of the other foot).
+
+Balance law (:func:`stand_control`, array functions over characters ``(n, ...)``):
+
+* ankle strategy -- each support ankle's servo target is its angle plus a PD of the centre-of-mass
+  error from its target and of its velocity (heading frame), clamped: through the ankle servo's
+  stiffness this is an ankle torque ``kp_servo (k_p e + k_d v)`` (``k_p`` above ``m g / kp_servo``,
+  else gravity wins);
+* hip strategy -- where the capture point ``xi = e + v / omega0`` (``omega0 = sqrt(g / h)``) leaves
+  ``hip_reach`` of the target, the pelvis pitch target bends at the hips by ``hip_gain`` x the excess
+  (clamped): the trunk's rotation pushes the legs the other way;
+* the support hips hold the pelvis's world attitude (their servo target is their angle plus the
+  pelvis's attitude error: a PD at the hip servo's gains), knees at ``knee``, the swing leg moves its
+  foot along a smooth path by rigid rotation about the hip with a knee lift, its foot levelled;
+* motors: gravity compensation on every hinge but the support legs', the body weight carried through
+  the support legs' Jacobian transpose in proportion to their share.
+
+Why the CPG's amplitude (and not the point attractor or a learned idle style): the thesis' crowd
+characters come to rest by fading the synthesis amplitude to zero (``controllers/scenarios/world.py``'s
+``fade``), which leaves the style's mean posture and keeps the oscillators running, so a restart is
+the same CPG walking on with its amplitude faded back in, at the phase the walking tick resets it to.
+The point attractor drives the one-shot arm movement only, and the model has no idle style. The
+mean posture is used for the upper body (arms, chest, neck); the legs do not take the CPG's mean
+leg pose: it is the average of a stride (knees bent 0.55 rad, feet 0.2 rad toe-down), not a stance,
+so the support legs take the symmetric bend ``knee`` with the feet level.
+
+Only actuators, gravity and contacts move the characters: nothing here touches the free joint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from .balance import GRAVITY, gravity_compensation, pelvis_angles, smoothstep, to_heading, wrap
+
+#: per-character modes of the walker
+WALKING, STOPPING, STANDING, STARTING = 0, 1, 2, 3
+MODE_NAMES = ("walking", "stopping", "standing", "starting")
+#: phases of the standing controller (STANDING: CLOSING then DOUBLE; STARTING: SHIFT)
+DOUBLE, CLOSING, SHIFT = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class StandingGains:
+    stop_speed_mps: float = 0.05  # a speed command at or below this stops the walker [m/s]
+    knee: float = -0.2  # support knee angle when standing [rad] (negative is flexion)
+    pelvis_pitch: float = 0.0  # pelvis pitch target [rad] (forward positive)
+    # ankle strategy: ankle servo target offset per metre of COM error and per m/s of COM velocity
+    ankle_kp_sag: float = 3.0  # [rad/m]
+    ankle_kd_sag: float = 0.8  # [rad s/m]
+    ankle_kp_lat: float = 3.0
+    ankle_kd_lat: float = 0.8
+    ankle_max: float = 0.15  # clamp of the ankle offset [rad]
+    # hip strategy: pelvis pitch offset per metre of capture point beyond hip_reach
+    hip_gain: float = 2.0  # [rad/m]
+    hip_reach: float = 0.06  # [m]
+    hip_max: float = 0.35  # [rad]
+    weight_support: float = 1.0  # body weight carried through the support legs' Jacobian transpose (fraction)
+    stance_width: float = 0.17  # distance of the two feet's centres when standing [m] (hip width)
+    # closing step of gait termination
+    step_s: float = 0.45  # duration of the swing [s]
+    step_lift: float = 0.6  # swing knee flexion at mid-swing [rad]
+    step_reach_knee: float = 0.0  # swing knee angle at the swing's end [rad]: the foot reaches for the floor
+    step_support_knee: float = -0.3  # support knee during a closing step [rad]
+    step_track: float = 1.0  # fraction of the swing foot's path error corrected per tick
+    step_min_fraction: float = 0.6  # its touch-down counts after this fraction of the swing
+    shift_s: float = 0.6  # after the closing step the COM target moves to the feet's middle over this [s]
+    # the closing step lands ahead of beside-the-stance-foot by the capture point's lead over the stance
+    # foot's centre beyond capture_ok (up to step_max): a fast stop brakes with a longer last step; the
+    # feet then stand staggered and, beyond stagger_max, the rear foot closes up in a second step
+    capture_ok: float = -0.05  # [m] (negative: past the capture point)
+    step_max: float = 0.5  # [m]
+    stagger_max: float = 0.08  # [m]
+    fade_s: float = 0.6  # the CPG's synthesis amplitude fades out (stop) or in (start) over this [s]
+    # gait initiation: the COM target moves over the first stance foot (this share of the way from
+    # the middle) and start_lead_m ahead, over start_shift_s, then the walking tick takes over
+    start_shift_s: float = 0.6
+    start_share: float = 0.8
+    start_lead_m: float = 0.03
+    start_foot: float = 0.0  # first stance foot: 0 left, 1 right
+
+
+class StandInputs(NamedTuple):
+    """What one standing tick reads, per character (n first); world frame unless noted."""
+
+    q: np.ndarray  # (n, H) hinge angles [rad]
+    posture: np.ndarray  # (n, H) the CPG's targets (amplitude faded: the mean posture) [rad]
+    R: np.ndarray  # (n, 9) pelvis rotation
+    com: np.ndarray  # (n, 3)
+    comv: np.ndarray  # (n, 3)
+    feet: np.ndarray  # (n, 2, 3) foot geom centres, left and right
+    feet_R: np.ndarray  # (n, 2, 9) foot rotations
+    hips: np.ndarray  # (n, 2, 3) hip anchors
+    heading: np.ndarray  # (n,) the walking heading [rad]
+    support: np.ndarray  # (n, 2) share of the body weight each foot carries (0 for a swing foot)
+    com_target: np.ndarray  # (n, 2) [m]
+    swing: np.ndarray  # (n,) int: the swinging foot, -1 none
+    swing_want: np.ndarray  # (n, 2) the swing foot's path point now [m]
+    swing_progress: np.ndarray  # (n,) fraction of the swing done
+    axes: np.ndarray  # (n, H, 3) hinge axes
+    anchors: np.ndarray  # (n, H, 3)
+    subtree_com: np.ndarray  # (n, H, 3)
+    gc_weight: np.ndarray  # (n, H) subtree mass x g per hinge (gravity compensation; masked here)
+    jac: np.ndarray  # (n, 2, 3, 7) translational Jacobian of each foot's ankle point, that leg's dofs
+
+
+def capture_point(e, v, h):
+    """Capture point (n, 2) from the target [m]: ``e + v / omega0``, ``omega0 = sqrt(g / h)``."""
+    return e + v / np.sqrt(GRAVITY / np.maximum(h, 0.3))[:, None]
+
+
+def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float):
+    """Servo targets and motor torques (n, H), (n, H) of one standing tick (see the module docstring)."""
+    n = x.q.shape[0]
+    q = x.q
+    tgt = x.posture.copy()
+    yaw, pitch, roll = pelvis_angles(x.R)
+    e = to_heading(x.heading, x.com[:, :2] - x.com_target)
+    v = to_heading(x.heading, x.comv)
+    h = x.com[:, 2] - x.feet[:, :, 2].mean(axis=1)
+    xi = capture_point(e, v, h)
+    excess = np.sign(xi[:, 0]) * np.maximum(np.abs(xi[:, 0]) - g.hip_reach, 0.0)
+    pitch_d = g.pelvis_pitch + np.clip(g.hip_gain * excess, -g.hip_max, g.hip_max)
+    d_ank_y = np.clip(g.ankle_kp_sag * e[:, 0] + g.ankle_kd_sag * v[:, 0], -g.ankle_max, g.ankle_max)
+    d_ank_x = -np.clip(g.ankle_kp_lat * e[:, 1] + g.ankle_kd_lat * v[:, 1], -g.ankle_max, g.ankle_max)
+    tau = gravity_compensation(x.axes, x.anchors, x.subtree_com, x.gc_weight)
+    for s in (0, 1):
+        hy, hx, hz = limbs.hip[s]
+        kn, ay = limbs.knee[s], limbs.ankle_y[s]
+        ax, az = ay + 1, ay + 2
+        swing = x.swing == s
+        sup = ~swing
+        # support leg: hips hold the pelvis attitude, knee bent, ankles balance the COM
+        tgt[sup, hy] = q[sup, hy] + (pitch[sup] - pitch_d[sup])
+        tgt[sup, hx] = q[sup, hx] + roll[sup]
+        tgt[sup, hz] = q[sup, hz] + wrap(yaw[sup] - x.heading[sup])
+        tgt[sup, kn] = np.where(x.swing[sup] >= 0, g.step_support_knee, g.knee)
+        tgt[sup, ay] = q[sup, ay] + d_ank_y[sup]
+        tgt[sup, ax] = q[sup, ax] + d_ank_x[sup]
+        tgt[sup, az] = 0.0
+        leg = limbs.leg[s]
+        tau[np.ix_(sup, leg)] = 0.0  # no gravity compensation on a support leg: the weight support instead
+        f = np.zeros((n, 3))
+        f[:, 2] = x.support[:, s] * g.weight_support * mass * GRAVITY
+        tau[:, leg] -= np.einsum("nj,njk->nk", f, x.jac[:, s])
+        if swing.any():
+            foot, hip = x.feet[swing, s], x.hips[swing, s]
+            err = to_heading(yaw[swing], (x.swing_want[swing] - foot[:, :2]) * g.step_track)
+            l = to_heading(yaw[swing], foot - hip)
+            down = np.maximum(hip[:, 2] - foot[:, 2], 0.2)
+            dpitch = np.arctan2(l[:, 0] + err[:, 0], down) - np.arctan2(l[:, 0], down)
+            droll = np.arctan2(l[:, 1] + err[:, 1], down) - np.arctan2(l[:, 1], down)
+            prog = np.clip(x.swing_progress[swing], 0.0, 1.0)
+            tgt[swing, hy] = q[swing, hy] - dpitch
+            tgt[swing, hx] = q[swing, hx] + droll
+            fyaw, fp, fr = pelvis_angles(x.feet_R[swing, s])
+            tgt[swing, hz] = q[swing, hz] + wrap(x.heading[swing] - fyaw)
+            tgt[swing, kn] = (g.knee + (g.step_reach_knee - g.knee) * smoothstep(2.0 * prog - 1.0)
+                              - g.step_lift * np.sin(np.pi * prog))
+            tgt[swing, ay] = q[swing, ay] - fp
+            tgt[swing, ax] = q[swing, ax] - fr
+            tgt[swing, az] = 0.0
+    return tgt, tau
+
+
+def stand_pose(posture, hinge_index: dict, knee: float) -> np.ndarray:
+    """A standing pose (H,) [rad]: the posture (the CPG's mean) for the upper body, the legs bent
+    symmetrically at ``knee`` (hip and ankle pitch ``knee / 2`` each: hip over ankle, feet level),
+    hip and ankle roll and yaw zero (feet side by side at hip width, parallel)."""
+    q = np.array(posture, dtype=float)
+    for s in ("left", "right"):
+        for j in ("hip_x", "hip_z", "ankle_x", "ankle_z"):
+            q[hinge_index[f"{s}_{j}"]] = 0.0
+        q[hinge_index[f"{s}_knee"]] = knee
+        q[hinge_index[f"{s}_hip_y"]] = 0.5 * knee
+        q[hinge_index[f"{s}_ankle_y"]] = 0.5 * knee
+    return q
+
+
+def side_by_side(stance_foot, heading, side_sign, width: float):
+    """Where the closing step puts the swing foot (n, 2): ``width`` beside the stance foot's centre,
+    toward the swing side (``side_sign`` +1 left, -1 right of the heading)."""
+    c, s = np.cos(heading), np.sin(heading)
+    return stance_foot[:, :2] + (side_sign * width)[:, None] * np.stack([-s, c], axis=1)
+
+
+def settled(touch, pelvis_speed, max_speed: float = 0.05):
+    """(n,) bool: both feet down (touch (n, 2) bool) and the pelvis slower than ``max_speed`` [m/s]."""
+    return touch.all(axis=1) & (pelvis_speed < max_speed)
+
+
+class Standing:
+    """The standing controller's per-character state for one walker, and its tick.
+
+    ``walker`` is a :class:`~synergait.controllers.physics.PhysicsWalker` (read duck-typed: its model,
+    data, index tables, heading and CPG reference; this module does not import it). The walker calls
+    :meth:`begin_stop` when a stopping character's step has ended, :meth:`request` on speed commands
+    and :meth:`tick` every control tick for its characters in ``STANDING`` / ``STARTING``; the tick
+    hands a character back with ``walker._resume_walking(c, foot)`` after the weight shift."""
+
+    def __init__(self, walker, gains: StandingGains | None = None):
+        self.w = walker
+        self.g = gains or StandingGains()
+        ref = walker.ref
+        self.hinge_index = {h: i for i, h in enumerate(ref.hinges)}
+        self.live = bool(walker.caps.live)
+        # the posture of a reference without a live CPG: its mean over a cycle (the CPG's amplitude-0 pose)
+        grid = np.arange(64) / 64.0
+        self.mean_posture = np.mean([np.asarray(ref.sample(float(p))[0], dtype=float) for p in grid], axis=0)
+        m = walker.model
+        self._gc = [ms * GRAVITY for ms in walker.subtree_mass]  # (H,) per character
+        self._jac = np.zeros((3, m.nv))
+        self.reset()
+
+    def reset(self) -> None:
+        n = self.w.n
+        self.kind = np.zeros(n, dtype=int)
+        self.t0 = np.zeros(n)
+        self.swing = np.full(n, -1)
+        self.liftoff = np.zeros((n, 2))
+        self.target = np.zeros((n, 2))
+        self.share0 = np.full(n, 0.5)  # right foot's share of the COM target, from ...
+        self.share1 = np.full(n, 0.5)  # ... to, over shift_s (start_shift_s when starting)
+        self.lead0 = np.zeros(n)  # forward lead of the COM target [m], from / to
+        self.lead1 = np.zeros(n)
+        self.walk = np.zeros(n, dtype=bool)
+        self.again = np.zeros(n, dtype=bool)  # a second closing step is due after the weight shift  # a walking speed is commanded
+        self.amp = np.ones(n)  # the CPG's synthesis amplitude set by this controller
+        self.stopped_at = np.full(n, np.nan)  # time the closing step's foot landed [s]
+
+    # ------------------------------------------------------------------ transitions
+    def share(self, c: int) -> tuple[float, float]:
+        """(right foot's share of the COM target, its forward lead [m]) of character ``c`` now."""
+        g, t = self.g, self.w.t
+        span = g.start_shift_s if self.w.mode[c] == STARTING else g.shift_s
+        a = float(smoothstep((t - self.t0[c]) / max(span, 1e-6)))
+        return self.share0[c] + (self.share1[c] - self.share0[c]) * a, self.lead0[c] + (self.lead1[c] - self.lead0[c]) * a
+
+    def begin_stop(self, c: int) -> None:
+        """Character ``c``'s last walking step has landed: the closing step of its rear foot."""
+        self.w.mode[c] = STANDING
+        self._servos_on(c)
+        self._begin_closing(c, 1 - int(self.w.stance[c]))
+
+    def _begin_closing(self, c: int, sw: int) -> None:
+        """A closing step of foot ``sw`` (0 left, 1 right) to beside the other foot (:meth:`_aim`)."""
+        self.kind[c] = CLOSING
+        self.swing[c] = sw
+        self.t0[c] = self.w.t
+        self.liftoff[c] = self._feet(c)[sw, :2]
+        self.share0[c] = self.share1[c] = float(1 - sw)
+        self.lead0[c] = self.lead1[c] = 0.0
+        self._aim(c)
+
+    def _aim(self, c: int) -> None:
+        """The closing step's target: beside the stance foot, ahead by the capture point's lead beyond
+        ``capture_ok`` (clamped to ``step_max``)."""
+        w, g, d = self.w, self.g, self.w.data
+        sw = self.swing[c]
+        st = 1 - sw
+        feet = self._feet(c)
+        pel = w.idx[c].body["pelvis"]
+        com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
+        h = w.yaw_cmd[c]
+        fwd = np.array([math.cos(h), math.sin(h)])
+        xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - feet[st, 2]]))[0]
+        lead = float(np.clip((xi - feet[st, :2]) @ fwd - g.capture_ok, 0.0, g.step_max))
+        sign = np.array([1.0 if sw == 0 else -1.0])
+        self.target[c] = side_by_side(feet[st][None], np.array([h]), sign, g.stance_width)[0] + lead * fwd
+
+    def begin_standing(self, c: int) -> None:
+        """Character ``c`` stands from the start (feet side by side)."""
+        self.kind[c] = DOUBLE
+        self.swing[c] = -1
+        self.t0[c] = self.w.t
+        self.share0[c] = self.share1[c] = 0.5
+        self.lead0[c] = self.lead1[c] = 0.0
+        self.amp[c] = 0.0
+        self.w.mode[c] = STANDING
+        self._servos_on(c)
+
+    def request(self, walk) -> None:
+        """Speed commands: ``walk`` (n,) bool, a walking speed is commanded."""
+        self.walk[:] = walk
+
+    def _begin_start(self, c: int) -> None:
+        g = self.g
+        a, lead = self.share(c)
+        f = int(g.start_foot)
+        self.kind[c] = SHIFT
+        self.t0[c] = self.w.t
+        self.share0[c], self.lead0[c] = a, lead
+        self.share1[c] = 0.5 + (f - 0.5) * g.start_share
+        self.lead1[c] = g.start_lead_m
+        self.w.mode[c] = STARTING
+
+    def _servos_on(self, c: int) -> None:
+        """Every servo of character ``c`` at the gain table's stiffness and damping (the walking
+        tick turns the stance hip's stiffness off; it sets them again when it takes over)."""
+        w = self.w
+        idx, m = w.idx[c], w.model
+        m.actuator_gainprm[idx.servo, 0] = w.kp
+        m.actuator_biasprm[idx.servo, 1] = -w.kp
+        m.actuator_biasprm[idx.servo, 2] = -w.kv
+        w._servo_stance[c] = -1
+
+    def _feet(self, c: int) -> np.ndarray:
+        d, fg = self.w.data, self.w.foot_geom[c]
+        return np.array([d.geom_xpos[fg["left"]], d.geom_xpos[fg["right"]]])
+
+    # ------------------------------------------------------------------ the tick
+    def transitions(self, chars) -> None:
+        """Mode and phase changes of characters ``chars`` (in STANDING / STARTING) before the tick."""
+        w, g, d = self.w, self.g, self.w.data
+        t = w.t
+        touch_n = w.config.contact_force_N
+        for c in chars:  # transitions
+            mode, kind = w.mode[c], self.kind[c]
+            if kind == CLOSING:
+                sw = self.swing[c]
+                prog = (t - self.t0[c]) / g.step_s
+                down = d.sensordata[w._touch_adr[c][("left", "right")[sw]]] > touch_n
+                if (down and prog > g.step_min_fraction) or prog > 1.5:
+                    feet = self._feet(c)
+                    h = w.yaw_cmd[c]
+                    stagger = (feet[sw, :2] - feet[1 - sw, :2]) @ np.array([math.cos(h), math.sin(h)])
+                    self.kind[c] = DOUBLE
+                    self.t0[c] = t
+                    self.swing[c] = -1
+                    # staggered: the weight onto the front foot, then the rear foot closes up
+                    self.again[c] = abs(stagger) > g.stagger_max
+                    front = sw if stagger > 0 else 1 - sw
+                    self.share0[c], self.share1[c] = float(1 - sw), (float(front) if self.again[c] else 0.5)
+                    self.stopped_at[c] = t
+                else:
+                    self._aim(c)
+            elif kind == DOUBLE and self.again[c] and t - self.t0[c] >= g.shift_s:
+                self.again[c] = False
+                self._begin_closing(c, 1 - int(round(self.share1[c])))
+            elif mode == STANDING and self.walk[c] and not self.again[c]:
+                self._begin_start(c)
+            elif mode == STARTING and not self.walk[c]:
+                a, lead = self.share(c)
+                self.kind[c] = DOUBLE
+                self.t0[c] = t
+                self.share0[c], self.share1[c], self.lead0[c], self.lead1[c] = a, 0.5, lead, 0.0
+                w.mode[c] = STANDING
+            elif mode == STARTING and t - self.t0[c] >= g.start_shift_s:
+                self.amp[c] = 1.0
+                if self.live:
+                    w.ref.cpg.set_amplitude(1.0, np.array([c]))
+                w._resume_walking(c, int(g.start_foot))
+
+    def tick(self, chars, q_live=None) -> np.ndarray:
+        """The balance law for characters ``chars`` (int array, in STANDING / STARTING); writes their
+        ctrl and returns their reference targets (len(chars), H)."""
+        w, g, d = self.w, self.g, self.w.data
+        # the CPG's amplitude: out while standing, in while starting
+        goal = (w.mode[chars] == STARTING).astype(float)
+        step = w.dt / max(g.fade_s, 1e-6)
+        amp = self.amp[chars] + np.clip(goal - self.amp[chars], -step, step)
+        if self.live and np.any(amp != self.amp[chars]):
+            w.ref.cpg.set_amplitude(amp, chars)
+        self.amp[chars] = amp
+        x = self._inputs(chars, q_live)
+        tgt, tau = stand_control(g, x, w.limbs, w.mass)
+        for k, c in enumerate(chars):
+            idx = w.idx[c]
+            d.ctrl[idx.servo] = tgt[k]
+            d.ctrl[idx.motor] = tau[k]
+        return x.posture
+
+    def _inputs(self, chars, q_live) -> StandInputs:
+        w, g, d, m = self.w, self.g, self.w.data, self.w.model
+        n, H = len(chars), w.H
+        q = np.empty((n, H))
+        posture = np.empty((n, H))
+        R = np.empty((n, 9))
+        com = np.empty((n, 3))
+        comv = np.empty((n, 3))
+        feet = np.empty((n, 2, 3))
+        feet_R = np.empty((n, 2, 9))
+        hips = np.empty((n, 2, 3))
+        support = np.zeros((n, 2))
+        com_target = np.empty((n, 2))
+        swing = self.swing[chars].copy()
+        want = np.zeros((n, 2))
+        prog = np.zeros(n)
+        axes = np.empty((n, H, 3))
+        anchors = np.empty((n, H, 3))
+        sub = np.empty((n, H, 3))
+        gc = np.empty((n, H))
+        jac = np.empty((n, 2, 3, 7))
+        for k, c in enumerate(chars):
+            idx, jnt = w.idx[c], w.jnt[c]
+            pel = idx.body["pelvis"]
+            q[k] = d.qpos[idx.qpos]
+            posture[k] = q_live[c] if (self.live and q_live is not None) else self.mean_posture
+            R[k] = d.xmat[pel]
+            com[k] = d.subtree_com[pel]
+            comv[k] = d.subtree_linvel[pel]
+            feet[k] = self._feet(c)
+            for s, side in enumerate(("left", "right")):
+                fb = idx.body[side + "_foot"]
+                feet_R[k, s] = d.xmat[fb]
+                hips[k, s] = d.xanchor[jnt[w.hip[side][0]]]
+                mujoco.mj_jac(m, d, self._jac, None, d.xpos[fb], fb)
+                jac[k, s] = self._jac[:, w._leg_dof[c][side]]
+            axes[k] = d.xaxis[jnt]
+            anchors[k] = d.xanchor[jnt]
+            sub[k] = d.subtree_com[w.jbody[c]]
+            gc[k] = self._gc[c]
+            a, lead = self.share(c)
+            if swing[k] >= 0:
+                st = 1 - swing[k]
+                support[k, st] = 1.0
+                p = (w.t - self.t0[c]) / g.step_s
+                prog[k] = p
+                sm = float(smoothstep(p))
+                want[k] = self.liftoff[c] + (self.target[c] - self.liftoff[c]) * sm
+            else:
+                support[k] = (1.0 - a, a)
+            h = w.yaw_cmd[c]
+            com_target[k] = (1.0 - a) * feet[k, 0, :2] + a * feet[k, 1, :2] + lead * np.array([math.cos(h), math.sin(h)])
+        return StandInputs(q, posture, R, com, comv, feet, feet_R, hips, w.yaw_cmd[chars].copy(), support, com_target,
+                           swing, want, prog, axes, anchors, sub, gc, jac)
+
+
+__all__ = ["WALKING", "STOPPING", "STANDING", "STARTING", "MODE_NAMES", "DOUBLE", "CLOSING", "SHIFT",
+           "StandingGains", "StandInputs", "capture_point", "stand_control", "stand_pose", "side_by_side",
+           "settled", "Standing"]

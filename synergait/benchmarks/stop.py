@@ -1,0 +1,157 @@
+"""``synergait bench stop``: walk, stop on a speed-0 command, stand, walk on again (physics walker).
+
+The walker walks ``--walk`` seconds (10), gets ``set_command(speed=0)``, stands ``--stand`` seconds (10)
+and gets the style's own speed again for ``--restart`` seconds (10) (controllers/standing.py: the
+step in progress ends, a closing step brings the feet side by side, standing balance; gait
+initiation by a weight shift onto the first stance foot).
+
+Keys: ``fell``; ``stop_time_s`` from the stop command until both feet are down (touch sensors above the
+walker's contact threshold) and the pelvis's horizontal speed is below 0.05 m/s (null if never);
+``standing_drift_m`` the pelvis's horizontal path length from then until the restart command;
+``restart_distance_m`` the pelvis's horizontal distance from the restart command to the end.
+``required`` states the issue's bounds (no fall, stop <= 3 s, drift <= 0.05 m, restart >= 5 m) and
+``passed`` whether this run meets them. ``--video FILE.mp4`` renders the run (tracking camera).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from synergait import cli_types as ct
+
+NAME = "stop"
+HELP = "walk 10 s, stop (speed 0), stand 10 s, walk 10 s: stop time, standing drift, restart distance"
+SETTLE_SPEED = 0.05  # [m/s] pelvis speed below which the walker counts as stopped
+REQUIRED = {"stop_time_s": 3.0, "standing_drift_m": 0.05, "restart_distance_m": 5.0}
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--clip", type=ct.clip(), default="walk", help="walking style (a model style or a looping clip file)")
+    p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
+                   help="gait targets: the live synergy CPG (default) or the clip spline")
+    p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
+                   help="balance gains JSON (default: shipped)")
+    p.add_argument("--walk", type=ct.seconds(0.5), default=10.0, help="walking time before the stop command [s]")
+    p.add_argument("--stand", type=ct.seconds(0.5), default=10.0, help="time from the stop to the restart command [s]")
+    p.add_argument("--restart", type=ct.seconds(0.5), default=10.0, help="walking time after the restart command [s]")
+    p.add_argument("--video", type=ct.output_file(".mp4"), default=None, help="render the run to this MP4 file")
+    p.add_argument("--fps", type=ct.integer(5, 240), default=30, help="video frame rate (default %(default)s)")
+    p.add_argument("--size", type=ct.size(640, 480), default="480x360", help="video WIDTHxHEIGHT (default %(default)s)")
+
+
+def check_args(args) -> None:
+    """A bad gains file is reported before any rollout; --fps / --size need --video."""
+    from synergait.errors import UsageError
+
+    if args.video is None and (args.fps != 30 or args.size != "480x360"):
+        raise UsageError("--fps / --size need --video")
+    if args.gains:
+        from synergait.controllers.balance import read_gains_file
+
+        read_gains_file(args.gains)
+
+
+def stop_and_restart(walker, walk_s: float, stand_s: float, restart_s: float, speed: float | None = None,
+                     callback=None) -> dict:
+    """Roll ``walker`` (one character, walking) through walk / stop / stand / restart and measure it
+    (the keys of this module's docstring, plus the mode at the end). ``speed``: the restart command
+    (default the reference's speed). ``callback(walker)`` after every tick."""
+    dt = walker.dt
+    k_stop = int(round(walk_s / dt))
+    k_go = k_stop + int(round(stand_s / dt))
+    k_end = k_go + int(round(restart_s / dt))
+    speed = float(walker.caps.speed_mps if speed is None else speed)
+    d, idx = walker.data, walker.idx[0]
+    touch = [walker._touch_adr[0][s] for s in ("left", "right")]
+    prev = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
+    settled_k, drift, at_go = None, 0.0, None
+    for k in range(k_end):
+        if k == k_stop:
+            walker.set_command(speed=0.0)
+        if k == k_go:
+            walker.set_command(speed=speed)
+            at_go = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
+        walker.step()
+        if callback is not None:
+            callback(walker)
+        xy = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
+        step = float(np.hypot(*(xy - prev)))
+        prev = xy
+        if k_stop <= k < k_go:
+            if settled_k is None:
+                down = all(d.sensordata[a] > walker.config.contact_force_N for a in touch)
+                if down and step / dt < SETTLE_SPEED:
+                    settled_k = k
+            else:
+                drift += step
+        if walker.fell[0]:
+            break
+    fell = bool(walker.fell[0])
+    end = d.qpos[idx.qpos_root:idx.qpos_root + 2]
+    out = {"fell": fell, "fall_time_s": None if not fell else float(walker.fall_time[0]),
+           "stop_time_s": None if settled_k is None else round((settled_k + 1 - k_stop) * dt, 3),
+           "standing_drift_m": None if settled_k is None else round(drift, 4),
+           "restart_distance_m": None if (fell or at_go is None) else round(float(np.hypot(*(end - at_go))), 3),
+           "walk_s": walk_s, "stand_s": stand_s, "restart_s": restart_s, "restart_speed_mps": round(speed, 4),
+           "mode_at_end": ("walking", "stopping", "standing", "starting")[int(walker.mode[0])]}
+    ok = (not fell and out["stop_time_s"] is not None and out["stop_time_s"] <= REQUIRED["stop_time_s"]
+          and out["standing_drift_m"] <= REQUIRED["standing_drift_m"]
+          and out["restart_distance_m"] is not None and out["restart_distance_m"] >= REQUIRED["restart_distance_m"])
+    out["required"] = {"fell": False, "stop_time_s_max": REQUIRED["stop_time_s"],
+                       "standing_drift_m_max": REQUIRED["standing_drift_m"],
+                       "restart_distance_m_min": REQUIRED["restart_distance_m"]}
+    out["passed"] = bool(ok)
+    return out
+
+
+def run(args) -> dict:
+    import time
+
+    if args.video:  # before mujoco is imported: the GL backend is chosen at import
+        from synergait.render import ensure_backend, ensure_ffmpeg
+
+        ensure_backend()
+        ensure_ffmpeg()
+    from synergait.controllers.balance import load_gains
+    from synergait.controllers.cpg_reference import make_reference
+    from synergait.controllers.physics import PhysicsWalker
+
+    walker = PhysicsWalker(make_reference(args.reference, args.clip), load_gains(args.gains), seed=0)
+    t0 = time.perf_counter()
+    if args.video:
+        from synergait.render import FrameRenderer, VideoWriter, parse_size
+
+        size = parse_size(args.size)
+        every = max(1, int(round(1.0 / (args.fps * walker.dt))))
+        with VideoWriter(args.video, size, args.fps) as video, \
+                FrameRenderer(walker.model, walker.data, walker.idx[0].body["pelvis"], size) as frames:
+            def frame(wk):
+                if wk.ticks % every == 0:
+                    video.send(frames.render())
+
+            out = stop_and_restart(walker, args.walk, args.stand, args.restart, callback=frame)
+        print(f"wrote {args.video}", file=sys.stderr)
+        out["video"] = args.video
+    else:
+        out = stop_and_restart(walker, args.walk, args.stand, args.restart)
+    wall = time.perf_counter() - t0
+    out = {"clip": args.clip, "reference": args.reference, **out,
+           "realtime_factor": round(walker.t / max(wall, 1e-9), 2)}
+    return out
+
+
+def format_text(r: dict) -> str:
+    def num(v, fmt):
+        return "never" if v is None else format(v, fmt)
+
+    state = f"FELL at {r['fall_time_s']:.2f} s" if r["fell"] else "stayed up"
+    return "\n".join([
+        f"stop and restart ({r['clip']}; walk {r['walk_s']:g} s, stand {r['stand_s']:g} s, walk {r['restart_s']:g} s): "
+        f"{state}, {'PASSED' if r['passed'] else 'FAILED'}",
+        f"  stop time        {num(r['stop_time_s'], '.2f')} s (required <= {REQUIRED['stop_time_s']:g})",
+        f"  standing drift   {num(r['standing_drift_m'], '.3f')} m (required <= {REQUIRED['standing_drift_m']:g})",
+        f"  restart distance {num(r['restart_distance_m'], '.2f')} m in {r['restart_s']:g} s "
+        f"(required >= {REQUIRED['restart_distance_m']:g})",
+    ])
