@@ -303,11 +303,24 @@ class PhysicsWalker:
             d.qpos[idx.qpos] = q0
             d.qvel[idx.qvel_root:idx.qvel_root + 6] = 0.0
             d.qvel[idx.qvel] = 0.0
-        mujoco.mj_kinematics(m, d)
-        for c, idx in enumerate(self.idx):
-            low = min(self._foot_low(c, s) for s in SIDES)
-            d.qpos[idx.qpos_root + 2] -= low - 0.001
-            d.ctrl[idx.servo] = q0
+        hi = st.hinge_index
+        lean = np.zeros(self.n)  # whole-body lean about the ankles [rad] that puts the COM over the feet
+        for _ in range(3):
+            mujoco.mj_forward(m, d)
+            for c, (idx, pose) in enumerate(zip(self.idx, self.poses)):
+                feet = st._feet(c)
+                off = d.subtree_com[idx.body["pelvis"]][:2] - feet[:, :2].mean(axis=0)
+                ahead = math.cos(pose.yaw) * off[0] + math.sin(pose.yaw) * off[1]
+                lean[c] -= ahead / max(d.subtree_com[idx.body["pelvis"]][2] - feet[0, 2], 0.3)
+                for s in SIDES:
+                    d.qpos[idx.qpos[hi[f"{s}_hip_y"]]] = q0[hi[f"{s}_hip_y"]] + lean[c]
+                    d.qpos[idx.qpos[hi[f"{s}_ankle_y"]]] = q0[hi[f"{s}_ankle_y"]] - lean[c]
+            mujoco.mj_kinematics(m, d)
+            for c, idx in enumerate(self.idx):
+                low = min(self._foot_low(c, s) for s in SIDES)
+                d.qpos[idx.qpos_root + 2] -= low - 0.001
+        for idx in self.idx:
+            d.ctrl[idx.servo] = d.qpos[idx.qpos]
         mujoco.mj_forward(m, d)
         for c in range(self.n):
             st.begin_standing(c)
@@ -521,6 +534,8 @@ class PhysicsWalker:
                       - g.speed_ki * vi + g.step_speed_ff * (v_des - v_nom))  # balance.placement_target, fused
                 ty = (g.ip_lat * v_l * math.sqrt(hg + v_l * v_l * IG2) + lat_sign * g.step_width
                       - g.turn_placement * v_f * turn_rate[c] * hg)  # outward of a curve
+                if standing and self.mode[c] == STOPPING:  # the last step lands on the capture point
+                    tx = max(tx, self.standing.g.stop_sag * v_f * math.sqrt(hg + v_f * v_f * IG2))
                 foot = xpos[idx.body[sw + "_foot"]]
                 fxw, fyw = foot[0] - com[0], foot[1] - com[1]
                 fn_f, fn_l = ch * fxw + sh * fyw, -sh * fxw + ch * fyw  # heading frame, from the COM

@@ -70,11 +70,15 @@ class StandingGains:
     ankle_kd_sag: float = 0.8  # [rad s/m]
     ankle_kp_lat: float = 3.0
     ankle_kd_lat: float = 0.8
-    ankle_max: float = 0.15  # clamp of the ankle offset [rad]
+    ankle_max: float = 0.25  # clamp of the ankle offset [rad]
     # hip strategy: pelvis pitch offset per metre of capture point beyond hip_reach
     hip_gain: float = 2.0  # [rad/m]
     hip_reach: float = 0.06  # [m]
     hip_max: float = 0.35  # [rad]
+    # double support: the weight moves toward the foot the capture point heads for, by this x its
+    # offset from the COM target along the line between the feet (in units of that line's length)
+    share_gain: float = 1.0
+    share_min: float = 0.2  # neither foot carries less than this share in double support (it would lift)
     weight_support: float = 1.0  # body weight carried through the support legs' Jacobian transpose (fraction)
     stance_width: float = 0.17  # distance of the two feet's centres when standing [m] (hip width)
     # closing step of gait termination
@@ -82,15 +86,19 @@ class StandingGains:
     step_lift: float = 0.6  # swing knee flexion at mid-swing [rad]
     step_reach_knee: float = 0.0  # swing knee angle at the swing's end [rad]: the foot reaches for the floor
     step_support_knee: float = -0.3  # support knee during a closing step [rad]
-    step_track: float = 1.0  # fraction of the swing foot's path error corrected per tick
+    step_track: float = 0.5  # fraction of the swing foot's path error corrected per tick
     step_min_fraction: float = 0.6  # its touch-down counts after this fraction of the swing
     shift_s: float = 0.6  # after the closing step the COM target moves to the feet's middle over this [s]
     # the closing step lands ahead of beside-the-stance-foot by the capture point's lead over the stance
     # foot's centre beyond capture_ok (up to step_max): a fast stop brakes with a longer last step; the
     # feet then stand staggered and, beyond stagger_max, the rear foot closes up in a second step
-    capture_ok: float = -0.05  # [m] (negative: past the capture point)
+    capture_ok: float = 0.02  # [m] (negative: past the capture point)
     step_max: float = 0.5  # [m]
-    stagger_max: float = 0.08  # [m]
+    stagger_max: float = 0.15  # [m]
+    # the stopping step (the walking tick's last) lands this x the inverted pendulum's capture step
+    # v sqrt(h/g + v^2/(4 g^2)) ahead of the COM (at least where the walking placement puts it)
+    stop_sag: float = 1.0
+    close_speed: float = 0.1  # a closing step starts once the COM is slower than this [m/s]
     fade_s: float = 0.6  # the CPG's synthesis amplitude fades out (stop) or in (start) over this [s]
     # gait initiation: the COM target moves over the first stance foot (this share of the way from
     # the middle) and start_lead_m ahead, over start_shift_s, then the walking tick takes over
@@ -110,12 +118,14 @@ class StandInputs(NamedTuple):
     comv: np.ndarray  # (n, 3)
     feet: np.ndarray  # (n, 2, 3) foot geom centres, left and right
     feet_R: np.ndarray  # (n, 2, 9) foot rotations
+    ankles: np.ndarray  # (n, 2, 3) ankle joint positions (foot bodies)
     hips: np.ndarray  # (n, 2, 3) hip anchors
     heading: np.ndarray  # (n,) the walking heading [rad]
     support: np.ndarray  # (n, 2) share of the body weight each foot carries (0 for a swing foot)
     com_target: np.ndarray  # (n, 2) [m]
     swing: np.ndarray  # (n,) int: the swinging foot, -1 none
     swing_want: np.ndarray  # (n, 2) the swing foot's path point now [m]
+    swing_target: np.ndarray  # (n, 2) where the swing foot lands [m]
     swing_progress: np.ndarray  # (n,) fraction of the swing done
     axes: np.ndarray  # (n, H, 3) hinge axes
     anchors: np.ndarray  # (n, H, 3)
@@ -129,8 +139,24 @@ def capture_point(e, v, h):
     return e + v / np.sqrt(GRAVITY / np.maximum(h, 0.3))[:, None]
 
 
-def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float):
-    """Servo targets and motor torques (n, H), (n, H) of one standing tick (see the module docstring)."""
+def support_knees(hips, ankles, support, thigh: float, shin: float, knee: float):
+    """Knee angles (n, 2) [rad] (negative is flexion) that put each support leg's hip at one height
+    above its ankle: the height of a vertical leg bent at ``knee``, lowered where a leg's horizontal
+    hip-to-ankle offset would need more than its full length (a staggered stance). ``support`` (n, 2)
+    > 0 marks support legs; the others get ``knee``."""
+    reach = thigh + shin - 0.002  # [m] short of straight (a straight knee has no leverage)
+    h0 = np.sqrt(thigh * thigh + shin * shin + 2.0 * thigh * shin * np.cos(knee))  # knee: scalar or (n, 1)
+    horiz2 = np.sum((hips[..., :2] - ankles[..., :2]) ** 2, axis=-1)  # (n, 2)
+    h_max = np.sqrt(np.maximum(reach * reach - horiz2, 0.01))
+    h = np.minimum(np.reshape(h0, (-1,)), np.where(support > 0, h_max, np.inf).min(axis=1))[:, None]  # (n, 1)
+    L2 = np.minimum(horiz2 + h * h, reach * reach)
+    cos_k = np.clip((L2 - thigh * thigh - shin * shin) / (2.0 * thigh * shin), -1.0, 1.0)
+    return np.where(support > 0, -np.arccos(cos_k), knee)
+
+
+def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: float = 0.421, shin: float = 0.41):
+    """Servo targets and motor torques (n, H), (n, H) of one standing tick (see the module docstring);
+    ``thigh``, ``shin`` [m]: the leg's segment lengths (hip to knee, knee to ankle)."""
     n = x.q.shape[0]
     q = x.q
     tgt = x.posture.copy()
@@ -144,6 +170,19 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float):
     d_ank_y = np.clip(g.ankle_kp_sag * e[:, 0] + g.ankle_kd_sag * v[:, 0], -g.ankle_max, g.ankle_max)
     d_ank_x = -np.clip(g.ankle_kp_lat * e[:, 1] + g.ankle_kd_lat * v[:, 1], -g.ankle_max, g.ankle_max)
     tau = gravity_compensation(x.axes, x.anchors, x.subtree_com, x.gc_weight)
+    closing = x.swing >= 0
+    support = x.support.copy()
+    u = x.feet[:, 1, :2] - x.feet[:, 0, :2]  # left to right foot
+    xi_w = capture_point(x.com[:, :2] - x.com_target, x.comv[:, :2], h)
+    p = np.sum(xi_w * u, axis=1) / np.maximum(np.sum(u * u, axis=1), 1e-4)
+    a = np.clip(support[:, 1] + g.share_gain * p, g.share_min, 1.0 - g.share_min)
+    support[~closing] = np.stack([1.0 - a, a], axis=1)[~closing]
+    # the support knees set one hip height for both legs; in a closing step the swing foot's target counts
+    # as a support point, so that the support leg crouches enough for the swing leg to reach the floor
+    ank = x.ankles.copy()
+    ank[closing, x.swing[closing], :2] = x.swing_target[closing]
+    knees = support_knees(x.hips, ank, np.ones((n, 2)), thigh, shin,
+                          np.where(closing, g.step_support_knee, g.knee)[:, None])
     for s in (0, 1):
         hy, hx, hz = limbs.hip[s]
         kn, ay = limbs.knee[s], limbs.ankle_y[s]
@@ -154,14 +193,14 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float):
         tgt[sup, hy] = q[sup, hy] + (pitch[sup] - pitch_d[sup])
         tgt[sup, hx] = q[sup, hx] + roll[sup]
         tgt[sup, hz] = q[sup, hz] + wrap(yaw[sup] - x.heading[sup])
-        tgt[sup, kn] = np.where(x.swing[sup] >= 0, g.step_support_knee, g.knee)
+        tgt[sup, kn] = knees[sup, s]
         tgt[sup, ay] = q[sup, ay] + d_ank_y[sup]
         tgt[sup, ax] = q[sup, ax] + d_ank_x[sup]
         tgt[sup, az] = 0.0
         leg = limbs.leg[s]
         tau[np.ix_(sup, leg)] = 0.0  # no gravity compensation on a support leg: the weight support instead
         f = np.zeros((n, 3))
-        f[:, 2] = x.support[:, s] * g.weight_support * mass * GRAVITY
+        f[:, 2] = support[:, s] * g.weight_support * mass * GRAVITY
         tau[:, leg] -= np.einsum("nj,njk->nk", f, x.jac[:, s])
         if swing.any():
             foot, hip = x.feet[swing, s], x.hips[swing, s]
@@ -230,6 +269,10 @@ class Standing:
         m = walker.model
         self._gc = [ms * GRAVITY for ms in walker.subtree_mass]  # (H,) per character
         self._jac = np.zeros((3, m.nv))
+        # segment lengths from the model: hip to knee (shin body's offset), knee to ankle (foot body's)
+        body = walker.idx[0].body
+        self.thigh = float(np.linalg.norm(m.body_pos[body["left_shin"]]))
+        self.shin = float(np.linalg.norm(m.body_pos[body["left_foot"]]))
         self.reset()
 
     def reset(self) -> None:
@@ -324,6 +367,11 @@ class Standing:
         m.actuator_biasprm[idx.servo, 2] = -w.kv
         w._servo_stance[c] = -1
 
+    def _slow(self, c: int) -> bool:
+        """The centre of mass of character ``c`` moves slower than ``close_speed`` (a closing step may start)."""
+        v = self.w.data.subtree_linvel[self.w.idx[c].body["pelvis"]]
+        return math.hypot(v[0], v[1]) < self.g.close_speed
+
     def _feet(self, c: int) -> np.ndarray:
         d, fg = self.w.data, self.w.foot_geom[c]
         return np.array([d.geom_xpos[fg["left"]], d.geom_xpos[fg["right"]]])
@@ -354,7 +402,7 @@ class Standing:
                     self.stopped_at[c] = t
                 else:
                     self._aim(c)
-            elif kind == DOUBLE and self.again[c] and t - self.t0[c] >= g.shift_s:
+            elif kind == DOUBLE and self.again[c] and t - self.t0[c] >= g.shift_s and self._slow(c):
                 self.again[c] = False
                 self._begin_closing(c, 1 - int(round(self.share1[c])))
             elif mode == STANDING and self.walk[c] and not self.again[c]:
@@ -383,7 +431,7 @@ class Standing:
             w.ref.cpg.set_amplitude(amp, chars)
         self.amp[chars] = amp
         x = self._inputs(chars, q_live)
-        tgt, tau = stand_control(g, x, w.limbs, w.mass)
+        tgt, tau = stand_control(g, x, w.limbs, w.mass, self.thigh, self.shin)
         for k, c in enumerate(chars):
             idx = w.idx[c]
             d.ctrl[idx.servo] = tgt[k]
@@ -400,6 +448,7 @@ class Standing:
         comv = np.empty((n, 3))
         feet = np.empty((n, 2, 3))
         feet_R = np.empty((n, 2, 9))
+        ankles = np.empty((n, 2, 3))
         hips = np.empty((n, 2, 3))
         support = np.zeros((n, 2))
         com_target = np.empty((n, 2))
@@ -423,6 +472,7 @@ class Standing:
             for s, side in enumerate(("left", "right")):
                 fb = idx.body[side + "_foot"]
                 feet_R[k, s] = d.xmat[fb]
+                ankles[k, s] = d.xpos[fb]
                 hips[k, s] = d.xanchor[jnt[w.hip[side][0]]]
                 mujoco.mj_jac(m, d, self._jac, None, d.xpos[fb], fb)
                 jac[k, s] = self._jac[:, w._leg_dof[c][side]]
@@ -442,8 +492,8 @@ class Standing:
                 support[k] = (1.0 - a, a)
             h = w.yaw_cmd[c]
             com_target[k] = (1.0 - a) * feet[k, 0, :2] + a * feet[k, 1, :2] + lead * np.array([math.cos(h), math.sin(h)])
-        return StandInputs(q, posture, R, com, comv, feet, feet_R, hips, w.yaw_cmd[chars].copy(), support, com_target,
-                           swing, want, prog, axes, anchors, sub, gc, jac)
+        return StandInputs(q, posture, R, com, comv, feet, feet_R, ankles, hips, w.yaw_cmd[chars].copy(), support, com_target,
+                           swing, want, self.target[chars].copy(), prog, axes, anchors, sub, gc, jac)
 
 
 __all__ = ["WALKING", "STOPPING", "STANDING", "STARTING", "MODE_NAMES", "DOUBLE", "CLOSING", "SHIFT",

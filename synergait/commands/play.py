@@ -56,6 +56,9 @@ def register(sub) -> None:
                    help="hinge-velocity noise at start [rad/s] (default 0)")
     p.add_argument("--characters", type=ct.integer(1, MAX_CHARACTERS), default=None,
                    help="number of characters side by side (default 1)")
+    p.add_argument("--start", choices=("walking", "standing"), default=None,
+                   help="physics: start in mid-stride at walking speed (default) or at rest on both feet, setting "
+                        "off at once (weight shift onto the left foot, then the first step)")
     p.add_argument("--viewer", action="store_true", help="open the interactive MuJoCo viewer")
     p.add_argument("--video", type=ct.output_file(".mp4"), default=None, help="render offscreen to this MP4 file")
     p.add_argument("--fps", type=ct.integer(MIN_FPS, MAX_FPS), default=None,
@@ -71,7 +74,7 @@ MIN_SECONDS = 0.5  # [s]: a few control ticks and video frames
 MAX_INIT_NOISE = 50.0  # [rad/s]
 MIN_FPS, MAX_FPS = 5, 240
 FRAME_BUFFER = (640, 480)
-_DEFAULTS = {"clip": "walk", "robot": "humanoid", "init_noise": 0.0, "characters": 1, "fps": 30, "size": "480x360"}
+_DEFAULTS = {"start": "walking", "clip": "walk", "robot": "humanoid", "init_noise": 0.0, "characters": 1, "fps": 30, "size": "480x360"}
 
 
 def check_args(args) -> None:
@@ -88,11 +91,12 @@ def check_args(args) -> None:
     if biped and not args.physics:
         raise UsageError("--robot servo_biped needs --physics")
     clip_options = {"clip", "mapping", "cycle"}
-    used = {"physics": clip_options | {"reference", "gains", "init_noise", "characters", "fps", "size", "bvh"},
+    used = {"physics": clip_options | {"reference", "gains", "init_noise", "characters", "fps", "size", "bvh", "start"},
             "servo biped physics": {"reference"},
             "--kinematic": clip_options | {"fps", "size", "bvh"},
             "clip playback": clip_options | {"size"}}[mode]
-    for name in ("clip", "mapping", "cycle", "bvh", "reference", "gains", "init_noise", "characters", "fps", "size"):
+    for name in ("clip", "mapping", "cycle", "bvh", "reference", "gains", "init_noise", "characters", "fps", "size",
+                 "start"):
         if getattr(args, name) is not None and name not in used:
             raise UsageError(f"--{name.replace('_', '-')} has no effect in {mode} mode")
     if args.reference == "pattern" and not biped:
@@ -128,8 +132,11 @@ def _walker(args):
     if args.reference == "pattern":
         raise SystemExit("synergait: error: --reference pattern is for --robot servo_biped")
     ref = _file_reference(args) if _is_bvh(args.clip) else make_reference(args.reference or "cpg", args.clip)
-    return PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
-                         init_noise=args.init_noise)
+    walker = PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
+                           init_noise=args.init_noise, start=args.start)
+    if args.start == "standing":  # set off at once: gait initiation from rest (controllers/standing.py)
+        walker.set_command(speed=walker.caps.speed_mps)
+    return walker
 
 
 def _is_bvh(clip: str) -> bool:
@@ -231,6 +238,7 @@ def run(args) -> int:
     m = dict(result.metrics)
     m["clip"] = args.clip
     m["reference"] = args.reference or "cpg"
+    m["start"] = args.start
     if args.video:
         m["video"] = args.video
     if record is not None:

@@ -1,0 +1,104 @@
+"""Standing balance and gait initiation of the physics walker (controllers/standing.py), short rollouts.
+
+Gait termination (walk -> speed 0 -> stand) is measured by ``synergait bench stop --json``; it does not
+yet meet the issue's bounds (see the benchmark), so no test claims it here.
+"""
+
+import numpy as np
+import pytest
+
+from synergait.controllers.cpg_reference import make_reference
+from synergait.controllers.errors import ControllerError
+from synergait.controllers.physics import PhysicsWalker
+from synergait.controllers.standing import STANDING, STARTING, STOPPING, WALKING, StandingGains, support_knees
+
+
+@pytest.fixture(scope="module")
+def ref():
+    return make_reference("cpg", "walk")
+
+
+def _touch(w):
+    return [w.data.sensordata[w._touch_adr[0][s]] > w.config.contact_force_N for s in ("left", "right")]
+
+
+def test_quiet_stance_holds_still(ref):
+    w = PhysicsWalker(ref, start="standing")
+    assert w.mode[0] == STANDING
+    p0 = w.pelvis_pos()[0].copy()
+    r = w.run(3.0)
+    assert not r.fell[0]
+    assert all(_touch(w))  # both feet down
+    travel = np.linalg.norm(np.diff(r.pelvis[0, :, :2], axis=0), axis=1).sum()
+    assert travel < 0.05, travel  # horizontal pelvis path over 3 s [m]
+    assert np.linalg.norm(r.pelvis[0, -1, :2] - r.pelvis[0, -101, :2]) < 0.005  # at rest in the last second
+    assert abs(r.pelvis[0, -1, 2] - p0[2]) < 0.03
+
+
+def test_small_push_absorbed_in_place(ref):
+    w = PhysicsWalker(ref, start="standing")
+    pel = w.idx[0].body["pelvis"]
+    w.run(1.0)
+    start = w.pelvis_pos()[0, :2].copy()
+
+    def push(wk):  # 10 N s forward over 0.2 s (the benchmark-style disturbance, not a controller force)
+        wk.data.xfrc_applied[pel, :3] = (50.0, 0.0, 0.0) if wk.t < 1.2 else 0.0
+
+    r = w.run(2.5, callback=push)
+    assert not r.fell[0]
+    assert all(_touch(w))
+    assert w.mode[0] == STANDING
+    assert np.linalg.norm(w.pelvis_pos()[0, :2] - start) < 0.06  # back over its feet, no step
+
+
+def test_start_from_standing_walks(ref):
+    w = PhysicsWalker(ref, start="standing")
+    p0 = w.pelvis_pos()[0, :2].copy()
+    w.set_command(speed=ref.speed_mps)
+    assert w.mode[0] == STANDING  # the weight shift begins at the next tick
+    w.step()
+    assert w.mode[0] == STARTING
+    r = w.run(4.0)
+    assert not r.fell[0]
+    assert w.mode[0] == WALKING
+    assert np.linalg.norm(w.pelvis_pos()[0, :2] - p0) > 1.0  # [m] in 4 s
+
+
+def test_speed_commands_switch_modes_per_character(ref):
+    w = PhysicsWalker(ref, n_characters=2, poses=[(0.0, 0.0, 0.88, 0.0), (0.0, 2.0, 0.88, 0.0)])
+    v0 = w.speed_cmd.copy()
+    w.set_command(speed=np.array([0.0, 0.8]))
+    assert list(w.mode) == [STOPPING, WALKING]
+    assert w.speed_cmd[0] == v0[0]  # the stopping character finishes its step at the speed it walked
+    assert w.speed_cmd[1] == 0.8
+    w.set_command(speed=0.9)
+    assert list(w.mode) == [WALKING, WALKING]
+    with pytest.raises(ControllerError, match="start='sitting'"):
+        PhysicsWalker(ref, start="sitting")
+
+
+def test_walking_unchanged_without_a_stop(ref):
+    """The mode hook costs the walking tick nothing: a walk with a (non-stopping) speed command is the
+    same rollout as one without it."""
+    a = PhysicsWalker(ref).run(1.5)
+    w = PhysicsWalker(ref)
+    w.set_command(speed=ref.speed_mps)
+    b = w.run(1.5)
+    assert np.array_equal(a.pelvis, b.pelvis)
+
+
+def test_support_knees_lower_the_hips_for_a_staggered_stance():
+    g = StandingGains()
+    hips = np.array([[[0.0, 0.1, 0.9], [0.0, -0.1, 0.9]]])
+    side_by_side = np.array([[[0.0, 0.1, 0.0], [0.0, -0.1, 0.0]]])
+    staggered = np.array([[[0.4, 0.1, 0.0], [-0.1, -0.1, 0.0]]])
+    k0 = support_knees(hips, side_by_side, np.ones((1, 2)), 0.421, 0.41, g.knee)
+    np.testing.assert_allclose(k0, g.knee, atol=1e-6)  # vertical legs: the standing bend
+    k1 = support_knees(hips, staggered, np.ones((1, 2)), 0.421, 0.41, g.knee)[0]
+    a, b = 0.421, 0.41
+    length = np.sqrt(a * a + b * b + 2 * a * b * np.cos(k1))  # hip-ankle distance of each leg
+    horiz = np.array([0.4, 0.1])
+    height = np.sqrt(length ** 2 - horiz ** 2)
+    assert abs(height[0] - height[1]) < 1e-6  # one hip height for both legs ...
+    assert height[0] < np.sqrt(a * a + b * b + 2 * a * b * np.cos(g.knee)) - 0.05  # ... lowered for the long leg
+    assert k1[1] < k1[0] < 0.0  # the short (rear) leg bends more
