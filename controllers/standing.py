@@ -80,7 +80,7 @@ class StandingGains:
     share_gain: float = 1.0
     share_min: float = 0.2  # neither foot carries less than this share in double support (it would lift)
     weight_support: float = 1.0  # body weight carried through the support legs' Jacobian transpose (fraction)
-    stance_width: float = 0.17  # distance of the two feet's centres when standing [m] (hip width)
+    stance_width: float = 0.22  # distance of the two feet's centres after a closing step [m] (hip width 0.17)
     # closing step of gait termination
     step_s: float = 0.45  # duration of the swing [s]
     step_lift: float = 0.6  # swing knee flexion at mid-swing [rad]
@@ -194,8 +194,9 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: f
         tgt[sup, hx] = q[sup, hx] + roll[sup]
         tgt[sup, hz] = q[sup, hz] + wrap(yaw[sup] - x.heading[sup])
         tgt[sup, kn] = knees[sup, s]
-        tgt[sup, ay] = q[sup, ay] + d_ank_y[sup]
-        tgt[sup, ax] = q[sup, ax] + d_ank_x[sup]
+        _, fp_s, fr_s = pelvis_angles(x.feet_R[:, s])  # a support foot is held level on the floor
+        tgt[sup, ay] = q[sup, ay] - fp_s[sup] + d_ank_y[sup]
+        tgt[sup, ax] = q[sup, ax] - fr_s[sup] + d_ank_x[sup]
         tgt[sup, az] = 0.0
         leg = limbs.leg[s]
         tau[np.ix_(sup, leg)] = 0.0  # no gravity compensation on a support leg: the weight support instead
