@@ -373,6 +373,9 @@ class PhysicsWalker:
             s = np.broadcast_to(np.asarray(speed, dtype=float), (self.n,))
             stop = s <= self.standing.g.stop_speed_mps  # these stop (controllers/standing.py); the walking
             self.speed_cmd[~stop] = s[~stop]  # tick finishes their step at the speed they walked
+            for c in np.flatnonzero(stop & (self.mode == WALKING)):
+                half = (self.ref.strike_phase[SIDES[1 - self.stance[c]]] - self.ref.strike_phase[SIDES[self.stance[c]]]) % 1.0
+                self.standing.stop_requested(int(c), float((self.phase[c] - self.step_start[c]) / half))
             self.mode[stop & (self.mode == WALKING)] = STOPPING
             self.mode[~stop & (self.mode == STOPPING)] = WALKING
             self.standing.request(~stop)
