@@ -373,9 +373,6 @@ class PhysicsWalker:
             s = np.broadcast_to(np.asarray(speed, dtype=float), (self.n,))
             stop = s <= self.standing.g.stop_speed_mps  # these stop (controllers/standing.py); the walking
             self.speed_cmd[~stop] = s[~stop]  # tick finishes their step at the speed they walked
-            for c in np.flatnonzero(stop & (self.mode == WALKING)):
-                half = (self.ref.strike_phase[SIDES[1 - self.stance[c]]] - self.ref.strike_phase[SIDES[self.stance[c]]]) % 1.0
-                self.standing.stop_requested(int(c), float((self.phase[c] - self.step_start[c]) / half))
             self.mode[stop & (self.mode == WALKING)] = STOPPING
             self.mode[~stop & (self.mode == STOPPING)] = WALKING
             self.standing.request(~stop)
@@ -517,6 +514,8 @@ class PhysicsWalker:
             v_f, v_l = ch * comv[0] + sh * comv[1], -sh * comv[0] + ch * comv[1]
             lat_sign = 1.0 if sw == "left" else -1.0
             v_des = self.speed_cmd[c] * g.speed_scale
+            if standing and self.mode[c] == STOPPING:  # the stopping step brakes (controllers/standing.py)
+                v_des *= self.standing.g.stop_speed_scale
             e_lean = min(max(v_des - v_f, -g.lean_speed_max), g.lean_speed_max)
             pitch_d = pitch_r + g.lean + g.lean_speed * e_lean  # leaning into a speed-up
             roll_d = roll_r * g.roll_scale

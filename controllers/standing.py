@@ -73,45 +73,34 @@ class StandingGains:
     ankle_max: float = 0.25  # clamp of the ankle offset [rad]
     parallel: float = 1.0  # share of the lateral ankle offset also applied (opposite) to the support hips
     # hip strategy: pelvis pitch offset per metre of capture point beyond hip_reach
-    hip_gain: float = 2.0  # [rad/m]
+    hip_gain: float = 0.0  # [rad/m] (off: 2.0 made the bench stop fall, see the report)
     hip_reach: float = 0.06  # [m]
     hip_max: float = 0.35  # [rad]
     # double support: the weight moves toward the foot the capture point heads for, by this x its
     # offset from the COM target along the line between the feet (in units of that line's length)
     share_gain: float = 1.0
     share_min: float = 0.2  # neither foot carries less than this share in double support (it would lift)
-    seek_drop: float = 0.0  # [m]
-    knee_from_target: float = 0.0  # 1: support knees from the hips' place with the COM on target, 0: from where they are
     weight_support: float = 1.0  # body weight carried through the support legs' Jacobian transpose (fraction)
     stance_width: float = 0.22  # distance of the two feet's centres after a closing step [m] (hip width 0.17)
     # closing step of gait termination
     step_s: float = 0.45  # duration of the swing [s]
     step_lift: float = 0.6  # swing knee flexion at mid-swing [rad]
-    step_reach_knee: float = 0.05  # added to the swing knee's floor-reaching bend at the swing's end [rad] (reach a little lower)
+    step_reach_knee: float = 0.0  # swing knee angle at the swing's end [rad]: the foot reaches for the floor
     step_support_knee: float = -0.3  # support knee during a closing step [rad]
     step_track: float = 0.5  # fraction of the swing foot's path error corrected per tick
-    step_min_fraction: float = 0.5  # its touch-down counts after this fraction of the swing
-    step_late_reach: float = 0.5  # [rad per swing duration] the swing knee straightens on after the swing's end
-    step_timeout: float = 2.5  # a swing foot that has not touched down by this fraction of the swing counts as down
-    step_reach_at: float = 0.7  # the swing foot is over its target (and lowered) by this fraction of the swing
-    # recovery step: in double support, a capture point more than recover_reach ahead of the front foot's
-    # centre (heading frame) makes the rear foot step to it (after recover_wait_s in double support)
-    recover_reach: float = 0.12  # [m] (the toe is 0.09 m ahead of the foot's centre)
-    recover_wait_s: float = 0.15
+    step_min_fraction: float = 0.6  # its touch-down counts after this fraction of the swing
     shift_s: float = 0.6  # after the closing step the COM target moves to the feet's middle over this [s]
     # the closing step lands ahead of beside-the-stance-foot by the capture point's lead over the stance
     # foot's centre beyond capture_ok (up to step_max): a fast stop brakes with a longer last step; the
     # feet then stand staggered and, beyond stagger_max, the rear foot closes up in a second step
     capture_ok: float = 0.02  # [m] (negative: past the capture point)
     step_max: float = 0.5  # [m]
-    step_max_lat: float = 0.4  # [m] widest closing step
     stagger_max: float = 0.15  # [m]
     # the stopping step (the walking tick's last) lands this x the inverted pendulum's capture step
     # v sqrt(h/g + v^2/(4 g^2)) ahead of the COM (at least where the walking placement puts it)
     stop_sag: float = 1.0
-    stop_late: float = 1.5  # a stop command after this fraction of a step ends the walk a step later
-    close_speed: float = 0.1  # a closing step starts once the COM is slower than this [m/s] ...
-    close_wait_max_s: float = 0.6  # ... or after this long [s] (0: at once)
+    stop_speed_scale: float = 0.0  # the stopping step's desired speed (balance feedback), x the walking speed (0: it brakes)
+    close_speed: float = 0.1  # a closing step starts once the COM is slower than this [m/s]
     fade_s: float = 0.6  # the CPG's synthesis amplitude fades out (stop) or in (start) over this [s]
     # gait initiation: the COM target moves over the first stance foot (this share of the way from
     # the middle) and start_lead_m ahead, over start_shift_s, then the walking tick takes over
@@ -132,7 +121,6 @@ class StandInputs(NamedTuple):
     feet: np.ndarray  # (n, 2, 3) foot geom centres, left and right
     feet_R: np.ndarray  # (n, 2, 9) foot rotations
     ankles: np.ndarray  # (n, 2, 3) ankle joint positions (foot bodies)
-    touch: np.ndarray  # (n, 2) bool: the foot's touch sensor is above the contact threshold
     hips: np.ndarray  # (n, 2, 3) hip anchors
     heading: np.ndarray  # (n,) the walking heading [rad]
     support: np.ndarray  # (n, 2) share of the body weight each foot carries (0 for a swing foot)
@@ -153,17 +141,16 @@ def capture_point(e, v, h):
     return e + v / np.sqrt(GRAVITY / np.maximum(h, 0.3))[:, None]
 
 
-def support_knees(hips, ankles, support, thigh: float, shin: float, knee, drop=0.0):
+def support_knees(hips, ankles, support, thigh: float, shin: float, knee: float):
     """Knee angles (n, 2) [rad] (negative is flexion) that put each support leg's hip at one height
     above its ankle: the height of a vertical leg bent at ``knee``, lowered where a leg's horizontal
     hip-to-ankle offset would need more than its full length (a staggered stance). ``support`` (n, 2)
-    > 0 marks support legs; the others get ``knee``. ``drop`` (n,) [m]: the hips that much lower still."""
+    > 0 marks support legs; the others get ``knee``."""
     reach = thigh + shin - 0.002  # [m] short of straight (a straight knee has no leverage)
     h0 = np.sqrt(thigh * thigh + shin * shin + 2.0 * thigh * shin * np.cos(knee))  # knee: scalar or (n, 1)
     horiz2 = np.sum((hips[..., :2] - ankles[..., :2]) ** 2, axis=-1)  # (n, 2)
     h_max = np.sqrt(np.maximum(reach * reach - horiz2, 0.01))
-    h = np.minimum(np.reshape(h0, (-1,)), np.where(support > 0, h_max, np.inf).min(axis=1))  # (n,)
-    h = (h - drop)[:, None]
+    h = np.minimum(np.reshape(h0, (-1,)), np.where(support > 0, h_max, np.inf).min(axis=1))[:, None]  # (n, 1)
     L2 = np.minimum(horiz2 + h * h, reach * reach)
     cos_k = np.clip((L2 - thigh * thigh - shin * shin) / (2.0 * thigh * shin), -1.0, 1.0)
     return np.where(support > 0, -np.arccos(cos_k), knee)
@@ -194,16 +181,10 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: f
     support[~closing] = np.stack([1.0 - a, a], axis=1)[~closing]
     # the support knees set one hip height for both legs; in a closing step the swing foot's target counts
     # as a support point, so that the support leg crouches enough for the swing leg to reach the floor
-    # the hips where they will be with the COM on its target (from the present ones, a knee bend that
-    # follows the body's sway would feed it)
     ank = x.ankles.copy()
     ank[closing, x.swing[closing], :2] = x.swing_target[closing]
-    hips = x.hips.copy()
-    hips[:, :, :2] -= g.knee_from_target * (x.com[:, :2] - x.com_target)[:, None, :]
-    # a support foot off the floor (double support): the hips go lower by seek_drop, so its leg reaches down
-    seek = (~closing)[:, None] & ~x.touch
-    knees = support_knees(hips, ank, np.ones((n, 2)), thigh, shin,
-                          np.where(closing, g.step_support_knee, g.knee)[:, None], drop=g.seek_drop * seek.any(axis=1))
+    knees = support_knees(x.hips, ank, np.ones((n, 2)), thigh, shin,
+                          np.where(closing, g.step_support_knee, g.knee)[:, None])
     for s in (0, 1):
         hy, hx, hz = limbs.hip[s]
         kn, ay = limbs.knee[s], limbs.ankle_y[s]
@@ -211,12 +192,12 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: f
         swing = x.swing == s
         sup = ~swing
         # support leg: hips hold the pelvis attitude, knee bent, ankles balance the COM
+        tgt[sup, hy] = q[sup, hy] + (pitch[sup] - pitch_d[sup])
         # (in double support the lateral ankle offset also rolls the thighs the other way: the legs lean
         # sideways as a parallelogram with the pelvis level, moving the body by the friction at both
         # feet, beyond what the feet's narrow support polygons let an ankle torque do; not sagittally,
         # where the knees break the parallelogram and the pelvis would pitch instead)
         par = np.where(closing, 0.0, g.parallel)[sup]
-        tgt[sup, hy] = q[sup, hy] + (pitch[sup] - pitch_d[sup])
         tgt[sup, hx] = q[sup, hx] + roll[sup] - par * d_ank_x[sup]
         tgt[sup, hz] = q[sup, hz] + wrap(yaw[sup] - x.heading[sup])
         tgt[sup, kn] = knees[sup, s]
@@ -241,13 +222,8 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: f
             tgt[swing, hx] = q[swing, hx] + droll
             fyaw, fp, fr = pelvis_angles(x.feet_R[swing, s])
             tgt[swing, hz] = q[swing, hz] + wrap(x.heading[swing] - fyaw)
-            lift = np.sin(np.pi * np.minimum(prog / g.step_reach_at, 1.0))  # up and down by step_reach_at
-            reach = smoothstep((prog - 0.5 * g.step_reach_at) / (1.0 - 0.5 * g.step_reach_at))
-            # the swing knee ends at the bend that puts the foot on the floor at its target, with the
-            # hips at the support leg's height (support_knees with the target as a support point)
-            late = g.step_late_reach * np.maximum(x.swing_progress[swing] - 1.0, 0.0)  # not down yet: reach further
-            tgt[swing, kn] = (g.knee + (knees[swing, s] + g.step_reach_knee - g.knee) * reach - g.step_lift * lift
-                              + late)
+            tgt[swing, kn] = (g.knee + (g.step_reach_knee - g.knee) * smoothstep(2.0 * prog - 1.0)
+                              - g.step_lift * np.sin(np.pi * prog))
             tgt[swing, ay] = q[swing, ay] - fp
             tgt[swing, ax] = q[swing, ax] - fr
             tgt[swing, az] = 0.0
@@ -319,10 +295,7 @@ class Standing:
         self.lead0 = np.zeros(n)  # forward lead of the COM target [m], from / to
         self.lead1 = np.zeros(n)
         self.walk = np.zeros(n, dtype=bool)
-        self.again = np.zeros(n, dtype=bool)
-        self.stop_wait = np.zeros(n, dtype=int)
-        self.hold = np.zeros(n, dtype=bool)  # a closing step waits for the COM to slow down
-        self.hold_t0 = np.zeros(n)  # touch-downs until a stopping character stands  # a second closing step is due after the weight shift  # a walking speed is commanded
+        self.again = np.zeros(n, dtype=bool)  # a second closing step is due after the weight shift  # a walking speed is commanded
         self.amp = np.ones(n)  # the CPG's synthesis amplitude set by this controller
         self.stopped_at = np.full(n, np.nan)  # time the closing step's foot landed [s]
 
@@ -334,23 +307,11 @@ class Standing:
         a = float(smoothstep((t - self.t0[c]) / max(span, 1e-6)))
         return self.share0[c] + (self.share1[c] - self.share0[c]) * a, self.lead0[c] + (self.lead1[c] - self.lead0[c]) * a
 
-    def stop_requested(self, c: int, progress: float) -> None:
-        """Character ``c`` got a stop command ``progress`` (fraction) into its present step: that step
-        ends the walk if it has time to land on the capture point (``stop_late``), else the next one."""
-        self.stop_wait[c] = 1 if progress < self.g.stop_late else 2
-
     def begin_stop(self, c: int) -> None:
-        """Character ``c``'s stopping step has landed: the closing step of its rear foot (or, after a
-        stop command late in a step, one more walking step first)."""
-        self.stop_wait[c] -= 1
-        if self.stop_wait[c] > 0:
-            return
+        """Character ``c``'s last walking step has landed: the closing step of its rear foot."""
         self.w.mode[c] = STANDING
         self._servos_on(c)
         self._begin_closing(c, 1 - int(self.w.stance[c]))
-        self.hold[c] = g_hold = self.g.close_wait_max_s > 0.0
-        self.hold_t0[c] = self.w.t
-        del g_hold
 
     def _begin_closing(self, c: int, sw: int) -> None:
         """A closing step of foot ``sw`` (0 left, 1 right) to beside the other foot (:meth:`_aim`)."""
@@ -375,11 +336,8 @@ class Standing:
         fwd = np.array([math.cos(h), math.sin(h)])
         xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - feet[st, 2]]))[0]
         lead = float(np.clip((xi - feet[st, :2]) @ fwd - g.capture_ok, 0.0, g.step_max))
-        sign = 1.0 if sw == 0 else -1.0
-        left = np.array([-fwd[1], fwd[0]])
-        # wider than stance_width where the capture point heads out beyond it, toward the swing side
-        width = float(np.clip(sign * ((xi - feet[st, :2]) @ left) + g.capture_ok, g.stance_width, g.step_max_lat))
-        self.target[c] = side_by_side(feet[st][None], np.array([h]), np.array([sign]), width)[0] + lead * fwd
+        sign = np.array([1.0 if sw == 0 else -1.0])
+        self.target[c] = side_by_side(feet[st][None], np.array([h]), sign, g.stance_width)[0] + lead * fwd
 
     def begin_standing(self, c: int) -> None:
         """Character ``c`` stands from the start (feet side by side)."""
@@ -417,32 +375,6 @@ class Standing:
         m.actuator_biasprm[idx.servo, 2] = -w.kv
         w._servo_stance[c] = -1
 
-    def _recovery_foot(self, c: int) -> int:
-        """The rear foot (0 left, 1 right) when character ``c``'s capture point is more than
-        ``recover_reach`` ahead of its front foot's centre (a step is due), else -1."""
-        w, d = self.w, self.w.data
-        feet = self._feet(c)
-        pel = w.idx[c].body["pelvis"]
-        com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
-        h = w.yaw_cmd[c]
-        fwd = np.array([math.cos(h), math.sin(h)])
-        xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - feet[:, 2].mean()]))[0]
-        ahead = feet[:, :2] @ fwd
-        if xi @ fwd - ahead.max() > self.g.recover_reach:
-            return int(np.argmin(ahead))
-        return -1
-
-    def _capture_out(self, c: int) -> bool:
-        """Character ``c``'s capture point lies more than ``recover_reach`` from its stance foot's centre
-        (in a closing step: the step cannot wait)."""
-        w, d = self.w, self.w.data
-        st = 1 - self.swing[c]
-        foot = self._feet(c)[st]
-        pel = w.idx[c].body["pelvis"]
-        com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
-        xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - foot[2]]))[0]
-        return bool(np.hypot(*(xi - foot[:2])) > self.g.recover_reach)
-
     def _slow(self, c: int) -> bool:
         """The centre of mass of character ``c`` moves slower than ``close_speed`` (a closing step may start)."""
         v = self.w.data.subtree_linvel[self.w.idx[c].body["pelvis"]]
@@ -460,17 +392,11 @@ class Standing:
         touch_n = w.config.contact_force_N
         for c in chars:  # transitions
             mode, kind = w.mode[c], self.kind[c]
-            if kind == CLOSING and self.hold[c]:  # the rear foot waits while the COM brakes over the front one
-                if self._slow(c) or self._capture_out(c) or t - self.hold_t0[c] >= g.close_wait_max_s:
-                    self.hold[c] = False
-                self.t0[c] = t
-                self.liftoff[c] = self._feet(c)[self.swing[c], :2]
-                self._aim(c)
-            elif kind == CLOSING:
+            if kind == CLOSING:
                 sw = self.swing[c]
                 prog = (t - self.t0[c]) / g.step_s
                 down = d.sensordata[w._touch_adr[c][("left", "right")[sw]]] > touch_n
-                if (down and prog > g.step_min_fraction) or prog > g.step_timeout:
+                if (down and prog > g.step_min_fraction) or prog > 1.5:
                     feet = self._feet(c)
                     h = w.yaw_cmd[c]
                     stagger = (feet[sw, :2] - feet[1 - sw, :2]) @ np.array([math.cos(h), math.sin(h)])
@@ -487,11 +413,6 @@ class Standing:
             elif kind == DOUBLE and self.again[c] and t - self.t0[c] >= g.shift_s and self._slow(c):
                 self.again[c] = False
                 self._begin_closing(c, 1 - int(round(self.share1[c])))
-            elif kind == DOUBLE and mode == STANDING and t - self.t0[c] >= g.recover_wait_s:
-                rear = self._recovery_foot(c)
-                if rear >= 0:
-                    self.again[c] = False
-                    self._begin_closing(c, rear)
             elif mode == STANDING and self.walk[c] and not self.again[c]:
                 self._begin_start(c)
             elif mode == STARTING and not self.walk[c]:
@@ -536,7 +457,6 @@ class Standing:
         feet = np.empty((n, 2, 3))
         feet_R = np.empty((n, 2, 9))
         ankles = np.empty((n, 2, 3))
-        touch = np.empty((n, 2), dtype=bool)
         hips = np.empty((n, 2, 3))
         support = np.zeros((n, 2))
         com_target = np.empty((n, 2))
@@ -561,7 +481,6 @@ class Standing:
                 fb = idx.body[side + "_foot"]
                 feet_R[k, s] = d.xmat[fb]
                 ankles[k, s] = d.xpos[fb]
-                touch[k, s] = d.sensordata[w._touch_adr[c][side]] > w.config.contact_force_N
                 hips[k, s] = d.xanchor[jnt[w.hip[side][0]]]
                 mujoco.mj_jac(m, d, self._jac, None, d.xpos[fb], fb)
                 jac[k, s] = self._jac[:, w._leg_dof[c][side]]
@@ -575,13 +494,13 @@ class Standing:
                 support[k, st] = 1.0
                 p = (w.t - self.t0[c]) / g.step_s
                 prog[k] = p
-                sm = float(smoothstep(p / g.step_reach_at))
+                sm = float(smoothstep(p))
                 want[k] = self.liftoff[c] + (self.target[c] - self.liftoff[c]) * sm
             else:
                 support[k] = (1.0 - a, a)
             h = w.yaw_cmd[c]
             com_target[k] = (1.0 - a) * feet[k, 0, :2] + a * feet[k, 1, :2] + lead * np.array([math.cos(h), math.sin(h)])
-        return StandInputs(q, posture, R, com, comv, feet, feet_R, ankles, touch, hips, w.yaw_cmd[chars].copy(), support, com_target,
+        return StandInputs(q, posture, R, com, comv, feet, feet_R, ankles, hips, w.yaw_cmd[chars].copy(), support, com_target,
                            swing, want, self.target[chars].copy(), prog, axes, anchors, sub, gc, jac)
 
 

@@ -1,12 +1,13 @@
-"""Standing balance and gait initiation of the physics walker (controllers/standing.py), short rollouts.
+"""Standing balance, gait termination and initiation of the physics walker (controllers/standing.py).
 
-Gait termination (walk -> speed 0 -> stand) is measured by ``synergait bench stop --json``; it does not
-yet meet the issue's bounds (see the benchmark), so no test claims it here.
+The stop test runs the scenario of ``synergait bench stop`` (walk 10 s, speed 0, stand 10 s, walk 10 s;
+about 5 s of wall time) and asserts the issue's bounds.
 """
 
 import numpy as np
 import pytest
 
+from synergait.benchmarks.stop import stop_and_restart
 from synergait.controllers.cpg_reference import make_reference
 from synergait.controllers.errors import ControllerError
 from synergait.controllers.physics import PhysicsWalker
@@ -102,3 +103,13 @@ def test_support_knees_lower_the_hips_for_a_staggered_stance():
     assert abs(height[0] - height[1]) < 1e-6  # one hip height for both legs ...
     assert height[0] < np.sqrt(a * a + b * b + 2 * a * b * np.cos(g.knee)) - 0.05  # ... lowered for the long leg
     assert k1[1] < k1[0] < 0.0  # the short (rear) leg bends more
+
+
+def test_walk_stop_stand_and_walk_on(ref):
+    w = PhysicsWalker(ref)
+    out = stop_and_restart(w, 10.0, 10.0, 10.0)
+    assert not out["fell"]
+    assert out["stop_time_s"] is not None and out["stop_time_s"] <= 3.0, out
+    assert out["standing_drift_m"] <= 0.05, out
+    assert out["restart_distance_m"] >= 5.0, out
+    assert out["mode_at_end"] == "walking"
