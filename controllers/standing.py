@@ -4,12 +4,16 @@ The walker (:class:`synergait.controllers.physics.PhysicsWalker`) keeps one mode
 (:data:`WALKING`, :data:`STOPPING`, :data:`STANDING`, :data:`STARTING`); its walking tick serves
 ``WALKING`` and ``STOPPING``, this module the other two. The sequence:
 
-* ``set_command(speed=0)`` -> ``STOPPING``: the walking tick finishes the present step (its balance
-  and speed feedback unchanged, still at the last walking speed).
+* ``set_command(speed=0)`` -> ``STOPPING``: the walking tick finishes the present step as a braking
+  step: for this character only, its desired speed is ``stop_speed_scale`` x the walking speed (0) and
+  its swing foot lands at least ``stop_sag`` x the inverted pendulum's capture step ahead of the COM
+  (its cadence, gains and every other walking character are unchanged).
 * At that touch-down -> ``STANDING``, closing step (:data:`CLOSING`): single support on the foot that
-  just landed; the centre of mass is braked over it by the ankle (and hip) strategy, and the rear foot
-  swings to beside it (``stance_width`` apart, along the heading). At its touch-down -> double support
-  (:data:`DOUBLE`): the centre-of-mass target moves to the middle of the feet over ``shift_s``.
+  just landed; the centre of mass is braked over it by the ankle strategy, and the rear foot swings to
+  beside it (``stance_width`` apart across the heading, ahead by the capture point's lead beyond
+  ``capture_ok``). At its touch-down -> double support (:data:`DOUBLE`): the centre-of-mass target
+  moves to the middle of the feet over ``shift_s`` (with the feet more than ``stagger_max`` apart along
+  the heading, onto the front foot, and the rear one closes up in a second step).
 * ``set_command(speed>0)`` from standing -> ``STARTING`` (:data:`SHIFT`): the centre-of-mass target
   moves over the first stance foot (and ``start_lead_m`` ahead of it) over ``start_shift_s``, the
   weight shift of gait initiation; then the walking tick takes over with that foot in stance, its
@@ -23,9 +27,15 @@ Balance law (:func:`stand_control`, array functions over characters ``(n, ...)``
   else gravity wins);
 * hip strategy -- where the capture point ``xi = e + v / omega0`` (``omega0 = sqrt(g / h)``) leaves
   ``hip_reach`` of the target, the pelvis pitch target bends at the hips by ``hip_gain`` x the excess
-  (clamped): the trunk's rotation pushes the legs the other way;
+  (clamped): the trunk's rotation pushes the legs the other way (``hip_gain`` is 0 in the shipped
+  gains: at 2.0 the stop of ``bench stop`` fell);
+* lateral, in double support: the hips also take the ankle offset, opposite (``parallel``), so the legs
+  lean sideways as a parallelogram with the pelvis level; the vertical weight share moves toward the
+  foot the capture point heads for (``share_gain``);
 * the support hips hold the pelvis's world attitude (their servo target is their angle plus the
-  pelvis's attitude error: a PD at the hip servo's gains), knees at ``knee``, the swing leg moves its
+  pelvis's attitude error: a PD at the hip servo's gains), the support knees bent so that both hips
+  stand at one height (:func:`support_knees`: ``knee`` for vertical legs, lower for a staggered
+  stance), the support feet held level, the swing leg moves its
   foot along a smooth path by rigid rotation about the hip with a knee lift, its foot levelled;
 * motors: gravity compensation on every hinge but the support legs', the body weight carried through
   the support legs' Jacobian transpose in proportion to their share.
@@ -73,7 +83,9 @@ class StandingGains:
     ankle_max: float = 0.25  # clamp of the ankle offset [rad]
     parallel: float = 1.0  # share of the lateral ankle offset also applied (opposite) to the support hips
     # hip strategy: pelvis pitch offset per metre of capture point beyond hip_reach
-    hip_gain: float = 0.0  # [rad/m] (off: 2.0 made the bench stop fall, see the report)
+    # [rad/m], 0 by default: with 2.0 the walker fell in `bench stop` (the pelvis bending forward with a
+    # forward capture point carried the COM further forward in double support)
+    hip_gain: float = 0.0
     hip_reach: float = 0.06  # [m]
     hip_max: float = 0.35  # [rad]
     # double support: the weight moves toward the foot the capture point heads for, by this x its
@@ -99,7 +111,9 @@ class StandingGains:
     # the stopping step (the walking tick's last) lands this x the inverted pendulum's capture step
     # v sqrt(h/g + v^2/(4 g^2)) ahead of the COM (at least where the walking placement puts it)
     stop_sag: float = 1.0
-    stop_speed_scale: float = 0.0  # the stopping step's desired speed (balance feedback), x the walking speed (0: it brakes)
+    # the stopping step's desired speed in the walking tick's feedback, x the walking speed (0: it brakes;
+    # at 1 the longer stopping step sped the walker up to 1.5 m/s before it landed)
+    stop_speed_scale: float = 0.0
     close_speed: float = 0.1  # a closing step starts once the COM is slower than this [m/s]
     fade_s: float = 0.6  # the CPG's synthesis amplitude fades out (stop) or in (start) over this [s]
     # gait initiation: the COM target moves over the first stance foot (this share of the way from
