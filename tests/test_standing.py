@@ -4,8 +4,12 @@ The stop test runs the scenario of ``synergait bench stop`` (walk 10 s, speed 0,
 about 5 s of wall time) and asserts the issue's bounds.
 """
 
+import json
+
 import numpy as np
 import pytest
+
+from synergait import cli
 
 from synergait.benchmarks.stop import stop_and_restart
 from synergait.controllers.cpg_reference import make_reference
@@ -113,3 +117,11 @@ def test_walk_stop_stand_and_walk_on(ref):
     assert out["standing_drift_m"] <= 0.05, out
     assert out["restart_distance_m"] >= 5.0, out
     assert out["mode_at_end"] == "walking"
+
+
+def test_play_starts_standing_on_request(capsys):
+    assert cli.main(["play", "--physics", "--start", "standing", "--seconds", "3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["start"] == "standing" and out["fell"] is False
+    assert out["distance_m"] > 1.0  # set off from rest: weight shift, first step, walking
+    assert cli.main(["play", "--robot", "servo_biped", "--physics", "--start", "standing"]) == 2  # humanoid only

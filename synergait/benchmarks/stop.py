@@ -143,15 +143,15 @@ def run(args) -> dict:
 
 
 def format_text(r: dict) -> str:
-    def num(v, fmt):
-        return "never" if v is None else format(v, fmt)
+    def num(v, fmt, unit):
+        return "never" if v is None else format(v, fmt) + " " + unit
 
     state = f"FELL at {r['fall_time_s']:.2f} s" if r["fell"] else "stayed up"
     return "\n".join([
         f"stop and restart ({r['clip']}; walk {r['walk_s']:g} s, stand {r['stand_s']:g} s, walk {r['restart_s']:g} s): "
         f"{state}, {'PASSED' if r['passed'] else 'FAILED'}",
-        f"  stop time        {num(r['stop_time_s'], '.2f')} s (required <= {REQUIRED['stop_time_s']:g})",
-        f"  standing drift   {num(r['standing_drift_m'], '.3f')} m (required <= {REQUIRED['standing_drift_m']:g})",
-        f"  restart distance {num(r['restart_distance_m'], '.2f')} m in {r['restart_s']:g} s "
-        f"(required >= {REQUIRED['restart_distance_m']:g})",
+        f"  stop time        {num(r['stop_time_s'], '.2f', 's')} (required <= {REQUIRED['stop_time_s']:g} s)",
+        f"  standing drift   {num(r['standing_drift_m'], '.3f', 'm')} (required <= {REQUIRED['standing_drift_m']:g} m)",
+        f"  restart distance {num(r['restart_distance_m'], '.2f', 'm')} in {r['restart_s']:g} s "
+        f"(required >= {REQUIRED['restart_distance_m']:g} m)",
     ])
