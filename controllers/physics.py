@@ -42,6 +42,7 @@ by up to +-3 rad), the hinge blend walks at every weight.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
@@ -52,6 +53,7 @@ import numpy as np
 from synergait.controllers import balance
 from synergait.controllers.balance import BalanceGains
 from synergait.controllers.reference import GaitReference, capabilities
+from synergait.controllers.standing import STANDING, STOPPING, WALKING, Standing, StandingGains, stand_pose
 from synergait.controllers.steering import Steering
 from synergait.mjcf import gains as gain_table
 from synergait.mjcf.scene import Pose, build_scene, character_indices
@@ -134,7 +136,11 @@ class PhysicsWalker:
 
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
                  poses: Sequence[Pose] | None = None, config: WalkerConfig = WalkerConfig(),
-                 seed: int | None = 0, init_noise: float = 0.0, phase0=None):
+                 seed: int | None = 0, init_noise: float = 0.0, phase0=None,
+                 standing_gains: StandingGains | None = None, start: str = "walking"):
+        if start not in ("walking", "standing"):
+            raise ControllerError(f"PhysicsWalker start={start!r}: expected 'walking' or 'standing'")
+        self.start = start
         self.ref = reference
         self.gains = gains or balance.load_gains()
         self.config = config
@@ -197,6 +203,9 @@ class PhysicsWalker:
         self.physics_time = 0.0
         self.caps = capabilities(reference)  # the reference's optional capabilities, checked once
         self.steering = Steering(reference, self.caps, config, self.n, self.dt)
+        # per character: WALKING / STOPPING (the walking tick) or STANDING / STARTING (controllers/standing.py)
+        self.mode = np.zeros(self.n, dtype=int)
+        self.standing = Standing(self, standing_gains)
         self.reset()
 
     @staticmethod
@@ -286,6 +295,63 @@ class PhysicsWalker:
         self.fall_time = np.full(self.n, np.nan)
         self._restore_servos()
         self._servo_stance = np.full(self.n, -1)
+        self.mode[:] = WALKING
+        self.standing.reset()
+        if self.start == "standing":
+            self._reset_standing()
+
+    def _reset_standing(self) -> None:
+        """Every character at rest on both feet, side by side (:func:`standing.stand_pose` of the
+        reference's mean posture; the live CPG's amplitude at 0), in the standing controller."""
+        m, d, st = self.model, self.data, self.standing
+        if self.caps.live:
+            self.ref.cpg.set_amplitude(0.0)
+        q0 = stand_pose(st.mean_posture, st.hinge_index, st.g.knee)
+        for idx, pose in zip(self.idx, self.poses):
+            qa = idx.qpos_root
+            d.qpos[qa:qa + 3] = [pose.x, pose.y, pose.z]
+            d.qpos[qa + 3:qa + 7] = [math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2)]
+            d.qpos[idx.qpos] = q0
+            d.qvel[idx.qvel_root:idx.qvel_root + 6] = 0.0
+            d.qvel[idx.qvel] = 0.0
+        hi = st.hinge_index
+        lean = np.zeros(self.n)  # whole-body lean about the ankles [rad] that puts the COM over the feet
+        for _ in range(3):
+            mujoco.mj_forward(m, d)
+            for c, (idx, pose) in enumerate(zip(self.idx, self.poses)):
+                feet = st._feet(c)
+                off = d.subtree_com[idx.body["pelvis"]][:2] - feet[:, :2].mean(axis=0)
+                ahead = math.cos(pose.yaw) * off[0] + math.sin(pose.yaw) * off[1]
+                lean[c] -= ahead / max(d.subtree_com[idx.body["pelvis"]][2] - feet[0, 2], 0.3)
+                for s in SIDES:
+                    d.qpos[idx.qpos[hi[f"{s}_hip_y"]]] = q0[hi[f"{s}_hip_y"]] + lean[c]
+                    d.qpos[idx.qpos[hi[f"{s}_ankle_y"]]] = q0[hi[f"{s}_ankle_y"]] - lean[c]
+            mujoco.mj_kinematics(m, d)
+            for c, idx in enumerate(self.idx):
+                low = min(self._foot_low(c, s) for s in SIDES)
+                d.qpos[idx.qpos_root + 2] -= low - 0.001
+        for idx in self.idx:
+            d.ctrl[idx.servo] = d.qpos[idx.qpos]
+        mujoco.mj_forward(m, d)
+        for c in range(self.n):
+            st.begin_standing(c)
+
+    def _resume_walking(self, c: int, foot: int) -> None:
+        """Character ``c`` walks on from a weight shift onto ``foot`` (0 left, 1 right): that foot in
+        stance at its strike phase (the live CPG reset there), the other foot's swing begins now."""
+        ref = self.ref
+        st = SIDES[foot]
+        self.stance[c] = foot
+        target = ref.strike_phase[st]
+        self.phase[c] = target + round(self.phase[c] - target)
+        self.step_start[c] = self.phase[c]
+        self.switch_time[c] = self.t
+        self.q_switch[c] = self.data.qpos[self.idx[c].qpos]
+        self.v_int[c] = 0.0
+        if self.caps.live:
+            ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
+        self.mode[c] = WALKING
+        self._servo_stance[c] = -1
 
     def _foot_low(self, c: int, side: str) -> float:
         g = self.foot_geom[c][side]
@@ -315,7 +381,12 @@ class PhysicsWalker:
         if yaw is not None:
             self.steering.command(yaw)
         if speed is not None:
-            self.speed_cmd[:] = speed
+            s = np.broadcast_to(np.asarray(speed, dtype=float), (self.n,))
+            stop = s <= self.standing.g.stop_speed_mps  # these stop (controllers/standing.py); the walking
+            self.speed_cmd[~stop] = s[~stop]  # tick finishes their step at the speed they walked
+            self.mode[stop & (self.mode == WALKING)] = STOPPING
+            self.mode[~stop & (self.mode == STOPPING)] = WALKING
+            self.standing.request(~stop)
             self._cadence = None  # recomputed at the next tick
 
     @property
@@ -365,6 +436,9 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         steer = self.steering
         steer.advance(self._tick[:, tk.PELVIS_YAW])
+        standing = self.mode.any()  # some character is not walking: the standing controller's transitions
+        if standing:
+            self.standing.transitions(np.flatnonzero(self.mode >= STANDING))
         if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
             self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False
@@ -386,6 +460,9 @@ class PhysicsWalker:
             q_live, _, phase_live = ref.advance()
         sensordata, xmat, xpos, qpos, qvel = d.sensordata, d.xmat, d.xpos, d.qpos, d.qvel
         for c in range(self.n):
+            if standing and self.mode[c] >= STANDING:
+                tick[c, tk.ACTIVE] = 0.0  # controllers/standing.py, after the kernel
+                continue
             sl = self._slices[c]
             s_i = int(self.stance[c])
             st, sw = SIDES[s_i], SIDES[1 - s_i]
@@ -433,19 +510,31 @@ class PhysicsWalker:
             qrefs[c] = q_ref
             tick[c, tk.PITCH_REF], tick[c, tk.ROLL_REF], tick[c, tk.YAW_REF] = pitch_r, roll_r, yaw_r
             tick[c, tk.D_NOM], tick[c, tk.PROGRESS], tick[c, tk.STANCE] = d_nom, progress, s_i
+            tick[c, tk.ACTIVE] = 1.0
             foot = int(self._body_idx[c, tk.FOOT_LEFT + s_i])
             mujoco.mj_jac(m, d, self._jac[c], None, xpos[foot], foot)
         tick[:, tk.YAW_CMD] = yaw_cmd
         tick[:, tk.TURN_RATE] = turn_rate
         tick[:, tk.V_DES] = self.speed_cmd * g.speed_scale
+        tick[:, tk.STOP_SAG] = 0.0
+        if standing:  # a stopping character's last step brakes and lands on the capture point
+            stopping = self.mode == STOPPING
+            tick[stopping, tk.V_DES] *= self.standing.g.stop_speed_scale
+            tick[stopping, tk.STOP_SAG] = self.standing.g.stop_sag
         lb = self.limbs
         tk.balance_tick(self._gains_vec, tick, qrefs, self._hinge_idx, self._body_idx, lb.hip, lb.leg, lb.knee,
                         lb.ankle_y, lb.chest, self.kp, self.kv, self._gc_table, self.mass, self.dt, self.t, v_nom,
                         xmat, xpos, qpos, qvel, d.subtree_com, d.subtree_linvel, d.xaxis, d.xanchor, self._jac,
                         d.ctrl, self.v_int, self.liftoff, self.t_switch_seen, self.switch_time, self.q_switch)
         for c in range(self.n):
-            if self._servo_stance[c] != self.stance[c]:
+            if self._servo_stance[c] != self.stance[c] and not (standing and self.mode[c] >= STANDING):
                 self._set_hip_servos(c, int(self.stance[c]))
+        if standing:
+            for c in np.flatnonzero((self.mode == STOPPING) & (self.switch_time == self.t)):
+                self.standing.begin_stop(int(c))  # the last walking step landed: the closing step
+            chars = np.flatnonzero(self.mode >= STANDING)
+            if len(chars):
+                qrefs[chars] = self.standing.tick(chars, q_live if live else None)
         return qrefs
 
     def _set_hip_servos(self, c: int, s_i: int) -> None:

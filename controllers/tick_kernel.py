@@ -31,10 +31,13 @@ G = IntEnum("G", [(f.name, i) for i, f in enumerate(fields(BalanceGains))])
 QPOS, QVEL, SERVO, MOTOR, JOINT, BODY = range(6)
 #: Columns of the per-character body table (n, 4).
 PELVIS, FOOT_LEFT, FOOT_RIGHT, ROOT_DOF = range(4)
-#: Columns of the per-tick table (n, 10): inputs the walker fills before the kernel, and the pelvis
-#: yaw the kernel writes (the steering's heading follows the body with it, next tick).
-PITCH_REF, ROLL_REF, YAW_REF, D_NOM, PROGRESS, YAW_CMD, TURN_RATE, V_DES, STANCE, PELVIS_YAW = range(10)
-N_TICK_INPUTS = 10
+#: Columns of the per-tick table (n, 12): inputs the walker fills before the kernel (ACTIVE 0: the
+#: character is standing, controllers/standing.py drives it; STOP_SAG > 0: its last step lands at least
+#: this x the inverted-pendulum step ahead), and the pelvis yaw the kernel writes (the steering's
+#: heading follows the body with it, next tick).
+(PITCH_REF, ROLL_REF, YAW_REF, D_NOM, PROGRESS, YAW_CMD, TURN_RATE, V_DES, STANCE, ACTIVE, STOP_SAG,
+ PELVIS_YAW) = range(12)
+N_TICK_INPUTS = 12
 
 IG2 = 1.0 / (4.0 * GRAVITY * GRAVITY)
 
@@ -70,7 +73,7 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
     """One tick for every character; writes ``ctrl`` and updates ``v_int``, ``liftoff`` and
     ``t_switch_seen`` in place. Same expressions, in the same order, as ``control_arrays``.
 
-    gains: (n_gains,) in :data:`G` order. tick: (n, 10) per-tick inputs (columns :data:`PITCH_REF` ..).
+    gains: (n_gains,) in :data:`G` order. tick: (n, 12) per-tick inputs (columns :data:`PITCH_REF` ..).
     q_ref: (n, H) reference targets. hinges (n, 6, H), bodies (n, 4): MjData indices. hip (2, 3),
     leg (2, 7), knee (2,), ankle_y (2,), chest (3,): hinge indices per side (0 left, 1 right).
     kp, kv: (H,) servo gains. gc_weight: (n, 2, H) gravity compensation weight by stance side.
@@ -84,6 +87,8 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
     axes = np.empty((H, 3))
     tau_other = np.empty(3)
     for c in range(n):
+        if tick[c, ACTIVE] == 0.0:
+            continue
         s_i = int(tick[c, STANCE])
         w_i = 1 - s_i
         progress = tick[c, PROGRESS]
@@ -131,6 +136,8 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
                   - gains[G.ip_speed_gain] * e_v - gains[G.speed_ki] * vi + gains[G.step_speed_ff] * (v_des - v_nom))
             ty = (gains[G.ip_lat] * v_l * math.sqrt(hg + v_l * v_l * IG2) + lat_sign * gains[G.step_width]
                   - gains[G.turn_placement] * v_f * tick[c, TURN_RATE] * hg)  # outward of a curve
+            if tick[c, STOP_SAG] > 0.0:  # the last step lands on the capture point
+                tx = max(tx, tick[c, STOP_SAG] * v_f * math.sqrt(hg + v_f * v_f * IG2))
             foot = xpos[swing_foot]
             fxw, fyw = foot[0] - com[0], foot[1] - com[1]
             fn_f, fn_l = ch * fxw + sh * fyw, -sh * fxw + ch * fyw  # heading frame, from the COM
