@@ -3,7 +3,17 @@
 ``humanoid.xml`` stays the one model file; scenes are variants made here. Each character's
 bodies, joints, actuators and sensors carry the prefix ``c<i>/`` (``c0/right_knee``), so code maps
 names to indices once (:func:`character_indices`) and never relies on the compiled order.
-Characters collide with the floor, not with each other or themselves.
+
+Contacts (MuJoCo's own filter, no pairs): two geoms are tested when the contype of one and the
+conaffinity of the other share a bit. Bit 0 is the floor's (every body geom has contype bit 0, the
+floor conaffinity 1). Character ``i`` gets a code ``S_i = i + 1`` over the bits 1..30: its geoms'
+contype is ``1 | S_i << 1`` and their conaffinity the complement ``~S_i << 1`` (bits 1..30). Within
+a character contype & conaffinity = 0 (no self-collision, as in ``humanoid.xml``); two characters
+``i != j`` have ``S_i != S_j``, so one of them has a bit the other lacks and their geoms collide.
+The codes are distinct for up to 2^30 - 1 characters (not 32: a bit per character would run out);
+MuJoCo's broadphase (sweep and prune on body bounding boxes, filtered by the bodies' OR-ed
+contype / conaffinity) keeps far-apart characters out of the narrow phase. ``contact=False``
+builds the earlier scene: characters touch the floor only.
 """
 
 from __future__ import annotations
@@ -18,6 +28,8 @@ from .errors import MjcfError
 
 HUMANOID_XML = Path(__file__).with_name("humanoid.xml")
 ROOT_BODY = "pelvis"
+CODE_BITS = 30  # bits 1..30 of contype / conaffinity carry the character codes (bit 0: the floor)
+MAX_CONTACT_CHARACTERS = (1 << CODE_BITS) - 1
 
 
 class SceneError(MjcfError):
@@ -35,6 +47,18 @@ class Pose(NamedTuple):
 
 def prefix(i: int) -> str:
     return f"c{i}/"
+
+
+def contact_bits(i: int, contact: bool = True) -> tuple[int, int]:
+    """(contype, conaffinity) of character ``i``'s geoms (module docstring); without ``contact``
+    the humanoid's own (1, 0): the floor only."""
+    if not contact:
+        return 1, 0
+    if not 0 <= i < MAX_CONTACT_CHARACTERS:
+        raise SceneError(f"character {i}: contact codes cover characters 0 .. {MAX_CONTACT_CHARACTERS - 1}")
+    code = i + 1
+    mask = (1 << CODE_BITS) - 1
+    return 1 | (code << 1), ((~code) & mask) << 1
 
 
 def _floor_spec(template: mujoco.MjSpec) -> mujoco.MjSpec:
@@ -57,8 +81,10 @@ def _floor_spec(template: mujoco.MjSpec) -> mujoco.MjSpec:
 
 
 def build_spec(n_characters: int = 1, poses: Sequence[Pose] | None = None,
-               model_path: str | Path = HUMANOID_XML, timestep: float | None = None) -> mujoco.MjSpec:
-    """An ``MjSpec`` of a floor and ``n_characters`` humanoids (prefixes ``c0/``, ``c1/``, ...)."""
+               model_path: str | Path = HUMANOID_XML, timestep: float | None = None,
+               contact: bool = True) -> mujoco.MjSpec:
+    """An ``MjSpec`` of a floor and ``n_characters`` humanoids (prefixes ``c0/``, ``c1/``, ...);
+    ``contact``: characters collide with each other (:func:`contact_bits`), else the floor only."""
     if n_characters < 1:
         raise SceneError(f"{model_path}: n_characters must be >= 1, got {n_characters}")
     if poses is None:
@@ -80,6 +106,10 @@ def build_spec(n_characters: int = 1, poses: Sequence[Pose] | None = None,
         if root is None:
             raise SceneError(f"{model_path}: no body {ROOT_BODY!r} to attach")
         root.pos = [0.0, 0.0, 0.0]
+        ctype, caff = contact_bits(i, contact and n_characters > 1)
+        for g in child.geoms:
+            if g.contype or g.conaffinity:  # the humanoid's colliding geoms (none is visual-only today)
+                g.contype, g.conaffinity = ctype, caff
         half = 0.5 * p.yaw
         frame = scene.worldbody.add_frame(pos=[p.x, p.y, p.z], quat=[np.cos(half), 0.0, 0.0, np.sin(half)])
         frame.attach_body(root, prefix(i), "")
@@ -87,10 +117,11 @@ def build_spec(n_characters: int = 1, poses: Sequence[Pose] | None = None,
 
 
 def build_scene(n_characters: int = 1, poses: Sequence[Pose] | None = None,
-                model_path: str | Path = HUMANOID_XML, timestep: float | None = None
-                ) -> tuple[mujoco.MjModel, tuple[str, ...]]:
-    """Compile a floor + ``n_characters`` humanoids. Returns (model, character prefixes)."""
-    spec = build_spec(n_characters, poses, model_path, timestep)
+                model_path: str | Path = HUMANOID_XML, timestep: float | None = None,
+                contact: bool = True) -> tuple[mujoco.MjModel, tuple[str, ...]]:
+    """Compile a floor + ``n_characters`` humanoids (``contact``: with contacts between them).
+    Returns (model, character prefixes)."""
+    spec = build_spec(n_characters, poses, model_path, timestep, contact)
     try:
         model = spec.compile()
     except ValueError as exc:
@@ -147,3 +178,46 @@ def character_indices(model: mujoco.MjModel, pfx: str = "c0/", hinges: Sequence[
         qpos=np.array([model.jnt_qposadr[j] for j in joints]), qvel=np.array([model.jnt_dofadr[j] for j in joints]),
         servo=np.array([aid(pfx + h) for h in hinges]), motor=np.array([aid(pfx + h + MOTOR_SUFFIX) for h in hinges]),
         body=bodies, sensor_adr=sensors)
+
+
+def character_of_geom(model: mujoco.MjModel, prefixes: Sequence[str]) -> np.ndarray:
+    """(ngeom,) index of the character each geom belongs to (by its body's name prefix), -1 for
+    the floor and anything else in the world."""
+    owner = np.full(model.ngeom, -1, dtype=np.int64)
+    body_owner = np.full(model.nbody, -1, dtype=np.int64)
+    for b in range(model.nbody):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or ""
+        for i, p in enumerate(prefixes):
+            if name.startswith(p):
+                body_owner[b] = i
+                break
+    owner[:] = body_owner[model.geom_bodyid]
+    return owner
+
+
+def set_character_contact(model: mujoco.MjModel, prefixes: Sequence[str], contact: bool) -> None:
+    """Switch contacts between characters on or off in a compiled scene, in place: the geoms'
+    contype / conaffinity (:func:`contact_bits`) and the bodies' (their OR, which the broadphase
+    filters on). For comparisons (``bench crowd_physics_scale``); scenes are built with contact."""
+    owner = character_of_geom(model, prefixes)
+    for i in range(len(prefixes)):
+        g = np.flatnonzero((owner == i) & ((model.geom_contype != 0) | (model.geom_conaffinity != 0)))
+        model.geom_contype[g], model.geom_conaffinity[g] = contact_bits(i, contact and len(prefixes) > 1)
+    model.body_contype[:] = 0
+    model.body_conaffinity[:] = 0
+    for b, ct, ca in zip(model.geom_bodyid, model.geom_contype, model.geom_conaffinity):
+        model.body_contype[b] |= ct
+        model.body_conaffinity[b] |= ca
+
+
+def character_contacts(model: mujoco.MjModel, data: mujoco.MjData, owner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The active contacts between two characters' geoms: (k, 2) character pairs (lower first) and
+    (k,) signed distances [m] (negative: penetration). ``owner``: :func:`character_of_geom`."""
+    n = data.ncon
+    if n == 0:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
+    geom = data.contact.geom[:n]
+    a, b = owner[geom[:, 0]], owner[geom[:, 1]]
+    sel = (a >= 0) & (b >= 0) & (a != b)
+    pairs = np.sort(np.stack([a[sel], b[sel]], 1), axis=1)
+    return pairs, data.contact.dist[:n][sel].copy()

@@ -149,3 +149,52 @@ def test_scene_rejects_bad_requests():
 
 def test_mjcf_reads_the_hinge_order_of_the_learning_side_from_the_model():
     assert gains.humanoid_hinges() == mocap.HINGES
+
+
+def _compatible(a, b):
+    """MuJoCo's filter: contype of one and conaffinity of the other share a bit."""
+    return bool((a[0] & b[1]) or (b[0] & a[1]))
+
+
+def test_scene_contact_codes_collide_every_other_character_never_itself():
+    n = 70  # more characters than contype bits
+    bits = [scene.contact_bits(i) for i in range(n)]
+    compat = np.array([[_compatible(bits[i], bits[j]) for j in range(n)] for i in range(n)])
+    np.testing.assert_array_equal(compat, ~np.eye(n, dtype=bool))
+    floor = (1, 1)
+    assert all(_compatible(b, floor) for b in bits)
+    assert all(0 < b[0] < 2 ** 31 and 0 < b[1] < 2 ** 31 for b in bits)  # int32 masks
+    assert scene.contact_bits(5, contact=False) == (1, 0)  # the humanoid's own: the floor only
+    with pytest.raises(scene.SceneError, match="character -1: contact codes cover characters 0 .. 1073741822"):
+        scene.contact_bits(-1)
+
+
+def test_scene_characters_touch_each_other_but_not_themselves():
+    poses = [scene.Pose(0.0, 0.0), scene.Pose(0.0, 0.25), scene.Pose(3.0, 0.0)]  # c0 and c1 overlap at the hips
+    m, pf = scene.build_scene(3, poses)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    owner = scene.character_of_geom(m, pf)
+    assert owner[0] == -1 and sorted(set(owner[1:])) == [0, 1, 2]  # geom 0 the floor
+    pairs, dist = scene.character_contacts(m, d, owner)
+    assert len(pairs) > 0 and {tuple(p) for p in pairs} == {(0, 1)}
+    assert dist.min() < 0.0  # placed interpenetrating
+    g = d.contact.geom[:d.ncon]
+    mine = owner[g]
+    assert not np.any((mine[:, 0] == mine[:, 1]) & (mine[:, 0] >= 0))  # no self contacts
+    floor = np.sum((mine[:, 0] == -1) | (mine[:, 1] == -1))
+    assert floor >= 6  # two foot boxes per character on the floor (at least corners)
+    # the earlier scene, and the runtime switch, have no contacts between characters
+    m0, _ = scene.build_scene(3, poses, contact=False)
+    d0 = mujoco.MjData(m0)
+    mujoco.mj_forward(m0, d0)
+    assert len(scene.character_contacts(m0, d0, owner)[0]) == 0
+    scene.set_character_contact(m, pf, False)
+    mujoco.mj_forward(m, d)
+    assert len(scene.character_contacts(m, d, owner)[0]) == 0 and d.ncon == d0.ncon
+    np.testing.assert_array_equal(m.body_contype, m0.body_contype)
+    scene.set_character_contact(m, pf, True)
+    mujoco.mj_forward(m, d)
+    assert {tuple(p) for p in scene.character_contacts(m, d, owner)[0]} == {(0, 1)}
+    one, _ = scene.build_scene(1)  # a lone character keeps the humanoid's bits
+    assert set(one.geom_contype[1:]) == {1} and set(one.geom_conaffinity[1:]) == {0}
