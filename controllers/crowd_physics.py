@@ -4,8 +4,19 @@ The characters are :class:`~synergait.controllers.physics.PhysicsWalker` humanoi
 driven by the live synergy CPG (:class:`~synergait.controllers.cpg_reference.CPGReference`, the
 shipped model, one CPG character per humanoid) and the SIMBICON / Coros balance feedback. They
 move only through their actuators: nothing is applied to any free joint, nothing is teleported,
-the scene has no equality constraints. Body geoms do not collide with each other (conaffinity 0),
-so the navigation keeps the characters apart and the metrics count body-radius overlaps.
+the scene has no equality constraints. The characters' bodies collide with each other (MuJoCo
+contacts filtered by contype / conaffinity codes, :mod:`synergait.mjcf.scene`; never within one
+character); the metrics say so (``body_contact``) and report the touches (``body_contacts``: pairs
+that touched, time in contact, deepest penetration, sampled every navigation tick). The navigation
+still keeps the characters apart and the metrics count body-radius overlaps (``collisions``).
+
+Speed (``stop``): with a walker that can stand (``PhysicsWalker.can_stand``; ``stop = "auto"``) the
+navigation's speed factor goes to the speed command, down to 0: ``speed = v_ref cadence^2 s``
+(cadence from the scenario's pace, s the factor, falling at once and rising over
+``speed_rise_s``), 0 below ``stop_below`` until it is above ``go_above`` again, and 0 once arrived
+(``can_stop``: the soldiers' rank halts). With today's walker (no ``can_stand``) the factor joins the
+cadence, clipped at the cadence floor below (the walker fell at every speed command of 0.6 v_ref
+and lower, held 5 s after walking 3 s: 0.6, 0.4, 0.25, 0.1, 0).
 
 The scenario logic is written once (:mod:`synergait.controllers.scenarios`, one module per kind);
 :class:`PhysicsCrowd` is its physics backend (:class:`~synergait.controllers.scenarios.backend.Backend`):
@@ -60,8 +71,7 @@ below was found by a run that fell without it (the numbers are the defaults):
   report the file graph's certificate and, under ``physics_coupling``, what acted.
 * ``personal_space_m`` 1.2 m: neighbours closer than this push the navigation heading away whatever
   their bearing (eq. 5.9 ignores side-by-side neighbours; physics partners drift into each other).
-* Physics characters cannot stand still (no standing controller): an arrived character walks on
-  along its heading; arrival counts within ``nav.arrive_radius`` of the goal or when the goal lies
+* Without a standing walker (``stop``) an arrived character walks on along its heading; arrival counts within ``nav.arrive_radius`` of the goal or when the goal lies
   behind it within ``arrive_behind_m``. A fallen character stays where it fell, an obstacle.
 * Styles (every kind): every walker starts in walk and its own style ramps in from ``style_start_s`` 1 s over
   ``style_start_ramp_s`` 1 s, and the low-passed cadence is kept at the straight styles' minimum
@@ -157,6 +167,13 @@ class PhysicsLimits:
     style_start_ramp_s: float = 1.0  # ... over this [s] (done by hold_s: before the first turn)
     style_weight_quantum: float = 0.02  # emotion groups: contagion weights are sent in steps of this
     soldier_personal_space_m: float = 0.0  # soldiers: personal_space_m in the rank (0: off; slots 1.2 m apart)
+    # speed 0 (stop and stand) where the kinematic characters wait: "auto" when the walker can stand
+    # (``PhysicsWalker.can_stand``), "off": never (the cadence floor below), "on": always
+    stop: str = "auto"
+    stop_below: float = 0.2  # navigation speed factor below which a character stops (speed 0)
+    go_above: float = 0.5  # ... above which a stopped character sets off again (hysteresis)
+    speed_rise_s: float = 1.0  # the speed factor's low pass when it rises (it falls at once) [s]
+    body_contact: bool = True  # contacts between the characters' bodies in the scene (mjcf.scene)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -299,7 +316,6 @@ class PhysicsCrowd:
     (every walker starts in the first style the balance gains are tuned on, ``base``)."""
 
     mode = "physics"
-    can_stop = False  # no standing controller: an arrived character walks on along its heading
 
     def __init__(self, cfg, start, yaw, phase0, styles, limits: PhysicsLimits, columns=None,
                  column_radius: float = 0.3, label: str = "", base: str = "walk", media: dict | None = None):
@@ -330,6 +346,20 @@ class PhysicsCrowd:
         self.phase0 = np.asarray(phase0, dtype=float)
         self.walker = PhysicsWalker(self.ref, load_gains(), n_characters=n, poses=poses, config=wc,
                                     seed=int(cfg.seed), phase0=np.mod(phase01, 1.0))
+        from synergait.mjcf import scene as mj_scene
+
+        self._mj_scene = mj_scene
+        if not limits.body_contact:  # the earlier scene: bodies pass through each other
+            mj_scene.set_character_contact(self.walker.model, self.walker.prefixes, False)
+        self._owner = mj_scene.character_of_geom(self.walker.model, self.walker.prefixes)
+        self.body_contact = bool(limits.body_contact and n > 1 and _characters_collide(self.walker.model, self._owner))
+        if limits.stop not in ("auto", "on", "off"):
+            raise PhysicsCrowdError(f"scenario {cfg.name!r}: physics limit stop = {limits.stop!r}: "
+                                    f"expected 'auto', 'on' or 'off'")
+        self.stops = limits.stop == "on" or (limits.stop == "auto" and bool(getattr(self.walker, "can_stand", False)))
+        self.stopped = np.zeros(n, dtype=bool)  # commanded speed 0 now
+        self.speed_f = np.ones(n)  # the navigation's speed factor as sent (falls at once, rises low-passed)
+        self._touch = {"ticks": 0, "pairs": set(), "min_dist": np.inf, "checks": 0}
         self.start = start
         self.v_ref = float(self.ref.speed_mps)
         self.nav = PhysicsNav(cfg, start, self.yaw0, limits.nav_every * self.walker.dt, limits, columns=columns,
@@ -338,7 +368,7 @@ class PhysicsCrowd:
             self.nav.personal_space = float(limits.soldier_personal_space_m)
         self.dt = self.nav.dt
         self.rec = {"t": [], "pos": [], "yaw": [], "phase": [], "fell": [], "theta": [], "yaw_cmd": [], "speed_cmd": [],
-                    "drift": [], "cadence": [], "styles_sent": []}
+                    "drift": [], "cadence": [], "styles_sent": [], "stopped": [], "speed_f": [], "touching": []}
         # walking-direction drift per character [rad]: the calibrated drifts of its straight styles,
         # blended by their weights; the heading command is theta minus it
         # (2, K): drift of each pure style at cadence 1 and at cadence_max [rad] (turn styles: the base's)
@@ -371,6 +401,12 @@ class PhysicsCrowd:
         self._ramp_sent = -1.0
 
     # -- backend protocol ------------------------------------------------------------------------
+
+    @property
+    def can_stop(self) -> bool:
+        """Whether an arrived character stands still: the walker can stand (``stop``); without it an
+        arrived character walks on along its heading."""
+        return self.stops
 
     @property
     def t(self) -> float:
@@ -520,6 +556,12 @@ class PhysicsCrowd:
         W = w.straight_style_weights  # (n, K)
         cmin = W @ self.style_cadence_min  # (n,)
         self.cadence_lp = np.maximum(self.cadence_lp, cmin)
+        if self.stops:  # the slow-down goes to the speed command (down to 0), the pace to the cadence
+            rise = min(1.0, self.nav.dt / lim.speed_rise_s) if lim.speed_rise_s > 0 else 1.0
+            self.speed_f = np.where(slow < self.speed_f, slow, self.speed_f + rise * (slow - self.speed_f))
+            self.stopped = np.where(self.stopped, self.speed_f < lim.go_above, self.speed_f < lim.stop_below)
+            self.stopped |= ~self.nav.active & ~w.fell  # arrived: stand
+            slow = np.ones(self.n)
         cad = np.clip(np.asarray(pace, dtype=float) * slow, cmin, lim.cadence_max)
         if lim.cadence_tau_s > 0:  # the zones' pace steps too (hurry: 1 -> 1.3 at once fell walkers mid-turn)
             cad = self.cadence_lp + min(1.0, self.nav.dt / lim.cadence_tau_s) * (cad - self.cadence_lp)
@@ -535,8 +577,29 @@ class PhysicsCrowd:
             self.nav.theta = np.where(self.nav.active, self.yaw0, self.nav.theta)
         else:
             off = np.clip(nav.wrap(self.nav.theta - self.yaw0), -lim.heading_limit, lim.heading_limit)
-            w.set_command(yaw=self.yaw0 + off - self.drift, speed=self.v_ref * cad ** 2)  # cadence = sqrt(speed / v_ref)
+            speed = self.v_ref * cad ** 2  # cadence = sqrt(speed / v_ref)
+            if self.stops:
+                speed = np.where(self.stopped, 0.0, speed * self.speed_f)
+            w.set_command(yaw=self.yaw0 + off - self.drift, speed=speed)
         return cad
+
+    def check_contacts(self) -> None:
+        """Record the contacts between characters now (pairs that touched, deepest penetration)."""
+        pairs, dist = self._mj_scene.character_contacts(self.walker.model, self.walker.data, self._owner)
+        t = self._touch
+        t["checks"] += 1
+        touching = np.zeros(self.n, dtype=bool)
+        if len(pairs):
+            t["ticks"] += 1
+            t["pairs"].update(map(tuple, pairs.tolist()))
+            t["min_dist"] = min(t["min_dist"], float(dist.min()))
+            t.setdefault("first_s", self.walker.t)
+            touching[pairs.ravel()] = True
+            up = ~self.walker.fell[pairs].any(1)  # between two characters still walking
+            if up.any():
+                t.setdefault("first_standing_s", self.walker.t)
+                t["min_dist_standing"] = min(t.get("min_dist_standing", np.inf), float(dist[up].min()))
+        self.rec["touching"].append(touching)
 
     def record(self) -> None:
         r = self.rec
@@ -551,6 +614,8 @@ class PhysicsCrowd:
         r["drift"].append(self.drift.copy())
         r["cadence"].append(self.cadence.copy())
         r["styles_sent"].append(self.walker.straight_style_weights.copy())
+        r["stopped"].append(self.stopped.copy())
+        r["speed_f"].append(self.speed_f.copy())
 
     # -- the loop ------------------------------------------------------------------------------
 
@@ -575,6 +640,8 @@ class PhysicsCrowd:
                 if k % every == 0:
                     t0 = time.perf_counter()
                     tick(self)
+                    if self.body_contact:
+                        self.check_contacts()
                     self.nav_time += time.perf_counter() - t0
                 t_tick = time.perf_counter()
                 w.step()
@@ -618,6 +685,11 @@ class PhysicsCrowd:
             "physics_step_s": w.config.timestep,
             "control_period_s": w.dt,
             "cadence_max_sent": float(C.max()),
+            "body_contact": self.body_contact,
+            "body_contacts": self._contact_report(),
+            "stops": {"speed_zero": self.stops, "why": None if self.stops else
+                      "the walker cannot stand (no PhysicsWalker.can_stand): the speed command keeps the cadence floor",
+                      "stopped_s": self._stopped_time(T)},
             "physics_styles": {"start": self.base, "styles": list(self.straight), "turn_styles": list(self.limits.turn_styles)},
             "physics_limits": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.limits).items()},
         }
@@ -631,6 +703,22 @@ class PhysicsCrowd:
         if rec is not None:
             m["video"] = rec.info()
         return m
+
+    def _contact_report(self) -> dict:
+        t = self._touch
+        pen = lambda d: float(max(0.0, -d)) if np.isfinite(d) else 0.0  # noqa: E731
+        return {"pairs_touched": len(t["pairs"]),
+                "contact_time_s": float(t["ticks"] * self.nav.dt),
+                "first_contact_s": t.get("first_s"),
+                "first_contact_standing_s": t.get("first_standing_s"),  # both characters still up
+                "max_penetration_m": pen(t["min_dist"]),
+                "max_penetration_standing_m": pen(t.get("min_dist_standing", np.inf)),
+                "checked_every_s": self.nav.dt}
+
+    def _stopped_time(self, T) -> float:
+        """Mean time per character commanded speed 0 [s]."""
+        S = np.array(self.rec["stopped"]) if self.rec["stopped"] else np.zeros((1, self.n), bool)
+        return float(S.sum(0).mean() * self.nav.dt)
 
     def arrays(self) -> dict:
         out = {k: np.array(v) for k, v in self.rec.items()}
@@ -696,13 +784,13 @@ class _VideoRecorder:
         return {"path": self.path, "frames": self.frames, "fps": self.fps, "width": self.size[0], "height": self.size[1]}
 
 
-def _open_viewer(walker: PhysicsWalker):
-    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        raise ViewerError("--viewer needs a display (DISPLAY is not set); use --video out.mp4 "
-                          "(or run under xvfb-run)")
-    import mujoco.viewer
-
-    return mujoco.viewer.launch_passive(walker.model, walker.data)
+def _characters_collide(model, owner) -> bool:
+    """Whether MuJoCo's contype / conaffinity filter lets two characters' geoms collide."""
+    ct, ca = model.geom_contype, model.geom_conaffinity
+    a, b = owner == 0, owner == 1
+    if not a.any() or not b.any():
+        return False
+    return bool(np.any(ct[a][:, None] & ca[b][None, :]) or np.any(ct[b][:, None] & ca[a][None, :]))
 
 
 def _open_viewer(walker: PhysicsWalker):

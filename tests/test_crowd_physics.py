@@ -159,6 +159,10 @@ def test_small_physics_folk_dance_stays_up_and_reports():
     w = tr["walker"]  # only actuators moved them
     assert np.all(w.data.qfrc_applied == 0.0) and np.all(w.data.xfrc_applied == 0.0) and w.model.neq == 0
     assert tr["pos"].shape == (300, 4, 2) and tr["phase"].shape == (300, 4)
+    # bodies collide in the scene; these partners (1.4 m) and couples (2 m) never touched
+    assert m["body_contact"] is True and m["body_contacts"]["pairs_touched"] == 0
+    assert m["body_contacts"]["first_contact_s"] is None and tr["touching"].shape == (300, 4)
+    assert not tr["touching"].any()
 
 
 def test_same_seed_same_physics_run():
@@ -194,7 +198,8 @@ def test_unsupported_kind_is_named(capsys):
 
 
 def test_small_physics_emotion_groups_stay_up_and_spread_styles():
-    cfg = _cfg("emotion_groups", **{"groups.per_group": 2, "groups.per_row": 2, "groups.gap": 6.0})
+    # 10 m apart: with contacts between the bodies, 6 m (meeting 1 s after hold_s) bumped one walker over
+    cfg = _cfg("emotion_groups", **{"groups.per_group": 2, "groups.per_row": 2, "groups.gap": 10.0})
     tr = {}
     m = cp.run_crowd(cfg, seconds=6.0, progress=False, trace=tr)
     for key in ("all_standing", "fallen", "realtime_factor", "controller_share", "collisions", "min_separation_m",
@@ -205,7 +210,7 @@ def test_small_physics_emotion_groups_stay_up_and_spread_styles():
     assert m["duration_s"] == pytest.approx(6.0)
     assert m["physics_styles"]["styles"] == ["walk", "walk_forward"] and m["physics_styles"]["start"] == "walk"
     assert m["model"]["method"] == "anechoic"
-    # the groups met (6 m apart, about 1 m/s each): contagion moved both groups' style weights
+    # the groups met (10 m apart, about 1 m/s each): contagion moved both groups' style weights
     assert m["style_b_weight_group_a"]["initial"] == 0.0 and m["style_b_weight_group_a"]["final"] > 0.05
     assert m["style_b_weight_group_b"]["initial"] == 1.0 and m["style_b_weight_group_b"]["final"] < 0.95
     # group b walks walk_forward from hold_s on (ramped in from walk): the walker's straight style weights
@@ -250,3 +255,97 @@ def test_viewer_without_display_is_refused_before_running(capsys, monkeypatch):
     assert _cli(["lockstep", "--physics", "--viewer", "--seconds", "1"]) == 2
     assert "--viewer needs a display" in capsys.readouterr().err
     assert not os.environ.get("DISPLAY")
+
+
+def test_two_walkers_walking_into_each_other_touch_and_do_not_interpenetrate():
+    """Head-on, 1.6 m apart, no navigation: the bodies meet through MuJoCo contacts (reported between the
+    two characters, never within one), the contacts' penetration stays small and the pelvises apart."""
+    from synergait.mjcf import scene
+
+    ref = CPGReference(styles=("walk",))
+    w = PhysicsWalker(ref, n_characters=2, poses=[Pose(0.0, 0.0, 0.88, 0.0), Pose(1.6, 0.05, 0.88, np.pi)])
+    owner = scene.character_of_geom(w.model, w.prefixes)
+    seen = {"pairs": 0, "dist": [], "self": 0, "gap": []}
+
+    def cb(wk):
+        pairs, dist = scene.character_contacts(wk.model, wk.data, owner)
+        seen["pairs"] += len(pairs)
+        seen["dist"].extend(dist.tolist())
+        g = owner[wk.data.contact.geom[:wk.data.ncon]]
+        seen["self"] += int(np.sum((g[:, 0] == g[:, 1]) & (g[:, 0] >= 0)))
+        p = wk.pelvis_pos()
+        seen["gap"].append(float(p[1, 0] - p[0, 0]))  # along x: c1 ahead of c0 until they pass through
+
+    r = w.run(2.5, callback=cb)
+    assert seen["pairs"] > 0  # they touched
+    assert seen["self"] == 0
+    assert min(seen["dist"]) > -0.03  # penetration of any contact < 3 cm
+    assert min(seen["gap"]) > 0.2  # the pelvises stay apart along the line of approach: no passing through
+    assert not r.fell.any()  # and the bump does not fell them (2.5 s)
+    assert np.all(w.data.xfrc_applied == 0.0) and np.all(w.data.qfrc_applied == 0.0)
+
+
+def test_without_contact_the_same_walkers_pass_through_each_other():
+    """The check above can fail: with the characters' contacts switched off they pass through."""
+    from synergait.mjcf import scene
+
+    ref = CPGReference(styles=("walk",))
+    w = PhysicsWalker(ref, n_characters=2, poses=[Pose(0.0, 0.0, 0.88, 0.0), Pose(1.6, 0.05, 0.88, np.pi)])
+    scene.set_character_contact(w.model, w.prefixes, False)
+    gap = []
+    w.run(2.5, callback=lambda wk: gap.append(float(wk.pelvis_pos()[1, 0] - wk.pelvis_pos()[0, 0])))
+    assert min(gap) < -1.0  # walked through each other and on
+
+
+def _pair_crowd(gap, stop, hold_s=0.0):
+    """Two physics characters head-on ``gap`` m apart (emotion groups' navigation settings)."""
+    from dataclasses import replace
+
+    cfg = _cfg("emotion_groups")
+    lim = replace(cp.PhysicsLimits(), stop=stop, hold_s=hold_s)
+    start = np.array([[0.0, 0.0], [gap, 0.0]])
+    return cp.PhysicsCrowd(cfg, start, np.array([0.0, np.pi]), np.zeros(2), ["walk"], lim), start
+
+
+def test_speed_factor_reaches_the_speed_command_down_to_zero_when_the_walker_can_stand():
+    crowd, start = _pair_crowd(0.9, "on")  # surface gap 0.9 m: inside slow_radius 1.8, near stop_radius 0.8
+    assert crowd.stops and crowd.can_stop
+    goal = start[::-1] + [[5.0, 0.0], [-5.0, 0.0]]
+    crowd.step(goal)
+    nv = crowd.cfg.nav
+    s = np.clip((0.9 - nv.stop_radius) / (nv.slow_radius - nv.stop_radius), 0.0, 1.0)
+    np.testing.assert_allclose(crowd.slow, [s, s])  # the navigation's factor, as the kinematic one
+    assert s < crowd.limits.stop_below and np.all(crowd.stopped)
+    np.testing.assert_array_equal(crowd.walker.speed_cmd, [0.0, 0.0])  # both stop and wait
+    far, start = _pair_crowd(1.6, "on")  # s = 0.8: walk on, slower by s (the pace's cadence unchanged)
+    far.step(start[::-1] + [[5.0, 0.0], [-5.0, 0.0]])
+    assert not far.stopped.any()
+    np.testing.assert_allclose(far.walker.speed_cmd, far.v_ref * far.cadence ** 2 * far.speed_f)
+    np.testing.assert_allclose(far.speed_f, (1.6 - nv.stop_radius) / (nv.slow_radius - nv.stop_radius))
+    assert np.all(far.walker.speed_cmd < 0.85 * far.v_ref)
+    # arrived: speed 0 (stands)
+    far.nav.active[:] = False
+    far.step(start[::-1])
+    np.testing.assert_array_equal(far.walker.speed_cmd, [0.0, 0.0])
+
+
+def test_without_a_standing_walker_the_speed_command_keeps_the_cadence_floor():
+    crowd, start = _pair_crowd(0.9, "auto")
+    assert crowd.stops == bool(getattr(crowd.walker, "can_stand", False))
+    off, _ = _pair_crowd(0.9, "off")
+    assert not off.stops and not off.can_stop
+    off.step(start[::-1] + [[5.0, 0.0], [-5.0, 0.0]])
+    floor = off.v_ref * off.limits.cadence_min ** 2
+    assert np.all(off.walker.speed_cmd >= floor - 1e-12) and not off.stopped.any()
+    with pytest.raises(cp.PhysicsCrowdError, match="physics limit stop = 'sometimes'"):
+        _pair_crowd(0.9, "sometimes")
+
+
+def test_crowd_json_says_the_bodies_collide(capsys):
+    import json
+
+    assert _cli(["folk_dance", "--physics", "--json", "--seconds", "0.5"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["body_contact"] is True and m["characters"] == 16
+    assert set(m["body_contacts"]) >= {"pairs_touched", "contact_time_s", "max_penetration_m", "first_contact_s"}
+    assert m["stops"]["speed_zero"] is bool(getattr(PhysicsWalker, "can_stand", False))

@@ -26,7 +26,8 @@ def bench(capsys, *argv):
 
 
 def rows(path):
-    return {r["eval"]: {k: v for k, v in r.items() if k not in ("wall_s", "cpu_s", "worker")}
+    return {r["eval"]: {k: (v if k != "metrics" else {a: b for a, b in v.items() if a != "timing"}) for k, v in r.items()
+                        if k not in ("wall_s", "cpu_s", "worker")}
             for r in map(json.loads, path.read_text().splitlines())}
 
 

@@ -3,9 +3,16 @@
 Each task runs :func:`synergait.controllers.crowd_physics.run_crowd` on the scenario with its
 ``seed`` replaced (the start positions, phases and whatever else the scenario draws), headless and
 for ``--seconds``; its score is the fraction of characters still standing at the end, its metrics
-the run's metrics less the timing ones (wall time, real-time factor, shares: in ``wall_s`` of the
-row instead), so a seed's row is the same wherever it ran. The summary gives, over the seeds, how
-many runs kept everybody up, the mean and worst standing fraction, and each seed's figures.
+the run's metrics less the timing ones (wall time, real-time factor, shares), so the rest of a
+seed's row is the same wherever it ran; the timing ones go under ``metrics["timing"]`` (the one
+part of a row that depends on the machine and its load). The summary gives, over the seeds, how
+many runs kept everybody up, the mean and worst standing fraction, and the issue-12 figures:
+``fallen_max``, ``collisions_max`` (body-radius overlaps), ``column_collisions_max`` (scenarios
+with columns, else None), ``min_separation_m`` (smallest over the seeds), ``body_contact_all``
+(every run had contacts between the characters' bodies), ``body_pairs_touched_max``,
+``realtime_factor_min`` (worst seed; run ``--workers 0`` for timings that are not shared with
+other seeds' runs on the same cores) and ``passed`` (all four: fallen 0, collisions 0, body contact,
+real-time factor >= 1); ``per_seed`` holds each seed's figures.
 Engine options as for every sweep: ``--workers`` (Ray, default this machine's CPUs; 0 in this
 process), ``--address``, ``--out FILE.jsonl`` and ``--resume``.
 """
@@ -62,7 +69,9 @@ class CrowdRun:
         cfg = sc.load_scenario(self.scenario).changed(seed=int(seed))
         m = crowd_physics.run_crowd(cfg, seconds=self.seconds, progress=False)
         standing = 1.0 - m["fallen"] / max(m["characters"], 1)
-        return standing, _untimed(m)
+        out = _untimed(m)
+        out["timing"] = {k: m[k] for k in TIMING_KEYS if k in m}
+        return standing, out
 
 
 def _untimed(m):
@@ -79,15 +88,38 @@ def run(args) -> dict:
     tasks = [sweeps.Task(int(s), {"scenario": cfg.name, "seconds": args.seconds}, int(s)) for s in args.seeds]
     rows, info = sweeps.run_tasks(CrowdRun(str(args.scenario), float(args.seconds)), tasks, args,
                                   desc=f"crowd {cfg.name}")
-    per_seed = {str(s): {"standing_fraction": r["score"], "fallen": r["metrics"]["fallen"],
-                         "distance_m": r["metrics"]["distance_m"], "wall_s": r["wall_s"]}
-                for s, r in zip(args.seeds, rows.values())}
+    per_seed = {}
+    for s, r in zip(args.seeds, rows.values()):
+        m = r["metrics"]
+        timing = m.get("timing", {})
+        per_seed[str(s)] = {"standing_fraction": r["score"], "fallen": m["fallen"], "distance_m": m["distance_m"],
+                            "collisions": m.get("collisions"), "min_separation_m": m.get("min_separation_m"),
+                            "column_collisions": m.get("column_collisions"), "body_contact": m.get("body_contact"),
+                            "body_pairs_touched": (m.get("body_contacts") or {}).get("pairs_touched"),
+                            "realtime_factor": timing.get("realtime_factor"),
+                            "controller_share": timing.get("controller_share"), "wall_s": r["wall_s"]}
     scores = np.array([r["score"] for r in rows.values()], dtype=float)
-    return {"scenario": cfg.name, "kind": cfg.kind, "seconds": args.seconds, "seeds": list(args.seeds),
-            "characters": next(iter(rows.values()))["metrics"]["characters"],
-            "all_standing_runs": int(sum(r["metrics"]["all_standing"] for r in rows.values())),
-            "standing_fraction_mean": float(scores.mean()), "standing_fraction_min": float(scores.min()),
-            "per_seed": per_seed, "sweep": info}
+    P = list(per_seed.values())
+
+    def worst(key, f):
+        v = [p[key] for p in P if p[key] is not None]
+        return f(v) if v else None
+
+    out = {"scenario": cfg.name, "kind": cfg.kind, "seconds": args.seconds, "seeds": list(args.seeds),
+           "characters": next(iter(rows.values()))["metrics"]["characters"],
+           "all_standing_runs": int(sum(r["metrics"]["all_standing"] for r in rows.values())),
+           "standing_fraction_mean": float(scores.mean()), "standing_fraction_min": float(scores.min()),
+           "fallen_max": worst("fallen", max), "collisions_max": worst("collisions", max),
+           "column_collisions_max": worst("column_collisions", max),
+           "min_separation_m": worst("min_separation_m", min),
+           "body_contact_all": bool(all(p["body_contact"] for p in P)),
+           "body_pairs_touched_max": worst("body_pairs_touched", max),
+           "realtime_factor_min": worst("realtime_factor", min),
+           "per_seed": per_seed, "sweep": info}
+    rtf = out["realtime_factor_min"]
+    out["passed"] = bool(out["fallen_max"] == 0 and not out["collisions_max"] and not out["column_collisions_max"]
+                         and out["body_contact_all"] and rtf is not None and rtf >= 1.0)
+    return out
 
 
 def format_text(r: dict) -> str:
@@ -96,5 +128,6 @@ def format_text(r: dict) -> str:
              f"standing fraction mean {r['standing_fraction_mean']:.2f}, worst {r['standing_fraction_min']:.2f}"]
     for s, v in r["per_seed"].items():
         lines.append(f"  seed {s:>4}: standing {v['standing_fraction']:.2f} ({v['fallen']} fell), "
-                     f"distance {v['distance_m']:.2f} m, {v['wall_s']:.1f} s")
+                     f"distance {v['distance_m']:.2f} m, {v['collisions']} overlaps, body contact "
+                     f"{v['body_contact']}, real-time factor {v['realtime_factor'] or 0:.2f}, {v['wall_s']:.1f} s")
     return "\n".join(lines)
