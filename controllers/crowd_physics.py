@@ -173,6 +173,9 @@ class PhysicsLimits:
     stop_below: float = 0.2  # navigation speed factor below which a character stops (speed 0)
     go_above: float = 0.5  # ... above which a stopped character sets off again (hysteresis)
     speed_rise_s: float = 1.0  # the speed factor's low pass when it rises (it falls at once) [s]
+    # walking (not stopped) never slower than the cadence floor's speed v_ref cadence_min^2: today's
+    # gait fell at every speed command of 0.6 v_ref and below; slower than that means stop
+    walk_speed_floor: bool = True
     body_contact: bool = True  # contacts between the characters' bodies in the scene (mjcf.scene)
 
 
@@ -356,7 +359,7 @@ class PhysicsCrowd:
         if limits.stop not in ("auto", "on", "off"):
             raise PhysicsCrowdError(f"scenario {cfg.name!r}: physics limit stop = {limits.stop!r}: "
                                     f"expected 'auto', 'on' or 'off'")
-        self.stops = limits.stop == "on" or (limits.stop == "auto" and bool(getattr(self.walker, "can_stand", False)))
+        self.stops = limits.stop == "on" or (limits.stop == "auto" and walker_can_stand(self.walker))
         self.stopped = np.zeros(n, dtype=bool)  # commanded speed 0 now
         self.speed_f = np.ones(n)  # the navigation's speed factor as sent (falls at once, rises low-passed)
         self._touch = {"ticks": 0, "pairs": set(), "min_dist": np.inf, "checks": 0}
@@ -578,8 +581,9 @@ class PhysicsCrowd:
         else:
             off = np.clip(nav.wrap(self.nav.theta - self.yaw0), -lim.heading_limit, lim.heading_limit)
             speed = self.v_ref * cad ** 2  # cadence = sqrt(speed / v_ref)
-            if self.stops:
-                speed = np.where(self.stopped, 0.0, speed * self.speed_f)
+            if self.stops:  # walking: slower by the factor, not below the cadence floor's speed (unless kept)
+                floor = self.v_ref * cmin ** 2 if lim.walk_speed_floor else 0.0
+                speed = np.where(self.stopped, 0.0, np.maximum(speed * self.speed_f, floor))
             w.set_command(yaw=self.yaw0 + off - self.drift, speed=speed)
         return cad
 
@@ -634,6 +638,7 @@ class PhysicsCrowd:
         view = _open_viewer(w) if media.get("viewer") else None
         w.controller_time = w.physics_time = 0.0
         wall0 = time.perf_counter()
+        cpu0 = time.process_time()
         next_pct = 10
         try:
             for k in range(n_ticks):
@@ -663,6 +668,7 @@ class PhysicsCrowd:
             if view is not None:
                 view.close()
         wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
         pos = self.positions()
         dist = np.linalg.norm(pos - self.start, axis=1)
         fell = w.fell.copy()
@@ -679,6 +685,8 @@ class PhysicsCrowd:
             "distance_m": float(dist.mean()),
             "distance_min_m": float(dist.min()),
             "realtime_factor": float(w.t / max(wall, 1e-9)),
+            # simulated time / this process' CPU time: what the wall-clock factor would be on a core of its own
+            "cpu_realtime_factor": float(w.t / max(cpu, 1e-9)),
             "controller_share": float(w.controller_time / max(w.physics_time, 1e-12)),
             "navigation_share": float(self.nav_time / max(w.physics_time, 1e-12)),
             "wall_s": float(wall),
@@ -782,6 +790,15 @@ class _VideoRecorder:
 
     def info(self) -> dict:
         return {"path": self.path, "frames": self.frames, "fps": self.fps, "width": self.size[0], "height": self.size[1]}
+
+
+def walker_can_stand(walker) -> bool:
+    """Whether the physics walker stops and stands on a speed-0 command: its ``can_stand`` if it
+    says, else whether it has a standing controller (``standing`` and per-character ``mode``)."""
+    flag = getattr(walker, "can_stand", None)
+    if flag is not None:
+        return bool(flag)
+    return hasattr(walker, "standing") and hasattr(walker, "mode")
 
 
 def _characters_collide(model, owner) -> bool:

@@ -320,8 +320,9 @@ def test_speed_factor_reaches_the_speed_command_down_to_zero_when_the_walker_can
     far, start = _pair_crowd(1.6, "on")  # s = 0.8: walk on, slower by s (the pace's cadence unchanged)
     far.step(start[::-1] + [[5.0, 0.0], [-5.0, 0.0]])
     assert not far.stopped.any()
-    np.testing.assert_allclose(far.walker.speed_cmd, far.v_ref * far.cadence ** 2 * far.speed_f)
     np.testing.assert_allclose(far.speed_f, (1.6 - nv.stop_radius) / (nv.slow_radius - nv.stop_radius))
+    floor = far.v_ref * far.limits.cadence_min ** 2  # walking never slower than the cadence floor's speed
+    np.testing.assert_allclose(far.walker.speed_cmd, np.maximum(far.v_ref * far.cadence ** 2 * far.speed_f, floor))
     assert np.all(far.walker.speed_cmd < 0.85 * far.v_ref)
     # arrived: speed 0 (stands)
     far.nav.active[:] = False
@@ -331,7 +332,7 @@ def test_speed_factor_reaches_the_speed_command_down_to_zero_when_the_walker_can
 
 def test_without_a_standing_walker_the_speed_command_keeps_the_cadence_floor():
     crowd, start = _pair_crowd(0.9, "auto")
-    assert crowd.stops == bool(getattr(crowd.walker, "can_stand", False))
+    assert crowd.stops == cp.walker_can_stand(crowd.walker)
     off, _ = _pair_crowd(0.9, "off")
     assert not off.stops and not off.can_stop
     off.step(start[::-1] + [[5.0, 0.0], [-5.0, 0.0]])
@@ -348,4 +349,4 @@ def test_crowd_json_says_the_bodies_collide(capsys):
     m = json.loads(capsys.readouterr().out)
     assert m["body_contact"] is True and m["characters"] == 16
     assert set(m["body_contacts"]) >= {"pairs_touched", "contact_time_s", "max_penetration_m", "first_contact_s"}
-    assert m["stops"]["speed_zero"] is bool(getattr(PhysicsWalker, "can_stand", False))
+    assert m["stops"]["speed_zero"] is cp.walker_can_stand(PhysicsWalker(CPGReference(styles=("walk",))))

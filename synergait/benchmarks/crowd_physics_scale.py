@@ -10,9 +10,13 @@ file's navigation settings. Reported per N: ``realtime_factor`` (simulated / wal
 whole loop), ``controller_share`` (the walkers' control time / MuJoCo's stepping time, as in the
 crowd JSON), ``navigation_share``, ``wall_s``, ``fallen``, the contacts between characters
 (``body_contacts``) and, with ``--compare-off``, the same run with the contacts switched off
-(``realtime_factor_contact_off``). Then the 16-character folk dance itself with contacts on for
-``--dance-seconds`` (0: skipped; the target is ``realtime_factor`` >= 1): ``folk_dance``.
-Timings depend on the machine and its load: the run records ``os.cpu_count()`` and the load average.
+(``realtime_factor_contact_off``), and ``mujoco``: MuJoCo alone, CPU time per physics step of the
+N-character scene with the contacts on and off (``step_us_contact_on`` / ``_off``, and the collision
+detection's part ``collision_us_contact_*``). Then the 16-character folk dance itself with contacts
+on for ``--dance-seconds`` (0: skipped; the target is ``realtime_factor`` >= 1): ``folk_dance``.
+Wall-clock factors depend on the machine and its load (shared cores): every run also gives
+``cpu_realtime_factor`` (simulated time / the process' CPU time), and the run records
+``os.cpu_count()`` and the load average.
 """
 
 from __future__ import annotations
@@ -61,17 +65,50 @@ def walk(n: int, seconds: float, lateral: float, row: float, seed: int, contact:
     crowd = cp.PhysicsCrowd(cfg, start, np.zeros(n), phase0, ["walk"], limits, label=f"scale{n}")
     goal = start + [1000.0, 0.0]
     m = crowd.run(seconds, lambda b: b.step(goal))
-    return {k: m[k] for k in ("realtime_factor", "controller_share", "navigation_share", "wall_s", "fallen",
-                              "body_contact", "body_contacts", "duration_s")}
+    return {k: m[k] for k in ("realtime_factor", "cpu_realtime_factor", "controller_share", "navigation_share", "wall_s",
+                              "fallen", "body_contact", "body_contacts", "duration_s")}
+
+
+def step_cost(n: int, lateral: float, row: float, steps: int = 400, repeats: int = 3) -> dict:
+    """MuJoCo alone: CPU time per physics step [us] of the n-character scene (servos at rest, the
+    characters settling where they stand) with the contacts between characters on and off (best of
+    ``repeats``), and the collision detection's share of it (``mj_collision``)."""
+    import time
+
+    import mujoco
+
+    from synergait.mjcf import scene
+
+    out = {}
+    for contact in (True, False):
+        m, _ = scene.build_scene(n, [scene.Pose(float(x), float(y)) for x, y in layout(n, lateral, row)],
+                                 timestep=0.0005, contact=contact)
+        d = mujoco.MjData(m)
+        mujoco.mj_step(m, d, 200)
+        best = col = np.inf
+        for _ in range(repeats):
+            c = time.process_time()
+            mujoco.mj_step(m, d, steps)
+            best = min(best, (time.process_time() - c) / steps)
+            c = time.process_time()
+            for _ in range(steps):
+                mujoco.mj_collision(m, d)
+            col = min(col, (time.process_time() - c) / steps)
+        key = "on" if contact else "off"
+        out[f"step_us_contact_{key}"] = best * 1e6
+        out[f"collision_us_contact_{key}"] = col * 1e6
+    return out
 
 
 def run(args) -> dict:
     rows = []
     for n in args.characters:
-        r = {"characters": int(n), **walk(int(n), args.seconds, args.lateral, args.row, args.seed, True)}
+        r = {"characters": int(n), **walk(int(n), args.seconds, args.lateral, args.row, args.seed, True),
+             "mujoco": step_cost(int(n), args.lateral, args.row)}
         if args.compare_off:
             off = walk(int(n), args.seconds, args.lateral, args.row, args.seed, False)
             r["realtime_factor_contact_off"] = off["realtime_factor"]
+            r["cpu_realtime_factor_contact_off"] = off["cpu_realtime_factor"]
             r["controller_share_contact_off"] = off["controller_share"]
             r["fallen_contact_off"] = off["fallen"]
         rows.append(r)
@@ -82,7 +119,8 @@ def run(args) -> dict:
         from synergait.controllers import crowd_physics as cp
 
         m = cp.run_crowd("folk_dance", seconds=args.dance_seconds, progress=False)
-        out["folk_dance"] = {k: m.get(k) for k in ("characters", "duration_s", "realtime_factor", "controller_share",
+        out["folk_dance"] = {k: m.get(k) for k in ("characters", "duration_s", "realtime_factor", "cpu_realtime_factor",
+                                                   "controller_share",
                                                    "fallen", "collisions", "min_separation_m", "body_contact",
                                                    "body_contacts")}
         out["folk_dance"]["target_realtime_factor"] = 1.0
@@ -94,12 +132,16 @@ def format_text(r: dict) -> str:
     lines = [f"physics crowd walking ahead, contacts between bodies on, {r['seconds']:g} s per size "
              f"({r['cpu_count']} CPUs, load {r['load_average'][0]:.1f}):" if r["load_average"] else ""]
     for s in r["sizes"]:
-        extra = (f", contacts off {s['realtime_factor_contact_off']:.2f}" if "realtime_factor_contact_off" in s else "")
-        lines.append(f"  N={s['characters']:>3}: real-time factor {s['realtime_factor']:.2f}{extra}, controller share "
-                     f"{s['controller_share']:.2f}, {s['fallen']} fell, {s['body_contacts']['pairs_touched']} pairs touched")
+        extra = (f" (contacts off {s['realtime_factor_contact_off']:.2f} / CPU {s['cpu_realtime_factor_contact_off']:.2f})"
+                 if "realtime_factor_contact_off" in s else "")
+        mj = s["mujoco"]
+        lines.append(f"  N={s['characters']:>3}: real-time factor {s['realtime_factor']:.2f} (CPU {s['cpu_realtime_factor']:.2f})"
+                     f"{extra}, controller share {s['controller_share']:.2f}, {s['fallen']} fell, "
+                     f"{s['body_contacts']['pairs_touched']} pairs touched; MuJoCo step {mj['step_us_contact_on']:.0f} us "
+                     f"(contacts off {mj['step_us_contact_off']:.0f} us)")
     if "folk_dance" in r:
         f = r["folk_dance"]
         lines.append(f"  folk dance ({f['characters']} characters, {f['duration_s']:g} s): real-time factor "
-                     f"{f['realtime_factor']:.2f} (target >= 1: {f['passed']}), {f['fallen']} fell, "
+                     f"{f['realtime_factor']:.2f} (CPU {f['cpu_realtime_factor']:.2f}; target >= 1: {f['passed']}), {f['fallen']} fell, "
                      f"{f['collisions']} body overlaps")
     return "\n".join(lines)

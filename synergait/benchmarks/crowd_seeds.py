@@ -29,7 +29,7 @@ from synergait import cli_types as ct
 
 NAME = "crowd_seeds"
 HELP = "a physics crowd scenario over several start seeds (one Ray task per seed): who stays standing"
-TIMING_KEYS = ("wall_s", "realtime_factor", "controller_share", "navigation_share")
+TIMING_KEYS = ("wall_s", "realtime_factor", "cpu_realtime_factor", "controller_share", "navigation_share")
 
 
 def add_arguments(p) -> None:
@@ -97,6 +97,7 @@ def run(args) -> dict:
                             "column_collisions": m.get("column_collisions"), "body_contact": m.get("body_contact"),
                             "body_pairs_touched": (m.get("body_contacts") or {}).get("pairs_touched"),
                             "realtime_factor": timing.get("realtime_factor"),
+                            "cpu_realtime_factor": timing.get("cpu_realtime_factor"),
                             "controller_share": timing.get("controller_share"), "wall_s": r["wall_s"]}
     scores = np.array([r["score"] for r in rows.values()], dtype=float)
     P = list(per_seed.values())
@@ -115,6 +116,7 @@ def run(args) -> dict:
            "body_contact_all": bool(all(p["body_contact"] for p in P)),
            "body_pairs_touched_max": worst("body_pairs_touched", max),
            "realtime_factor_min": worst("realtime_factor", min),
+           "cpu_realtime_factor_min": worst("cpu_realtime_factor", min),
            "per_seed": per_seed, "sweep": info}
     rtf = out["realtime_factor_min"]
     out["passed"] = bool(out["fallen_max"] == 0 and not out["collisions_max"] and not out["column_collisions_max"]
