@@ -173,6 +173,7 @@ class PhysicsLimits:
     stop_below: float = 0.2  # navigation speed factor below which a character stops (speed 0)
     go_above: float = 0.5  # ... above which a stopped character sets off again (hysteresis)
     speed_rise_s: float = 1.0  # the speed factor's low pass when it rises (it falls at once) [s]
+    stop_after_s: float = 1.0  # no stop before hold_s + this [s] (the start transient)
     # walking (not stopped) never slower than the cadence floor's speed v_ref cadence_min^2: today's
     # gait fell at every speed command of 0.6 v_ref and below; slower than that means stop
     walk_speed_floor: bool = True
@@ -361,7 +362,10 @@ class PhysicsCrowd:
                                     f"expected 'auto', 'on' or 'off'")
         self.stops = limits.stop == "on" or (limits.stop == "auto" and walker_can_stand(self.walker))
         self.stopped = np.zeros(n, dtype=bool)  # commanded speed 0 now
-        self.speed_f = np.ones(n)  # the navigation's speed factor as sent (falls at once, rises low-passed)
+        self.speed_f = np.ones(n)  # the navigation's speed factor (falls at once, rises low-passed): stop / go
+        self._walk_f = np.ones(n)  # ... low-passed over cadence_tau_s: the walking speed's factor
+        self._yaw_sent = self.yaw0.copy()  # heading command last sent [rad]
+        self._yaw_stop = self.yaw0.copy()  # heading held while stopped [rad]
         self._touch = {"ticks": 0, "pairs": set(), "min_dist": np.inf, "checks": 0}
         self.start = start
         self.v_ref = float(self.ref.speed_mps)
@@ -562,8 +566,12 @@ class PhysicsCrowd:
         if self.stops:  # the slow-down goes to the speed command (down to 0), the pace to the cadence
             rise = min(1.0, self.nav.dt / lim.speed_rise_s) if lim.speed_rise_s > 0 else 1.0
             self.speed_f = np.where(slow < self.speed_f, slow, self.speed_f + rise * (slow - self.speed_f))
-            self.stopped = np.where(self.stopped, self.speed_f < lim.go_above, self.speed_f < lim.stop_below)
-            self.stopped |= ~self.nav.active & ~w.fell  # arrived: stand
+            stop = np.where(self.stopped, self.speed_f < lim.go_above, self.speed_f < lim.stop_below)
+            stop |= ~self.nav.active & ~w.fell  # arrived: stand
+            stop &= w.t >= lim.hold_s + lim.stop_after_s  # not in the start transient
+            new = stop & ~self.stopped
+            self._yaw_stop = np.where(new, self._yaw_sent, self._yaw_stop)  # heading held while stopped
+            self.stopped = stop
             slow = np.ones(self.n)
         cad = np.clip(np.asarray(pace, dtype=float) * slow, cmin, lim.cadence_max)
         if lim.cadence_tau_s > 0:  # the zones' pace steps too (hurry: 1 -> 1.3 at once fell walkers mid-turn)
@@ -581,10 +589,17 @@ class PhysicsCrowd:
         else:
             off = np.clip(nav.wrap(self.nav.theta - self.yaw0), -lim.heading_limit, lim.heading_limit)
             speed = self.v_ref * cad ** 2  # cadence = sqrt(speed / v_ref)
-            if self.stops:  # walking: slower by the factor, not below the cadence floor's speed (unless kept)
+            yaw = self.yaw0 + off - self.drift
+            if self.stops:  # walking: slower by the factor (low-passed over cadence_tau_s, as the cadence),
+                # not below the cadence floor's speed (unless kept); stopped: speed 0, the heading held
                 floor = self.v_ref * cmin ** 2 if lim.walk_speed_floor else 0.0
-                speed = np.where(self.stopped, 0.0, np.maximum(speed * self.speed_f, floor))
-            w.set_command(yaw=self.yaw0 + off - self.drift, speed=speed)
+                a = min(1.0, self.nav.dt / lim.cadence_tau_s) if lim.cadence_tau_s > 0 else 1.0
+                self._walk_f += a * (self.speed_f - self._walk_f)
+                self._walk_f = np.where(self.stopped, self.speed_f, self._walk_f)  # sets off again at its factor
+                speed = np.where(self.stopped, 0.0, np.maximum(speed * self._walk_f, floor))
+                yaw = np.where(self.stopped, self._yaw_stop, yaw)
+            self._yaw_sent = yaw
+            w.set_command(yaw=yaw, speed=speed)
         return cad
 
     def check_contacts(self) -> None:

@@ -302,7 +302,7 @@ def _pair_crowd(gap, stop, hold_s=0.0):
     from dataclasses import replace
 
     cfg = _cfg("emotion_groups")
-    lim = replace(cp.PhysicsLimits(), stop=stop, hold_s=hold_s)
+    lim = replace(cp.PhysicsLimits(), stop=stop, hold_s=hold_s, stop_after_s=0.0)
     start = np.array([[0.0, 0.0], [gap, 0.0]])
     return cp.PhysicsCrowd(cfg, start, np.array([0.0, np.pi]), np.zeros(2), ["walk"], lim), start
 
@@ -322,8 +322,13 @@ def test_speed_factor_reaches_the_speed_command_down_to_zero_when_the_walker_can
     assert not far.stopped.any()
     np.testing.assert_allclose(far.speed_f, (1.6 - nv.stop_radius) / (nv.slow_radius - nv.stop_radius))
     floor = far.v_ref * far.limits.cadence_min ** 2  # walking never slower than the cadence floor's speed
-    np.testing.assert_allclose(far.walker.speed_cmd, np.maximum(far.v_ref * far.cadence ** 2 * far.speed_f, floor))
-    assert np.all(far.walker.speed_cmd < 0.85 * far.v_ref)
+    a = far.nav.dt / far.limits.cadence_tau_s  # the walking factor is low-passed like the cadence
+    np.testing.assert_allclose(far.walker.speed_cmd, np.maximum(far.v_ref * far.cadence ** 2 * (1 - a + a * far.speed_f),
+                                                               floor))
+    for _ in range(200):  # 4 s of commands (no physics step): the walking speed settles at the floor
+        far.step(start[::-1] + [[5.0, 0.0], [-5.0, 0.0]])
+    np.testing.assert_allclose(far.walker.speed_cmd, floor, rtol=0.01)
+    assert not far.stopped.any()
     # arrived: speed 0 (stands)
     far.nav.active[:] = False
     far.step(start[::-1])
