@@ -10,13 +10,16 @@ character); the metrics say so (``body_contact``) and report the touches (``body
 that touched, time in contact, deepest penetration, sampled every navigation tick). The navigation
 still keeps the characters apart and the metrics count body-radius overlaps (``collisions``).
 
-Speed (``stop``): with a walker that can stand (``PhysicsWalker.can_stand``; ``stop = "auto"``) the
-navigation's speed factor goes to the speed command, down to 0: ``speed = v_ref cadence^2 s``
-(cadence from the scenario's pace, s the factor, falling at once and rising over
-``speed_rise_s``), 0 below ``stop_below`` until it is above ``go_above`` again, and 0 once arrived
-(``can_stop``: the soldiers' rank halts). With today's walker (no ``can_stand``) the factor joins the
-cadence, clipped at the cadence floor below (the walker fell at every speed command of 0.6 v_ref
-and lower, held 5 s after walking 3 s: 0.6, 0.4, 0.25, 0.1, 0).
+Speed (``stop``): with a walker that can stand (:func:`walker_can_stand`: its ``can_stand``, or a
+standing controller; ``stop = "auto"``) the navigation's speed factor s goes to the speed command,
+down to 0: walking ``speed = v_ref cadence^2 s_lp`` (cadence from the scenario's pace, s_lp the factor
+low-passed over ``cadence_tau_s`` like the cadence), not below the cadence floor's speed
+``v_ref cadence_min^2`` (``walk_speed_floor``); speed 0, the heading command held, once s (falling
+at once, rising over ``speed_rise_s``) is below ``stop_below``, until it is above ``go_above`` again;
+and 0 once arrived (``can_stop``: the soldiers' rank halts); no stop before ``hold_s + stop_after_s``.
+With today's walker (no standing) the factor joins the cadence, clipped at the cadence floor below,
+as before: the walker fell at every speed command of 0.6 v_ref and lower (held after walking 3 s
+at v_ref: 0.6, 0.4, 0.25, 0.1, 0).
 
 The scenario logic is written once (:mod:`synergait.controllers.scenarios`, one module per kind);
 :class:`PhysicsCrowd` is its physics backend (:class:`~synergait.controllers.scenarios.backend.Backend`):
@@ -71,8 +74,9 @@ below was found by a run that fell without it (the numbers are the defaults):
   report the file graph's certificate and, under ``physics_coupling``, what acted.
 * ``personal_space_m`` 1.2 m: neighbours closer than this push the navigation heading away whatever
   their bearing (eq. 5.9 ignores side-by-side neighbours; physics partners drift into each other).
-* Without a standing walker (``stop``) an arrived character walks on along its heading; arrival counts within ``nav.arrive_radius`` of the goal or when the goal lies
-  behind it within ``arrive_behind_m``. A fallen character stays where it fell, an obstacle.
+* Without a standing walker (``stop``) an arrived character walks on along its heading; arrival
+  counts within ``nav.arrive_radius`` of the goal or when the goal lies behind it within
+  ``arrive_behind_m``. A fallen character stays where it fell, an obstacle.
 * Styles (every kind): every walker starts in walk and its own style ramps in from ``style_start_s`` 1 s over
   ``style_start_ramp_s`` 1 s, and the low-passed cadence is kept at the straight styles' minimum
   (``cadence_min_styles``): with the ramp from hold_s on, the walk_forward group's front walker
@@ -711,7 +715,7 @@ class PhysicsCrowd:
             "body_contact": self.body_contact,
             "body_contacts": self._contact_report(),
             "stops": {"speed_zero": self.stops, "why": None if self.stops else
-                      "the walker cannot stand (no PhysicsWalker.can_stand): the speed command keeps the cadence floor",
+                      "the walker cannot stand (walker_can_stand): the speed command keeps the cadence floor",
                       "stopped_s": self._stopped_time(T)},
             "physics_styles": {"start": self.base, "styles": list(self.straight), "turn_styles": list(self.limits.turn_styles)},
             "physics_limits": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.limits).items()},
