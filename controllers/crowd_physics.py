@@ -10,8 +10,8 @@ character); the metrics say so (``body_contact``) and report the touches (``body
 that touched, time in contact, deepest penetration, sampled every navigation tick). The navigation
 still keeps the characters apart and the metrics count body-radius overlaps (``collisions``).
 
-Speed (``stop``): with a walker that can stand (:func:`walker_can_stand`: its ``can_stand``, or a
-standing controller; ``stop = "auto"``) the navigation's speed factor s goes to the speed command,
+Speed (``stop``): with a walker that can stand (:func:`walker_can_stand`: its ``can_stand``;
+``stop = "auto"``, or ``"on"``) the navigation's speed factor s goes to the speed command,
 down to 0: walking ``speed = v_ref cadence^2 s_lp`` (cadence from the scenario's pace, s_lp the factor
 low-passed over ``cadence_tau_s`` like the cadence), not below the cadence floor's speed
 ``v_ref cadence_min^2`` (``walk_speed_floor``); speed 0, the heading command held, once s (falling
@@ -812,12 +812,12 @@ class _VideoRecorder:
 
 
 def walker_can_stand(walker) -> bool:
-    """Whether the physics walker stops and stands on a speed-0 command: its ``can_stand`` if it
-    says, else whether it has a standing controller (``standing`` and per-character ``mode``)."""
-    flag = getattr(walker, "can_stand", None)
-    if flag is not None:
-        return bool(flag)
-    return hasattr(walker, "standing") and hasattr(walker, "mode")
+    """Whether the physics walker says it stops and stands on a speed-0 command in a crowd
+    (``PhysicsWalker.can_stand``, absent: False). Explicit, not "has a standing controller": with
+    the standing branch at 6b6f143 merged, stop = "on" felled 12 of 12 emotion-group walkers and 16 of 16
+    folk dancers (stops early in a walk fell: a stop 4 s after the start fell at 6.2 s, at 10 s it
+    stood), against 5 and 7 with the cadence floor."""
+    return bool(getattr(walker, "can_stand", False))
 
 
 def _characters_collide(model, owner) -> bool:
