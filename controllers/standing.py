@@ -521,3 +521,55 @@ class Standing:
 __all__ = ["WALKING", "STOPPING", "STANDING", "STARTING", "MODE_NAMES", "DOUBLE", "CLOSING", "SHIFT",
            "StandingGains", "StandInputs", "capture_point", "stand_control", "stand_pose", "side_by_side",
            "settled", "Standing"]
+
+
+#: [m/s] pelvis speed below which a stopped walker counts as at rest
+SETTLE_SPEED = 0.05
+
+
+def stop_and_restart(walker, walk_s: float, stand_s: float, restart_s: float, speed: float | None = None,
+                     callback=None) -> dict:
+    """Roll ``walker`` (one character, walking) through walk ``walk_s`` / speed 0 / stand ``stand_s`` /
+    walk again ``restart_s`` and measure it: ``fell``, ``fall_time_s``, ``stop_time_s`` (from the stop
+    command until both feet are down and the pelvis is slower than :data:`SETTLE_SPEED`), ``standing_drift_m``
+    (pelvis path from then to the restart), ``restart_distance_m`` and the mode at the end. ``speed``: the
+    restart command (default the reference's speed). ``callback(walker)`` after every tick."""
+    dt = walker.dt
+    k_stop = int(round(walk_s / dt))
+    k_go = k_stop + int(round(stand_s / dt))
+    k_end = k_go + int(round(restart_s / dt))
+    speed = float(walker.caps.speed_mps if speed is None else speed)
+    d, idx = walker.data, walker.idx[0]
+    touch = [walker.idx[0].sensor_adr[f"{s}_foot_touch"][0] for s in ("left", "right")]
+    prev = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
+    settled_k, drift, at_go = None, 0.0, None
+    for k in range(k_end):
+        if k == k_stop:
+            walker.set_command(speed=0.0)
+        if k == k_go:
+            walker.set_command(speed=speed)
+            at_go = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
+        walker.step()
+        if callback is not None:
+            callback(walker)
+        xy = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
+        step = float(np.hypot(*(xy - prev)))
+        prev = xy
+        if k_stop <= k < k_go:
+            if settled_k is None:
+                down = all(d.sensordata[a] > walker.config.contact_force_N for a in touch)
+                if down and step / dt < SETTLE_SPEED:
+                    settled_k = k
+            else:
+                drift += step
+        if walker.fell[0]:
+            break
+    fell = bool(walker.fell[0])
+    end = d.qpos[idx.qpos_root:idx.qpos_root + 2]
+    out = {"fell": fell, "fall_time_s": None if not fell else float(walker.fall_time[0]),
+           "stop_time_s": None if settled_k is None else round((settled_k + 1 - k_stop) * dt, 3),
+           "standing_drift_m": None if settled_k is None else round(drift, 4),
+           "restart_distance_m": None if (fell or at_go is None) else round(float(np.hypot(*(end - at_go))), 3),
+           "walk_s": walk_s, "stand_s": stand_s, "restart_s": restart_s, "restart_speed_mps": round(speed, 4),
+           "mode_at_end": ("walking", "stopping", "standing", "starting")[int(walker.mode[0])]}
+    return out

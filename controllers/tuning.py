@@ -284,11 +284,12 @@ def tune(objective: Objective, names, evals: int, seed: int = 1, sigma0: float =
     names = list(names)
     if evals < 1:
         raise ValueError(f"--evals {evals}: at least 1 evaluation (the start point)")
-    unknown = [n for n in names if n not in SPACE]
+    space = getattr(objective, "space", None) or SPACE  # an objective over other gains brings its bounds
+    unknown = [n for n in names if n not in space]
     if unknown:
-        raise ValueError(f"--params: {', '.join(unknown)} not tunable (tunable: {', '.join(SPACE)})")
-    lo = np.array([SPACE[k][0] for k in names])
-    hi = np.array([SPACE[k][1] for k in names])
+        raise ValueError(f"--params: {', '.join(unknown)} not tunable (tunable: {', '.join(space)})")
+    lo = np.array([space[k][0] for k in names])
+    hi = np.array([space[k][1] for k in names])
     x0 = np.clip((np.array([objective.start[k] for k in names]) - lo) / (hi - lo), 0.0, 1.0)
     rng = np.random.default_rng(seed)
     es = cma.CMAEvolutionStrategy(x0, sigma0, {

@@ -11,7 +11,7 @@ import pytest
 
 from synergait import cli
 
-from synergait.benchmarks.stop import stop_and_restart
+from synergait.controllers.standing import stop_and_restart
 from synergait.controllers.cpg_reference import make_reference
 from synergait.controllers.errors import ControllerError
 from synergait.controllers.physics import PhysicsWalker

@@ -17,13 +17,11 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 
 from synergait import cli_types as ct
 
 NAME = "stop"
 HELP = "walk 10 s, stop (speed 0), stand 10 s, walk 10 s: stop time, standing drift, restart distance"
-SETTLE_SPEED = 0.05  # [m/s] pelvis speed below which the walker counts as stopped
 REQUIRED = {"stop_time_s": 3.0, "standing_drift_m": 0.05, "restart_distance_m": 5.0}
 
 
@@ -55,47 +53,12 @@ def check_args(args) -> None:
 
 def stop_and_restart(walker, walk_s: float, stand_s: float, restart_s: float, speed: float | None = None,
                      callback=None) -> dict:
-    """Roll ``walker`` (one character, walking) through walk / stop / stand / restart and measure it
-    (the keys of this module's docstring, plus the mode at the end). ``speed``: the restart command
-    (default the reference's speed). ``callback(walker)`` after every tick."""
-    dt = walker.dt
-    k_stop = int(round(walk_s / dt))
-    k_go = k_stop + int(round(stand_s / dt))
-    k_end = k_go + int(round(restart_s / dt))
-    speed = float(walker.caps.speed_mps if speed is None else speed)
-    d, idx = walker.data, walker.idx[0]
-    touch = [walker._touch_adr[0][s] for s in ("left", "right")]
-    prev = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
-    settled_k, drift, at_go = None, 0.0, None
-    for k in range(k_end):
-        if k == k_stop:
-            walker.set_command(speed=0.0)
-        if k == k_go:
-            walker.set_command(speed=speed)
-            at_go = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
-        walker.step()
-        if callback is not None:
-            callback(walker)
-        xy = d.qpos[idx.qpos_root:idx.qpos_root + 2].copy()
-        step = float(np.hypot(*(xy - prev)))
-        prev = xy
-        if k_stop <= k < k_go:
-            if settled_k is None:
-                down = all(d.sensordata[a] > walker.config.contact_force_N for a in touch)
-                if down and step / dt < SETTLE_SPEED:
-                    settled_k = k
-            else:
-                drift += step
-        if walker.fell[0]:
-            break
-    fell = bool(walker.fell[0])
-    end = d.qpos[idx.qpos_root:idx.qpos_root + 2]
-    out = {"fell": fell, "fall_time_s": None if not fell else float(walker.fall_time[0]),
-           "stop_time_s": None if settled_k is None else round((settled_k + 1 - k_stop) * dt, 3),
-           "standing_drift_m": None if settled_k is None else round(drift, 4),
-           "restart_distance_m": None if (fell or at_go is None) else round(float(np.hypot(*(end - at_go))), 3),
-           "walk_s": walk_s, "stand_s": stand_s, "restart_s": restart_s, "restart_speed_mps": round(speed, 4),
-           "mode_at_end": ("walking", "stopping", "standing", "starting")[int(walker.mode[0])]}
+    """:func:`synergait.controllers.standing.stop_and_restart` plus the issue's bounds (``required``) and
+    whether this run meets them (``passed``)."""
+    from synergait.controllers.standing import stop_and_restart as rollout
+
+    out = rollout(walker, walk_s, stand_s, restart_s, speed=speed, callback=callback)
+    fell = out["fell"]
     ok = (not fell and out["stop_time_s"] is not None and out["stop_time_s"] <= REQUIRED["stop_time_s"]
           and out["standing_drift_m"] <= REQUIRED["standing_drift_m"]
           and out["restart_distance_m"] is not None and out["restart_distance_m"] >= REQUIRED["restart_distance_m"])
