@@ -1330,7 +1330,8 @@ def _fit_cost(model: SynergyModel, data: DataMatrix, X: np.ndarray, per: np.ndar
 def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, refine_iter: int = 20,
                  polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 15,
                  settings: AnechoicSettings | None = None, seed: int | None = None,
-                 round_refine: int = 5) -> tuple[SynergyModel, dict]:
+                 round_refine: int = 5, raw_margin: float | None = RAW_PAIR_MARGIN,
+                 final_refine: int = 10) -> tuple[SynergyModel, dict]:
     """Canonical styles: resolve the (weight, delay) ambiguities of every periodic source
     (:func:`ambiguity_lags`, positive and negative extrema of its autocorrelation) consistently
     across the model's styles (:func:`canonical_delays`), then re-estimate: weights by least squares
@@ -1348,8 +1349,16 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     the first choice to 0.883 after 10 rounds, then stays). ``fit_weight`` scales each candidate's fit
     cost against the midpoint cost (:func:`canonical_delays`'s ``unary``; 10 instead of 1 changed Q by
     1e-4). ``seed``: fresh greedy per-row passes in step (a) (as the fit's), None: none (they did
-    not raise Q on the shipped clips). Returns (model, report) with ``q_before``, ``q_weights``
-    (after the first weight re-fit), ``q_after``, ``q_rounds`` and the lags per source.
+    not raise Q on the shipped clips).
+
+    Last, with ``raw_margin`` (None: off), a looping row (style, channel) goes back to the input
+    model's own pairs where they, re-estimated on the final sources, leave less residual than the
+    canonical pairs by ``raw_margin`` of the row's energy (:func:`_keep_raw_rows`; the canonical choice
+    moves one source's pair at a time, so it misses rows whose pairs differ in several sources at once),
+    followed by ``final_refine`` rounds of the refinement. On the shipped clips (4 sources, 15 rounds)
+    39 of 168 looping rows: Q 0.8831 -> 0.8855 (raw fit 0.8889), morph_pose minimum 0.949 -> 0.934.
+    Returns (model, report) with ``q_before``, ``q_weights`` (after the first weight re-fit),
+    ``q_canonical`` (before the raw rows), ``q_after``, ``q_rounds``, ``raw_rows`` and the lags per source.
     """
     new, report = _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings)
     q_rounds = [report["q_after"]]
@@ -1375,17 +1384,66 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
         if rep["q_after"] > best[0]:
             best = (rep["q_after"], cur)
     new = best[1]
+    q_canonical = best[0]
+    raw_rows = 0
+    if raw_margin is not None:
+        new, raw_rows = _keep_raw_rows(new, model, data, st, raw_margin, polish_iter, final_refine)
     # whole periods only (exact: Q unchanged): undo the drift of poorly determined delays (small
     # weights) during the re-estimation, each group again next to its weighted mean
     Wd, Td = canonical_delays(new, np.inf, styles=data.clip_names)
     new = replace(new, styles={n: replace(s, weights=Wd[n], delays=Td[n]) for n, s in new.styles.items()})
     q1, ev1 = model_quality(new, data)
     report.update({"q_before": model_quality(model, data)[0], "q_after": q1, "explained_variance_after": ev1,
-                   "q_rounds": q_rounds, "ambiguity_lags": new.info["ambiguity_lags"]})
+                   "q_rounds": q_rounds, "ambiguity_lags": new.info["ambiguity_lags"],
+                   "q_canonical": q_canonical, "raw_rows": raw_rows})
     info = dict(new.info)
     info.update({"q_before_canonical": report["q_before"], "q": q1, "explained_variance": ev1,
-                 "canonical_rounds": rounds})
+                 "canonical_rounds": rounds, "raw_pair_margin": raw_margin, "raw_rows": raw_rows,
+                 "clip_q": clip_quality(data, X, np.vstack([reconstruct(new, n, centred=True)
+                                                            for n in data.clip_names]))})
     return replace(new, info=info), report
+
+
+def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st: AnechoicSettings, margin: float,
+                   polish_iter: int, refine: int) -> tuple[SynergyModel, int]:
+    """``model`` (canonical) with its looping rows' periodic pairs replaced by ``raw``'s (the model before
+    canonical styles; same clips and sources count) where those, polished on ``model``'s sources
+    (Levenberg-Marquardt, ``polish_iter`` iterations), leave less residual than the row's canonical pairs
+    by ``margin`` of the row's energy; then ``refine`` rounds of branch-fixed polish, weights and sources
+    (the best Q kept, never below ``model``'s). Returns (model, number of rows replaced)."""
+    X = data.centred
+    N = X.shape[1]
+    K = st.n_harmonics
+    per = np.asarray(model.source_periodic, dtype=bool)
+    pidx = np.flatnonzero(per)
+    rows = np.flatnonzero(data.row_periodic)
+    W = np.vstack([model.style(n).weights for n in data.clip_names])
+    T = np.vstack([model.style(n).delays for n in data.clip_names])
+    if not len(rows) or not len(pidx):
+        return model, 0
+    T0 = np.vstack([raw.style(n).delays for n in data.clip_names])[np.ix_(rows, pidx)]
+    W0 = np.vstack([raw.style(n).weights for n in data.clip_names])[np.ix_(rows, pidx)]
+    Xf = np.fft.rfft(X[rows], axis=1)[:, 1:K + 1]
+    W1, T1, cost = _lm_rows(Xf, np.fft.rfft(model.sources[pidx], axis=1)[:, 1:K + 1], W0, T0, N, polish_iter)
+    T1 = T0 + _wrap(T1 - T0, N)
+    energy = np.einsum("rn,rn->r", X[rows], X[rows])
+    outside = energy - 2.0 / N * np.sum(np.abs(Xf) ** 2, axis=1)  # energy beyond bins 1..K
+    O = np.einsum("rj,rjn->rn", W[rows], shift_sources(model.sources, per, T[rows]))
+    res = np.einsum("rn,rn->r", X[rows] - O, X[rows] - O)
+    keep = 2.0 / N * cost + outside < res - margin * energy
+    if not keep.any():
+        return model, 0
+    W[np.ix_(rows[keep], pidx)], T[np.ix_(rows[keep], pidx)] = W1[keep], T1[keep]
+    use = _usage(data, per) & (W != 0)
+    state = _State(np.array(model.sources, dtype=float), W, T)
+    best = _better((-np.inf, None), X, state, per)
+    for _ in range(refine):
+        _polish_fixed_branch(X, state, per, use, st, rows, polish_iter)
+        state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
+        best = _better(best, X, state, per)
+        _source_step(X, state, per, use, st)
+        best = _better(best, X, state, per)
+    return _model_from_state(data, best[1], per, model.method, dict(model.info)), int(keep.sum())
 
 
 def _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings):

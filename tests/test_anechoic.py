@@ -287,15 +287,34 @@ def test_canonical_styles_keep_the_morph_amplitude_on_gaits(gaits, gait_fit3):
     """The 3-source gait fit: its raw styles represent some channels by different equivalent pairs
     (the eq. 5.4 midpoint of two styles then moves less than either); eq. 5.3's interval does not
     fix that (equivalent delays land on either side of its edge); the canonical styles do, for a
-    measured Q cost (no alternation rounds, to keep the test short: 0.9291 -> 0.9088; 3 rounds: 0.9106;
-    the shipped 4-source model, 15 rounds: 0.8889 -> 0.8831)."""
+    measured Q cost (no alternation rounds and no raw rows, to keep the test short and on the canonical
+    choice itself: 0.9291 -> 0.9088)."""
     raw = _min_morph_ratio(gait_fit3.model)
     corrected = _min_morph_ratio(correct_delay_ambiguity(gait_fit3.model, gaits)[0])
-    model, report = canonicalize(gait_fit3.model, gaits, rounds=0, refine_iter=10)
+    model, report = canonicalize(gait_fit3.model, gaits, rounds=0, refine_iter=10, raw_margin=None)
     assert raw < 0.85 and corrected < 0.85
     assert _min_morph_ratio(model) >= 0.95
     assert report["q_after"] >= report["q_before"] - 0.022
     assert model.info["canonical_styles"] is True and abs(model_quality(model, gaits)[0] - report["q_after"]) < 1e-12
+
+
+def test_canonical_q_drop_on_the_shipped_clips():
+    """The shipped model's clips and fit (4 sources, 3 restarts, seed 0), made canonical with 3 rounds
+    instead of 15 to keep the test short: Q falls by at most 0.005 from the raw fit (measured 0.0038;
+    15 rounds 0.0034) while every midpoint keeps >= 0.92 of its endpoints' movement (measured 0.933),
+    thanks to the rows kept on the raw fit's pairs (without them, 3 rounds: drop 0.0062)."""
+    names = ("walk", "walk_forward", "turn_left0", "turn_left1", "turn_right0", "turn_right1", "punch")
+    data = build_matrix([mocap.shipped_clip(n) for n in names])
+    settings = AnechoicSettings(n_harmonics=10, restarts=3)
+    fit = fit_anechoic(data, 4, settings=settings, seed=0)
+    model, report = canonicalize(fit.model, data, settings=settings, rounds=3)
+    assert report["q_before"] == pytest.approx(fit.q, abs=1e-12)
+    assert 0 < report["raw_rows"] < 0.5 * data.row_periodic.sum()
+    assert report["q_after"] > report["q_canonical"]
+    assert fit.q - report["q_after"] <= 0.005
+    assert _min_morph_ratio(model) >= 0.92
+    assert model.info["raw_rows"] == report["raw_rows"]
+    assert abs(model_quality(model, data)[0] - report["q_after"]) < 1e-12
 
 
 def _flipped_styles(seed=0, D=10, n_styles=3):
