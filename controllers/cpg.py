@@ -7,7 +7,8 @@ Per character c, tick by tick::
     dynamic noise v optional (4.8); one point attractor (4.3) for the one-shot source
     z_j = Sigma(w0_c) y_j                                   scaled phase plane, unit circle
     x_ci = m_ci + sum_j w_cij f_j(Rot(phi_cij) z_j)         (4.6, 4.7), phi = -2 pi tau / N
-           + w_os_i (f_os(y_os) - f_os(0))                  one-shot movement blended on top
+           + w_os_ci (f_os(y_os) - f_os(0))                 one-shot movement
+    w_os_c = e_c w_T + (1 - e_c) sum_k eta_ck w_os_k         eq. 5.4 on the one-shot weights
     m_c, w_c, phi_c = sum_k eta_ck (m_k, w_k, phi_k)        style morph (5.4), per character
     w0_c = speed_c * w0(sum_k eta_ck T_k)                   eigenfrequency (5.5)
 
@@ -106,12 +107,15 @@ class SynergyCPG:
     Inside a character, the other oscillators follow Osc1 through the velocity coupling of eq. 4.9,
     which also holds Osc1 back: the pull a character feels as a whole is about 1/J_p of Osc1's.
 
-    Simplifications (documented, not hidden): the one-shot movement uses the one-shot style's
-    weights of the non-periodic source only, with its delays ignored (the fitter keeps them within
-    N/8); the periodic styles' own weights on that source are not used. The thesis' blending of
-    periodic weights learned mid-transition is not implemented: the arm movement is added on top
-    of the walking synthesis, and its rest value ``f_os(0)`` is subtracted so that an idle point
-    attractor adds nothing.
+    One-shot movement: the weights w_T of the non-periodic source come from the one-shot style
+    (masked by ``one_shot_channels``) or from :meth:`set_one_shot_weights` (e.g. weights learned
+    mid-transition, :func:`synergait.learning.one_shot.mid_transition_weights`); its delays are
+    ignored (the fitter keeps them within N/8). Per character, :meth:`set_one_shot_blend` sets the
+    eq. 5.4 weight e_c of the transition style against the character's own style mixture (whose
+    weights on the non-periodic source are the morphable styles' own, zero for the shipped gaits):
+    ``w_os_c = e_c w_T + (1 - e_c) sum_k eta_ck w_os_k`` (thesis fig. 5.6: dynamically changing morph
+    weights and a trigger). e_c = 1 (the default) plays w_T on top of the gait. The rest value
+    ``f_os(0)`` is subtracted so that an idle point attractor adds nothing.
     """
 
     def __init__(self, model: SynergyModel, maps: PrimitiveMaps | None = None, n_chars: int = 1,
@@ -176,7 +180,10 @@ class SynergyCPG:
         # one-shot
         self.one_shot_style = None
         self._w_os = np.zeros(D)
+        self._w_os_styles = np.zeros((K, D))  # the morphable styles' own weights on the non-periodic source
+        self.one_shot_eta = np.ones(int(n_chars))  # eq. 5.4 weight of the one-shot (transition) weights
         if self.has_one_shot:
+            self._w_os_styles = np.stack([s.weights[:, maps.one_shot_index] for s in st])
             if one_shot_style is None:
                 cands = [s.name for s in model.styles.values() if not s.periodic]
                 one_shot_style = cands[0] if cands else None
@@ -307,6 +314,33 @@ class SynergyCPG:
         """Dynamic noise v (n_chars, n_osc) (eq. 4.8) added to the periodic oscillators for the next ticks."""
         v = np.asarray(v, dtype=float)
         self.noise = np.broadcast_to(v, (self.n_chars, self.n_osc)).copy()
+
+    def set_one_shot_weights(self, weights) -> None:
+        """The one-shot movement's weights w_T (D,) on the non-periodic source, used as given (no
+        channel mask): e.g. weights learned mid-transition."""
+        if not self.has_one_shot:
+            raise CPGError("the model has no non-periodic source: no one-shot weights to set")
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (self._D,) or not np.all(np.isfinite(w)):
+            raise CPGError(f"one-shot weights must be finite with shape ({self._D},), got shape {w.shape}")
+        self._w_os = w.copy()
+
+    def set_one_shot_blend(self, eta, chars=None) -> None:
+        """Eq. 5.4 weight e (scalar or (n_sel,), in [0, 1]) of the one-shot weights w_T against the
+        selected characters' own style mixture: ``w_os = e w_T + (1 - e) sum_k eta_k w_os_k``."""
+        idx = self._chars(chars)
+        e = np.broadcast_to(np.asarray(eta, dtype=float), (len(idx),))
+        if np.any(~np.isfinite(e)) or np.any(e < 0) or np.any(e > 1):
+            raise CPGError(f"one-shot blend weights must lie in [0, 1], got {e.min()}..{e.max()}")
+        self.one_shot_eta[idx] = e
+
+    def one_shot_weights(self) -> np.ndarray:
+        """The blended one-shot weights per character (n_chars, D) (eq. 5.4, :meth:`set_one_shot_blend`)."""
+        e = self.one_shot_eta[:, None]
+        w = e * self._w_os[None, :]
+        if self._w_os_styles.any():
+            w = w + (1.0 - e) * (self.style_weights @ self._w_os_styles)
+        return w
 
     def trigger_one_shot(self, chars) -> None:
         """Start the one-shot movement for the selected characters: flip the sign of u and apply the
@@ -512,7 +546,10 @@ class SynergyCPG:
                 fo = self._os_table.lookup(yo)
             else:
                 fo = svr_predict(self.maps.one_shot, yo[:, None])
-            x += (fo - self._f_os0)[:, None] * self._w_os[None, :]
+            if self._w_os_styles.any() or (self.one_shot_eta != 1.0).any():
+                x += (fo - self._f_os0)[:, None] * self.one_shot_weights()
+            else:
+                x += (fo - self._f_os0)[:, None] * self._w_os[None, :]
         return x
 
     def _lookup_table(self, z: np.ndarray) -> np.ndarray:

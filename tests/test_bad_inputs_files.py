@@ -235,7 +235,7 @@ def test_binary_scenario_file_is_a_scenario_error(tmp_path):
 
 def test_shipped_scenarios_pass_the_checks():
     names = sc.list_scenarios()
-    assert len(names) == 7  # lockstep, emotion_groups, soldiers, folk_dance, folk_dance_return, father_son, pca_vs_sources
+    assert len(names) == 9  # lockstep, emotion_groups, soldiers, folk_dance, folk_dance_return, father_son, pca_vs_sources, arm_raise, sync_topologies
     for name in names:
         cfg = sc.load_scenario(name)
         assert 0 < cfg.dt <= 0.1 and cfg.seconds >= 10 * cfg.dt

@@ -326,6 +326,44 @@ def test_one_shot_weights_localised_without_the_arm_mask(shipped):
     assert np.abs(d - d[:, :1]).max() < 1e-12  # the same movement at every gait phase
 
 
+def test_one_shot_blend_is_eq_5_4_on_the_one_shot_weights(shipped):
+    """Weights learned mid-transition, played without a mask and blended by eq. 5.4 per character
+    (e = 1, 0.5, 0; the gait's own weights on the non-periodic source are zero): the movement scales
+    with e exactly, the gait phase is untouched, and its arm share is the learned weights' (measured
+    0.739 on the shipped punch; the whole-clip fit's weights 0.750)."""
+    from synergait.learning.datasets import build_matrix
+    from synergait.learning.one_shot import arm_share, mid_transition_weights
+
+    mt = mid_transition_weights(shipped, build_matrix([mocap.shipped_clip("punch")], shipped.n_samples), "punch")
+    cpg = SynergyCPG(shipped, None, 4, 1 / 60, style="walk", phase0=[1.0] * 4)
+    cpg.set_one_shot_weights(mt["weights"])
+    cpg.set_one_shot_blend([1.0, 0.5, 0.0], [0, 1, 2])
+    for _ in range(5):
+        cpg.step()
+    cpg.trigger_one_shot([0, 1, 2])
+    d = []
+    for _ in range(int(cpg.maps.window_s * 60) + 1):
+        x = cpg.step()
+        d.append(x[:3] - x[3])
+    d = np.array(d)
+    np.testing.assert_allclose(d[:, 1], 0.5 * d[:, 0], atol=1e-12)
+    assert np.abs(d[:, 2]).max() < 1e-12
+    assert np.abs(d[:, 0]).max() > 1.0
+    assert np.ptp(cpg.phase) == 0.0
+    share = np.sum(d[:, 0, _arms(shipped)] ** 2) / np.sum(d[:, 0] ** 2)
+    assert share == pytest.approx(arm_share(mt["weights"], shipped.channels), abs=1e-9)
+    assert 0.70 <= share < 0.78 and mt["arm_share_full_fit"] > share - 0.05
+    assert mt["window"] == (mt["centre"] - 8, mt["centre"] + 8)
+    with pytest.raises(CPGError, match=r"one-shot blend weights must lie in \[0, 1\], got -0.5"):
+        cpg.set_one_shot_blend(-0.5, [0])
+    with pytest.raises(CPGError, match=r"one-shot weights must be finite with shape \(28,\), got shape \(3,\)"):
+        cpg.set_one_shot_weights(np.ones(3))
+
+
+def _arms(model):
+    return np.array([("shoulder" in c or "elbow" in c) for c in model.channels])
+
+
 @pytest.mark.parametrize("bench_name", ["reconstruction", "perturbation"])
 def test_benchmarks_on_the_shipped_model(bench_name):
     """bench reconstruction / perturbation on the shipped artifact (its delays span the whole cycle):

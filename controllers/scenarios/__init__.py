@@ -8,7 +8,8 @@ Modules: :mod:`.config` (TOML schema, validation, one frozen dataclass per kind)
 (the shipped or a learned anechoic model; the PCA model of pca_vs_sources), :mod:`.metrics`,
 :mod:`.world` (kinematic backend), :mod:`.render` (videos and viewer of kinematic runs), and one
 module per kind: :mod:`.lockstep`, :mod:`.emotion_groups`, :mod:`.soldiers`, :mod:`.folk_dance`,
-:mod:`.pca_vs_sources`, :mod:`.following` (father and son, fig. 5.8). A new kind: a module with ``run(cfg, make, rng, seconds) -> (metrics,
+:mod:`.pca_vs_sources`, :mod:`.following` (father and son, fig. 5.8), :mod:`.arm_raise` (fig. 5.6) and
+:mod:`.sync_topologies` (ch. 6.1 on animated characters; both kinematic only, :data:`KINEMATIC_KINDS`). A new kind: a module with ``run(cfg, make, rng, seconds) -> (metrics,
 trace)``, its schema section in :data:`SCHEMA`, an entry in :data:`KINDS`, a TOML file.
 
 :func:`run_scenario` runs a scenario kinematically and returns a :class:`ScenarioResult` whose
@@ -20,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import emotion_groups, folk_dance, following, lockstep, pca_vs_sources, soldiers
+from . import arm_raise, emotion_groups, folk_dance, following, lockstep, pca_vs_sources, soldiers, sync_topologies
 from .backend import Backend, ScenarioResult, base_metrics, ticks
 from .config import (CONFIG_CLASSES, SCENARIO_DIR, SCHEMA, ScenarioError, list_scenarios, load_scenario,
                      parse_scenario, scenario_path, validate)
@@ -36,8 +37,10 @@ grid_behind = lockstep.grid_behind
 #: kind -> the module whose ``run(cfg, make, rng, seconds)`` runs it on a backend
 KINDS = {"lockstep": lockstep, "emotion_groups": emotion_groups, "soldiers": soldiers, "folk_dance": folk_dance,
          "following": following}
+#: kinds that run on the kinematic backend only (they drive the CPG itself: one-shot, block coupling)
+KINEMATIC_KINDS = {"arm_raise": arm_raise, "sync_topologies": sync_topologies}
 
-__all__ = ["Backend", "BONES", "CONFIG_CLASSES", "KINDS", "RenderError", "SCENARIO_DIR", "SCHEMA", "ScenarioError",
+__all__ = ["Backend", "BONES", "CONFIG_CLASSES", "KINDS", "KINEMATIC_KINDS", "RenderError", "SCENARIO_DIR", "SCHEMA", "ScenarioError",
            "ScenarioResult", "World", "base_metrics", "collision_count", "cycle_mean", "emotion_groups_layout",
            "folk_dance_layout", "grid_behind", "learned_model", "list_scenarios", "load_scenario", "model_file",
            "model_info", "order_parameter", "parse_scenario", "pca_model", "render_frames", "render_video",
@@ -71,7 +74,7 @@ def run_scenario(scenario, seconds: float | None = None, record: bool = False,
                   "model": m["three_source"]["model"]})
         return ScenarioResult(cfg.name, cfg.kind, m, times, points, np.zeros((0, 2)), cfg.dt, {})
     make, model = kinematic_backend(cfg, record)
-    m, trace = KINDS[cfg.kind].run(cfg, make, rng, seconds)
+    m, trace = {**KINDS, **KINEMATIC_KINDS}[cfg.kind].run(cfg, make, rng, seconds)
     be = trace["backend"]
     m.update({"scenario": cfg.name, "kind": cfg.kind, "model": model_info(model, model_file(cfg))})
     if be.morph_steering:

@@ -130,6 +130,27 @@ SCHEMA: dict[str, dict[str, dict[str, tuple]]] = {
                    "fast": (_NUM, 1.25, _pos), "gamma": (_NUM, 2.0, None), "d0": (_NUM, 3.0, None),
                    "m": (_NUM, 1.0, None), "max_rel": (_NUM, 0.3, _nonneg), "tolerance": (_NUM, 0.2, _pos)},
     },
+    # thesis fig. 5.6: the arm raised at different gait phases (one-shot weights learned mid-transition, eq. 5.4)
+    "arm_raise": {
+        "avatars": {"trigger_phases": (list, [0.0, 3.14159], lambda v: len(v) > 0 and all(
+                        isinstance(x, _NUM) and not isinstance(x, bool) and 0 <= x < 2 * np.pi for x in v)),
+                    "start_phase": (_NUM, 0.0, None), "spacing": (_NUM, 2.0, lambda v: v >= 1.5), "twins": (bool, True, None),
+                    "distance": (_NUM, 30.0, _pos)},
+        "one_shot": {"style": (str, "punch", None),
+                     "weights": (str, "mid_transition", lambda v: v in ("mid_transition", "full_clip")),
+                     "half_width": (int, 8, _pos), "start_s": (_NUM, 2.0, _nonneg), "hold_s": (_NUM, 3.0, _pos),
+                     "ramp_s": (_NUM, 0.3, _pos)},
+    },
+    # thesis ch. 6.1: coupled-oscillator topologies on animated characters, sync time vs contraction
+    "sync_topologies": {
+        "crowd": {"per_group": (int, 6, lambda v: v >= 3), "spacing": (_NUM, 1.5, _pos), "row_gap": (_NUM, 3.0, _pos),
+                  "phase_spread": (_NUM, np.pi, _nonneg), "distance": (_NUM, 60.0, _pos)},
+        "coupling": {"graphs": (list, ["all-to-all", "chain", "ring", "star", "leader"], lambda v: len(v) > 0 and all(
+                         g in ("all-to-all", "chain", "ring", "star", "leader") for g in v) and len(set(v)) == len(v)),
+                     "k_factor": (_NUM, 2.5, lambda v: v > 1), "k": (_NUM, 0.0, _nonneg), "alpha": (_NUM, 1.0, _nonneg),
+                     "leader_share": (_NUM, 0.5, _unit), "dispersion_tol": (_NUM, 0.05, _unit),
+                     "fit_low": (_NUM, 1e-4, _unit), "osc1_only_baseline": (bool, True, None)},
+    },
     "pca_vs_sources": {
         "models": {"sources": (int, 3, _pos), "pca_components": (int, 7, _pos), "trials": (int, 5, _pos)},
         "coupling": {"alpha": (_NUM, 1.0, None), "tolerance": (_NUM, 0.1, _pos)},
