@@ -966,6 +966,9 @@ def _refit(model, clip, settings, max_iter, seed):
 #: A refit row keeps its own (non-canonical) pairs only where they leave less residual than every
 #: canonical choice by this fraction of the row's energy (see :func:`_canonical_refit`).
 RAW_PAIR_MARGIN = 0.01
+#: A canonical model's looping row goes back to the raw fit's pairs where those leave less residual
+#: by this fraction of the row's energy (:func:`canonicalize`, :func:`_keep_raw_rows`).
+CANONICAL_RAW_MARGIN = 0.02
 
 
 def _canonical_refit(model: SynergyModel, style: Style, data: DataMatrix, X: np.ndarray, per: np.ndarray,
@@ -1330,8 +1333,8 @@ def _fit_cost(model: SynergyModel, data: DataMatrix, X: np.ndarray, per: np.ndar
 def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, refine_iter: int = 20,
                  polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 15,
                  settings: AnechoicSettings | None = None, seed: int | None = None,
-                 round_refine: int = 5, raw_margin: float | None = RAW_PAIR_MARGIN,
-                 final_refine: int = 10) -> tuple[SynergyModel, dict]:
+                 round_refine: int = 5, raw_margin: float | None = None,
+                 final_refine: int = 0) -> tuple[SynergyModel, dict]:
     """Canonical styles: resolve the (weight, delay) ambiguities of every periodic source
     (:func:`ambiguity_lags`, positive and negative extrema of its autocorrelation) consistently
     across the model's styles (:func:`canonical_delays`), then re-estimate: weights by least squares
@@ -1351,14 +1354,19 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     1e-4). ``seed``: fresh greedy per-row passes in step (a) (as the fit's), None: none (they did
     not raise Q on the shipped clips).
 
-    Last, with ``raw_margin`` (None: off), a looping row (style, channel) goes back to the input
-    model's own pairs where they, re-estimated on the final sources, leave less residual than the
-    canonical pairs by ``raw_margin`` of the row's energy (:func:`_keep_raw_rows`; the canonical choice
-    moves one source's pair at a time, so it misses rows whose pairs differ in several sources at once),
-    followed by ``final_refine`` rounds of the refinement. On the shipped clips (4 sources, 15 rounds)
-    39 of 168 looping rows: Q 0.8831 -> 0.8855 (raw fit 0.8889), morph_pose minimum 0.949 -> 0.934.
+    Last, with ``raw_margin`` (default :data:`CANONICAL_RAW_MARGIN`; 0 or less: off), a looping row
+    (style, channel) goes back to the input model's own pairs where they, re-estimated on the final
+    sources, leave less residual than the canonical pairs by ``raw_margin`` of the row's energy
+    (:func:`_keep_raw_rows`; the canonical choice moves one source's pair at a time, so it misses rows
+    whose pairs differ in several sources at once), followed by ``final_refine`` rounds of the
+    refinement (default 0: the sources stay those of the canonical rounds, so every other row is
+    unchanged; 10 rounds raised Q by 5e-5 only). Measured on the shipped clips (4 sources, 15 rounds):
+    margin 0.02, 19 of 168 looping rows: Q 0.8831 -> 0.8844 (raw fit 0.8889, drop 0.0045), morph_pose
+    minimum 0.949 -> 0.943; margin 0.01, 39 rows: Q 0.8854, morph_pose 0.934, but the soldiers scenario
+    no longer forms up (along-track error 0.22 m against 0.11 m).
     Returns (model, report) with ``q_before``, ``q_weights`` (after the first weight re-fit),
-    ``q_canonical`` (before the raw rows), ``q_after``, ``q_rounds``, ``raw_rows`` and the lags per source.
+    ``q_canonical`` (before the raw rows), ``q_after``, ``q_rounds``, ``raw_rows`` (their number; the
+    model's info lists them as "style/channel" under ``raw_pair_rows``) and the lags per source.
     """
     new, report = _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings)
     q_rounds = [report["q_after"]]
@@ -1385,8 +1393,9 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
             best = (rep["q_after"], cur)
     new = best[1]
     q_canonical = best[0]
-    raw_rows = 0
-    if raw_margin is not None:
+    raw_rows: list[str] = []
+    raw_margin = CANONICAL_RAW_MARGIN if raw_margin is None else float(raw_margin)
+    if raw_margin > 0:
         new, raw_rows = _keep_raw_rows(new, model, data, st, raw_margin, polish_iter, final_refine)
     # whole periods only (exact: Q unchanged): undo the drift of poorly determined delays (small
     # weights) during the re-estimation, each group again next to its weighted mean
@@ -1395,22 +1404,23 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     q1, ev1 = model_quality(new, data)
     report.update({"q_before": model_quality(model, data)[0], "q_after": q1, "explained_variance_after": ev1,
                    "q_rounds": q_rounds, "ambiguity_lags": new.info["ambiguity_lags"],
-                   "q_canonical": q_canonical, "raw_rows": raw_rows})
+                   "q_canonical": q_canonical, "raw_rows": len(raw_rows)})
     info = dict(new.info)
     info.update({"q_before_canonical": report["q_before"], "q": q1, "explained_variance": ev1,
-                 "canonical_rounds": rounds, "raw_pair_margin": raw_margin, "raw_rows": raw_rows,
+                 "canonical_rounds": rounds, "raw_pair_margin": raw_margin, "raw_rows": len(raw_rows),
+                 "raw_pair_rows": raw_rows,
                  "clip_q": clip_quality(data, X, np.vstack([reconstruct(new, n, centred=True)
                                                             for n in data.clip_names]))})
     return replace(new, info=info), report
 
 
 def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st: AnechoicSettings, margin: float,
-                   polish_iter: int, refine: int) -> tuple[SynergyModel, int]:
+                   polish_iter: int, refine: int) -> tuple[SynergyModel, list[str]]:
     """``model`` (canonical) with its looping rows' periodic pairs replaced by ``raw``'s (the model before
     canonical styles; same clips and sources count) where those, polished on ``model``'s sources
     (Levenberg-Marquardt, ``polish_iter`` iterations), leave less residual than the row's canonical pairs
     by ``margin`` of the row's energy; then ``refine`` rounds of branch-fixed polish, weights and sources
-    (the best Q kept, never below ``model``'s). Returns (model, number of rows replaced)."""
+    (the best Q kept, never below ``model``'s). Returns (model, the replaced rows as "style/channel")."""
     X = data.centred
     N = X.shape[1]
     K = st.n_harmonics
@@ -1420,7 +1430,7 @@ def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st:
     W = np.vstack([model.style(n).weights for n in data.clip_names])
     T = np.vstack([model.style(n).delays for n in data.clip_names])
     if not len(rows) or not len(pidx):
-        return model, 0
+        return model, []
     T0 = np.vstack([raw.style(n).delays for n in data.clip_names])[np.ix_(rows, pidx)]
     W0 = np.vstack([raw.style(n).weights for n in data.clip_names])[np.ix_(rows, pidx)]
     Xf = np.fft.rfft(X[rows], axis=1)[:, 1:K + 1]
@@ -1432,7 +1442,7 @@ def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st:
     res = np.einsum("rn,rn->r", X[rows] - O, X[rows] - O)
     keep = 2.0 / N * cost + outside < res - margin * energy
     if not keep.any():
-        return model, 0
+        return model, []
     W[np.ix_(rows[keep], pidx)], T[np.ix_(rows[keep], pidx)] = W1[keep], T1[keep]
     use = _usage(data, per) & (W != 0)
     state = _State(np.array(model.sources, dtype=float), W, T)
@@ -1443,7 +1453,9 @@ def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st:
         best = _better(best, X, state, per)
         _source_step(X, state, per, use, st)
         best = _better(best, X, state, per)
-    return _model_from_state(data, best[1], per, model.method, dict(model.info)), int(keep.sum())
+    D = data.n_channels
+    names = [f"{data.clip_names[r // D]}/{data.channels[r % D]}" for r in rows[keep]]
+    return _model_from_state(data, best[1], per, model.method, dict(model.info)), names
 
 
 def _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings):
