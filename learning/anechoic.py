@@ -1334,7 +1334,7 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
                  polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 15,
                  settings: AnechoicSettings | None = None, seed: int | None = None,
                  round_refine: int = 5, raw_margin: float | None = None,
-                 final_refine: int = 0) -> tuple[SynergyModel, dict]:
+                 final_refine: int = 0, raw_morph_weight: float = 0.0) -> tuple[SynergyModel, dict]:
     """Canonical styles: resolve the (weight, delay) ambiguities of every periodic source
     (:func:`ambiguity_lags`, positive and negative extrema of its autocorrelation) consistently
     across the model's styles (:func:`canonical_delays`), then re-estimate: weights by least squares
@@ -1363,7 +1363,10 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     unchanged; 10 rounds raised Q by 5e-5 only). Measured on the shipped clips (4 sources, 15 rounds):
     margin 0.02, 19 of 168 looping rows: Q 0.8831 -> 0.8844 (raw fit 0.8889, drop 0.0045), morph_pose
     minimum 0.949 -> 0.943; margin 0.01, 39 rows: Q 0.8854, morph_pose 0.934, but the soldiers scenario
-    no longer forms up (along-track error 0.22 m against 0.11 m).
+    no longer forms up (along-track error 0.22 m against 0.11 m). The price is paid on those channels'
+    blends: ``raw_morph_weight`` > 0 also asks a raw row to gain more than that times the energy the
+    eq. 5.4 blends of its channel lose (:func:`_raw_morph_cost`); at 1 (the canonical choice's own
+    trade-off) no row of the shipped clips qualifies (the blends lose 20-500 times the fit gain).
     Returns (model, report) with ``q_before``, ``q_weights`` (after the first weight re-fit),
     ``q_canonical`` (before the raw rows), ``q_after``, ``q_rounds``, ``raw_rows`` (their number; the
     model's info lists them as "style/channel" under ``raw_pair_rows``) and the lags per source.
@@ -1396,7 +1399,7 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     raw_rows: list[str] = []
     raw_margin = CANONICAL_RAW_MARGIN if raw_margin is None else float(raw_margin)
     if raw_margin > 0:
-        new, raw_rows = _keep_raw_rows(new, model, data, st, raw_margin, polish_iter, final_refine)
+        new, raw_rows = _keep_raw_rows(new, model, data, st, raw_margin, polish_iter, final_refine, raw_morph_weight)
     # whole periods only (exact: Q unchanged): undo the drift of poorly determined delays (small
     # weights) during the re-estimation, each group again next to its weighted mean
     Wd, Td = canonical_delays(new, np.inf, styles=data.clip_names)
@@ -1414,12 +1417,41 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     return replace(new, info=info), report
 
 
+def _raw_morph_cost(data: DataMatrix, model: SynergyModel, W: np.ndarray, T: np.ndarray, rows: np.ndarray,
+                    W1: np.ndarray, T1: np.ndarray, K: int) -> np.ndarray:
+    """Per looping row (``rows``), how much more energy the eq. 5.4 blends (:func:`_midpoint_cost`) of its
+    style with every other looping style lose on that channel when the row takes the pairs (W1, T1)
+    (R, Jp) instead of its present ones (W, T (all rows, J)); each raw delay moved by the whole period
+    that blends best."""
+    N = model.n_samples
+    D = data.n_channels
+    pidx = np.flatnonzero(model.source_periodic)
+    om = _TWO_PI * np.arange(1, K + 1) / N
+    loop = np.flatnonzero(data.clip_periodic)
+    out = np.zeros(len(rows))
+    for jj, j in enumerate(pidx):
+        P = 2.0 / N * np.abs(np.fft.rfft(model.sources[j])[1:K + 1]) ** 2
+        for k, r in enumerate(rows):
+            a, i = divmod(int(r), D)
+            others = [b * D + i for b in loop if b != a]
+            if not others:
+                continue
+            wb, tb = W[others, j], T[others, j]
+            now = _midpoint_cost(P, om, W[r, j], T[r, j], wb, tb).sum()
+            new = min(_midpoint_cost(P, om, W1[k, jj], T1[k, jj] + m * N, wb, tb).sum() for m in (-1, 0, 1))
+            out[k] += new - now
+    return out
+
+
 def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st: AnechoicSettings, margin: float,
-                   polish_iter: int, refine: int) -> tuple[SynergyModel, list[str]]:
+                   polish_iter: int, refine: int, morph_weight: float = 0.0) -> tuple[SynergyModel, list[str]]:
     """``model`` (canonical) with its looping rows' periodic pairs replaced by ``raw``'s (the model before
     canonical styles; same clips and sources count) where those, polished on ``model``'s sources
     (Levenberg-Marquardt, ``polish_iter`` iterations), leave less residual than the row's canonical pairs
-    by ``margin`` of the row's energy; then ``refine`` rounds of branch-fixed polish, weights and sources
+    by ``margin`` of the row's energy and by more than ``morph_weight`` times the energy the eq. 5.4
+    blends of the row's style with the other looping styles would lose on that channel
+    (:func:`_raw_morph_cost`, the canonical choice's own trade-off: a big channel keeps its canonical
+    pairs); then ``refine`` rounds of branch-fixed polish, weights and sources
     (the best Q kept, never below ``model``'s). Returns (model, the replaced rows as "style/channel")."""
     X = data.centred
     N = X.shape[1]
@@ -1440,7 +1472,10 @@ def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st:
     outside = energy - 2.0 / N * np.sum(np.abs(Xf) ** 2, axis=1)  # energy beyond bins 1..K
     O = np.einsum("rj,rjn->rn", W[rows], shift_sources(model.sources, per, T[rows]))
     res = np.einsum("rn,rn->r", X[rows] - O, X[rows] - O)
-    keep = 2.0 / N * cost + outside < res - margin * energy
+    gain = res - (2.0 / N * cost + outside)
+    keep = gain > margin * energy
+    if morph_weight > 0 and keep.any():  # and more than the eq. 5.4 blends with the other styles lose
+        keep &= gain > morph_weight * _raw_morph_cost(data, model, W, T, rows, W1, T1, K)
     if not keep.any():
         return model, []
     W[np.ix_(rows[keep], pidx)], T[np.ix_(rows[keep], pidx)] = W1[keep], T1[keep]
