@@ -967,8 +967,10 @@ def _refit(model, clip, settings, max_iter, seed):
 #: canonical choice by this fraction of the row's energy (see :func:`_canonical_refit`).
 RAW_PAIR_MARGIN = 0.01
 #: A canonical model's looping row goes back to the raw fit's pairs where those leave less residual
-#: by this fraction of the row's energy (:func:`canonicalize`, :func:`_keep_raw_rows`).
-CANONICAL_RAW_MARGIN = 0.02
+#: by this fraction of the row's energy (:func:`canonicalize`, :func:`_keep_raw_rows`) ...
+CANONICAL_RAW_MARGIN = 0.01
+#: ... and by more than this factor times the energy the eq. 5.4 blends of its channel lose (:func:`_raw_morph_cost`).
+CANONICAL_RAW_MORPH_WEIGHT = 0.004
 
 
 def _canonical_refit(model: SynergyModel, style: Style, data: DataMatrix, X: np.ndarray, per: np.ndarray,
@@ -1334,7 +1336,7 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
                  polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 15,
                  settings: AnechoicSettings | None = None, seed: int | None = None,
                  round_refine: int = 5, raw_margin: float | None = None,
-                 final_refine: int = 0, raw_morph_weight: float = 0.0) -> tuple[SynergyModel, dict]:
+                 final_refine: int = 0, raw_morph_weight: float | None = None) -> tuple[SynergyModel, dict]:
     """Canonical styles: resolve the (weight, delay) ambiguities of every periodic source
     (:func:`ambiguity_lags`, positive and negative extrema of its autocorrelation) consistently
     across the model's styles (:func:`canonical_delays`), then re-estimate: weights by least squares
@@ -1356,17 +1358,19 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
 
     Last, with ``raw_margin`` (default :data:`CANONICAL_RAW_MARGIN`; 0 or less: off), a looping row
     (style, channel) goes back to the input model's own pairs where they, re-estimated on the final
-    sources, leave less residual than the canonical pairs by ``raw_margin`` of the row's energy
-    (:func:`_keep_raw_rows`; the canonical choice moves one source's pair at a time, so it misses rows
-    whose pairs differ in several sources at once), followed by ``final_refine`` rounds of the
-    refinement (default 0: the sources stay those of the canonical rounds, so every other row is
-    unchanged; 10 rounds raised Q by 5e-5 only). Measured on the shipped clips (4 sources, 15 rounds):
-    margin 0.02, 19 of 168 looping rows: Q 0.8831 -> 0.8844 (raw fit 0.8889, drop 0.0045), morph_pose
-    minimum 0.949 -> 0.943; margin 0.01, 39 rows: Q 0.8854, morph_pose 0.934, but the soldiers scenario
-    no longer forms up (along-track error 0.22 m against 0.11 m). The price is paid on those channels'
-    blends: ``raw_morph_weight`` > 0 also asks a raw row to gain more than that times the energy the
-    eq. 5.4 blends of its channel lose (:func:`_raw_morph_cost`); at 1 (the canonical choice's own
-    trade-off) no row of the shipped clips qualifies (the blends lose 20-500 times the fit gain).
+    sources, leave less residual than the canonical pairs by ``raw_margin`` of the row's energy and by
+    more than ``raw_morph_weight`` (default :data:`CANONICAL_RAW_MORPH_WEIGHT`) times the energy the
+    eq. 5.4 blends of its channel with the other styles lose (:func:`_keep_raw_rows`; the canonical
+    choice moves one source's pair at a time, so it misses rows whose pairs differ in several sources
+    at once), followed by ``final_refine`` rounds of the refinement (default 0: the sources stay those
+    of the canonical rounds, so every other row is unchanged; 10 rounds raised Q by 5e-5 only).
+    Measured on the shipped clips (4 sources, 15 rounds): 10 of 168 looping rows, Q 0.8831 -> 0.8839
+    (raw fit 0.8889, drop 0.0050), morph_pose minimum 0.949 -> 0.948. Without the blend term the rows
+    cost the walkers: margin 0.02 (19 rows, drop 0.0045) turns a physics walker's 60 deg left command
+    into 33 deg of walking direction (44 deg before; tests/test_crowd_physics.py), margin 0.01 (39 rows,
+    drop 0.0034) keeps the soldiers scenario from forming up; weight 0.002 (17 rows, drop 0.0043):
+    38 deg, soldiers formed up only at 27.5 s. At weight 1 (the canonical choice's own trade-off) no
+    row qualifies (the blends lose 20-500 times the fit gain).
     Returns (model, report) with ``q_before``, ``q_weights`` (after the first weight re-fit),
     ``q_canonical`` (before the raw rows), ``q_after``, ``q_rounds``, ``raw_rows`` (their number; the
     model's info lists them as "style/channel" under ``raw_pair_rows``) and the lags per source.
@@ -1399,7 +1403,8 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     raw_rows: list[str] = []
     raw_margin = CANONICAL_RAW_MARGIN if raw_margin is None else float(raw_margin)
     if raw_margin > 0:
-        new, raw_rows = _keep_raw_rows(new, model, data, st, raw_margin, polish_iter, final_refine, raw_morph_weight)
+        mw = CANONICAL_RAW_MORPH_WEIGHT if raw_morph_weight is None else float(raw_morph_weight)
+        new, raw_rows = _keep_raw_rows(new, model, data, st, raw_margin, polish_iter, final_refine, mw)
     # whole periods only (exact: Q unchanged): undo the drift of poorly determined delays (small
     # weights) during the re-estimation, each group again next to its weighted mean
     Wd, Td = canonical_delays(new, np.inf, styles=data.clip_names)
