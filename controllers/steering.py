@@ -84,11 +84,15 @@ class Steering:
 
     def advance(self, body_yaw=None) -> None:
         """One tick: the walking heading toward the command (and the turn blend), or along the style's
-        own turn when there is no command; then toward the pelvis's yaw ``body_yaw`` (n,) [rad] at
-        ``config.heading_follow`` [1/s] (the heading frame stays with the body)."""
+        own turn when there is no command; then, for characters walking a turning style without a
+        command, toward the pelvis's yaw ``body_yaw`` (n,) [rad] at ``config.heading_follow`` [1/s] (the
+        heading frame stays with the body; under a command at ``heading_follow_commanded``)."""
         self._command_step()
-        follow = self.config.heading_follow_commanded if self.commanded else self.config.heading_follow
-        if follow and body_yaw is not None:
+        if self.commanded:
+            follow = self.config.heading_follow_commanded
+        else:  # only a turning style's heading follows its body; a straight style keeps its direction
+            follow = self.config.heading_follow * (self._style_rate != 0.0) if self._turning else 0.0
+        if np.any(follow) and body_yaw is not None:
             pull = follow * self.dt * wrap(body_yaw - self.yaw_cmd)
             self.yaw_cmd += pull
             if not self.commanded:

@@ -966,6 +966,11 @@ def _refit(model, clip, settings, max_iter, seed):
 #: A refit row keeps its own (non-canonical) pairs only where they leave less residual than every
 #: canonical choice by this fraction of the row's energy (see :func:`_canonical_refit`).
 RAW_PAIR_MARGIN = 0.01
+#: A canonical model's looping row goes back to the raw fit's pairs where those leave less residual
+#: by this fraction of the row's energy (:func:`canonicalize`, :func:`_keep_raw_rows`) ...
+CANONICAL_RAW_MARGIN = 0.01
+#: ... and by more than this factor times the energy the eq. 5.4 blends of its channel lose (:func:`_raw_morph_cost`).
+CANONICAL_RAW_MORPH_WEIGHT = 0.004
 
 
 def _canonical_refit(model: SynergyModel, style: Style, data: DataMatrix, X: np.ndarray, per: np.ndarray,
@@ -1330,7 +1335,8 @@ def _fit_cost(model: SynergyModel, data: DataMatrix, X: np.ndarray, per: np.ndar
 def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, refine_iter: int = 20,
                  polish_iter: int = 30, fit_weight: float = 1.0, rounds: int = 15,
                  settings: AnechoicSettings | None = None, seed: int | None = None,
-                 round_refine: int = 5) -> tuple[SynergyModel, dict]:
+                 round_refine: int = 5, raw_margin: float | None = None,
+                 final_refine: int = 0, raw_morph_weight: float | None = None) -> tuple[SynergyModel, dict]:
     """Canonical styles: resolve the (weight, delay) ambiguities of every periodic source
     (:func:`ambiguity_lags`, positive and negative extrema of its autocorrelation) consistently
     across the model's styles (:func:`canonical_delays`), then re-estimate: weights by least squares
@@ -1348,8 +1354,26 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
     the first choice to 0.883 after 10 rounds, then stays). ``fit_weight`` scales each candidate's fit
     cost against the midpoint cost (:func:`canonical_delays`'s ``unary``; 10 instead of 1 changed Q by
     1e-4). ``seed``: fresh greedy per-row passes in step (a) (as the fit's), None: none (they did
-    not raise Q on the shipped clips). Returns (model, report) with ``q_before``, ``q_weights``
-    (after the first weight re-fit), ``q_after``, ``q_rounds`` and the lags per source.
+    not raise Q on the shipped clips).
+
+    Last, with ``raw_margin`` (default :data:`CANONICAL_RAW_MARGIN`; 0 or less: off), a looping row
+    (style, channel) goes back to the input model's own pairs where they, re-estimated on the final
+    sources, leave less residual than the canonical pairs by ``raw_margin`` of the row's energy and by
+    more than ``raw_morph_weight`` (default :data:`CANONICAL_RAW_MORPH_WEIGHT`) times the energy the
+    eq. 5.4 blends of its channel with the other styles lose (:func:`_keep_raw_rows`; the canonical
+    choice moves one source's pair at a time, so it misses rows whose pairs differ in several sources
+    at once), followed by ``final_refine`` rounds of the refinement (default 0: the sources stay those
+    of the canonical rounds, so every other row is unchanged; 10 rounds raised Q by 5e-5 only).
+    Measured on the shipped clips (4 sources, 15 rounds): 10 of 168 looping rows, Q 0.8831 -> 0.8839
+    (raw fit 0.8889, drop 0.0050), morph_pose minimum 0.949 -> 0.948. Without the blend term the rows
+    cost the walkers: margin 0.02 (19 rows, drop 0.0045) turns a physics walker's 60 deg left command
+    into 33 deg of walking direction (44 deg before; tests/test_crowd_physics.py), margin 0.01 (39 rows,
+    drop 0.0034) keeps the soldiers scenario from forming up; weight 0.002 (17 rows, drop 0.0043):
+    38 deg, soldiers formed up only at 27.5 s. At weight 1 (the canonical choice's own trade-off) no
+    row qualifies (the blends lose 20-500 times the fit gain).
+    Returns (model, report) with ``q_before``, ``q_weights`` (after the first weight re-fit),
+    ``q_canonical`` (before the raw rows), ``q_after``, ``q_rounds``, ``raw_rows`` (their number; the
+    model's info lists them as "style/channel" under ``raw_pair_rows``) and the lags per source.
     """
     new, report = _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings)
     q_rounds = [report["q_after"]]
@@ -1375,17 +1399,103 @@ def canonicalize(model: SynergyModel, data: DataMatrix, threshold: float = 0.7, 
         if rep["q_after"] > best[0]:
             best = (rep["q_after"], cur)
     new = best[1]
+    q_canonical = best[0]
+    raw_rows: list[str] = []
+    raw_margin = CANONICAL_RAW_MARGIN if raw_margin is None else float(raw_margin)
+    if raw_margin > 0:
+        mw = CANONICAL_RAW_MORPH_WEIGHT if raw_morph_weight is None else float(raw_morph_weight)
+        new, raw_rows = _keep_raw_rows(new, model, data, st, raw_margin, polish_iter, final_refine, mw)
     # whole periods only (exact: Q unchanged): undo the drift of poorly determined delays (small
     # weights) during the re-estimation, each group again next to its weighted mean
     Wd, Td = canonical_delays(new, np.inf, styles=data.clip_names)
     new = replace(new, styles={n: replace(s, weights=Wd[n], delays=Td[n]) for n, s in new.styles.items()})
     q1, ev1 = model_quality(new, data)
     report.update({"q_before": model_quality(model, data)[0], "q_after": q1, "explained_variance_after": ev1,
-                   "q_rounds": q_rounds, "ambiguity_lags": new.info["ambiguity_lags"]})
+                   "q_rounds": q_rounds, "ambiguity_lags": new.info["ambiguity_lags"],
+                   "q_canonical": q_canonical, "raw_rows": len(raw_rows)})
     info = dict(new.info)
     info.update({"q_before_canonical": report["q_before"], "q": q1, "explained_variance": ev1,
-                 "canonical_rounds": rounds})
+                 "canonical_rounds": rounds, "raw_pair_margin": raw_margin, "raw_rows": len(raw_rows),
+                 "raw_pair_rows": raw_rows,
+                 "clip_q": clip_quality(data, X, np.vstack([reconstruct(new, n, centred=True)
+                                                            for n in data.clip_names]))})
     return replace(new, info=info), report
+
+
+def _raw_morph_cost(data: DataMatrix, model: SynergyModel, W: np.ndarray, T: np.ndarray, rows: np.ndarray,
+                    W1: np.ndarray, T1: np.ndarray, K: int) -> np.ndarray:
+    """Per looping row (``rows``), how much more energy the eq. 5.4 blends (:func:`_midpoint_cost`) of its
+    style with every other looping style lose on that channel when the row takes the pairs (W1, T1)
+    (R, Jp) instead of its present ones (W, T (all rows, J)); each raw delay moved by the whole period
+    that blends best."""
+    N = model.n_samples
+    D = data.n_channels
+    pidx = np.flatnonzero(model.source_periodic)
+    om = _TWO_PI * np.arange(1, K + 1) / N
+    loop = np.flatnonzero(data.clip_periodic)
+    out = np.zeros(len(rows))
+    for jj, j in enumerate(pidx):
+        P = 2.0 / N * np.abs(np.fft.rfft(model.sources[j])[1:K + 1]) ** 2
+        for k, r in enumerate(rows):
+            a, i = divmod(int(r), D)
+            others = [b * D + i for b in loop if b != a]
+            if not others:
+                continue
+            wb, tb = W[others, j], T[others, j]
+            now = _midpoint_cost(P, om, W[r, j], T[r, j], wb, tb).sum()
+            new = min(_midpoint_cost(P, om, W1[k, jj], T1[k, jj] + m * N, wb, tb).sum() for m in (-1, 0, 1))
+            out[k] += new - now
+    return out
+
+
+def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st: AnechoicSettings, margin: float,
+                   polish_iter: int, refine: int, morph_weight: float = 0.0) -> tuple[SynergyModel, list[str]]:
+    """``model`` (canonical) with its looping rows' periodic pairs replaced by ``raw``'s (the model before
+    canonical styles; same clips and sources count) where those, polished on ``model``'s sources
+    (Levenberg-Marquardt, ``polish_iter`` iterations), leave less residual than the row's canonical pairs
+    by ``margin`` of the row's energy and by more than ``morph_weight`` times the energy the eq. 5.4
+    blends of the row's style with the other looping styles would lose on that channel
+    (:func:`_raw_morph_cost`, the canonical choice's own trade-off: a big channel keeps its canonical
+    pairs); then ``refine`` rounds of branch-fixed polish, weights and sources
+    (the best Q kept, never below ``model``'s). Returns (model, the replaced rows as "style/channel")."""
+    X = data.centred
+    N = X.shape[1]
+    K = st.n_harmonics
+    per = np.asarray(model.source_periodic, dtype=bool)
+    pidx = np.flatnonzero(per)
+    rows = np.flatnonzero(data.row_periodic)
+    W = np.vstack([model.style(n).weights for n in data.clip_names])
+    T = np.vstack([model.style(n).delays for n in data.clip_names])
+    if not len(rows) or not len(pidx):
+        return model, []
+    T0 = np.vstack([raw.style(n).delays for n in data.clip_names])[np.ix_(rows, pidx)]
+    W0 = np.vstack([raw.style(n).weights for n in data.clip_names])[np.ix_(rows, pidx)]
+    Xf = np.fft.rfft(X[rows], axis=1)[:, 1:K + 1]
+    W1, T1, cost = _lm_rows(Xf, np.fft.rfft(model.sources[pidx], axis=1)[:, 1:K + 1], W0, T0, N, polish_iter)
+    T1 = T0 + _wrap(T1 - T0, N)
+    energy = np.einsum("rn,rn->r", X[rows], X[rows])
+    outside = energy - 2.0 / N * np.sum(np.abs(Xf) ** 2, axis=1)  # energy beyond bins 1..K
+    O = np.einsum("rj,rjn->rn", W[rows], shift_sources(model.sources, per, T[rows]))
+    res = np.einsum("rn,rn->r", X[rows] - O, X[rows] - O)
+    gain = res - (2.0 / N * cost + outside)
+    keep = gain > margin * energy
+    if morph_weight > 0 and keep.any():  # and more than the eq. 5.4 blends with the other styles lose
+        keep &= gain > morph_weight * _raw_morph_cost(data, model, W, T, rows, W1, T1, K)
+    if not keep.any():
+        return model, []
+    W[np.ix_(rows[keep], pidx)], T[np.ix_(rows[keep], pidx)] = W1[keep], T1[keep]
+    use = _usage(data, per) & (W != 0)
+    state = _State(np.array(model.sources, dtype=float), W, T)
+    best = _better((-np.inf, None), X, state, per)
+    for _ in range(refine):
+        _polish_fixed_branch(X, state, per, use, st, rows, polish_iter)
+        state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
+        best = _better(best, X, state, per)
+        _source_step(X, state, per, use, st)
+        best = _better(best, X, state, per)
+    D = data.n_channels
+    names = [f"{data.clip_names[r // D]}/{data.channels[r % D]}" for r in rows[keep]]
+    return _model_from_state(data, best[1], per, model.method, dict(model.info)), names
 
 
 def _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings):

@@ -287,15 +287,35 @@ def test_canonical_styles_keep_the_morph_amplitude_on_gaits(gaits, gait_fit3):
     """The 3-source gait fit: its raw styles represent some channels by different equivalent pairs
     (the eq. 5.4 midpoint of two styles then moves less than either); eq. 5.3's interval does not
     fix that (equivalent delays land on either side of its edge); the canonical styles do, for a
-    measured Q cost (no alternation rounds, to keep the test short: 0.9291 -> 0.9088; 3 rounds: 0.9106;
-    the shipped 4-source model, 15 rounds: 0.8889 -> 0.8831)."""
+    measured Q cost (no alternation rounds and no raw rows, to keep the test short and on the canonical
+    choice itself: 0.9291 -> 0.9088)."""
     raw = _min_morph_ratio(gait_fit3.model)
     corrected = _min_morph_ratio(correct_delay_ambiguity(gait_fit3.model, gaits)[0])
-    model, report = canonicalize(gait_fit3.model, gaits, rounds=0, refine_iter=10)
+    model, report = canonicalize(gait_fit3.model, gaits, rounds=0, refine_iter=10, raw_margin=0)
     assert raw < 0.85 and corrected < 0.85
     assert _min_morph_ratio(model) >= 0.95
     assert report["q_after"] >= report["q_before"] - 0.022
     assert model.info["canonical_styles"] is True and abs(model_quality(model, gaits)[0] - report["q_after"]) < 1e-12
+
+
+def test_canonical_raw_rows_recover_q_on_the_shipped_clips():
+    """The shipped model's clips and fit (4 sources, 3 restarts, seed 0), made canonical with 3 rounds
+    instead of 15 to keep the test short: the rows kept on the raw fit's pairs recover Q (drop from
+    the raw fit 0.0062 -> 0.0054 here; 0.0050 after 15 rounds, the shipped model, checked on the
+    artifact) while every midpoint keeps >= 0.92 of its endpoints' movement (measured 0.945)."""
+    names = ("walk", "walk_forward", "turn_left0", "turn_left1", "turn_right0", "turn_right1", "punch")
+    data = build_matrix([mocap.shipped_clip(n) for n in names])
+    settings = AnechoicSettings(n_harmonics=10, restarts=3)
+    fit = fit_anechoic(data, 4, settings=settings, seed=0)
+    model, report = canonicalize(fit.model, data, settings=settings, rounds=3)
+    assert report["q_before"] == pytest.approx(fit.q, abs=1e-12)
+    assert 0 < report["raw_rows"] < 0.1 * data.row_periodic.sum()
+    assert report["q_after"] >= report["q_canonical"] + 0.0006
+    assert fit.q - report["q_after"] <= 0.0055
+    assert _min_morph_ratio(model) >= 0.92
+    assert model.info["raw_rows"] == report["raw_rows"] == len(model.info["raw_pair_rows"])
+    assert all(r.split("/")[0] in names[:-1] and r.split("/")[1] in data.channels for r in model.info["raw_pair_rows"])
+    assert abs(model_quality(model, data)[0] - report["q_after"]) < 1e-12
 
 
 def _flipped_styles(seed=0, D=10, n_styles=3):
@@ -359,7 +379,8 @@ def test_canonical_styles_resolve_sign_and_half_period_flips():
 def test_shipped_model_is_canonical():
     """The shipped artifact: every pair of looping styles blends without losing amplitude
     (bench morph_pose, required >= 0.92), one sign per (channel, source) wherever the weights
-    matter (|w| >= 0.05 in every looping style), delays of a channel within N/4 across the styles."""
+    matter (|w| >= 0.05 in every looping style) on the channels without a raw-pair row, delays of
+    such a channel within N/4 across the styles."""
     from synergait.paths import DATA_DIR
 
     model = SynergyModel.load(DATA_DIR / "synergy_model.npz")
@@ -370,6 +391,9 @@ def test_shipped_model_is_canonical():
     W = np.stack([s.weights[:, per] for s in loop])
     T = np.stack([s.delays[:, per] for s in loop])
     big = np.all(np.abs(W) >= 0.05, axis=0)
+    # channels with a row kept on the raw fit's pairs (learning.anechoic._keep_raw_rows) are left out
+    raw = {r.split("/")[1] for r in model.info.get("raw_pair_rows", [])}
+    big &= np.array([c not in raw for c in model.channels])[:, None]
     assert big.sum() >= 15
     checked = 0
     for jj, j in enumerate(per):
@@ -382,7 +406,7 @@ def test_shipped_model_is_canonical():
             centre = np.sum(np.abs(w) * t) / np.sum(np.abs(w))
             assert np.all(np.abs(t - centre) <= lags[1:].min() / 2), model.channels[i]  # nearest equivalent
             checked += 1
-    assert checked >= 15
+    assert checked >= 12  # 14 on the raw-row model (17 channels have a raw row), 15+ without raw rows
 
 
 def test_refit_is_canonical_with_respect_to_the_model():
