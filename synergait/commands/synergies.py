@@ -54,6 +54,9 @@ def register(sub) -> None:
                    help="keep the raw delays (skip making the styles canonical)")
     p.add_argument("--canonical-rounds", type=int, default=15,
                    help="alternation rounds with canonical styles (default 15)")
+    p.add_argument("--raw-rows-margin", type=ct.real(0.0, 1.0), default=None,
+                   help="after the canonical rounds a looping row keeps the raw fit's pairs where they fit better by "
+                        "this share of its energy (default 0.01; 0: every row canonical, as the shipped model)")
     p.add_argument("--cpg-maps", action="store_true",
                    help="also fit the online CPG's phase-plane maps (SVR per source) into the artifact")
     p.add_argument("--json", action="store_true", help="print the fit summary as JSON")
@@ -109,7 +112,8 @@ def _learn(args) -> int:
                "explained_variance": fit.explained_variance, "n_iter": fit.n_iter, "converged": fit.converged}
     if not args.no_ambiguity_correction:
         print("making the styles canonical...", file=sys.stderr)
-        model, report = canonicalize(model, data, settings=settings, rounds=args.canonical_rounds)
+        model, report = canonicalize(model, data, settings=settings, rounds=args.canonical_rounds,
+                                     raw_margin=args.raw_rows_margin)
         summary.update({"q_before_ambiguity_correction": report["q_before"], "q": report["q_after"],
                         "explained_variance": report["explained_variance_after"],
                         "ambiguity_lags": report["ambiguity_lags"]})
@@ -123,6 +127,7 @@ def _learn(args) -> int:
     command += ["--samples", str(args.samples)] if args.samples else []
     command += ["--no-ambiguity-correction"] if args.no_ambiguity_correction else \
         ["--canonical-rounds", str(args.canonical_rounds)]
+    command += ["--raw-rows-margin", f"{args.raw_rows_margin:g}"] if args.raw_rows_margin is not None else []
     command += ["--cpg-maps"] if args.cpg_maps else []
     command += ["--mapping", str(args.mapping)] if args.mapping else []
     command += ["--cycle", str(args.cycle)] if args.cycle else []
