@@ -27,16 +27,16 @@ from typing import Sequence
 
 import numpy as np
 
+from synergait.angles import TWO_PI, wrap
 from synergait.learning import mocap
+from synergait.learning.oscillators import point_attractor_field, vdp_field
 from synergait.learning.primitive_maps import PrimitiveMaps, maps_from_extras
 from synergait.learning.synergy_model import SynergyModel
 
 from . import kinematic
 from .maps import LineTable, PolarTable, svr_predict
-from .oscillators import point_attractor_field, vdp_field
 from .errors import ControllerError
 
-TWO_PI = 2.0 * np.pi
 #: up to this many characters the oscillators are integrated in plain floats (:meth:`SynergyCPG._rk4_scalar`)
 SCALAR_MAX_CHARS = 4
 
@@ -64,10 +64,6 @@ def _cached_table(maps: PrimitiveMaps, r_max: float, n_r: int, n_theta: int) -> 
 
 class CPGError(ControllerError, ValueError):
     """Bad arguments to the synergy CPG (unknown style, wrong shape); the message names the culprit."""
-
-
-def _wrap(a):
-    return (a + np.pi) % TWO_PI - np.pi
 
 
 class SynergyCPG:
@@ -167,8 +163,8 @@ class SynergyCPG:
         # stores delays that blend as they are (whole periods included); otherwise each style's are
         # taken on the shortest arc from the first style's (removes whole-period ambiguities only)
         if not model.info.get("canonical_styles"):
-            phi0 = _wrap(phi[:1])
-            phi = phi0 + _wrap(phi - phi0)
+            phi0 = wrap(phi[:1])
+            phi = phi0 + wrap(phi - phi0)
         self._phi = phi
         self._phi_scale = (table_n_theta / TWO_PI) if evaluator == "table" else 1.0
         self._periods = np.array([s.period_s for s in st])  # (K,)
@@ -402,7 +398,7 @@ class SynergyCPG:
         oscillator's radius (gain 1: a phase reset that keeps amplitudes; smaller: entrainment)."""
         idx = self._chars(mask)
         ph = np.broadcast_to(np.asarray(phase, dtype=float), (len(idx),))
-        d = gain * _wrap(ph - self.phase[idx])  # (n_sel,)
+        d = gain * wrap(ph - self.phase[idx])  # (n_sel,)
         s_y, s_v = self._sigma()
         z = self.scaled_state()[idx]  # (n_sel, Jp, 2)
         c, s_ = np.cos(d)[:, None], np.sin(d)[:, None]

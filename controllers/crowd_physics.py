@@ -117,6 +117,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from synergait.angles import TWO_PI
+
 from . import coupling as cpl
 from . import navigation as nav
 from . import scenarios as sc
@@ -126,7 +128,6 @@ from .errors import ControllerError
 from synergait.render import RenderError
 from .scenarios.world import World
 
-TWO_PI = 2.0 * np.pi
 SUPPORTED_KINDS = ("folk_dance", "lockstep", "emotion_groups", "soldiers", "following")
 
 

@@ -7,7 +7,7 @@ stops commanded at several moments of a walk, on :func:`synergait.controllers.tu
 One part per ``--stops`` time t: walk ``t`` s (the shipped walking gains), command speed 0, stand
 ``--stand`` s, walk on ``--restart`` s (:func:`standing.stop_and_restart`). Score per part: a fall
 costs 10 less the share of the standing time survived x 5; otherwise minus the standing drift / 0.05 m
-x 0.2, minus the stop time beyond 3 s, minus half the restart distance short of ``--restart-m``.
+x ``--drift-weight`` (0.2), minus the stop time beyond 3 s, minus half the restart distance short of ``--restart-m``.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ class StopSettings:
     stand: float = 6.0
     restart: float = 4.0
     restart_m: float = 2.0  # restart distance expected within ``restart`` [m]
+    drift_weight: float = 0.2  # score lost per 0.05 m of standing drift
     clip: str = "walk"
     seeds: tuple = (0,)  # (the engine's row field; the rollouts are deterministic)
 
@@ -67,7 +68,7 @@ class StopObjective(tuning.Objective):
         if r["fell"]:
             score = -10.0 + (r["fall_time_s"] - part["stop"]) / st.stand * 5.0
         else:
-            score = (-0.2 * min(r["standing_drift_m"] if r["standing_drift_m"] is not None else 1.0, 1.0) / 0.05
+            score = (-st.drift_weight * min(r["standing_drift_m"] if r["standing_drift_m"] is not None else 1.0, 1.0) / 0.05
                      - max((r["stop_time_s"] if r["stop_time_s"] is not None else st.stand) - 3.0, 0.0)
                      - 0.5 * max(st.restart_m - (r["restart_distance_m"] or 0.0), 0.0))
         return Outcome(float(score), {"rollouts": [{"stop": part["stop"], **{k: r[k] for k in (
@@ -80,6 +81,8 @@ def main(argv=None) -> int:
     p.add_argument("--stops", nargs="+", type=float, default=list(StopSettings.stops))
     p.add_argument("--stand", type=float, default=StopSettings.stand)
     p.add_argument("--restart", type=float, default=StopSettings.restart)
+    p.add_argument("--drift-weight", type=float, default=StopSettings.drift_weight,
+                   help="score lost per 0.05 m of standing drift (default %(default)s)")
     p.add_argument("--sigma", type=float, default=0.1)
     p.add_argument("--popsize", type=int, default=8)
     p.add_argument("--seed", type=int, default=1)
@@ -89,7 +92,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
-    objective = StopObjective(asdict(StandingGains()), StopSettings(tuple(args.stops), args.stand, args.restart),
+    objective = StopObjective(asdict(StandingGains()), StopSettings(tuple(args.stops), args.stand, args.restart,
+                                                                         drift_weight=args.drift_weight),
                               space=SPACE)
     results = ResultsFile(args.out + ".jsonl", resume=args.resume)
     try:
