@@ -854,7 +854,11 @@ def _check_style(cfg, style, key):
 
 
 _NO_PHYSICS = {"pca_vs_sources": ("; the shipped 4-source synergy model drives every physics body, so a 3-source "
-                                   "and a PCA-driven walker cannot be compared in physics")}
+                                   "and a PCA-driven walker cannot be compared in physics"),
+               "arm_raise": ("; its one-shot arm movement is learned with the weight shift of a standing punch, "
+                             "which the balance controller does not compensate"),
+               "sync_topologies": ("; it compares coupling graphs of 30 walkers against their contraction bound, "
+                                   "a kinematic measurement")}
 
 
 def physics_backend(cfg, limits: PhysicsLimits, progress=False, video=None, viewer=False, fps=30, size=(640, 360)):
