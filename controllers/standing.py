@@ -73,51 +73,52 @@ DOUBLE, CLOSING, SHIFT = 0, 1, 2
 @dataclass(frozen=True)
 class StandingGains:
     # values: `python -m synergait.controllers.standing_tuning --evals 120 --stops 5 7.3 10 --workers 2`, then
-    # `--evals 80 --drift-weight 2 --sigma 0.05` from its best, on the shipped walking gains
-    # (docs/tuning/standing-gains-stand3.json); the rest hand-set
+    # `--evals 80 --drift-weight 2 --sigma 0.05` and `--evals 96 --stops 3 4.5 6 7.3 8.6 10 11.3 12.6
+    # --drift-weight 2 --sigma 0.08`, each from the previous best, on the shipped walking gains
+    # (docs/tuning/standing-gains-stand3.json, -stand4.json); the rest hand-set
     stop_speed_mps: float = 0.05  # a speed command at or below this stops the walker [m/s]
-    knee: float = -0.3128  # support knee angle when standing [rad] (negative is flexion)
-    pelvis_pitch: float = -0.1863  # pelvis pitch target [rad] (forward positive)
+    knee: float = -0.2949  # support knee angle when standing [rad] (negative is flexion)
+    pelvis_pitch: float = -0.2  # pelvis pitch target [rad] (forward positive)
     # ankle strategy: ankle servo target offset per metre of COM error and per m/s of COM velocity
-    ankle_kp_sag: float = 3.891  # [rad/m]
-    ankle_kd_sag: float = 1.652  # [rad s/m]
-    ankle_kp_lat: float = 3.399
-    ankle_kd_lat: float = 1.342
-    ankle_max: float = 0.2961  # clamp of the ankle offset [rad]
+    ankle_kp_sag: float = 4.112  # [rad/m]
+    ankle_kd_sag: float = 1.849  # [rad s/m]
+    ankle_kp_lat: float = 3.61
+    ankle_kd_lat: float = 1.029
+    ankle_max: float = 0.3287  # clamp of the ankle offset [rad]
     parallel: float = 1.0  # share of the lateral ankle offset also applied (opposite) to the support hips
     # hip strategy: pelvis pitch offset per metre of capture point beyond hip_reach [rad/m]; small: with
     # 2.0 the walker fell in `bench stop` (the pelvis bending forward with a forward capture point carried
     # the COM further forward in double support)
-    hip_gain: float = 0
+    hip_gain: float = 0.001303
     hip_reach: float = 0.06  # [m]
     hip_max: float = 0.35  # [rad]
     # double support: the weight moves toward the foot the capture point heads for, by this x its
     # offset from the COM target along the line between the feet (in units of that line's length)
-    share_gain: float = 1.559
+    share_gain: float = 1.652
     share_min: float = 0.2  # neither foot carries less than this share in double support (it would lift)
     weight_support: float = 1.0  # body weight carried through the support legs' Jacobian transpose (fraction)
-    stance_width: float = 0.2249  # distance of the two feet's centres after a closing step [m] (hip width 0.17)
+    stance_width: float = 0.2293  # distance of the two feet's centres after a closing step [m] (hip width 0.17)
     # closing step of gait termination
-    step_s: float = 0.4671  # duration of the swing [s]
-    step_lift: float = 0.8775  # swing knee flexion at mid-swing [rad]
+    step_s: float = 0.4765  # duration of the swing [s]
+    step_lift: float = 0.8793  # swing knee flexion at mid-swing [rad]
     step_reach_knee: float = 0.0  # swing knee angle at the swing's end [rad]: the foot reaches for the floor
-    step_support_knee: float = -0.6  # support knee during a closing step [rad]
-    step_track: float = 0.523  # fraction of the swing foot's path error corrected per tick
+    step_support_knee: float = -0.5738  # support knee during a closing step [rad]
+    step_track: float = 0.4759  # fraction of the swing foot's path error corrected per tick
     step_min_fraction: float = 0.6  # its touch-down counts after this fraction of the swing
     shift_s: float = 0.2  # after the closing step the COM target moves to the feet's middle over this [s]
     # the closing step lands ahead of beside-the-stance-foot by the capture point's lead over the stance
     # foot's centre beyond capture_ok (up to step_max): a fast stop brakes with a longer last step; the
     # feet then stand staggered and, beyond stagger_max, the rear foot closes up in a second step
-    capture_ok: float = -0.007833  # [m] (negative: past the capture point)
-    step_max: float = 0.5137  # [m]
+    capture_ok: float = -0.009788  # [m] (negative: past the capture point)
+    step_max: float = 0.4944  # [m]
     stagger_max: float = 0.3  # [m]
     # the stopping step (the walking tick's last) lands this x the inverted pendulum's capture step
     # v sqrt(h/g + v^2/(4 g^2)) ahead of the COM (at least where the walking placement puts it)
-    stop_sag: float = 0.9566
+    stop_sag: float = 0.9601
     # the stopping step's desired speed in the walking tick's feedback, x the walking speed (0: it brakes;
     # at 1 the longer stopping step sped the walker up to 1.5 m/s before it landed)
-    stop_speed_scale: float = 0.0005383
-    close_speed: float = 0.2032  # a closing step starts once the COM is slower than this [m/s]
+    stop_speed_scale: float = 0
+    close_speed: float = 0.1801  # a closing step starts once the COM is slower than this [m/s]
     fade_s: float = 0.6  # the CPG's synthesis amplitude fades out (stop) or in (start) over this [s]
     # gait initiation: the COM target moves over the first stance foot (this share of the way from
     # the middle) and start_lead_m ahead, over start_shift_s, then the walking tick takes over
