@@ -88,15 +88,19 @@ class Steering:
         command, toward the pelvis's yaw ``body_yaw`` (n,) [rad] at ``config.heading_follow`` [1/s] (the
         heading frame stays with the body; under a command at ``heading_follow_commanded``)."""
         self._command_step()
+        if body_yaw is None:
+            return
         if self.commanded:
             follow = self.config.heading_follow_commanded
+            if not follow:
+                return
         else:  # only a turning style's heading follows its body; a straight style keeps its direction
-            follow = self.config.heading_follow * (self._style_rate != 0.0) if self._turning else 0.0
-        if np.any(follow) and body_yaw is not None:
-            pull = follow * self.dt * wrap(body_yaw - self.yaw_cmd)
-            self.yaw_cmd += pull
-            if not self.commanded:
-                self.yaw_target[:] = self.yaw_cmd
+            if not self._turning or self._still or not self.config.heading_follow:
+                return
+            follow = self.config.heading_follow * (self._style_rate != 0.0)
+        self.yaw_cmd += follow * self.dt * wrap(body_yaw - self.yaw_cmd)
+        if not self.commanded:
+            self.yaw_target[:] = self.yaw_cmd
 
     def _command_step(self) -> None:
         if self.commanded:
