@@ -125,7 +125,6 @@ from . import scenarios as sc
 from .contraction import check as _check
 from .physics import PhysicsWalker, WalkerConfig
 from .errors import ControllerError
-from synergait.render import RenderError
 from .scenarios.world import World
 
 SUPPORTED_KINDS = ("folk_dance", "lockstep", "emotion_groups", "soldiers", "following")
@@ -662,6 +661,7 @@ class PhysicsCrowd:
         wall0 = time.perf_counter()
         cpu0 = time.process_time()
         next_pct = 10
+        done = False
         try:
             for k in range(n_ticks):
                 if k % every == 0:
@@ -684,9 +684,10 @@ class PhysicsCrowd:
                           f"{int(w.fell.sum())} fallen, {time.perf_counter() - wall0:.0f} s wall)",
                           file=sys.stderr, flush=True)
                     next_pct += 10
+            done = True
         finally:
             if rec is not None:
-                rec.close()
+                rec.close(ok=done)  # an interrupted run leaves no partial video
             if view is not None:
                 view.close()
         wall = time.perf_counter() - wall0
@@ -757,58 +758,37 @@ class PhysicsCrowd:
 
 
 class _VideoRecorder:
-    """Offscreen frames of the physics scene into an MP4 (imageio-ffmpeg), the camera set up as
-    ``synergait play --physics`` does (:func:`synergait.render.tracking_camera`) and following the
-    crowd's centre, backing off with its spread. Called after every control tick."""
+    """Offscreen frames of the physics scene into an MP4 (:class:`synergait.render.VideoWriter`), a
+    :class:`~synergait.render.CrowdCamera` following the crowd's centre and backing off with its spread.
+    Called after every control tick."""
 
     def __init__(self, walker: PhysicsWalker, path, fps: int, size):
         os.environ.setdefault("MUJOCO_GL", "osmesa")
-        import mujoco
+        from synergait.render import CrowdCamera, VideoWriter, offscreen_renderer
 
-        from synergait.render import tracking_camera
-
-        try:
-            import imageio_ffmpeg
-        except ImportError:
-            raise RenderError("--video needs imageio-ffmpeg (pip install 'synergait[video]')") from None
-        width, height = (int(v) // 16 * 16 for v in size)
-        m = walker.model
-        m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
-        m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
-        try:
-            self.renderer = mujoco.Renderer(m, height=height, width=width)
-        except Exception as exc:  # no GL context
-            raise RenderError(f"no offscreen GL context for MuJoCo (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): "
-                                 f"{exc}; install libosmesa6 (apt-get install -y libosmesa6) or set MUJOCO_GL=egl") from None
+        width, height = (int(v) for v in size)
+        self.renderer = offscreen_renderer(walker.model, width, height)
         self.walker, self.path, self.size = walker, str(path), (width, height)
         self.pelvis = np.array([i.body["pelvis"] for i in walker.idx])
-        self.cam = tracking_camera(walker.data, int(self.pelvis[0]))
-        self.cam.elevation = -25.0
+        self.cam = CrowdCamera(elevation=-25.0, min_distance=3.5, lone_spread=0.0)
         self.every = max(1, int(round(1.0 / (fps * walker.dt))))
         self.fps = 1.0 / (self.every * walker.dt)  # a whole number of control ticks per frame: real time
-        self.writer = imageio_ffmpeg.write_frames(self.path, (width, height), fps=self.fps, macro_block_size=16,
-                                                  quality=7)
-        self.writer.send(None)
+        self.writer = VideoWriter(self.path, (width, height), self.fps)
         self.k = 0
-        self.frames = 0
-        self.centre = None
+
+    @property
+    def frames(self) -> int:
+        return self.writer.n_frames
 
     def __call__(self, walker: PhysicsWalker) -> None:
         if self.k % self.every == 0:
-            p = walker.data.xpos[self.pelvis]  # (n, 3)
-            c = p.mean(0)
-            self.centre = c if self.centre is None else 0.9 * self.centre + 0.1 * c
-            spread = float(np.max(np.linalg.norm(p[:, :2] - c[:2], axis=1))) if len(p) > 1 else 0.0
-            self.cam.lookat[:] = [self.centre[0], self.centre[1], 0.8]
-            self.cam.distance = max(3.5, 1.6 * spread + 3.0)
-            self.renderer.update_scene(walker.data, camera=self.cam)
+            self.renderer.update_scene(walker.data, camera=self.cam.follow(walker.data.xpos[self.pelvis]))
             self.writer.send(np.ascontiguousarray(self.renderer.render()))
-            self.frames += 1
         self.k += 1
 
-    def close(self) -> None:
+    def close(self, ok: bool = True) -> None:
         self.renderer.close()
-        self.writer.close()
+        self.writer.close(ok)
 
     def info(self) -> dict:
         return {"path": self.path, "frames": self.frames, "fps": self.fps, "width": self.size[0], "height": self.size[1]}
