@@ -1487,15 +1487,22 @@ def _keep_raw_rows(model: SynergyModel, raw: SynergyModel, data: DataMatrix, st:
     use = _usage(data, per) & (W != 0)
     state = _State(np.array(model.sources, dtype=float), W, T)
     best = _better((-np.inf, None), X, state, per)
-    for _ in range(refine):
+    best = _refine_rounds(X, state, per, use, st, rows, polish_iter, refine, best)
+    D = data.n_channels
+    names = [f"{data.clip_names[r // D]}/{data.channels[r % D]}" for r in rows[keep]]
+    return _model_from_state(data, best[1], per, model.method, dict(model.info)), names
+
+
+def _refine_rounds(X, state, per, use, st, rows, polish_iter: int, rounds: int, best):
+    """``rounds`` times: the delays of ``rows`` polished on their fixed branch, weights refitted, a source
+    step; the best state (by Q) after each half-step is kept and returned as ``(q, state)``."""
+    for _ in range(rounds):
         _polish_fixed_branch(X, state, per, use, st, rows, polish_iter)
         state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
         best = _better(best, X, state, per)
         _source_step(X, state, per, use, st)
         best = _better(best, X, state, per)
-    D = data.n_channels
-    names = [f"{data.clip_names[r // D]}/{data.channels[r % D]}" for r in rows[keep]]
-    return _model_from_state(data, best[1], per, model.method, dict(model.info)), names
+    return best
 
 
 def _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings):
@@ -1519,12 +1526,7 @@ def _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight
     q_w, ev_w = quality(X, np.einsum("rj,rjn->rn", state.W, shift_sources(state.S, per, state.T)))
     looping = np.flatnonzero(data.row_periodic)
     best = (q_w, _State(state.S.copy(), state.W.copy(), state.T.copy()))
-    for _ in range(refine_iter):
-        _polish_fixed_branch(X, state, per, use, st, looping, polish_iter)
-        state.W = _refit_weights(X, shift_sources(state.S, per, state.T), use, st.ridge)
-        best = _better(best, X, state, per)
-        _source_step(X, state, per, use, st)
-        best = _better(best, X, state, per)
+    best = _refine_rounds(X, state, per, use, st, looping, polish_iter, refine_iter, best)
     state = best[1]
     info = dict(model.info)
     new = _model_from_state(data, state, per, model.method, info)
