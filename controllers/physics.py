@@ -65,6 +65,10 @@ SIDES = ("left", "right")
 GRAVITY = balance.GRAVITY
 
 
+class WalkerCommandError(ControllerError, ValueError):
+    """A heading or speed command the walker cannot take (not finite, negative speed, wrong shape)."""
+
+
 @dataclass(frozen=True)
 class WalkerConfig:
     timestep: float = 0.0005  # physics step [s]
@@ -95,14 +99,6 @@ class WalkerConfig:
     # (turn_left0 / turn_left1 fell at 14 / 11 s with 0; with 2 both walk 60 s)
     heading_follow: float = 2.0
     heading_follow_commanded: float = 0.0  # the same under a heading command
-
-
-class _Slices(NamedTuple):
-    qpos: object
-    qvel: object
-    servo: object
-    motor: object
-    jnt: object
 
 
 class RolloutResult(NamedTuple):
@@ -168,7 +164,6 @@ class PhysicsWalker:
         self.knee = {s: hi[f"{s}_knee"] for s in SIDES}
         self.ankle_y = {s: hi[f"{s}_ankle_y"] for s in SIDES}
         self.chest = np.array([hi["chest_y"], hi["chest_x"], hi["chest_z"]])
-        self.not_leg = {s: np.setdiff1d(np.arange(H), self.leg[s]) for s in SIDES}
         self.limbs = balance.Limbs(np.stack([self.hip[s] for s in SIDES]), np.stack([self.leg[s] for s in SIDES]),
                                    np.array([self.knee[s] for s in SIDES]), np.array([self.ankle_y[s] for s in SIDES]),
                                    self.chest)
@@ -184,16 +179,13 @@ class PhysicsWalker:
         self.foot_geom = [{s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, p + f"{s}_foot") for s in SIDES}
                           for p in self.prefixes]
         self._touch_adr = [{s: i.sensor_adr[f"{s}_foot_touch"][0] for s in SIDES} for i in self.idx]
-        # per character: views (slices) where the index sets are contiguous, for the tick's gathers
-        self._slices = [_Slices(self._as_slice(i.qpos), self._as_slice(i.qvel), self._as_slice(i.servo),
-                                self._as_slice(i.motor), self._as_slice(j)) for i, j in zip(self.idx, self.jnt)]
-        self._not_leg_mask = {s: np.isin(np.arange(H), self.not_leg[s]).astype(float) for s in SIDES}
-        # gravity compensation per hinge: gravity_comp * subtree mass * g, zero on the stance leg
-        self._gc_weight = [{s: self.gains.gravity_comp * ms * balance.GRAVITY * self._not_leg_mask[s] for s in SIDES}
-                           for ms in self.subtree_mass]
-        # the compiled tick's tables (controllers/tick_kernel.py)
+        # the compiled tick's tables (controllers/tick_kernel.py); gravity compensation per hinge and
+        # stance side: subtree mass x g, zero on the stance leg (the kernel scales it by gravity_comp)
         self._hinge_idx, self._body_idx = tk.pack_indices(self.idx, self.jnt, self.jbody)
-        self._gc_table = np.array([[self._gc_weight[c][s] for s in SIDES] for c in range(self.n)])  # (n, 2, H)
+        swing_side = np.ones((2, H))
+        for k, s in enumerate(SIDES):
+            swing_side[k, self.leg[s]] = 0.0
+        self._gc_table = balance.GRAVITY * np.array(self.subtree_mass)[:, None, :] * swing_side  # (n, 2, H)
         self._tick = np.zeros((self.n, tk.N_TICK_INPUTS))
         self._jac = np.zeros((self.n, 3, m.nv))
         self._gains_src = None
@@ -207,14 +199,6 @@ class PhysicsWalker:
         self.mode = np.zeros(self.n, dtype=int)
         self.standing = Standing(self, standing_gains)
         self.reset()
-
-    @staticmethod
-    def _as_slice(index: np.ndarray):
-        """A slice for contiguous ascending indices (a view, cheaper than fancy indexing), else the array."""
-        index = np.asarray(index)
-        if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
-            return slice(int(index[0]), int(index[0]) + len(index))
-        return index
 
     def _check_phase0(self, phase0) -> np.ndarray:
         """Start phases (n,) in [0, 1); ValueError naming the shape or value at fault."""
@@ -376,18 +360,33 @@ class PhysicsWalker:
         weights blend its straight style with the turn style by its own heading error and its heading
         turns at the blend's yaw rate; with any other reference at ``config.max_turn_rate``. Speed scales
         the cadence by ``sqrt(speed / reference speed)`` (per character) and the desired speed of the
-        balance feedback.
+        balance feedback; a speed at or below ``StandingGains.stop_speed_mps`` stops the character.
+        WalkerCommandError for a non-finite heading or speed, a negative speed or a wrong shape.
         """
-        if yaw is not None:
-            self.steering.command(yaw)
-        if speed is not None:
-            s = np.broadcast_to(np.asarray(speed, dtype=float), (self.n,))
+        yaw_a = None if yaw is None else self._command_array("yaw", yaw)
+        s = None if speed is None else self._command_array("speed", speed)
+        if s is not None and np.any(s < 0.0):
+            raise WalkerCommandError(f"speed command {float(s[s < 0.0][0]):g} m/s is negative (0 stops the walker)")
+        if yaw_a is not None:
+            self.steering.command(yaw_a)
+        if s is not None:
             stop = s <= self.standing.g.stop_speed_mps  # these stop (controllers/standing.py); the walking
             self.speed_cmd[~stop] = s[~stop]  # tick finishes their step at the speed they walked
             self.mode[stop & (self.mode == WALKING)] = STOPPING
             self.mode[~stop & (self.mode == STOPPING)] = WALKING
             self.standing.request(~stop)
             self._cadence = None  # recomputed at the next tick
+
+    def _command_array(self, name: str, value) -> np.ndarray:
+        """A command as (n,) finite floats (a scalar goes to every character)."""
+        try:
+            a = np.broadcast_to(np.asarray(value, dtype=float), (self.n,))
+        except (TypeError, ValueError):
+            raise WalkerCommandError(f"{name} command {value!r}: expected a number or one per character "
+                                     f"({self.n})") from None
+        if not np.all(np.isfinite(a)):
+            raise WalkerCommandError(f"{name} command {value!r} is not finite")
+        return a
 
     @property
     def yaw_cmd(self) -> np.ndarray:
@@ -463,7 +462,6 @@ class PhysicsWalker:
             if standing and self.mode[c] >= STANDING:
                 tick[c, tk.ACTIVE] = 0.0  # controllers/standing.py, after the kernel
                 continue
-            sl = self._slices[c]
             s_i = int(self.stance[c])
             st, sw = SIDES[s_i], SIDES[1 - s_i]
             # ---- phase: advance, reset at swing-foot touch-down
@@ -484,7 +482,7 @@ class PhysicsWalker:
                     ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
                 progress = 0.0
                 self.switch_time[c] = self.t
-                self.q_switch[c] = qpos[sl.qpos]
+                self.q_switch[c] = qpos[self.idx[c].qpos]
             elif progress > cfg.max_step_fraction:
                 self.phase[c] = self.step_start[c] + cfg.max_step_fraction * half
                 if live:  # hold the CPG's targets too while waiting for touch-down
@@ -584,7 +582,6 @@ class PhysicsWalker:
         T = []
         pel, com, ph, stn, qp, qr = [], [], [], [], [], []
         slip_sum, slip_n = 0.0, 0
-        feet = [[i.body[f"{s}_foot"] for s in SIDES] for i in self.idx]
         prev_feet = np.array([[d.geom_xpos[self.foot_geom[c][s]] for s in SIDES] for c in range(self.n)])
         self.controller_time = self.physics_time = 0.0
         wall0 = time.perf_counter()

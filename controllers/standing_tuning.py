@@ -18,6 +18,8 @@ import sys
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
+import numpy as np
+
 from synergait.controllers import tuning
 from synergait.controllers.standing import StandingGains, stop_and_restart
 from synergait.controllers.sweeps import Outcome, ResultsFile, make_backend
@@ -92,6 +94,9 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
+    for name, values in (("--stops", args.stops), ("--stand", [args.stand]), ("--restart", [args.restart])):
+        if not all(np.isfinite(v) and v > 0 for v in values):
+            p.error(f"argument {name}: every value must be a finite number of seconds > 0, got {values}")
     objective = StopObjective(asdict(StandingGains()), StopSettings(tuple(args.stops), args.stand, args.restart,
                                                                          drift_weight=args.drift_weight),
                               space=SPACE)

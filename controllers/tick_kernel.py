@@ -76,7 +76,7 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
     gains: (n_gains,) in :data:`G` order. tick: (n, 12) per-tick inputs (columns :data:`PITCH_REF` ..).
     q_ref: (n, H) reference targets. hinges (n, 6, H), bodies (n, 4): MjData indices. hip (2, 3),
     leg (2, 7), knee (2,), ankle_y (2,), chest (3,): hinge indices per side (0 left, 1 right).
-    kp, kv: (H,) servo gains. gc_weight: (n, 2, H) gravity compensation weight by stance side.
+    kp, kv: (H,) servo gains. gc_weight: (n, 2, H) subtree mass x g by stance side (0 on the stance leg).
     jac: (n, 3, nv) translational Jacobian of each character's stance foot at its body origin.
     """
     n, H = q_ref.shape
@@ -201,7 +201,8 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
             if gains[G.gravity_comp] != 0.0:
                 bc = subtree_com[hinges[c, BODY, k]]
                 an = xanchor[jn]
-                tau[k] = gc_weight[c, s_i, k] * (ax[0] * (bc[1] - an[1]) - ax[1] * (bc[0] - an[0]))
+                r_x, r_y = bc[0] - an[0], bc[1] - an[1]
+                tau[k] = gains[G.gravity_comp] * gc_weight[c, s_i, k] * (ax[0] * r_y - ax[1] * r_x)
             else:
                 tau[k] = 0.0
         # pelvis attitude PD (world frame)

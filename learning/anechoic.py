@@ -1068,6 +1068,17 @@ def near_period_order(source: np.ndarray, threshold: float = 0.7) -> int:
     return max(1, int(round(N / Lf)))
 
 
+def _refit_setup(model: SynergyModel, data, what: str, settings) -> tuple:
+    """(settings, periodic-source mask) for re-fitting ``model`` on ``data``: the data must match the model's
+    channels and grid (ShapeError naming ``what``); settings default to the model's own harmonics and delays."""
+    _check_compatible(model, data, f"{what}: data")
+    if data.n_samples != model.n_samples:
+        raise ShapeError(f"{what}: data has {data.n_samples} samples, the model {model.n_samples}")
+    st = settings or AnechoicSettings(n_harmonics=int(model.info.get("n_harmonics", 10)),
+                                      max_nonperiodic_delay=model.info.get("max_nonperiodic_delay"))
+    return st, np.asarray(model.source_periodic, dtype=bool)
+
+
 def correct_delay_ambiguity(model: SynergyModel, data: DataMatrix, threshold: float = 0.7,
                             refine_iter: int = 20, settings: AnechoicSettings | None = None) -> tuple[SynergyModel, dict]:
     """Eq. 5.3: for each periodic source of near-period N/n (:func:`near_period_order` with
@@ -1079,13 +1090,8 @@ def correct_delay_ambiguity(model: SynergyModel, data: DataMatrix, threshold: fl
     Returns (new model, report): ``q_before``, ``q_weights`` (after the weight re-fit),
     ``q_after`` (after the refinement) and the explained variances, and n per source.
     """
-    _check_compatible(model, data, "correct_delay_ambiguity: data")
+    st, per = _refit_setup(model, data, "correct_delay_ambiguity", settings)
     N = model.n_samples
-    if data.n_samples != N:
-        raise ShapeError(f"correct_delay_ambiguity: data has {data.n_samples} samples, the model {N}")
-    st = settings or AnechoicSettings(n_harmonics=int(model.info.get("n_harmonics", 10)),
-                                      max_nonperiodic_delay=model.info.get("max_nonperiodic_delay"))
-    per = np.asarray(model.source_periodic, dtype=bool)
     orders = [near_period_order(s, threshold) if p else 1 for s, p in zip(model.sources, per)]
     q0, ev0 = model_quality(model, data)
     X = data.centred
@@ -1314,7 +1320,6 @@ def _fit_cost(model: SynergyModel, data: DataMatrix, X: np.ndarray, per: np.ndar
         S_, C = cw.shape
         rows = np.array([names.index(n) * D + i for n in styles])
         out = np.empty((S_, C))
-        jp = int(np.flatnonzero(pidx == j)[0])
         for k, r in enumerate(rows):
             Wr = np.repeat(W[r][None], C, axis=0)
             Tr = np.repeat(T[r][None], C, axis=0)
@@ -1506,13 +1511,7 @@ def _refine_rounds(X, state, per, use, st, rows, polish_iter: int, rounds: int, 
 
 
 def _canonical_once(model, data, threshold, refine_iter, polish_iter, fit_weight, settings):
-    _check_compatible(model, data, "canonicalize: data")
-    N = model.n_samples
-    if data.n_samples != N:
-        raise ShapeError(f"canonicalize: data has {data.n_samples} samples, the model {N}")
-    st = settings or AnechoicSettings(n_harmonics=int(model.info.get("n_harmonics", 10)),
-                                      max_nonperiodic_delay=model.info.get("max_nonperiodic_delay"))
-    per = np.asarray(model.source_periodic, dtype=bool)
+    st, per = _refit_setup(model, data, "canonicalize", settings)
     q0, ev0 = model_quality(model, data)
     X = data.centred
     unary = _fit_cost(model, data, X, per, st, polish_iter) if fit_weight > 0 else None

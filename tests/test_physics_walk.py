@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import re
 import sys
 
 import numpy as np
@@ -190,3 +191,23 @@ def test_minimal_reference_interface_is_enough_to_run(ref):
     w = PhysicsWalker(Minimal(), balance.load_gains())
     r = w.run(0.3)
     assert np.all(np.isfinite(r.qpos)) and r.time[-1] == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize("command, what", [
+    ({"speed": float("nan")}, "speed command nan is not finite"),
+    ({"speed": -0.5}, "speed command -0.5 m/s is negative"),
+    ({"yaw": float("inf")}, "yaw command inf is not finite"),
+    ({"speed": [1.0, 2.0, 3.0]}, "expected a number or one per character (2)"),
+    ({"yaw": "north"}, "yaw command 'north'"),
+])
+def test_bad_commands_are_refused_and_change_nothing(command, what):
+    from synergait.controllers.cpg_reference import make_reference
+    from synergait.controllers.physics import WalkerCommandError
+
+    w = PhysicsWalker(make_reference("cpg", "walk"), n_characters=2)
+    before = (w.speed_cmd.copy(), w.yaw_target.copy(), w.mode.copy())
+    with pytest.raises(WalkerCommandError, match=re.escape(what)):
+        w.set_command(**command)
+    np.testing.assert_array_equal(w.speed_cmd, before[0])
+    np.testing.assert_array_equal(w.yaw_target, before[1])
+    np.testing.assert_array_equal(w.mode, before[2])
