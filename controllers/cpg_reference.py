@@ -81,6 +81,7 @@ class CPGReference(GaitReference):
                                  f"pelvis attitude and strike phases (shipped gaits: {', '.join(mocap.SHIPPED_GAITS)})")
         self.strike_phase = dict(self._clip_ref.strike_phase)
         self.speed_mps = float(self._clip_ref.speed_mps)
+        self.path_speed_mps = float(self._clip_ref.path_speed_mps)
         self.yaw_rate = float(self._clip_ref.yaw_rate)  # heading rate of the style [rad/s]
         self._style_rates: dict = {}
         self.style_phase_shift = strike_alignment(self.strike_phase, style, self.styles) if align_strikes else {}

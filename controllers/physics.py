@@ -625,7 +625,9 @@ class PhysicsWalker:
             "mean_speed_mps": float(dist.mean() / max(sim_t, 1e-9)),
             "path_length_m": float(path.mean()),
             "path_speed_mps": float(path.mean() / max(sim_t, 1e-9)),
-            "reference_speed_mps": self.caps.speed_mps,
+            # like for like with path_speed_mps: the clip root's path per second (a turn's arc)
+            "reference_speed_mps": self.caps.path_speed_mps,
+            "reference_chord_speed_mps": self.caps.speed_mps,  # its cycle's start-to-end displacement
             "tracking_rmse_rad": float(np.sqrt(np.mean((qp_a - qr_a) ** 2))),
             "foot_slip_mps": float(slip_sum / max(slip_n, 1)),
             "realtime_factor": float(sim_t / max(wall, 1e-9)),

@@ -134,6 +134,7 @@ class ReferenceCaps(NamedTuple):
     styles: bool  # live with morphable styles that include its own
     clip_morph: bool
     speed_mps: float  # [m/s], 1.0 when the reference has none
+    path_speed_mps: float  # the gait's path speed [m/s] (arc of a turning gait), speed_mps when not given
     yaw_rate: float  # heading rate of the gait [rad/s], 0 when the reference has none
 
 
@@ -143,7 +144,8 @@ def capabilities(ref) -> ReferenceCaps:
     styles = live and isinstance(ref, StyleReference) and ref.style in tuple(ref.styles)
     return ReferenceCaps(features=isinstance(ref, FeatureReference), root_velocity=isinstance(ref, RootVelocityReference),
                          live=live, styles=styles, clip_morph=isinstance(ref, ClipMorph),
-                         speed_mps=float(getattr(ref, "speed_mps", 1.0)), yaw_rate=float(getattr(ref, "yaw_rate", 0.0)))
+                         speed_mps=float(getattr(ref, "speed_mps", 1.0)),
+                         path_speed_mps=float(getattr(ref, "path_speed_mps", getattr(ref, "speed_mps", 1.0))), yaw_rate=float(getattr(ref, "yaw_rate", 0.0)))
 
 
 def _table_lookup(table: np.ndarray, phase):
@@ -203,6 +205,7 @@ class ClipReference(GaitReference):
         com_fine = _table_lookup(com_tab, grid)  # onto the fine grid
         self._features = np.concatenate([self._q, self._tilt, com_fine], axis=1)  # (N+1, H + 9)
         self.speed_mps = clip.mean_speed
+        self.path_speed_mps = clip.path_speed
         rate = float(clip.cycle_yaw_delta) / self.period_s
         # heading rate of the gait [rad/s]; below TURN_DEADBAND a clip's yaw drift is no turn
         self.yaw_rate = rate if abs(rate) >= TURN_DEADBAND else 0.0
@@ -354,6 +357,7 @@ class MorphReference(GaitReference):
         self.name = "+".join(r.name for r in self.refs)
         self.strike_phase = dict(base.strike_phase)
         self.speed_mps = base.speed_mps
+        self.path_speed_mps = getattr(base, "path_speed_mps", base.speed_mps)
         self._shift = np.array([r.strike_phase["right"] - base.strike_phase["right"] for r in self.refs])
         self._periods = np.array([r.period_s for r in self.refs])
         self._speeds = np.array([r.speed_mps for r in self.refs])

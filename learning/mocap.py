@@ -136,6 +136,17 @@ class Clip:
             return float(np.linalg.norm(self.cycle_root_delta[:2]) / self.duration)
         return float(np.linalg.norm(self.root_pos[-1, :2] - self.root_pos[0, :2]) / max(self.duration, 1e-12))
 
+    @property
+    def path_speed(self) -> float:
+        """Horizontal root path length per second [m/s] over one cycle (looping clips; back to the
+        first frame moved by the cycle's displacement), else over the clip. A turning clip's chord
+        (:attr:`mean_speed`) is shorter than the arc it walks; this is the arc, sway included, as the
+        physics walker's ``path_speed_mps`` measures its pelvis."""
+        xy = self.root_pos[:, :2]
+        if self.loops:
+            xy = np.vstack([xy, xy[:1] + self.cycle_root_delta[:2]])
+        return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum() / max(self.duration, 1e-12))
+
     def channel_index(self, channel: str) -> int:
         try:
             return self.channels.index(channel)

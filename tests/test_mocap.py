@@ -67,6 +67,15 @@ def test_walk_speed_and_cycle(clips):
     assert walk.dt == pytest.approx(1 / 30, rel=1e-3)
 
 
+def test_path_speed_is_the_arc_of_a_turn(clips):
+    """A straight walk's path speed is its chord plus sway; a sharp turn's arc is clearly longer than its
+    chord (turn_right0 turns 1.7 rad a cycle)."""
+    walk, turn = clips["walk"], clips["turn_right0"]
+    assert walk.mean_speed < walk.path_speed < 1.01 * walk.mean_speed
+    assert turn.path_speed == pytest.approx(0.790, abs=0.002)
+    assert turn.path_speed > 1.07 * turn.mean_speed
+
+
 def test_z_up_frames(clips):
     """Standing pelvis about 0.86 m up along +z, walking along +x (PROVENANCE.md)."""
     walk = clips["walk"]

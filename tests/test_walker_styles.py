@@ -28,7 +28,8 @@ def test_looping_styles_walk_as_the_starting_style(style):
     ref = make_reference("cpg", style)
     m = _walk(ref)
     assert not m["fell"], f"{style} fell at {m['fall_time_s']} s"
-    assert m["path_speed_mps"] == pytest.approx(ref.speed_mps, rel=0.25)
+    assert m["reference_speed_mps"] == pytest.approx(ref.path_speed_mps, rel=1e-12)
+    assert m["path_speed_mps"] == pytest.approx(ref.path_speed_mps, rel=0.25)
 
 
 def test_turning_styles_walk_their_curve():
