@@ -137,3 +137,14 @@ def test_saved_file_is_a_zip_of_npy_entries(tmp_path):
     with zipfile.ZipFile(path) as zf:
         names = set(zf.namelist())
     assert {"sources.npy", "source_periodic.npy", "meta.npy", "style0_means.npy", "extra_svr_alpha.npy"} <= names
+
+
+def test_shipped_model_is_canonical_within_the_allowed_quality_drop():
+    """Issue 11: the shipped artifact's styles are canonical and its Q is at most 0.005 below the raw
+    fit's (recorded by the learner in the artifact: 0.8839 against 0.8889)."""
+    from synergait.paths import DATA_DIR
+
+    info = SynergyModel.load(DATA_DIR / "synergy_model.npz").info
+    assert info["canonical_styles"] is True and info["raw_pair_margin"] == 0.01
+    assert 0.0 < info["q_before_canonical"] - info["q"] <= 0.005
+    assert info["q"] == pytest.approx(0.8839, abs=5e-5)
