@@ -60,7 +60,7 @@ SPACE: dict[str, tuple[float, float]] = {
     "ip_sag": (0.3, 1.6),
     "ip_lat": (0.3, 2.5),
     "sag_offset": (-0.2, 0.2),
-    "step_width": (-0.02, 0.15),
+    "step_width": (0.0, 0.15),  # a gains file holds step_width >= 0 (its schema)
     "swing_track": (0.2, 1.6),
     "swing_yaw_world": (0.0, 1.0),
     "ip_speed_gain": (-0.4, 0.4),

@@ -161,3 +161,15 @@ def test_all_gaits_tuner_runs_on_the_tuning_engine_and_resumes(tmp_path, capsys)
     capsys.readouterr()
     assert walker_tuning.main(argv + ["--resume"]) == 0  # all three read back: the same best
     assert json.loads(out.read_text())["gains"] == doc["gains"]
+
+
+def test_every_tuning_bound_lies_inside_the_gains_file_schema():
+    """A tuned candidate must load as a gains file: the search space's bounds are within the schema's
+    (a run once proposed step_width -0.0017, which the schema refuses)."""
+    from synergait.controllers import balance
+
+    props = balance.gains_schema()["properties"]["gains"]["properties"]
+    for name, (lo, hi) in tuning.SPACE.items():
+        bounds = props[name]
+        assert lo >= bounds.get("minimum", -np.inf) and hi <= bounds.get("maximum", np.inf), name
+        assert "enum" not in bounds or {lo, hi} <= set(bounds["enum"]), name
