@@ -20,7 +20,25 @@ from synergait.learning import mocap
 from synergait.learning.synergy_model import SynergyModel
 
 from .cpg import SynergyCPG
-from .reference import ClipReference, GaitReference, GaitReferenceError, strike_alignment
+from .reference import ClipReference, GaitReference, GaitReferenceError, _table_lookup, strike_alignment
+
+# How a refitted style (a looping clip from outside the shipped set) is fed to the physics walker, whose one
+# gain set was tuned on the shipped styles (cycles of 1.23-1.27 s, the shipped walk's leg pattern). Measured
+# with `synergait play --physics --clip PATH --seconds 30 --json` on tests/data/clips and tests/data/bvh
+# (docs in the branch report): the clips' own leg patterns fall within 1-4 s at their own timing, the
+# shipped walk's pattern at the clips' timing walks every walk of them but the slowest (stealthy_walk,
+# 4 s cycles), so the refitted style is played inside that range:
+#: cycle duration [s] of a refitted style, clamped to this range (zombie_walk 1.68 s -> 1.4 s; stealthy_walk
+#: 4.0 s -> 1.4 s: steps of 2 s let the body fall before the swing foot lands)
+REFIT_PERIOD_S = (0.9, 1.4)
+#: the refitted style's targets and pelvis attitude are blended in hinge space with the shipped ``walk``
+#: style's limit cycle (shifted onto the refitted style's foot strikes) at this weight of the home style
+#: (clip weight 1 - REFIT_HOME_WEIGHT); the clip's cadence, speed, strike timing and 30 % of its pose stay
+REFIT_HOME_STYLE = "walk"
+REFIT_HOME_WEIGHT = 0.7
+#: a refitted style starts this many cycles after its right foot's strike (the shipped walk starts there:
+#: strike 0.94, start phase 0), not at the clip's frame 0, which may lie just before a touch-down
+START_AFTER_STRIKE = 0.06
 
 
 
@@ -51,13 +69,18 @@ class CPGReference(GaitReference):
         (:func:`reference.strike_alignment`); the walker resets the phase to this style's strikes.
     clip: the style's clip (pelvis attitude, strike phases, speed, turn rate); default the shipped
         clip of that name (a refitted clip's style: :func:`refit_style`).
+    home, home_weight: blend every target and the pelvis attitude in hinge space with the limit cycle
+        of the model's style ``home`` at weight ``home_weight`` in [0, 1) (shifted onto this style's
+        foot strikes); :func:`walker_reference` uses it for refitted styles.
+    start_phase: the gait phase the physics walker starts at when it is given none (0 for the shipped
+        styles; a refitted style's right strike + ``START_AFTER_STRIKE``).
     """
 
     live = True
 
     def __init__(self, model: SynergyModel | None = None, style: str = "walk", styles=None, table_size: int = 512,
                  coupling_k: float = 1.0, cpg_every: int = 10, align_strikes: bool = True,
-                 clip: mocap.Clip | None = None):
+                 clip: mocap.Clip | None = None, home: str | None = None, home_weight: float = 0.0):
         self.model = load_default_model() if model is None else model
         if style not in self.model.styles or not self.model.styles[style].periodic:
             periodic = [s.name for s in self.model.styles.values() if s.periodic]
@@ -99,8 +122,33 @@ class CPGReference(GaitReference):
         n_feat = feats.shape[0] - 1
         feats[:, :len(self.hinges)] = self.sample(np.arange(n_feat + 1) / n_feat)[0]
         self._features = feats
+        self.start_phase = 0.0 if style in mocap.SHIPPED_GAITS else float(
+            (self.strike_phase["right"] + START_AFTER_STRIKE) % 1.0)
+        self.home, self.home_weight = None, 0.0
+        if home is not None and home_weight:
+            self._blend_home(home, float(home_weight))
         self.cpg: SynergyCPG | None = None
         self._prev_q = None
+
+    def _blend_home(self, home: str, weight: float) -> None:
+        """Blend the static tables with style ``home``'s limit cycle (its clip's pelvis attitude) at
+        ``weight``; :meth:`advance` blends the live targets with the same table."""
+        if not 0.0 <= weight < 1.0:
+            raise GaitReferenceError(f"home_weight {weight}: expected a number in [0, 1)")
+        if home not in self.model.styles or not self.model.styles[home].periodic:
+            raise GaitReferenceError(f"home style {home!r} is not a periodic style of the model")
+        shift = strike_alignment(self.strike_phase, self.style, (home,)).get(home, 0.0)
+        other = CPGReference(model=self.model, style=home, styles=(home,), table_size=self._grid_n)
+        grid = np.arange(self._grid_n + 1) / self._grid_n
+        hq, hqd = other.sample(grid - shift)  # the home style at this style's phase
+        self._q_own, self._qd_own = self._q, self._qd
+        self._q_home, self._qd_home = hq, hqd
+        self._q = (1.0 - weight) * self._q + weight * hq
+        self._qd = (1.0 - weight) * self._qd + weight * hqd
+        n_feat = self._features.shape[0] - 1
+        fgrid = np.arange(n_feat + 1) / n_feat
+        self._features = (1.0 - weight) * self._features + weight * _table_lookup(other._features, fgrid - shift)
+        self.home, self.home_weight = home, weight
 
     def style_reference(self, name: str) -> "CPGReference":
         """This model's CPG reference of another morphable style (its limit-cycle table; for the
@@ -126,6 +174,12 @@ class CPGReference(GaitReference):
         q = self._q[i] * (1 - f) + self._q[i + 1] * f
         qd = self._qd[i] * (1 - f) + self._qd[i + 1] * f
         return q, qd
+
+    def _own_sample(self, phase):
+        """The CPG's own limit cycle at ``phase`` (before any home blend; the live CPG's states)."""
+        if self.home is None:
+            return self.sample(phase)[0]
+        return _table_lookup(self._q_own, phase)
 
     def features(self, phase: float) -> np.ndarray:
         """The walker's per-tick row (see ClipReference.features): the CPG's limit-cycle targets in
@@ -207,6 +261,10 @@ class CPGReference(GaitReference):
         else:
             f = k / every
             q, qd, p = self._qa + f * self._dq, self._qd_live, (self._pa + f * self._dp) % 1.0
+        if self.home is not None:  # hinge-space blend with the home style's cycle at the same phase
+            a = self.home_weight
+            q = (1.0 - a) * q + a * _table_lookup(self._q_home, p)
+            qd = (1.0 - a) * qd + a * _table_lookup(self._qd_home, p)
         if self._any_held:  # frozen characters keep the pose and phase they were held at
             held = self._held
             q, qd, p = q.copy(), qd.copy(), p.copy()
@@ -235,7 +293,7 @@ class CPGReference(GaitReference):
         self._qb[idx] = cpg.hinge_targets()[idx]
         self._pb[idx] = p_b
         p_a = np.mod(p - rate * k * self._dt, 1.0)  # sample a on the limit cycle
-        self._qa[idx] = self.sample(p_a)[0]
+        self._qa[idx] = self._own_sample(p_a)
         self._pa[idx] = p_a
         self._differences()
         self._held[idx] = False
@@ -268,18 +326,33 @@ def refit_style(clip: mocap.Clip, model: SynergyModel | None = None) -> tuple[Sy
     return model, name, float(q)
 
 
+def walker_reference(model: SynergyModel, name: str, clip: mocap.Clip) -> CPGReference:
+    """The physics walker's CPG reference for the refitted style ``name`` of ``model`` (its clip
+    ``clip``): the style's cycle duration clamped to ``REFIT_PERIOD_S`` (the CPG's eigenfrequency
+    follows, eq. 5.5; the speed stays the clip's), its targets and pelvis attitude blended with the
+    shipped ``REFIT_HOME_STYLE`` at ``REFIT_HOME_WEIGHT``, started after its right foot's strike."""
+    from dataclasses import replace
+
+    st = model.style(name)
+    period = float(np.clip(st.period_s, *REFIT_PERIOD_S))
+    if period != st.period_s:
+        model = replace(model, styles={**model.styles, name: replace(st, period_s=period)})
+    return CPGReference(model=model, style=name, clip=clip, home=REFIT_HOME_STYLE, home_weight=REFIT_HOME_WEIGHT)
+
+
 def make_reference(kind: str, clip: str = "walk") -> GaitReference:
     """The physics walker's gait reference by kind: ``"clip"`` (the clip's phase-indexed spline; a
     shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style; a looping clip
     file that is not a style of the shipped model is refitted into its sources first, and walked as a
-    CPG style with the clip's speed, cadence and turn rate)."""
+    CPG style with the clip's speed, cadence (clamped to ``REFIT_PERIOD_S``) and turn rate,
+    :func:`walker_reference`)."""
     if kind == "cpg":
         model = load_default_model()
         if clip in model.styles and model.styles[clip].periodic:
             return CPGReference(model=model, style=clip)
         c = mocap.load_clip(clip)
         model, name, _ = refit_style(c, model)
-        return CPGReference(model=model, style=name, clip=c)
+        return walker_reference(model, name, c)
     if kind == "clip":
         return ClipReference(mocap.load_clip(clip))
     raise GaitReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")

@@ -202,8 +202,8 @@ class PhysicsWalker:
 
     def _check_phase0(self, phase0) -> np.ndarray:
         """Start phases (n,) in [0, 1); ValueError naming the shape or value at fault."""
-        if phase0 is None:
-            return np.zeros(self.n)
+        if phase0 is None:  # the reference's own start phase (a refitted CPG style's: after a strike)
+            return np.full(self.n, float(getattr(self.ref, "start_phase", 0.0)))
         p = np.asarray(phase0, dtype=float)
         if p.ndim == 0:
             p = np.full(self.n, float(p))

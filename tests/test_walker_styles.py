@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from synergait.controllers import balance
-from synergait.controllers.cpg_reference import CPGReference, make_reference, refit_style
+from synergait.controllers.cpg_reference import REFIT_PERIOD_S, CPGReference, make_reference, refit_style
 from synergait.controllers.physics import PhysicsWalker
 from synergait.controllers.reference import ClipReference, GaitReferenceError
 from synergait.learning import mocap
@@ -68,11 +68,12 @@ def test_a_clip_file_outside_the_model_becomes_a_cpg_style_with_the_clips_timing
     ref = make_reference("cpg", str(path))
     assert isinstance(ref, CPGReference) and ref.style == "zombie_walk"
     assert "zombie_walk" in ref.model.styles and "zombie_walk" not in CPGReference().model.styles
-    assert ref.period_s == pytest.approx(clip.duration)
+    # the clip's cadence, clamped to the walker's range (zombie_walk's 1.68 s cycle -> 1.4 s), its speed
+    assert ref.period_s == pytest.approx(min(clip.duration, REFIT_PERIOD_S[1]))
     assert ref.speed_mps == pytest.approx(clip.mean_speed)
-    # the CPG's limit cycle reproduces the clip's hinge angles (refit into the model's fixed sources)
+    # the CPG's own limit cycle reproduces the clip's hinge angles (refit into the model's fixed sources)
     q_clip = ClipReference(clip).sample(np.arange(64) / 64)[0]
-    q_cpg = ref.sample(np.arange(64) / 64)[0]
+    q_cpg = ref._own_sample(np.arange(64) / 64)
     assert np.sqrt(np.mean((q_clip - q_cpg) ** 2)) < 0.1
     w = PhysicsWalker(ref, balance.load_gains(), seed=0)
     w.run(0.3)

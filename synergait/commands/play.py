@@ -161,13 +161,13 @@ def _bvh_style(args):
 
 def _file_reference(args):
     """The walker's reference for a BVH gait: its spline (--reference clip) or the CPG in its refitted style."""
-    from synergait.controllers.cpg_reference import CPGReference
+    from synergait.controllers.cpg_reference import walker_reference
     from synergait.controllers.reference import ClipReference
 
     if (args.reference or "cpg") == "clip":
         return ClipReference(_gait_clip(args))
     model, name, clip = _bvh_style(args)
-    return CPGReference(model=model, style=name, clip=clip)
+    return walker_reference(model, name, clip)
 
 
 def _export(args, frames, dt) -> list[str]:

@@ -1,0 +1,73 @@
+"""Looping clips from outside the shipped set walked by the physics walker: a refitted style is played
+with its cycle clamped to the walker's range, blended with the shipped walk in hinge space and started
+after a foot strike (controllers/cpg_reference.py ``walker_reference``); short rollouts of a DeepMimic
+clip and a BVH walk stay up and move."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from synergait.controllers import balance
+from synergait.controllers.cpg_reference import (REFIT_HOME_STYLE, REFIT_HOME_WEIGHT, REFIT_PERIOD_S,
+                                                 START_AFTER_STRIKE, CPGReference, make_reference)
+from synergait.controllers.physics import PhysicsWalker
+from synergait.controllers.reference import GaitReferenceError, strike_alignment
+
+DATA = Path(__file__).parent / "data"
+SECONDS = 8.0
+
+
+def _bvh_reference(path):
+    from synergait.commands import play
+
+    args = argparse.Namespace(clip=str(path), mapping=None, cycle=None, retarget="feet", reference=None)
+    return play._file_reference(args)
+
+
+@pytest.fixture(scope="module")
+def zombie():
+    return make_reference("cpg", str(DATA / "clips" / "zombie_walk.txt"))
+
+
+def test_refitted_style_is_blended_with_the_home_style_on_its_strikes(zombie):
+    ref = zombie
+    assert (ref.home, ref.home_weight) == (REFIT_HOME_STYLE, REFIT_HOME_WEIGHT)
+    home = CPGReference(model=ref.model, style=REFIT_HOME_STYLE, styles=(REFIT_HOME_STYLE,))
+    shift = strike_alignment(ref.strike_phase, ref.style, (REFIT_HOME_STYLE,))[REFIT_HOME_STYLE]
+    p = np.arange(16) / 16
+    want = (1 - REFIT_HOME_WEIGHT) * ref._own_sample(p) + REFIT_HOME_WEIGHT * home.sample(p - shift)[0]
+    np.testing.assert_allclose(ref.sample(p)[0], want, atol=2e-3)  # tables on different grids
+    # the live CPG's targets carry the same blend
+    ref.begin(1, 0.01, ref.start_phase)
+    q, _, ph = ref.advance()
+    np.testing.assert_allclose(q[0], ref.sample(ph[0])[0], atol=0.02)
+    assert ref.start_phase == pytest.approx((ref.strike_phase["right"] + START_AFTER_STRIKE) % 1.0)
+    assert REFIT_PERIOD_S[0] <= ref.period_s <= REFIT_PERIOD_S[1]
+
+
+def test_home_blend_rejects_a_weight_of_one():
+    with pytest.raises(GaitReferenceError, match="home_weight 1.0"):
+        CPGReference(style="walk_forward", home="walk", home_weight=1.0)
+
+
+def test_shipped_styles_are_walked_unchanged():
+    ref = make_reference("cpg", "walk_forward")
+    assert ref.home is None and ref.start_phase == 0.0
+    assert PhysicsWalker(ref, balance.load_gains()).phase0[0] == 0.0
+
+
+@pytest.mark.parametrize("clip", ["clips/zombie_walk.txt", "bvh/cmu_mb_12_01_walk.bvh"])
+def test_an_outside_clip_walks_and_moves(clip, zombie):
+    path = DATA / clip
+    ref = zombie if clip.endswith("zombie_walk.txt") else _bvh_reference(path)
+    w = PhysicsWalker(ref, balance.load_gains(), seed=0)
+    assert w.phase0[0] == pytest.approx(ref.start_phase)
+    m = w.run(SECONDS).metrics
+    # measured over 30 s (`synergait play --physics --clip PATH --seconds 30 --json`): both stay up,
+    # zombie_walk at 1.02 m/s (clip 0.67), the CMU walk at 0.94 m/s (clip 0.97); before: falls at 0.9 / 1.0 s
+    assert not m["fell"], f"{clip} fell at {m['fall_time_s']} s"
+    assert m["path_speed_mps"] > 0.6 and m["distance_m"] > 0.6 * SECONDS
