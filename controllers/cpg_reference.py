@@ -31,9 +31,10 @@ from .reference import ClipReference, GaitReference, GaitReferenceError, _table_
 #: cycle duration [s] of a refitted style, clamped to this range (zombie_walk 1.68 s -> 1.4 s; stealthy_walk
 #: 4.0 s -> 1.4 s: steps of 2 s let the body fall before the swing foot lands)
 REFIT_PERIOD_S = (0.9, 1.4)
-#: the refitted style's targets and pelvis attitude are blended in hinge space with the shipped ``walk``
-#: style's limit cycle (shifted onto the refitted style's foot strikes) at this weight of the home style
-#: (clip weight 1 - REFIT_HOME_WEIGHT); the clip's cadence, speed, strike timing and 30 % of its pose stay
+#: the refitted style's targets, pelvis attitude and start velocity are blended in hinge space with the
+#: shipped ``walk`` style's limit cycle (shifted onto the refitted style's foot strikes) at this weight of
+#: the home style for a clip inside REFIT_PERIOD_S, more for a clip whose cadence was clamped
+#: (:func:`refit_home_weight`); the clip's cadence, speed, strike timing and up to 30 % of its pose stay
 REFIT_HOME_STYLE = "walk"
 REFIT_HOME_WEIGHT = 0.7
 #: a refitted style starts this many cycles after its right foot's strike (the shipped walk starts there:
@@ -149,6 +150,7 @@ class CPGReference(GaitReference):
         fgrid = np.arange(n_feat + 1) / n_feat
         self._features = (1.0 - weight) * self._features + weight * _table_lookup(other._features, fgrid - shift)
         self.home, self.home_weight = home, weight
+        self._home_ref, self._home_shift = other, float(shift)
 
     def style_reference(self, name: str) -> "CPGReference":
         """This model's CPG reference of another morphable style (its limit-cycle table; for the
@@ -188,7 +190,13 @@ class CPGReference(GaitReference):
         return ClipReference.features(self, phase)
 
     def root_velocity(self, phase):
-        return self._clip_ref.root_velocity(phase)
+        """Root velocity (forward, left, up) [m/s] in the heading frame (the walker's start state): the
+        clip's, blended with the home style's like the targets."""
+        v = self._clip_ref.root_velocity(phase)
+        if self.home is None:
+            return v
+        a = self.home_weight
+        return (1.0 - a) * v + a * self._home_ref.root_velocity(np.asarray(phase) - self._home_shift)
 
     def root_tilt(self, phase):
         if self._clip_ref is None:
@@ -337,7 +345,18 @@ def walker_reference(model: SynergyModel, name: str, clip: mocap.Clip) -> CPGRef
     period = float(np.clip(st.period_s, *REFIT_PERIOD_S))
     if period != st.period_s:
         model = replace(model, styles={**model.styles, name: replace(st, period_s=period)})
-    return CPGReference(model=model, style=name, clip=clip, home=REFIT_HOME_STYLE, home_weight=REFIT_HOME_WEIGHT)
+    return CPGReference(model=model, style=name, clip=clip, home=REFIT_HOME_STYLE,
+                        home_weight=refit_home_weight(st.period_s, period))
+
+
+def refit_home_weight(clip_period_s: float, period_s: float) -> float:
+    """Weight of the home style in a refitted style played at ``period_s`` [s] whose clip's cycle lasts
+    ``clip_period_s`` [s]: ``1 - (1 - REFIT_HOME_WEIGHT) min(f, 1 / f)``, f = clip_period_s / period_s.
+    The clip's share shrinks as 1 / f when its cycle is played f times faster (or slower), so that the
+    joint velocities of the clip's share stay at most those of the clip itself (stealthy_walk, f = 2.86:
+    0.895; zombie_walk, f = 1.2: 0.75; a clip inside REFIT_PERIOD_S: REFIT_HOME_WEIGHT)."""
+    f = float(clip_period_s) / float(period_s)
+    return 1.0 - (1.0 - REFIT_HOME_WEIGHT) * min(f, 1.0 / f)
 
 
 def make_reference(kind: str, clip: str = "walk") -> GaitReference:

@@ -13,7 +13,9 @@ import pytest
 
 from synergait.controllers import balance
 from synergait.controllers.cpg_reference import (REFIT_HOME_STYLE, REFIT_HOME_WEIGHT, REFIT_PERIOD_S,
-                                                 START_AFTER_STRIKE, CPGReference, make_reference)
+                                                 START_AFTER_STRIKE, CPGReference, make_reference,
+                                                 refit_home_weight)
+from synergait.learning import mocap
 from synergait.controllers.physics import PhysicsWalker
 from synergait.controllers.reference import GaitReferenceError, strike_alignment
 
@@ -35,11 +37,15 @@ def zombie():
 
 def test_refitted_style_is_blended_with_the_home_style_on_its_strikes(zombie):
     ref = zombie
-    assert (ref.home, ref.home_weight) == (REFIT_HOME_STYLE, REFIT_HOME_WEIGHT)
+    clip = mocap.load_clip(DATA / "clips" / "zombie_walk.txt")
+    assert ref.period_s == pytest.approx(REFIT_PERIOD_S[1]) and clip.duration > 1.6  # 1.68 s clamped
+    assert ref.home == REFIT_HOME_STYLE
+    assert ref.home_weight == pytest.approx(1 - (1 - REFIT_HOME_WEIGHT) * REFIT_PERIOD_S[1] / clip.duration)
     home = CPGReference(model=ref.model, style=REFIT_HOME_STYLE, styles=(REFIT_HOME_STYLE,))
     shift = strike_alignment(ref.strike_phase, ref.style, (REFIT_HOME_STYLE,))[REFIT_HOME_STYLE]
     p = np.arange(16) / 16
-    want = (1 - REFIT_HOME_WEIGHT) * ref._own_sample(p) + REFIT_HOME_WEIGHT * home.sample(p - shift)[0]
+    a = ref.home_weight
+    want = (1 - a) * ref._own_sample(p) + a * home.sample(p - shift)[0]
     np.testing.assert_allclose(ref.sample(p)[0], want, atol=2e-3)  # tables on different grids
     # the live CPG's targets carry the same blend
     ref.begin(1, 0.01, ref.start_phase)
@@ -47,6 +53,12 @@ def test_refitted_style_is_blended_with_the_home_style_on_its_strikes(zombie):
     np.testing.assert_allclose(q[0], ref.sample(ph[0])[0], atol=0.02)
     assert ref.start_phase == pytest.approx((ref.strike_phase["right"] + START_AFTER_STRIKE) % 1.0)
     assert REFIT_PERIOD_S[0] <= ref.period_s <= REFIT_PERIOD_S[1]
+
+
+def test_home_weight_grows_with_the_cadence_clamp():
+    assert refit_home_weight(1.2, 1.2) == pytest.approx(REFIT_HOME_WEIGHT)
+    assert refit_home_weight(4.0, 1.4) == pytest.approx(1 - (1 - REFIT_HOME_WEIGHT) * 0.35)
+    assert refit_home_weight(0.8, 0.9) == pytest.approx(1 - (1 - REFIT_HOME_WEIGHT) * 0.8 / 0.9)
 
 
 def test_home_blend_rejects_a_weight_of_one():
@@ -60,14 +72,18 @@ def test_shipped_styles_are_walked_unchanged():
     assert PhysicsWalker(ref, balance.load_gains()).phase0[0] == 0.0
 
 
-@pytest.mark.parametrize("clip", ["clips/zombie_walk.txt", "bvh/cmu_mb_12_01_walk.bvh"])
+@pytest.mark.parametrize("clip", ["clips/zombie_walk.txt", "clips/stealthy_walk.txt", "bvh/cmu_mb_12_01_walk.bvh"])
 def test_an_outside_clip_walks_and_moves(clip, zombie):
     path = DATA / clip
-    ref = zombie if clip.endswith("zombie_walk.txt") else _bvh_reference(path)
+    if clip.endswith("zombie_walk.txt"):
+        ref = zombie
+    else:
+        ref = _bvh_reference(path) if clip.endswith(".bvh") else make_reference("cpg", str(path))
     w = PhysicsWalker(ref, balance.load_gains(), seed=0)
     assert w.phase0[0] == pytest.approx(ref.start_phase)
     m = w.run(SECONDS).metrics
-    # measured over 30 s (`synergait play --physics --clip PATH --seconds 30 --json`): both stay up,
-    # zombie_walk at 1.02 m/s (clip 0.67), the CMU walk at 0.94 m/s (clip 0.97); before: falls at 0.9 / 1.0 s
+    # measured over 30 s (`synergait play --physics --clip PATH --seconds 30 --json`): all stay up (before:
+    # falls at 0.9 / 1.0 / 1.0 s), faster than their clips but zombie_walk's (0.67 m/s) and stealthy_walk's
+    # (0.40 m/s): the walker does not walk that slowly
     assert not m["fell"], f"{clip} fell at {m['fall_time_s']} s"
     assert m["path_speed_mps"] > 0.6 and m["distance_m"] > 0.6 * SECONDS
