@@ -104,6 +104,7 @@ class CPGReference(GaitReference):
             raise GaitReferenceError(f"style {style!r}: the physics walker needs the style's clip (clip=) for the "
                                  f"pelvis attitude and strike phases (shipped gaits: {', '.join(mocap.SHIPPED_GAITS)})")
         self.strike_phase = dict(self._clip_ref.strike_phase)
+        self.clip_period_s = float(self._clip_ref.period_s)  # the clip's own cycle [s] (period_s: the style's)
         self.speed_mps = float(self._clip_ref.speed_mps)
         self.yaw_rate = float(self._clip_ref.yaw_rate)  # heading rate of the style [rad/s]
         self._style_rates: dict = {}

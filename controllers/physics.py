@@ -125,7 +125,8 @@ class PhysicsWalker:
 
     reference: a :class:`GaitReference`.  gains: :class:`BalanceGains`.  poses: start poses.
     seed: randomness for the initial-state perturbation (``init_noise`` [rad/s] on hinge velocities).
-    phase0: start gait phase per character, scalar or array (n,) in [0, 1) (default 0 for all): the
+    phase0: start gait phase per character, scalar or array (n,) in [0, 1) (default the reference's
+    ``start_phase``, 0 for the shipped styles): the
     pose, joint velocities, pelvis tilt, root velocity, stance foot and step start of each character
     come from its own phase (and a live CPG starts there).
     """

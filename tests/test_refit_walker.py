@@ -20,7 +20,7 @@ from synergait.controllers.physics import PhysicsWalker
 from synergait.controllers.reference import GaitReferenceError, strike_alignment
 
 DATA = Path(__file__).parent / "data"
-SECONDS = 8.0
+SECONDS = 12.0
 
 
 def _bvh_reference(path):
@@ -72,7 +72,8 @@ def test_shipped_styles_are_walked_unchanged():
     assert PhysicsWalker(ref, balance.load_gains()).phase0[0] == 0.0
 
 
-@pytest.mark.parametrize("clip", ["clips/zombie_walk.txt", "clips/stealthy_walk.txt", "bvh/cmu_mb_12_01_walk.bvh"])
+@pytest.mark.parametrize("clip", ["clips/zombie_walk.txt", "clips/stealthy_walk.txt", "bvh/cmu_mb_12_01_walk.bvh",
+                                  "bvh/bandai_walk_normal_001.bvh"])
 def test_an_outside_clip_walks_and_moves(clip, zombie):
     path = DATA / clip
     if clip.endswith("zombie_walk.txt"):
@@ -87,3 +88,19 @@ def test_an_outside_clip_walks_and_moves(clip, zombie):
     # (0.40 m/s): the walker does not walk that slowly
     assert not m["fell"], f"{clip} fell at {m['fall_time_s']} s"
     assert m["path_speed_mps"] > 0.6 and m["distance_m"] > 0.6 * SECONDS
+
+
+def test_play_reports_how_a_refitted_clip_is_fed(capsys):
+    import json
+
+    from synergait import cli
+
+    path = DATA / "clips" / "zombie_walk.txt"
+    assert cli.main(["play", "--physics", "--clip", str(path), "--seconds", "1", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    clip = mocap.load_clip(path)
+    assert m["refit"]["clip_period_s"] == pytest.approx(clip.duration)
+    assert m["refit"]["period_s"] == pytest.approx(REFIT_PERIOD_S[1])
+    assert m["refit"]["home_style"] == REFIT_HOME_STYLE
+    assert m["refit"]["home_weight"] == pytest.approx(refit_home_weight(clip.duration, REFIT_PERIOD_S[1]))
+    assert not m["fell"] and m["path_speed_mps"] > 0.5

@@ -235,6 +235,10 @@ def run(args) -> int:
     m["clip"] = args.clip
     m["reference"] = args.reference or "cpg"
     m["start"] = args.start
+    ref = walker.ref
+    if getattr(ref, "home", None) is not None:  # a refitted clip: how it was fed to the walker
+        m["refit"] = {"clip_period_s": ref.clip_period_s, "period_s": float(ref.period_s),
+                      "home_style": ref.home, "home_weight": float(ref.home_weight)}
     if args.video:
         m["video"] = args.video
     if record is not None:
