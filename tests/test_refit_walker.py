@@ -104,3 +104,17 @@ def test_play_reports_how_a_refitted_clip_is_fed(capsys):
     assert m["refit"]["home_style"] == REFIT_HOME_STYLE
     assert m["refit"]["home_weight"] == pytest.approx(refit_home_weight(clip.duration, REFIT_PERIOD_S[1]))
     assert not m["fell"] and m["path_speed_mps"] > 0.5
+
+
+def test_bench_clips_keys(capsys):
+    import json
+
+    from synergait import cli
+
+    path = DATA / "clips" / "zombie_walk.txt"
+    assert cli.main(["bench", "clips", str(path), "--seconds", "1", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    (run,) = r["runs"]
+    assert run["clip"] == str(path) and r["falls"] == int(run["fell"]) == 0
+    assert run["period_s"] == pytest.approx(REFIT_PERIOD_S[1]) and run["clip_period_s"] > run["period_s"]
+    assert run["home_weight"] == pytest.approx(refit_home_weight(run["clip_period_s"], run["period_s"]))
