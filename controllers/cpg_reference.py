@@ -24,19 +24,21 @@ from .reference import ClipReference, GaitReference, GaitReferenceError, _table_
 
 # How a refitted style (a looping clip from outside the shipped set) is fed to the physics walker, whose one
 # gain set was tuned on the shipped styles (cycles of 1.23-1.27 s, the shipped walk's leg pattern). Measured
-# with `synergait play --physics --clip PATH --seconds 30 --json` on tests/data/clips and tests/data/bvh
-# (docs in the branch report): the clips' own leg patterns fall within 1-4 s at their own timing, the
-# shipped walk's pattern at the clips' timing walks every walk of them but the slowest (stealthy_walk,
-# 4 s cycles), so the refitted style is played inside that range:
+# with `synergait play --physics --clip PATH --seconds 30 --json` on tests/data/clips and tests/data/bvh:
+# in their own pose and timing the walks among them fell after 0.9-3.9 s (the Mixamo walk after 21 s);
+# the shipped walk's targets played on each clip's own timing and foot strikes walked 30 s for all but
+# stealthy_walk (4 s cycles); the leg joints (knee, ankle, hip yaw) carry most of the difference, a clamp
+# of each joint to the shipped styles' ranges does not help. So a refitted style is played inside the
+# range of gaits the gains know:
 #: cycle duration [s] of a refitted style, clamped to this range (zombie_walk 1.68 s -> 1.4 s; stealthy_walk
 #: 4.0 s -> 1.4 s: steps of 2 s let the body fall before the swing foot lands)
 REFIT_PERIOD_S = (0.9, 1.4)
 #: the refitted style's targets, pelvis attitude and start velocity are blended in hinge space with the
 #: shipped ``walk`` style's limit cycle (shifted onto the refitted style's foot strikes) at this weight of
 #: the home style for a clip inside REFIT_PERIOD_S, more for a clip whose cadence was clamped
-#: (:func:`refit_home_weight`); the clip's cadence, speed, strike timing and up to 30 % of its pose stay
+#: (:func:`refit_home_weight`); the clip's cadence, speed, strike timing and up to 25 % of its pose stay
 REFIT_HOME_STYLE = "walk"
-REFIT_HOME_WEIGHT = 0.7
+REFIT_HOME_WEIGHT = 0.75
 #: a refitted style starts this many cycles after its right foot's strike (the shipped walk starts there:
 #: strike 0.94, start phase 0), not at the clip's frame 0, which may lie just before a touch-down
 START_AFTER_STRIKE = 0.06
@@ -355,7 +357,7 @@ def refit_home_weight(clip_period_s: float, period_s: float) -> float:
     ``clip_period_s`` [s]: ``1 - (1 - REFIT_HOME_WEIGHT) min(f, 1 / f)``, f = clip_period_s / period_s.
     The clip's share shrinks as 1 / f when its cycle is played f times faster (or slower), so that the
     joint velocities of the clip's share stay at most those of the clip itself (stealthy_walk, f = 2.86:
-    0.895; zombie_walk, f = 1.2: 0.75; a clip inside REFIT_PERIOD_S: REFIT_HOME_WEIGHT)."""
+    0.91; zombie_walk, f = 1.2: 0.79; a clip inside REFIT_PERIOD_S: REFIT_HOME_WEIGHT)."""
     f = float(clip_period_s) / float(period_s)
     return 1.0 - (1.0 - REFIT_HOME_WEIGHT) * min(f, 1.0 / f)
 
