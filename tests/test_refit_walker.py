@@ -83,9 +83,9 @@ def test_an_outside_clip_walks_and_moves(clip, zombie):
     w = PhysicsWalker(ref, balance.load_gains(), seed=0)
     assert w.phase0[0] == pytest.approx(ref.start_phase)
     m = w.run(SECONDS).metrics
-    # measured over 30 s (`synergait play --physics --clip PATH --seconds 30 --json`): all stay up (before:
-    # falls at 0.9 / 1.0 / 1.0 s), faster than their clips but zombie_walk's (0.67 m/s) and stealthy_walk's
-    # (0.40 m/s): the walker does not walk that slowly
+    # measured over 30 s (`synergait play --physics --clip PATH --seconds 30 --json`): all four stay up
+    # (before: falls at 0.9 / 1.0 / 1.0 / 3.9 s); zombie_walk and stealthy_walk walk faster than their clips
+    # (0.96 vs 0.67 m/s, 0.67 vs 0.40 m/s): the walker does not walk that slowly
     assert not m["fell"], f"{clip} fell at {m['fall_time_s']} s"
     assert m["path_speed_mps"] > 0.6 and m["distance_m"] > 0.6 * SECONDS
 
