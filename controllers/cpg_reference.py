@@ -362,6 +362,19 @@ def refit_home_weight(clip_period_s: float, period_s: float) -> float:
     return 1.0 - (1.0 - REFIT_HOME_WEIGHT) * min(f, 1.0 / f)
 
 
+def clip_file_reference(path, mapping=None, cycle=None, retarget: str = "feet") -> CPGReference:
+    """The walker's CPG reference for a looping clip file as ``synergait play --physics --clip PATH``
+    builds it: a BVH gait through :func:`synergait.learning.clips.resolve_clip` (``mapping``, ``cycle``,
+    ``retarget`` as the CLI's options), any other file through :func:`make_reference`."""
+    if not str(path).lower().endswith(".bvh"):
+        return make_reference("cpg", str(path))
+    from synergait.learning.clips import resolve_clip
+
+    clip = resolve_clip(path, mapping=mapping, cycle=cycle, gait=True, retarget=retarget)
+    model, name, _ = refit_style(clip)
+    return walker_reference(model, name, clip)
+
+
 def make_reference(kind: str, clip: str = "walk") -> GaitReference:
     """The physics walker's gait reference by kind: ``"clip"`` (the clip's phase-indexed spline; a
     shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style; a looping clip

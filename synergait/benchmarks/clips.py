@@ -9,8 +9,6 @@ after the right foot's strike) for ``--seconds`` (30). Keys: ``runs`` (list of {
 
 from __future__ import annotations
 
-import argparse
-
 NAME = "clips"
 HELP = "refitted looping clip files (DeepMimic .txt, BVH) walked in physics: falls, speeds"
 
@@ -25,19 +23,14 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
-    from synergait.commands import play
     from synergait.controllers.balance import load_gains
-    from synergait.controllers.cpg_reference import make_reference
+    from synergait.controllers.cpg_reference import clip_file_reference
     from synergait.controllers.physics import PhysicsWalker
 
     gains = load_gains(args.gains)
     runs = []
     for path in args.clips:
-        if play._is_bvh(path):
-            ref = play._file_reference(argparse.Namespace(clip=path, mapping=None, cycle=None, retarget="feet",
-                                                          reference="cpg"))
-        else:
-            ref = make_reference("cpg", path)
+        ref = clip_file_reference(path)
         m = PhysicsWalker(ref, gains, seed=0).run(args.seconds).metrics
         runs.append({"clip": str(path), "fell": m["fell"], "fall_time_s": m["fall_time_s"],
                      "path_speed_mps": m["path_speed_mps"], "clip_speed_mps": m["reference_speed_mps"],
