@@ -125,7 +125,8 @@ class PhysicsWalker:
 
     reference: a :class:`GaitReference`.  gains: :class:`BalanceGains`.  poses: start poses.
     seed: randomness for the initial-state perturbation (``init_noise`` [rad/s] on hinge velocities).
-    phase0: start gait phase per character, scalar or array (n,) in [0, 1) (default 0 for all): the
+    phase0: start gait phase per character, scalar or array (n,) in [0, 1) (default the reference's
+    ``start_phase``, 0 for the shipped styles): the
     pose, joint velocities, pelvis tilt, root velocity, stance foot and step start of each character
     come from its own phase (and a live CPG starts there).
     """
@@ -202,8 +203,8 @@ class PhysicsWalker:
 
     def _check_phase0(self, phase0) -> np.ndarray:
         """Start phases (n,) in [0, 1); ValueError naming the shape or value at fault."""
-        if phase0 is None:
-            return np.zeros(self.n)
+        if phase0 is None:  # the reference's own start phase (a refitted CPG style's: after a strike)
+            return np.full(self.n, float(getattr(self.ref, "start_phase", 0.0)))
         p = np.asarray(phase0, dtype=float)
         if p.ndim == 0:
             p = np.full(self.n, float(p))

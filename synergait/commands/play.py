@@ -161,13 +161,13 @@ def _bvh_style(args):
 
 def _file_reference(args):
     """The walker's reference for a BVH gait: its spline (--reference clip) or the CPG in its refitted style."""
-    from synergait.controllers.cpg_reference import CPGReference
+    from synergait.controllers.cpg_reference import walker_reference
     from synergait.controllers.reference import ClipReference
 
     if (args.reference or "cpg") == "clip":
         return ClipReference(_gait_clip(args))
     model, name, clip = _bvh_style(args)
-    return CPGReference(model=model, style=name, clip=clip)
+    return walker_reference(model, name, clip)
 
 
 def _export(args, frames, dt) -> list[str]:
@@ -235,6 +235,10 @@ def run(args) -> int:
     m["clip"] = args.clip
     m["reference"] = args.reference or "cpg"
     m["start"] = args.start
+    ref = walker.ref
+    if getattr(ref, "home", None) is not None:  # a refitted clip: how it was fed to the walker
+        m["refit"] = {"clip_period_s": ref.clip_period_s, "period_s": float(ref.period_s),
+                      "home_style": ref.home, "home_weight": float(ref.home_weight)}
     if args.video:
         m["video"] = args.video
     if record is not None:

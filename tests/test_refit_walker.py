@@ -1,0 +1,120 @@
+"""Looping clips from outside the shipped set walked by the physics walker: a refitted style is played
+with its cycle clamped to the walker's range, blended with the shipped walk in hinge space and started
+after a foot strike (controllers/cpg_reference.py ``walker_reference``); short rollouts of a DeepMimic
+clip and a BVH walk stay up and move."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from synergait.controllers import balance
+from synergait.controllers.cpg_reference import (REFIT_HOME_STYLE, REFIT_HOME_WEIGHT, REFIT_PERIOD_S,
+                                                 START_AFTER_STRIKE, CPGReference, make_reference,
+                                                 refit_home_weight)
+from synergait.learning import mocap
+from synergait.controllers.physics import PhysicsWalker
+from synergait.controllers.reference import GaitReferenceError, strike_alignment
+
+DATA = Path(__file__).parent / "data"
+SECONDS = 12.0
+
+
+def _bvh_reference(path):
+    from synergait.commands import play
+
+    args = argparse.Namespace(clip=str(path), mapping=None, cycle=None, retarget="feet", reference=None)
+    return play._file_reference(args)
+
+
+@pytest.fixture(scope="module")
+def zombie():
+    return make_reference("cpg", str(DATA / "clips" / "zombie_walk.txt"))
+
+
+def test_refitted_style_is_blended_with_the_home_style_on_its_strikes(zombie):
+    ref = zombie
+    clip = mocap.load_clip(DATA / "clips" / "zombie_walk.txt")
+    assert ref.period_s == pytest.approx(REFIT_PERIOD_S[1]) and clip.duration > 1.6  # 1.68 s clamped
+    assert ref.home == REFIT_HOME_STYLE
+    assert ref.home_weight == pytest.approx(1 - (1 - REFIT_HOME_WEIGHT) * REFIT_PERIOD_S[1] / clip.duration)
+    home = CPGReference(model=ref.model, style=REFIT_HOME_STYLE, styles=(REFIT_HOME_STYLE,))
+    shift = strike_alignment(ref.strike_phase, ref.style, (REFIT_HOME_STYLE,))[REFIT_HOME_STYLE]
+    p = np.arange(16) / 16
+    a = ref.home_weight
+    want = (1 - a) * ref._own_sample(p) + a * home.sample(p - shift)[0]
+    np.testing.assert_allclose(ref.sample(p)[0], want, atol=2e-3)  # tables on different grids
+    # the live CPG's targets carry the same blend
+    ref.begin(1, 0.01, ref.start_phase)
+    q, _, ph = ref.advance()
+    np.testing.assert_allclose(q[0], ref.sample(ph[0])[0], atol=0.02)
+    assert ref.start_phase == pytest.approx((ref.strike_phase["right"] + START_AFTER_STRIKE) % 1.0)
+    assert REFIT_PERIOD_S[0] <= ref.period_s <= REFIT_PERIOD_S[1]
+
+
+def test_home_weight_grows_with_the_cadence_clamp():
+    assert refit_home_weight(1.2, 1.2) == pytest.approx(REFIT_HOME_WEIGHT)
+    assert refit_home_weight(4.0, 1.4) == pytest.approx(1 - (1 - REFIT_HOME_WEIGHT) * 0.35)
+    assert refit_home_weight(0.8, 0.9) == pytest.approx(1 - (1 - REFIT_HOME_WEIGHT) * 0.8 / 0.9)
+
+
+def test_home_blend_rejects_a_weight_of_one():
+    with pytest.raises(GaitReferenceError, match="home_weight 1.0"):
+        CPGReference(style="walk_forward", home="walk", home_weight=1.0)
+
+
+def test_shipped_styles_are_walked_unchanged():
+    ref = make_reference("cpg", "walk_forward")
+    assert ref.home is None and ref.start_phase == 0.0
+    assert PhysicsWalker(ref, balance.load_gains()).phase0[0] == 0.0
+
+
+@pytest.mark.parametrize("clip", ["clips/zombie_walk.txt", "clips/stealthy_walk.txt", "bvh/cmu_mb_12_01_walk.bvh",
+                                  "bvh/bandai_walk_normal_001.bvh"])
+def test_an_outside_clip_walks_and_moves(clip, zombie):
+    path = DATA / clip
+    if clip.endswith("zombie_walk.txt"):
+        ref = zombie
+    else:
+        ref = _bvh_reference(path) if clip.endswith(".bvh") else make_reference("cpg", str(path))
+    w = PhysicsWalker(ref, balance.load_gains(), seed=0)
+    assert w.phase0[0] == pytest.approx(ref.start_phase)
+    m = w.run(SECONDS).metrics
+    # measured over 30 s (`synergait play --physics --clip PATH --seconds 30 --json`): all four stay up
+    # (before: falls at 0.9 / 1.0 / 1.0 / 3.9 s); zombie_walk and stealthy_walk walk faster than their clips
+    # (0.96 vs 0.67 m/s, 0.67 vs 0.40 m/s): the walker does not walk that slowly
+    assert not m["fell"], f"{clip} fell at {m['fall_time_s']} s"
+    assert m["path_speed_mps"] > 0.6 and m["distance_m"] > 0.6 * SECONDS
+
+
+def test_play_reports_how_a_refitted_clip_is_fed(capsys):
+    import json
+
+    from synergait import cli
+
+    path = DATA / "clips" / "zombie_walk.txt"
+    assert cli.main(["play", "--physics", "--clip", str(path), "--seconds", "1", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    clip = mocap.load_clip(path)
+    assert m["refit"]["clip_period_s"] == pytest.approx(clip.duration)
+    assert m["refit"]["period_s"] == pytest.approx(REFIT_PERIOD_S[1])
+    assert m["refit"]["home_style"] == REFIT_HOME_STYLE
+    assert m["refit"]["home_weight"] == pytest.approx(refit_home_weight(clip.duration, REFIT_PERIOD_S[1]))
+    assert not m["fell"] and m["path_speed_mps"] > 0.5
+
+
+def test_bench_clips_keys(capsys):
+    import json
+
+    from synergait import cli
+
+    path = DATA / "clips" / "zombie_walk.txt"
+    assert cli.main(["bench", "clips", str(path), "--seconds", "1", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    (run,) = r["runs"]
+    assert run["clip"] == str(path) and r["falls"] == int(run["fell"]) == 0
+    assert run["period_s"] == pytest.approx(REFIT_PERIOD_S[1]) and run["clip_period_s"] > run["period_s"]
+    assert run["home_weight"] == pytest.approx(refit_home_weight(run["clip_period_s"], run["period_s"]))
