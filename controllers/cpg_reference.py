@@ -338,19 +338,23 @@ def refit_style(clip: mocap.Clip, model: SynergyModel | None = None) -> tuple[Sy
     return model, name, float(q)
 
 
-def walker_reference(model: SynergyModel, name: str, clip: mocap.Clip) -> CPGReference:
+def walker_reference(model: SynergyModel, name: str, clip: mocap.Clip, clip_share: float | None = None) -> CPGReference:
     """The physics walker's CPG reference for the refitted style ``name`` of ``model`` (its clip
     ``clip``): the style's cycle duration clamped to ``REFIT_PERIOD_S`` (the CPG's eigenfrequency
     follows, eq. 5.5; the speed stays the clip's), its targets and pelvis attitude blended with the
-    shipped ``REFIT_HOME_STYLE`` at ``REFIT_HOME_WEIGHT``, started after its right foot's strike."""
+    shipped ``REFIT_HOME_STYLE`` (weight :func:`refit_home_weight`, or ``1 - clip_share`` when the user
+    chooses the share of the clip's own pose, in (0, 1]; 1: the clip alone), started after its right
+    foot's strike."""
     from dataclasses import replace
 
+    if clip_share is not None and not 0.0 < float(clip_share) <= 1.0:
+        raise GaitReferenceError(f"clip share {clip_share}: expected a number in (0, 1]")
     st = model.style(name)
     period = float(np.clip(st.period_s, *REFIT_PERIOD_S))
     if period != st.period_s:
         model = replace(model, styles={**model.styles, name: replace(st, period_s=period)})
-    return CPGReference(model=model, style=name, clip=clip, home=REFIT_HOME_STYLE,
-                        home_weight=refit_home_weight(st.period_s, period))
+    home_weight = refit_home_weight(st.period_s, period) if clip_share is None else 1.0 - float(clip_share)
+    return CPGReference(model=model, style=name, clip=clip, home=REFIT_HOME_STYLE, home_weight=home_weight)
 
 
 def refit_home_weight(clip_period_s: float, period_s: float) -> float:
@@ -363,20 +367,20 @@ def refit_home_weight(clip_period_s: float, period_s: float) -> float:
     return 1.0 - (1.0 - REFIT_HOME_WEIGHT) * min(f, 1.0 / f)
 
 
-def clip_file_reference(path, mapping=None, cycle=None, retarget: str = "feet") -> CPGReference:
+def clip_file_reference(path, mapping=None, cycle=None, retarget: str = "feet", clip_share: float | None = None) -> CPGReference:
     """The walker's CPG reference for a looping clip file as ``synergait play --physics --clip PATH``
     builds it: a BVH gait through :func:`synergait.learning.clips.resolve_clip` (``mapping``, ``cycle``,
     ``retarget`` as the CLI's options), any other file through :func:`make_reference`."""
     if not str(path).lower().endswith(".bvh"):
-        return make_reference("cpg", str(path))
+        return make_reference("cpg", str(path), clip_share=clip_share)
     from synergait.learning.clips import resolve_clip
 
     clip = resolve_clip(path, mapping=mapping, cycle=cycle, gait=True, retarget=retarget)
     model, name, _ = refit_style(clip)
-    return walker_reference(model, name, clip)
+    return walker_reference(model, name, clip, clip_share)
 
 
-def make_reference(kind: str, clip: str = "walk") -> GaitReference:
+def make_reference(kind: str, clip: str = "walk", clip_share: float | None = None) -> GaitReference:
     """The physics walker's gait reference by kind: ``"clip"`` (the clip's phase-indexed spline; a
     shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style; a looping clip
     file that is not a style of the shipped model is refitted into its sources first, and walked as a
@@ -388,7 +392,7 @@ def make_reference(kind: str, clip: str = "walk") -> GaitReference:
             return CPGReference(model=model, style=clip)
         c = mocap.load_clip(clip)
         model, name, _ = refit_style(c, model)
-        return walker_reference(model, name, c)
+        return walker_reference(model, name, c, clip_share)
     if kind == "clip":
         return ClipReference(mocap.load_clip(clip))
     raise GaitReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")

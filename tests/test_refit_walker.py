@@ -118,3 +118,29 @@ def test_bench_clips_keys(capsys):
     assert run["clip"] == str(path) and r["falls"] == int(run["fell"]) == 0
     assert run["period_s"] == pytest.approx(REFIT_PERIOD_S[1]) and run["clip_period_s"] > run["period_s"]
     assert run["home_weight"] == pytest.approx(refit_home_weight(run["clip_period_s"], run["period_s"]))
+
+
+def test_the_user_chooses_the_clip_share():
+    """``--clip-share`` / ``clip_share``: the walker plays that share of the clip's own pose (1: the clip
+    alone, no home blend); a share outside (0, 1] is refused; a shipped style takes no share."""
+    path = str(DATA / "clips" / "zombie_walk.txt")
+    half = make_reference("cpg", path, clip_share=0.5)
+    assert half.home == REFIT_HOME_STYLE and half.home_weight == pytest.approx(0.5)
+    alone = make_reference("cpg", path, clip_share=1.0)
+    assert alone.home is None and alone.home_weight == 0.0
+    with pytest.raises(GaitReferenceError, match="clip share 0.0"):
+        make_reference("cpg", path, clip_share=0.0)
+
+
+def test_play_reports_the_clip_share_and_refuses_it_for_a_shipped_style(capsys):
+    import json
+
+    from synergait import cli
+
+    assert cli.main(["play", "--physics", "--clip", str(DATA / "clips" / "zombie_walk.txt"), "--seconds", "0.5",
+                     "--clip-share", "0.4", "--json"]) == 0
+    refit = json.loads(capsys.readouterr().out)["refit"]
+    assert refit["clip_share"] == pytest.approx(0.4) and refit["home_weight"] == pytest.approx(0.6)
+    assert refit["period_s"] == pytest.approx(REFIT_PERIOD_S[1]) and refit["clip_period_s"] > REFIT_PERIOD_S[1]
+    assert cli.main(["play", "--physics", "--clip", "walk", "--clip-share", "0.4", "--seconds", "0.5"]) == 2
+    assert "--clip-share is for a clip file" in capsys.readouterr().err

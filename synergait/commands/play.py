@@ -59,6 +59,11 @@ def register(sub) -> None:
     p.add_argument("--start", choices=("walking", "standing"), default=None,
                    help="physics: start in mid-stride at walking speed (default) or at rest on both feet, setting "
                         "off at once (weight shift onto the left foot, then the first step)")
+    p.add_argument("--clip-share", type=ct.real(0.0, 1.0, lo_open=True), default=None,
+                   help="physics, a clip file that is not a style of the model: the share of its own pose the walker "
+                        "plays, the rest the shipped walk (default: automatic, 0.25 for a clip whose cycle lasts "
+                        "0.9-1.4 s, less when its cadence is clamped; 1: the clip alone, which the shipped gains "
+                        "may not balance)")
     p.add_argument("--viewer", action="store_true", help="open the interactive MuJoCo viewer")
     p.add_argument("--video", type=ct.output_file(".mp4"), default=None, help="render offscreen to this MP4 file")
     p.add_argument("--fps", type=ct.integer(MIN_FPS, MAX_FPS), default=None,
@@ -91,12 +96,13 @@ def check_args(args) -> None:
     if biped and not args.physics:
         raise UsageError("--robot servo_biped needs --physics")
     clip_options = {"clip", "mapping", "cycle"}
-    used = {"physics": clip_options | {"reference", "gains", "init_noise", "characters", "fps", "size", "bvh", "start"},
+    used = {"physics": clip_options | {"reference", "gains", "init_noise", "characters", "fps", "size", "bvh", "start",
+                                       "clip_share"},
             "servo biped physics": {"reference"},
             "--kinematic": clip_options | {"fps", "size", "bvh"},
             "clip playback": clip_options | {"size"}}[mode]
     for name in ("clip", "mapping", "cycle", "bvh", "reference", "gains", "init_noise", "characters", "fps", "size",
-                 "start"):
+                 "start", "clip_share"):
         if getattr(args, name) is not None and name not in used:
             raise UsageError(f"--{name.replace('_', '-')} has no effect in {mode} mode")
     if args.reference == "pattern" and not biped:
@@ -131,12 +137,27 @@ def _walker(args):
 
     if args.reference == "pattern":
         raise SystemExit("synergait: error: --reference pattern is for --robot servo_biped")
-    ref = _file_reference(args) if _is_bvh(args.clip) else make_reference(args.reference or "cpg", args.clip)
+    share = getattr(args, "clip_share", None)
+    ref = _file_reference(args) if _is_bvh(args.clip) else (
+        make_reference("cpg", args.clip, clip_share=share) if (args.reference or "cpg") == "cpg"
+        else make_reference(args.reference, args.clip))
+    if share is not None and not _refitted(ref):
+        from synergait.errors import UsageError
+
+        raise UsageError(f"--clip-share is for a clip file that is not a style of the model walked on the CPG "
+                         f"(--clip {args.clip} with --reference {args.reference or 'cpg'} is not)")
     walker = PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
                            init_noise=args.init_noise, start=args.start)
     if args.start == "standing":  # set off at once: gait initiation from rest (controllers/standing.py)
         walker.set_command(speed=walker.caps.speed_mps)
     return walker
+
+
+def _refitted(ref) -> bool:
+    """A CPG reference in a style refitted from a clip file (not one of the shipped gaits)."""
+    from synergait.learning import mocap
+
+    return hasattr(ref, "clip_period_s") and getattr(ref, "style", None) not in mocap.SHIPPED_GAITS
 
 
 def _is_bvh(clip: str) -> bool:
@@ -167,7 +188,7 @@ def _file_reference(args):
     if (args.reference or "cpg") == "clip":
         return ClipReference(_gait_clip(args))
     model, name, clip = _bvh_style(args)
-    return walker_reference(model, name, clip)
+    return walker_reference(model, name, clip, getattr(args, "clip_share", None))
 
 
 def _export(args, frames, dt) -> list[str]:
@@ -236,9 +257,10 @@ def run(args) -> int:
     m["reference"] = args.reference or "cpg"
     m["start"] = args.start
     ref = walker.ref
-    if getattr(ref, "home", None) is not None:  # a refitted clip: how it was fed to the walker
+    if _refitted(ref):  # a refitted clip: how it was fed to the walker
         m["refit"] = {"clip_period_s": ref.clip_period_s, "period_s": float(ref.period_s),
-                      "home_style": ref.home, "home_weight": float(ref.home_weight)}
+                      "home_style": ref.home, "home_weight": float(ref.home_weight),
+                      "clip_share": round(1.0 - float(ref.home_weight), 6)}
     if args.video:
         m["video"] = args.video
     if record is not None:
