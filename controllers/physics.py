@@ -99,6 +99,29 @@ class WalkerConfig:
     # (turn_left0 / turn_left1 fell at 14 / 11 s with 0; with 2 both walk 60 s)
     heading_follow: float = 2.0
     heading_follow_commanded: float = 0.0  # the same under a heading command
+    # travel-direction feedback under a heading command (controllers/steering.py, Steering.track): the
+    # body walks off its heading frame (a steady drift per style and cadence, a lag in turns), so the
+    # frame is turned by a PI on (rate-limited heading - COM travel direction over a gait cycle)
+    travel_kp: float = 0.0  # [rad/rad]
+    travel_ki: float = 0.0  # [1/s]
+    travel_max: float = 0.7  # [rad] largest turn of the frame off the heading
+    travel_min_speed: float = 0.2  # [m/s] slower than this over the cycle: no direction (the error holds at 0)
+    travel_window_cycles: float = 1.0  # the travel window, in nominal gait cycles
+    # live CPG turn blend: its heading error also counts this x the travel error, so the turn styles keep
+    # turning a body that lags its heading and turn it back when it overshoots
+    turn_blend_travel: float = 0.0
+    # [s] the commanded heading's rate builds up with this first-order lag (the body's turn under a turn
+    # style's blend starts about a step late); 0: the blend's rate at once
+    turn_rate_lag_s: float = 0.0
+    # speed loop under a speed command: the walker keeps much of its own pace (step length and touch-down
+    # timing barely follow the command), so the desired speed sent to the CPG's cadence and the balance
+    # feedback is speed_cmd x (1 + s), s a PI on the relative error (speed_cmd - travel speed over a gait
+    # cycle) / speed_cmd, clamped to [speed_loop_min, speed_loop_max] and quantised to speed_loop_step
+    speed_loop_kp: float = 0.0
+    speed_loop_ki: float = 0.0  # [1/s]
+    speed_loop_min: float = -0.5
+    speed_loop_max: float = 1.0
+    speed_loop_step: float = 0.01
 
 
 class RolloutResult(NamedTuple):
@@ -168,6 +191,7 @@ class PhysicsWalker:
                                    np.array([self.knee[s] for s in SIDES]), np.array([self.ankle_y[s] for s in SIDES]),
                                    self.chest)
         self.mass = float(m.body_subtreemass[self.idx[0].body["pelvis"]])
+        self._pelvis_ids = np.array([i.body["pelvis"] for i in self.idx])
         # per character: joint ids for axes/anchors, body ids per hinge
         self.jnt = []
         self.jbody = []
@@ -234,6 +258,9 @@ class PhysicsWalker:
         self.steering.reset(self.heading)
         self._tick[:, tk.PELVIS_YAW] = self.heading
         self.speed_cmd = np.full(self.n, caps.speed_mps)
+        self.speed_corr = np.zeros(self.n)  # the speed loop's s (quantised): desired speed = speed_cmd x (1 + s)
+        self._speed_int = np.zeros(self.n)
+        self._speed_commanded = np.zeros(self.n, dtype=bool)  # set_command gave these a speed
         self._cadence = None  # from speed_cmd at the first tick
         self._cadence_sent = False
         same = bool(np.all(p0 == p0[0]))
@@ -372,10 +399,38 @@ class PhysicsWalker:
         if s is not None:
             stop = s <= self.standing.g.stop_speed_mps  # these stop (controllers/standing.py); the walking
             self.speed_cmd[~stop] = s[~stop]  # tick finishes their step at the speed they walked
+            self._speed_commanded[~stop] = True
             self.mode[stop & (self.mode == WALKING)] = STOPPING
             self.mode[~stop & (self.mode == STOPPING)] = WALKING
             self.standing.request(~stop)
             self._cadence = None  # recomputed at the next tick
+
+    @property
+    def speed_des(self) -> np.ndarray:
+        """(n,) desired speed [m/s] sent to the cadence and the balance feedback: the speed command
+        corrected by the speed loop (``WalkerConfig.speed_loop_*``; the command itself without it)."""
+        return self.speed_cmd * (1.0 + self.speed_corr)
+
+    def _speed_loop(self, v_travel: np.ndarray) -> None:
+        """One tick of the speed loop (``WalkerConfig.speed_loop_*``) for the walking characters that
+        have a speed command and a travel-speed estimate (n,) [m/s]; the cadence is recomputed when
+        the quantised correction changes."""
+        cfg = self.config
+        on = self._speed_commanded & (self.mode == WALKING) & np.isfinite(v_travel)
+        if not on.any():
+            return
+        cmd = np.maximum(self.speed_cmd, 0.05)
+        e = np.where(on, (cmd - np.nan_to_num(v_travel)) / cmd, 0.0)
+        lo, hi = cfg.speed_loop_min, cfg.speed_loop_max
+        self._speed_int = np.clip(self._speed_int + cfg.speed_loop_ki * e * self.dt, lo, hi)
+        s = np.clip(cfg.speed_loop_kp * e + self._speed_int, lo, hi)
+        q = cfg.speed_loop_step
+        if q > 0:
+            s = np.round(s / q) * q
+        s = np.where(on, s, self.speed_corr)
+        if (s != self.speed_corr).any():
+            self.speed_corr = s
+            self._cadence = None
 
     def _command_array(self, name: str, value) -> np.ndarray:
         """A command as (n,) finite floats (a scalar goes to every character)."""
@@ -435,11 +490,14 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         steer = self.steering
         steer.advance(self._tick[:, tk.PELVIS_YAW])
+        steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING)
         standing = self.mode.any()  # some character is not walking: the standing controller's transitions
         if standing:
             self.standing.transitions(np.flatnonzero(self.mode >= STANDING))
-        if self._cadence is None:  # set_command changed the speed: cadence = sqrt(speed / reference speed)
-            self._cadence = np.sqrt(np.maximum(self.speed_cmd, 0.05) / self.caps.speed_mps)
+        if cfg.speed_loop_kp or cfg.speed_loop_ki:
+            self._speed_loop(steer.travel_speed)
+        if self._cadence is None:  # the desired speed changed: cadence = sqrt(speed / reference speed)
+            self._cadence = np.sqrt(np.maximum(self.speed_des, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False
         if self._gains_src is not g:  # the kernel reads the gains as one array
             self._gains_vec, self._gains_src = tk.gains_vector(g), g
@@ -450,7 +508,7 @@ class PhysicsWalker:
         feat = ref.features if self.caps.features else None
         live = self.caps.live
         hinge_blend = steer.styles is not None and steer.styles["hinges"] and feat is not None
-        yaw_cmd, turn_rate = steer.yaw_cmd, steer.turn_rate
+        yaw_cmd, turn_rate = steer.frame, steer.turn_rate  # the heading frame: the command + travel feedback
         v_nom = self.caps.speed_mps * g.speed_scale  # the style's own speed
         if live:  # one CPG tick for every character; its phase is the gait phase, reset at contact
             if not self._cadence_sent:
@@ -513,7 +571,7 @@ class PhysicsWalker:
             mujoco.mj_jac(m, d, self._jac[c], None, xpos[foot], foot)
         tick[:, tk.YAW_CMD] = yaw_cmd
         tick[:, tk.TURN_RATE] = turn_rate
-        tick[:, tk.V_DES] = self.speed_cmd * g.speed_scale
+        tick[:, tk.V_DES] = self.speed_des * g.speed_scale
         tick[:, tk.STOP_SAG] = 0.0
         if standing:  # a stopping character's last step brakes and lands on the capture point
             stopping = self.mode == STOPPING

@@ -13,6 +13,15 @@ cycle, :meth:`CPGReference.style_yaw_rate`). With a command:
   when they change: ``"parameters"`` to the CPG's eq. 5.4 morph, ``"hinges"`` as a hinge-space blend of
   the other styles' limit cycles added in the tick, :meth:`hinge_delta`);
 * any other reference: the heading turns at ``WalkerConfig.max_turn_rate``.
+
+Travel-direction feedback (under a heading command): the body does not walk where its heading frame
+points (a steady drift per style and cadence, a lag in turns). :meth:`track` keeps one gait cycle of
+each character's COM positions; the walking direction (the COM displacement over that cycle) is compared
+with the rate-limited heading at the window's centre, and a PI on that error turns the heading frame
+the balance controller walks in (``frame = yaw_cmd + travel_corr``): ``travel_kp``, ``travel_ki``,
+clamped to +-``travel_max``. ``yaw_cmd`` stays the rate-limited command, the direction the body is
+asked to travel in. The same window gives the travel speed (``travel_speed``, the displacement over
+the cycle / its duration) for the walker's speed loop.
 """
 
 from __future__ import annotations
@@ -77,6 +86,19 @@ class Steering:
             self.turn_blend = np.zeros(n)  # u in [-1, 1]: left > 0, right < 0
             self.hinge_extra = np.zeros_like(self.style_w)
             self.hinge_any = np.zeros(n, dtype=bool)
+        # travel-direction feedback: one gait cycle of COM positions and rate-limited headings per character
+        W = max(4, int(round(self.config.travel_window_cycles * float(self.ref.period_s) / self.dt)))
+        self._hist_com = np.zeros((W, n, 2))
+        self._hist_cmd = np.zeros((W, n))
+        self._hist_k = 0
+        self._hist_n = 0
+        self.travel_dir = np.full(n, np.nan)  # [rad] direction of the COM displacement over the last cycle
+        self.travel_speed = np.full(n, np.nan)  # [m/s] that displacement / the window
+        self.travel_err = np.zeros(n)  # [rad] rate-limited heading at the window's centre - travel_dir
+        self._travel_int = np.zeros(n)  # [rad s] integral of travel_err
+        self.travel_corr = np.zeros(n)  # [rad] the heading frame's turn off yaw_cmd
+        self.frame = self.yaw_cmd.copy()  # [rad] the heading frame the balance controller walks in
+        self._rate_f = np.zeros(n)  # [rad/s] the heading's rate under a command, lagged by turn_rate_lag_s
 
     def command(self, yaw) -> None:
         self.yaw_target[:] = yaw
@@ -102,6 +124,35 @@ class Steering:
         if not self.commanded:
             self.yaw_target[:] = self.yaw_cmd
 
+    def track(self, com_xy: np.ndarray, walking: np.ndarray) -> None:
+        """One tick of the travel estimate and (under a heading command) its PI on the heading frame.
+        com_xy (n, 2) [m]: each character's COM now; walking (n,) bool: characters in the walking tick
+        (the others' integrals hold). Sets ``frame = yaw_cmd + travel_corr``."""
+        cfg = self.config
+        W = len(self._hist_com)
+        k = self._hist_k
+        old = self._hist_com[k].copy()  # W ticks ago
+        self._hist_com[k] = com_xy
+        self._hist_cmd[k] = self.yaw_cmd
+        self._hist_k = (k + 1) % W
+        self._hist_n += 1
+        if self._hist_n > W:
+            disp = com_xy - old
+            dist = np.hypot(disp[:, 0], disp[:, 1])
+            self.travel_speed = dist / (W * self.dt)
+            self.travel_dir = np.arctan2(disp[:, 1], disp[:, 0])
+            if self.commanded and (cfg.travel_kp or cfg.travel_ki or cfg.turn_blend_travel):
+                mid = self._hist_cmd[(k - W // 2) % W]  # the heading commanded at the window's centre
+                on = walking & (self.travel_speed > cfg.travel_min_speed)
+                err = np.where(on, wrap(mid - self.travel_dir), 0.0)
+                self.travel_err = err
+                lim = cfg.travel_max
+                if cfg.travel_ki:
+                    self._travel_int = np.clip(self._travel_int + err * self.dt, -lim / cfg.travel_ki, lim / cfg.travel_ki)
+                corr = np.clip(cfg.travel_kp * err + cfg.travel_ki * self._travel_int, -lim, lim)
+                self.travel_corr = np.where(walking, corr, self.travel_corr)
+        self.frame = self.yaw_cmd + self.travel_corr
+
     def _command_step(self) -> None:
         if self.commanded:
             self._steer()
@@ -123,9 +174,13 @@ class Steering:
             ref.set_weights([1.0 - abs(u), max(u, 0.0), max(-u, 0.0)])
             rate = abs(ref.yaw_rate - ref.weights[0] * ref.clip_yaw_rates[0])
         elif self.styles is not None and self.styles["left"] is not None:
-            rate = self._steer_cpg(err)
+            rate = self._steer_cpg(err + self.config.turn_blend_travel * self.travel_err)
         else:
             rate = self.config.max_turn_rate
+        lag = self.config.turn_rate_lag_s
+        if lag > 0.0:  # the body's turn builds up over about a step: so does the heading's rate
+            self._rate_f = self._rate_f + (rate - self._rate_f) * min(self.dt / lag, 1.0)
+            rate = self._rate_f
         step = rate * self.dt
         turn = np.clip(err, -step, step)
         self.yaw_cmd += turn

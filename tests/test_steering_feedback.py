@@ -1,0 +1,117 @@
+"""The command layer's outer loops (controllers/steering.py ``Steering.track``, the walker's speed loop):
+travel-direction PI on the heading frame and the speed PI on the desired speed, fed synthetic COM
+tracks and travel speeds (no physics), so each number below follows from the loop's equations."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from synergait.controllers.physics import PhysicsWalker, WalkerConfig
+from synergait.controllers.reference import ClipReference, capabilities
+from synergait.controllers.steering import Steering
+from synergait.learning import mocap
+
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def walk_ref():
+    return ClipReference(mocap.load_clip("walk"))
+
+
+def _steering(ref, **cfg):
+    st = Steering(ref, capabilities(ref), dataclasses.replace(WalkerConfig(), **cfg), 2, DT)
+    st.reset([0.0, 0.0])
+    return st
+
+
+def _feed(st, ticks, direction, speed=1.0, start=0):
+    """Two characters walking straight at ``speed`` [m/s] in ``direction`` (2,) [rad] for ``ticks``."""
+    d = np.asarray(direction, dtype=float)
+    for k in range(start, start + ticks):
+        com = speed * k * DT * np.stack([np.cos(d), np.sin(d)], axis=1)
+        st.advance(None)
+        st.track(com, np.ones(2, dtype=bool))
+
+
+def test_travel_estimate_is_the_cycle_displacement(walk_ref):
+    st = _steering(walk_ref)
+    W = len(st._hist_com)
+    assert W == int(round(walk_ref.period_s / DT))
+    _feed(st, W, [0.3, -0.2], speed=1.2)
+    assert np.all(np.isnan(st.travel_dir))  # one window is not yet full
+    _feed(st, 2, [0.3, -0.2], speed=1.2, start=W)
+    np.testing.assert_allclose(st.travel_dir, [0.3, -0.2], atol=1e-9)
+    np.testing.assert_allclose(st.travel_speed, [1.2, 1.2], atol=1e-9)
+    np.testing.assert_array_equal(st.frame, st.yaw_cmd)  # no heading command: no correction
+
+
+def test_travel_pi_turns_the_frame_against_the_drift_and_clamps(walk_ref):
+    kp, ki, lim = 0.4, 0.5, 0.25
+    st = _steering(walk_ref, travel_kp=kp, travel_ki=ki, travel_max=lim)
+    st.command([0.0, 0.0])
+    W = len(st._hist_com)
+    _feed(st, W + 11, [0.1, -0.4])  # 11 ticks with a full window
+    # error = command - travel direction; frame = command + kp err + ki * sum(err dt) (clamped)
+    err = np.array([-0.1, 0.4])
+    np.testing.assert_allclose(st.travel_err, err, atol=1e-9)
+    integ = np.clip(11 * err * DT, -lim / ki, lim / ki)
+    np.testing.assert_allclose(st.frame, np.clip(kp * err + ki * integ, -lim, lim), atol=1e-9)
+    _feed(st, 400, [0.1, -0.4], start=W + 11)
+    # character 0: kp err + ki 4.11 s err, inside the clamp; character 1: the clamp
+    np.testing.assert_allclose(st.frame, [kp * -0.1 + ki * 4.11 * -0.1, lim], atol=1e-9)
+
+
+def test_travel_pi_off_without_gains_or_command(walk_ref):
+    st = _steering(walk_ref, travel_ki=0.5)
+    W = len(st._hist_com)
+    _feed(st, W + 50, [0.3, 0.3])  # no command: the frame is the heading
+    np.testing.assert_array_equal(st.frame, [0.0, 0.0])
+    st = _steering(walk_ref)  # command, no gains
+    st.command([0.0, 0.0])
+    _feed(st, W + 50, [0.3, 0.3])
+    np.testing.assert_array_equal(st.frame, [0.0, 0.0])
+
+
+def test_travel_error_feeds_the_turn_blend():
+    """With ``turn_blend_travel`` a body that walks right of a reached heading gets a left turn blend."""
+    from synergait.controllers.cpg_reference import make_reference
+
+    ref = make_reference("cpg", "walk")
+    cfg = dataclasses.replace(WalkerConfig(), turn_blend_travel=1.0, travel_ki=0.0)
+    st = Steering(ref, capabilities(ref), cfg, 1, DT)
+    st.reset([0.0])
+    st.command([0.0])
+    W = len(st._hist_com)
+    for k in range(W + 3):
+        st.advance(None)
+        st.track(np.array([[k * DT, -0.2 * k * DT]]), np.ones(1, dtype=bool))
+    err = -np.arctan2(-0.2, 1.0)  # the body travels right of heading 0
+    u = round(min(err / cfg.turn_blend_rad, cfg.cpg_turn_blend_max) / cfg.style_weight_step) * cfg.style_weight_step
+    assert st.turn_blend[0] == pytest.approx(u)
+    assert st.yaw_cmd[0] == 0.0  # the heading itself stays on the command
+
+
+def test_speed_loop_raises_the_desired_speed_and_the_cadence(walk_ref):
+    cfg = dataclasses.replace(WalkerConfig(), speed_loop_kp=0.5, speed_loop_ki=2.0, speed_loop_max=0.3,
+                              speed_loop_step=0.01)
+    w = PhysicsWalker(walk_ref, config=cfg, seed=0)
+    v0 = walk_ref.speed_mps
+    w._speed_loop(np.array([0.5 * v0]))  # no speed command yet: nothing
+    assert w.speed_corr[0] == 0.0
+    w.set_command(speed=v0)
+    w._speed_loop(np.array([0.8 * v0]))  # 20 % slow: s = kp 0.2 + ki 0.2 dt, quantised to 0.01
+    assert w.speed_corr[0] == pytest.approx(0.10)
+    assert w._cadence is None  # recomputed at the next tick from speed_des
+    assert w.speed_des[0] == pytest.approx(1.10 * v0)
+    for _ in range(200):
+        w._speed_loop(np.array([0.8 * v0]))
+    assert w.speed_corr[0] == pytest.approx(0.3)  # clamped at speed_loop_max
+    for _ in range(300):
+        w._speed_loop(np.array([1.5 * v0]))  # too fast: the correction goes negative
+    assert w.speed_corr[0] < 0.0
+    w.control()
+    assert w._cadence[0] == pytest.approx(np.sqrt(w.speed_des[0] / v0))
