@@ -123,7 +123,7 @@ from . import coupling as cpl
 from . import navigation as nav
 from . import scenarios as sc
 from .contraction import check as _check
-from .physics import PhysicsWalker, WalkerConfig
+from .physics import OUTER_LOOPS_OFF, PhysicsWalker, WalkerConfig
 from .errors import ControllerError
 from .scenarios.world import World
 
@@ -297,7 +297,8 @@ def calibrate(style: str = "walk", seconds: float = 10.0, base: str = "walk", sw
     styles = tuple(dict.fromkeys([base, style]))
     # heading_follow 0: the crowd's characters walk under heading commands (no follow), so their drift is
     # measured the same way
-    w = PhysicsWalker(CPGReference(style=base, styles=styles), config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0))
+    w = PhysicsWalker(CPGReference(style=base, styles=styles), config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0,
+                                                                                **OUTER_LOOPS_OFF))
     W = np.zeros(len(styles))
     W[styles.index(style)] = 1.0
     k_switch = int(round(switch_s / w.dt))
@@ -347,7 +348,8 @@ class PhysicsCrowd:
         self.ref = CPGReference(style=base, styles=ref_styles, coupling_k=self.intra_k)
         wc = WalkerConfig(max_turn_rate=limits.max_turn_rate, cpg_turn_styles=tuple(limits.turn_styles),
                           cpg_style_blend=limits.style_blend, turn_blend_rad=limits.turn_blend_rad,
-                          cpg_turn_blend_max=limits.turn_blend_max)
+                          cpg_turn_blend_max=limits.turn_blend_max,
+                          **OUTER_LOOPS_OFF)  # the crowd compensates drift and sets cadence itself
         start = np.asarray(start, dtype=float)
         self.n = n = len(start)
         self.yaw0 = np.asarray(yaw, dtype=float)

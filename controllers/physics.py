@@ -20,6 +20,13 @@ Per control tick (an integer number of physics steps, checked), for each charact
 5. Gravity compensation on all hinges but the stance leg's; a virtual force on the COM (speed,
    lateral position, a share of the weight) mapped through the stance leg's Jacobian transpose.
 
+Command layer (outer loops, ``WalkerConfig`` ``travel_*`` / ``turn_blend_travel`` / ``speed_loop_*``): under
+a heading command the body's direction of travel (its COM displacement over a gait-cycle window) is fed
+back: a PI turns the heading frame the balance tick walks in off the rate-limited heading
+(:meth:`Steering.track`), and the same error joins the live CPG's turn blend. Under a speed command a PI
+on the travel speed corrects the desired speed sent to the cadence and the balance feedback
+(:attr:`PhysicsWalker.speed_des`). Without commands (a plain play, the morph bench) neither acts.
+
 Only actuators, gravity and contacts move the characters: nothing is applied to the free joint
 (the push benchmark's disturbance is the one external force, applied by the benchmark).
 
@@ -102,14 +109,18 @@ class WalkerConfig:
     # travel-direction feedback under a heading command (controllers/steering.py, Steering.track): the
     # body walks off its heading frame (a steady drift per style and cadence, a lag in turns), so the
     # frame is turned by a PI on (rate-limited heading - COM travel direction over a gait cycle)
+    # (bench steer with the shipped gains: heading_rmse_deg 25.3 -> about 8-10; more kp or ki: falls or worse)
     travel_kp: float = 0.0  # [rad/rad]
-    travel_ki: float = 0.0  # [1/s]
+    travel_ki: float = 0.2  # [1/s]
     travel_max: float = 0.7  # [rad] largest turn of the frame off the heading
     travel_min_speed: float = 0.2  # [m/s] slower than this over the cycle: no direction (the error holds at 0)
-    travel_window_cycles: float = 1.0  # the travel window, in nominal gait cycles
+    # the direction window [nominal gait cycles]: half a cycle reacts faster (bench steer's start); the
+    # speed window: a whole cycle (no sway in the speed)
+    travel_window_cycles: float = 0.5
+    speed_window_cycles: float = 1.0
     # live CPG turn blend: its heading error also counts this x the travel error, so the turn styles keep
     # turning a body that lags its heading and turn it back when it overshoots
-    turn_blend_travel: float = 0.0
+    turn_blend_travel: float = 1.0
     # [s] the commanded heading's rate builds up with this first-order lag (the body's turn under a turn
     # style's blend starts about a step late); 0: the blend's rate at once
     turn_rate_lag_s: float = 0.0
@@ -117,11 +128,25 @@ class WalkerConfig:
     # timing barely follow the command), so the desired speed sent to the CPG's cadence and the balance
     # feedback is speed_cmd x (1 + s), s a PI on the relative error (speed_cmd - travel speed over a gait
     # cycle) / speed_cmd, clamped to [speed_loop_min, speed_loop_max] and quantised to speed_loop_step
-    speed_loop_kp: float = 0.0
-    speed_loop_ki: float = 0.0  # [1/s]
+    # (bench speed with the shipped gains: max_ratio_error 0.32 -> 0.097; 1.4x saturates at s = 1)
+    speed_loop_kp: float = 1.0
+    speed_loop_ki: float = 1.0  # [1/s]
     speed_loop_min: float = -0.5
     speed_loop_max: float = 1.0
     speed_loop_step: float = 0.01
+    # [1/s] largest rate of change of s (a restart from standing accelerates through the first windows:
+    # without a limit s jumped to its maximum and the walker fell 3 s after the restart)
+    speed_loop_rate: float = 0.5
+    # share of a negative correction (slowing down) that goes to the cadence, the rest to the balance feedback
+    # only (0.6x fell when the whole correction slowed the cadence: at s -0.35 after 9 s); a positive one
+    # goes to the cadence in full
+    speed_loop_cadence_slow: float = 0.5
+
+
+#: WalkerConfig fields that switch the command layer's outer loops off (travel-direction and speed
+#: feedback): for callers that compensate the walker's drift and pace themselves (the physics crowd)
+OUTER_LOOPS_OFF = {"travel_kp": 0.0, "travel_ki": 0.0, "turn_blend_travel": 0.0, "speed_loop_kp": 0.0,
+                   "speed_loop_ki": 0.0}
 
 
 class RolloutResult(NamedTuple):
@@ -260,6 +285,7 @@ class PhysicsWalker:
         self.speed_cmd = np.full(self.n, caps.speed_mps)
         self.speed_corr = np.zeros(self.n)  # the speed loop's s (quantised): desired speed = speed_cmd x (1 + s)
         self._speed_int = np.zeros(self.n)
+        self._speed_raw = np.zeros(self.n)  # s before its quantisation
         self._speed_commanded = np.zeros(self.n, dtype=bool)  # set_command gave these a speed
         self._cadence = None  # from speed_cmd at the first tick
         self._cadence_sent = False
@@ -416,7 +442,14 @@ class PhysicsWalker:
         have a speed command and a travel-speed estimate (n,) [m/s]; the cadence is recomputed when
         the quantised correction changes."""
         cfg = self.config
-        on = self._speed_commanded & (self.mode == WALKING) & np.isfinite(v_travel)
+        walking = self.mode == WALKING
+        if not walking.all():  # a stop ends the correction: a restart begins from the command itself
+            self._speed_int[~walking] = 0.0
+            self._speed_raw[~walking] = 0.0
+            if (self.speed_corr[~walking] != 0.0).any():
+                self.speed_corr = np.where(walking, self.speed_corr, 0.0)
+                self._cadence = None
+        on = self._speed_commanded & walking & np.isfinite(v_travel)
         if not on.any():
             return
         cmd = np.maximum(self.speed_cmd, 0.05)
@@ -424,6 +457,10 @@ class PhysicsWalker:
         lo, hi = cfg.speed_loop_min, cfg.speed_loop_max
         self._speed_int = np.clip(self._speed_int + cfg.speed_loop_ki * e * self.dt, lo, hi)
         s = np.clip(cfg.speed_loop_kp * e + self._speed_int, lo, hi)
+        if cfg.speed_loop_rate > 0:
+            step = cfg.speed_loop_rate * self.dt
+            s = np.clip(s, self._speed_raw - step, self._speed_raw + step)
+        self._speed_raw = np.where(on, s, self._speed_raw)  # before the quantisation
         q = cfg.speed_loop_step
         if q > 0:
             s = np.round(s / q) * q
@@ -497,7 +534,9 @@ class PhysicsWalker:
         if cfg.speed_loop_kp or cfg.speed_loop_ki:
             self._speed_loop(steer.travel_speed)
         if self._cadence is None:  # the desired speed changed: cadence = sqrt(speed / reference speed)
-            self._cadence = np.sqrt(np.maximum(self.speed_des, 0.05) / self.caps.speed_mps)
+            s = self.speed_corr
+            v_cad = self.speed_cmd * (1.0 + np.where(s < 0.0, cfg.speed_loop_cadence_slow * s, s))
+            self._cadence = np.sqrt(np.maximum(v_cad, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False
         if self._gains_src is not g:  # the kernel reads the gains as one array
             self._gains_vec, self._gains_src = tk.gains_vector(g), g

@@ -15,13 +15,14 @@ cycle, :meth:`CPGReference.style_yaw_rate`). With a command:
 * any other reference: the heading turns at ``WalkerConfig.max_turn_rate``.
 
 Travel-direction feedback (under a heading command): the body does not walk where its heading frame
-points (a steady drift per style and cadence, a lag in turns). :meth:`track` keeps one gait cycle of
-each character's COM positions; the walking direction (the COM displacement over that cycle) is compared
+points (a steady drift per style and cadence, a lag in turns). :meth:`track` keeps a window of each
+character's COM positions; the walking direction (the COM displacement over ``travel_window_cycles``
+gait cycles) is compared
 with the rate-limited heading at the window's centre, and a PI on that error turns the heading frame
 the balance controller walks in (``frame = yaw_cmd + travel_corr``): ``travel_kp``, ``travel_ki``,
 clamped to +-``travel_max``. ``yaw_cmd`` stays the rate-limited command, the direction the body is
-asked to travel in. The same window gives the travel speed (``travel_speed``, the displacement over
-the cycle / its duration) for the walker's speed loop.
+asked to travel in. The travel speed (``travel_speed``: the displacement over ``speed_window_cycles``
+/ its duration) feeds the walker's speed loop.
 """
 
 from __future__ import annotations
@@ -87,13 +88,16 @@ class Steering:
             self.hinge_extra = np.zeros_like(self.style_w)
             self.hinge_any = np.zeros(n, dtype=bool)
         # travel-direction feedback: one gait cycle of COM positions and rate-limited headings per character
-        W = max(4, int(round(self.config.travel_window_cycles * float(self.ref.period_s) / self.dt)))
+        cyc = float(self.ref.period_s) / self.dt  # ticks per nominal gait cycle
+        self._w_dir = max(4, int(round(self.config.travel_window_cycles * cyc)))
+        self._w_speed = max(4, int(round(self.config.speed_window_cycles * cyc)))
+        W = max(self._w_dir, self._w_speed)
         self._hist_com = np.zeros((W, n, 2))
         self._hist_cmd = np.zeros((W, n))
         self._hist_k = 0
-        self._hist_n = 0
+        self._walk_n = np.zeros(n, dtype=int)
         self.travel_dir = np.full(n, np.nan)  # [rad] direction of the COM displacement over the last cycle
-        self.travel_speed = np.full(n, np.nan)  # [m/s] that displacement / the window
+        self.travel_speed = np.full(n, np.nan)  # [m/s] the COM displacement over the speed window / its length
         self.travel_err = np.zeros(n)  # [rad] rate-limited heading at the window's centre - travel_dir
         self._travel_int = np.zeros(n)  # [rad s] integral of travel_err
         self.travel_corr = np.zeros(n)  # [rad] the heading frame's turn off yaw_cmd
@@ -127,23 +131,28 @@ class Steering:
     def track(self, com_xy: np.ndarray, walking: np.ndarray) -> None:
         """One tick of the travel estimate and (under a heading command) its PI on the heading frame.
         com_xy (n, 2) [m]: each character's COM now; walking (n,) bool: characters in the walking tick
-        (the others' integrals hold). Sets ``frame = yaw_cmd + travel_corr``."""
+        (the others' integrals hold; the estimate needs a whole window walked since the last break). Sets ``frame = yaw_cmd + travel_corr``."""
         cfg = self.config
-        W = len(self._hist_com)
+        W, Wd, Ws = len(self._hist_com), self._w_dir, self._w_speed
         k = self._hist_k
-        old = self._hist_com[k].copy()  # W ticks ago
+        old_d = self._hist_com[(k - Wd) % W].copy()  # Wd ticks ago
+        old_s = self._hist_com[(k - Ws) % W].copy()
         self._hist_com[k] = com_xy
         self._hist_cmd[k] = self.yaw_cmd
         self._hist_k = (k + 1) % W
-        self._hist_n += 1
-        if self._hist_n > W:
-            disp = com_xy - old
-            dist = np.hypot(disp[:, 0], disp[:, 1])
-            self.travel_speed = dist / (W * self.dt)
-            self.travel_dir = np.arctan2(disp[:, 1], disp[:, 0])
+        self._walk_n = np.where(walking, self._walk_n + 1, 0)  # ticks walked without a break
+        full = self._walk_n > W  # a whole window of walking (not a start from standing)
+        if not full.all():  # no estimate without a whole window walked (none kept from before a stop)
+            self.travel_speed = np.where(full, self.travel_speed, np.nan)
+            self.travel_dir = np.where(full, self.travel_dir, np.nan)
+        if full.any():
+            ds = com_xy - old_s
+            self.travel_speed = np.where(full, np.hypot(ds[:, 0], ds[:, 1]) / (Ws * self.dt), np.nan)
+            disp = com_xy - old_d
+            self.travel_dir = np.where(full, np.arctan2(disp[:, 1], disp[:, 0]), np.nan)
             if self.commanded and (cfg.travel_kp or cfg.travel_ki or cfg.turn_blend_travel):
-                mid = self._hist_cmd[(k - W // 2) % W]  # the heading commanded at the window's centre
-                on = walking & (self.travel_speed > cfg.travel_min_speed)
+                mid = self._hist_cmd[(k - Wd // 2) % W]  # the heading commanded at the window's centre
+                on = full & (np.hypot(disp[:, 0], disp[:, 1]) > cfg.travel_min_speed * Wd * self.dt)
                 err = np.where(on, wrap(mid - self.travel_dir), 0.0)
                 self.travel_err = err
                 lim = cfg.travel_max

@@ -14,7 +14,7 @@ from synergait import cli
 from synergait.controllers.standing import stop_and_restart
 from synergait.controllers.cpg_reference import make_reference
 from synergait.controllers.errors import ControllerError
-from synergait.controllers.physics import PhysicsWalker
+from synergait.controllers.physics import OUTER_LOOPS_OFF, PhysicsWalker, WalkerConfig
 from synergait.controllers.standing import STANDING, STARTING, STOPPING, WALKING, StandingGains, support_knees
 
 
@@ -85,8 +85,9 @@ def test_speed_commands_switch_modes_per_character(ref):
 def test_walking_unchanged_without_a_stop(ref):
     """The mode hook costs the walking tick nothing: a walk with a (non-stopping) speed command is the
     same rollout as one without it."""
-    a = PhysicsWalker(ref).run(1.5)
-    w = PhysicsWalker(ref)
+    cfg = WalkerConfig(**OUTER_LOOPS_OFF)  # the speed loop acts on commanded speeds by design
+    a = PhysicsWalker(ref, config=cfg).run(1.5)
+    w = PhysicsWalker(ref, config=cfg)
     w.set_command(speed=ref.speed_mps)
     b = w.run(1.5)
     assert np.array_equal(a.pelvis, b.pelvis)

@@ -15,6 +15,8 @@ from synergait.controllers.steering import Steering
 from synergait.learning import mocap
 
 DT = 0.01
+SECONDS_LOOP = 10.0
+LOOP_SPEED_TOL = 0.12
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +25,7 @@ def walk_ref():
 
 
 def _steering(ref, **cfg):
+    cfg = {"travel_window_cycles": 1.0, "speed_window_cycles": 1.0, **cfg}  # one window of a cycle
     st = Steering(ref, capabilities(ref), dataclasses.replace(WalkerConfig(), **cfg), 2, DT)
     st.reset([0.0, 0.0])
     return st
@@ -49,6 +52,24 @@ def test_travel_estimate_is_the_cycle_displacement(walk_ref):
     np.testing.assert_array_equal(st.frame, st.yaw_cmd)  # no heading command: no correction
 
 
+def test_direction_and_speed_windows_differ(walk_ref):
+    """A half-cycle direction window sees only the last leg of a bent path; the cycle speed window both."""
+    st = _steering(walk_ref, travel_window_cycles=0.5)
+    W, Wd = len(st._hist_com), st._w_dir
+    assert W == int(round(walk_ref.period_s / DT)) and Wd == int(round(0.5 * walk_ref.period_s / DT))
+    com = np.zeros((2, 2))
+    for k in range(2 * W):
+        a = 0.0 if k < W else np.pi / 2  # east for a cycle, then north
+        com = com + DT * np.array([np.cos(a), np.sin(a)])
+        st.advance(None)
+        st.track(com, np.ones(2, dtype=bool))
+        if k == W + Wd - 1:  # the direction window: wholly north; the speed window: partly east
+            np.testing.assert_allclose(st.travel_dir, np.pi / 2, atol=1e-9)
+            np.testing.assert_allclose(st.travel_speed, np.hypot(W - Wd, Wd) / W, atol=1e-9)
+            break
+    assert k == W + Wd - 1
+
+
 def test_travel_pi_turns_the_frame_against_the_drift_and_clamps(walk_ref):
     kp, ki, lim = 0.4, 0.5, 0.25
     st = _steering(walk_ref, travel_kp=kp, travel_ki=ki, travel_max=lim)
@@ -70,7 +91,7 @@ def test_travel_pi_off_without_gains_or_command(walk_ref):
     W = len(st._hist_com)
     _feed(st, W + 50, [0.3, 0.3])  # no command: the frame is the heading
     np.testing.assert_array_equal(st.frame, [0.0, 0.0])
-    st = _steering(walk_ref)  # command, no gains
+    st = _steering(walk_ref, travel_kp=0.0, travel_ki=0.0, turn_blend_travel=0.0)  # command, no gains
     st.command([0.0, 0.0])
     _feed(st, W + 50, [0.3, 0.3])
     np.testing.assert_array_equal(st.frame, [0.0, 0.0])
@@ -97,7 +118,7 @@ def test_travel_error_feeds_the_turn_blend():
 
 def test_speed_loop_raises_the_desired_speed_and_the_cadence(walk_ref):
     cfg = dataclasses.replace(WalkerConfig(), speed_loop_kp=0.5, speed_loop_ki=2.0, speed_loop_max=0.3,
-                              speed_loop_step=0.01)
+                              speed_loop_step=0.01, speed_loop_rate=0.0)
     w = PhysicsWalker(walk_ref, config=cfg, seed=0)
     v0 = walk_ref.speed_mps
     w._speed_loop(np.array([0.5 * v0]))  # no speed command yet: nothing
@@ -113,5 +134,45 @@ def test_speed_loop_raises_the_desired_speed_and_the_cadence(walk_ref):
     for _ in range(300):
         w._speed_loop(np.array([1.5 * v0]))  # too fast: the correction goes negative
     assert w.speed_corr[0] < 0.0
-    w.control()
-    assert w._cadence[0] == pytest.approx(np.sqrt(w.speed_des[0] / v0))
+    s = w.speed_corr[0]
+    w.control()  # a slowing correction reaches the cadence at speed_loop_cadence_slow of its size
+    assert w._cadence[0] == pytest.approx(np.sqrt(1.0 + cfg.speed_loop_cadence_slow * s))
+    assert w.speed_des[0] == pytest.approx((1.0 + s) * v0)
+
+
+def test_speed_loop_is_rate_limited_and_ends_at_a_stop(walk_ref):
+    cfg = dataclasses.replace(WalkerConfig(), speed_loop_kp=1.0, speed_loop_ki=1.0, speed_loop_rate=0.5,
+                              speed_loop_step=0.01)
+    w = PhysicsWalker(walk_ref, config=cfg, seed=0)
+    v0 = walk_ref.speed_mps
+    w.set_command(speed=v0)
+    for _ in range(100):  # 1 s at half the commanded speed: the PI asks for more than 0.5
+        w._speed_loop(np.array([0.5 * v0]))
+    assert w._speed_raw[0] == pytest.approx(0.5)  # 0.5 /s for 1 s
+    assert w.speed_corr[0] == pytest.approx(0.5)
+    w.set_command(speed=0.0)  # stopping: the correction and its integral are dropped
+    w._speed_loop(np.array([0.5 * v0]))
+    assert w.speed_corr[0] == 0.0 and w._speed_int[0] == 0.0 and w._speed_raw[0] == 0.0
+    assert w.speed_des[0] == w.speed_cmd[0]
+
+
+def test_outer_loops_walk_the_commanded_direction_and_speed():
+    """A short physics walk at 1.2x with heading 0 commanded: with the outer loops (the defaults) the body
+    travels nearer the commanded direction and speed than with them off (OUTER_LOOPS_OFF): measured
+    -0.9 deg / 0.95 of the command on, 10.9 deg / 0.77 off, over the last two cycles of 10 s."""
+    from synergait.controllers.cpg_reference import make_reference
+    from synergait.controllers.physics import OUTER_LOOPS_OFF
+
+    out = {}
+    for name, cfg in (("on", WalkerConfig()), ("off", WalkerConfig(**OUTER_LOOPS_OFF))):
+        ref = make_reference("cpg", "walk")
+        w = PhysicsWalker(ref, config=cfg, seed=0)
+        w.set_command(yaw=0.0, speed=1.2 * ref.speed_mps)
+        r = w.run(SECONDS_LOOP)
+        assert not r.fell[0], f"loops {name}: fell at {r.fall_time[0]:.2f} s"
+        k = int(round(ref.period_s / w.dt))
+        d = r.com[0, -1, :2] - r.com[0, -1 - 2 * k, :2]  # the last two cycles
+        out[name] = (float(np.degrees(np.arctan2(d[1], d[0]))), float(np.hypot(*d) / (2 * k * w.dt) / (1.2 * ref.speed_mps)))
+    (dir_on, v_on), (dir_off, v_off) = out["on"], out["off"]
+    assert abs(v_on - 1.0) < LOOP_SPEED_TOL and v_on > v_off + 0.1, out
+    assert abs(dir_on) < abs(dir_off) - 3.0, out

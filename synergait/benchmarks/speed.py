@@ -2,7 +2,8 @@
 
 For each ratio of the style's reference speed (default 0.6, 0.8, 1.0, 1.2, 1.4) the walker starts in
 ``--clip``'s style with the speed command ``ratio x reference speed`` (cadence x sqrt(ratio) through the
-CPG's eigenfrequency, step length by foot placement) and walks ``--seconds`` (20 s); the measured speed
+CPG's eigenfrequency, step length by foot placement, both corrected by the walker's speed loop,
+``WalkerConfig.speed_loop_*``) and walks ``--seconds`` (20 s); the measured speed
 is the pelvis's horizontal path length over the last ``--window`` seconds (10 s) divided by that time.
 ``max_ratio_error`` is the largest ``|measured / commanded - 1|`` (1.0 for a run that fell).
 """
