@@ -128,11 +128,13 @@ class WalkerConfig:
     # timing barely follow the command), so the desired speed sent to the CPG's cadence and the balance
     # feedback is speed_cmd x (1 + s), s a PI on the relative error (speed_cmd - travel speed over a gait
     # cycle) / speed_cmd, clamped to [speed_loop_min, speed_loop_max] and quantised to speed_loop_step
-    # (bench speed with the shipped gains: max_ratio_error 0.32 -> 0.097; 1.4x saturates at s = 1)
+    # (shipped gains: bench speed max_ratio_error 0.32 -> 0.16, bench steer speed_ratio_error 0.14 -> 0.09;
+    # 1.4x saturates at speed_loop_max: 1.0 gave 0.13 but bench steer fell at 59.8 s with init_noise 0.05
+    # seed 1 (0.7 walked it), 1.3 and 1.6 fell at 1.4x after about 9-10 s)
     speed_loop_kp: float = 1.0
     speed_loop_ki: float = 1.0  # [1/s]
     speed_loop_min: float = -0.5
-    speed_loop_max: float = 1.0
+    speed_loop_max: float = 0.7
     speed_loop_step: float = 0.01
     # [1/s] largest rate of change of s (a restart from standing accelerates through the first windows:
     # without a limit s jumped to its maximum and the walker fell 3 s after the restart)

@@ -16,7 +16,7 @@ from synergait.learning import mocap
 
 DT = 0.01
 SECONDS_LOOP = 10.0
-LOOP_SPEED_TOL = 0.12
+LOOP_SPEED_TOL = 0.08
 
 
 @pytest.fixture(scope="module")
@@ -157,9 +157,9 @@ def test_speed_loop_is_rate_limited_and_ends_at_a_stop(walk_ref):
 
 
 def test_outer_loops_walk_the_commanded_direction_and_speed():
-    """A short physics walk at 1.2x with heading 0 commanded: with the outer loops (the defaults) the body
+    """A short physics walk at 1.0x with heading 0 commanded: with the outer loops (the defaults) the body
     travels nearer the commanded direction and speed than with them off (OUTER_LOOPS_OFF): measured
-    -0.9 deg / 0.95 of the command on, 10.9 deg / 0.77 off, over the last two cycles of 10 s."""
+    2.8 deg / 0.98 of the command on, 11.3 deg / 0.81 off, over the last two cycles of 10 s."""
     from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import OUTER_LOOPS_OFF
 
@@ -167,12 +167,12 @@ def test_outer_loops_walk_the_commanded_direction_and_speed():
     for name, cfg in (("on", WalkerConfig()), ("off", WalkerConfig(**OUTER_LOOPS_OFF))):
         ref = make_reference("cpg", "walk")
         w = PhysicsWalker(ref, config=cfg, seed=0)
-        w.set_command(yaw=0.0, speed=1.2 * ref.speed_mps)
+        w.set_command(yaw=0.0, speed=1.0 * ref.speed_mps)
         r = w.run(SECONDS_LOOP)
         assert not r.fell[0], f"loops {name}: fell at {r.fall_time[0]:.2f} s"
         k = int(round(ref.period_s / w.dt))
         d = r.com[0, -1, :2] - r.com[0, -1 - 2 * k, :2]  # the last two cycles
-        out[name] = (float(np.degrees(np.arctan2(d[1], d[0]))), float(np.hypot(*d) / (2 * k * w.dt) / (1.2 * ref.speed_mps)))
+        out[name] = (float(np.degrees(np.arctan2(d[1], d[0]))), float(np.hypot(*d) / (2 * k * w.dt) / (1.0 * ref.speed_mps)))
     (dir_on, v_on), (dir_off, v_off) = out["on"], out["off"]
     assert abs(v_on - 1.0) < LOOP_SPEED_TOL and v_on > v_off + 0.1, out
     assert abs(dir_on) < abs(dir_off) - 3.0, out
