@@ -110,6 +110,7 @@ class WalkerConfig:
     # body walks off its heading frame (a steady drift per style and cadence, a lag in turns), so the
     # frame is turned by a PI on (rate-limited heading - COM travel direction over a gait cycle)
     # (bench steer with the shipped gains: heading_rmse_deg 25.3 -> about 8-10; more kp or ki: falls or worse)
+    outer_every: int = 5  # the outer loops (travel, speed) update every this many control ticks (their numpy work)
     travel_kp: float = 0.0  # [rad/rad]
     travel_ki: float = 0.2  # [1/s]
     travel_max: float = 0.7  # [rad] largest turn of the frame off the heading
@@ -440,7 +441,7 @@ class PhysicsWalker:
         return self.speed_cmd * (1.0 + self.speed_corr)
 
     def _speed_loop(self, v_travel: np.ndarray) -> None:
-        """One tick of the speed loop (``WalkerConfig.speed_loop_*``) for the walking characters that
+        """One update (every ``outer_every`` ticks) of the speed loop (``WalkerConfig.speed_loop_*``) for the walking characters that
         have a speed command and a travel-speed estimate (n,) [m/s]; the cadence is recomputed when
         the quantised correction changes."""
         cfg = self.config
@@ -457,10 +458,11 @@ class PhysicsWalker:
         cmd = np.maximum(self.speed_cmd, 0.05)
         e = np.where(on, (cmd - np.nan_to_num(v_travel)) / cmd, 0.0)
         lo, hi = cfg.speed_loop_min, cfg.speed_loop_max
-        self._speed_int = np.clip(self._speed_int + cfg.speed_loop_ki * e * self.dt, lo, hi)
+        dt = self.steering.dt_outer
+        self._speed_int = np.clip(self._speed_int + cfg.speed_loop_ki * e * dt, lo, hi)
         s = np.clip(cfg.speed_loop_kp * e + self._speed_int, lo, hi)
         if cfg.speed_loop_rate > 0:
-            step = cfg.speed_loop_rate * self.dt
+            step = cfg.speed_loop_rate * dt
             s = np.clip(s, self._speed_raw - step, self._speed_raw + step)
         self._speed_raw = np.where(on, s, self._speed_raw)  # before the quantisation
         q = cfg.speed_loop_step
@@ -529,12 +531,13 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         steer = self.steering
         steer.advance(self._tick[:, tk.PELVIS_YAW])
-        steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING)
+        if steer.due():  # the outer loops (slow): every config.outer_every ticks
+            steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING)
+            if cfg.speed_loop_kp or cfg.speed_loop_ki:
+                self._speed_loop(steer.travel_speed)
         standing = self.mode.any()  # some character is not walking: the standing controller's transitions
         if standing:
             self.standing.transitions(np.flatnonzero(self.mode >= STANDING))
-        if cfg.speed_loop_kp or cfg.speed_loop_ki:
-            self._speed_loop(steer.travel_speed)
         if self._cadence is None:  # the desired speed changed: cadence = sqrt(speed / reference speed)
             s = self.speed_corr
             v_cad = self.speed_cmd * (1.0 + np.where(s < 0.0, cfg.speed_loop_cadence_slow * s, s))

@@ -88,7 +88,10 @@ class Steering:
             self.hinge_extra = np.zeros_like(self.style_w)
             self.hinge_any = np.zeros(n, dtype=bool)
         # travel-direction feedback: one gait cycle of COM positions and rate-limited headings per character
-        cyc = float(self.ref.period_s) / self.dt  # ticks per nominal gait cycle
+        self._every = max(1, int(self.config.outer_every))
+        self._due = 0
+        self.dt_outer = self.dt * self._every  # [s] between two updates of the outer loops
+        cyc = float(self.ref.period_s) / self.dt_outer  # samples per nominal gait cycle
         self._w_dir = max(4, int(round(self.config.travel_window_cycles * cyc)))
         self._w_speed = max(4, int(round(self.config.speed_window_cycles * cyc)))
         W = max(self._w_dir, self._w_speed)
@@ -102,13 +105,27 @@ class Steering:
         self._travel_int = np.zeros(n)  # [rad s] integral of travel_err
         self.travel_corr = np.zeros(n)  # [rad] the heading frame's turn off yaw_cmd
         self.frame = self.yaw_cmd.copy()  # [rad] the heading frame the balance controller walks in
+        self._corr_any = False  # some travel_corr is not 0
         self._rate_f = np.zeros(n)  # [rad/s] the heading's rate under a command, lagged by turn_rate_lag_s
 
     def command(self, yaw) -> None:
         self.yaw_target[:] = yaw
         self.commanded = True
 
+    def due(self) -> bool:
+        """True every ``WalkerConfig.outer_every`` ticks: the walker then calls :meth:`track` (and its
+        speed loop); the loops are slow, their numpy work per tick would cost a share of the physics."""
+        self._due += 1
+        if self._due >= self._every:
+            self._due = 0
+            return True
+        return False
+
     def advance(self, body_yaw=None) -> None:
+        self._advance(body_yaw)
+        self.frame = self.yaw_cmd + self.travel_corr if self._corr_any else self.yaw_cmd
+
+    def _advance(self, body_yaw=None) -> None:
         """One tick: the walking heading toward the command (and the turn blend), or along the style's
         own turn when there is no command; then, for characters walking a turning style without a
         command, toward the pelvis's yaw ``body_yaw`` (n,) [rad] at ``config.heading_follow`` [1/s] (the
@@ -129,38 +146,40 @@ class Steering:
             self.yaw_target[:] = self.yaw_cmd
 
     def track(self, com_xy: np.ndarray, walking: np.ndarray) -> None:
-        """One tick of the travel estimate and (under a heading command) its PI on the heading frame.
+        """One update (every ``outer_every`` ticks) of the travel estimate and (under a heading command) its PI on the heading frame.
         com_xy (n, 2) [m]: each character's COM now; walking (n,) bool: characters in the walking tick
         (the others' integrals hold; the estimate needs a whole window walked since the last break). Sets ``frame = yaw_cmd + travel_corr``."""
         cfg = self.config
         W, Wd, Ws = len(self._hist_com), self._w_dir, self._w_speed
         k = self._hist_k
-        old_d = self._hist_com[(k - Wd) % W].copy()  # Wd ticks ago
+        old_d = self._hist_com[(k - Wd) % W].copy()  # Wd updates ago
         old_s = self._hist_com[(k - Ws) % W].copy()
         self._hist_com[k] = com_xy
         self._hist_cmd[k] = self.yaw_cmd
         self._hist_k = (k + 1) % W
-        self._walk_n = np.where(walking, self._walk_n + 1, 0)  # ticks walked without a break
+        self._walk_n = np.where(walking, self._walk_n + 1, 0)  # updates walked without a break
         full = self._walk_n > W  # a whole window of walking (not a start from standing)
         if not full.all():  # no estimate without a whole window walked (none kept from before a stop)
             self.travel_speed = np.where(full, self.travel_speed, np.nan)
             self.travel_dir = np.where(full, self.travel_dir, np.nan)
         if full.any():
             ds = com_xy - old_s
-            self.travel_speed = np.where(full, np.hypot(ds[:, 0], ds[:, 1]) / (Ws * self.dt), np.nan)
+            self.travel_speed = np.where(full, np.hypot(ds[:, 0], ds[:, 1]) / (Ws * self.dt_outer), np.nan)
             disp = com_xy - old_d
             self.travel_dir = np.where(full, np.arctan2(disp[:, 1], disp[:, 0]), np.nan)
             if self.commanded and (cfg.travel_kp or cfg.travel_ki or cfg.turn_blend_travel):
                 mid = self._hist_cmd[(k - Wd // 2) % W]  # the heading commanded at the window's centre
-                on = full & (np.hypot(disp[:, 0], disp[:, 1]) > cfg.travel_min_speed * Wd * self.dt)
+                on = full & (np.hypot(disp[:, 0], disp[:, 1]) > cfg.travel_min_speed * Wd * self.dt_outer)
                 err = np.where(on, wrap(mid - self.travel_dir), 0.0)
                 self.travel_err = err
                 lim = cfg.travel_max
                 if cfg.travel_ki:
-                    self._travel_int = np.clip(self._travel_int + err * self.dt, -lim / cfg.travel_ki, lim / cfg.travel_ki)
+                    self._travel_int = np.clip(self._travel_int + err * self.dt_outer, -lim / cfg.travel_ki,
+                                               lim / cfg.travel_ki)
                 corr = np.clip(cfg.travel_kp * err + cfg.travel_ki * self._travel_int, -lim, lim)
                 self.travel_corr = np.where(walking, corr, self.travel_corr)
-        self.frame = self.yaw_cmd + self.travel_corr
+                self._corr_any = bool(self.travel_corr.any())
+        self.frame = self.yaw_cmd + self.travel_corr if self._corr_any else self.yaw_cmd
 
     def _command_step(self) -> None:
         if self.commanded:

@@ -25,7 +25,7 @@ def walk_ref():
 
 
 def _steering(ref, **cfg):
-    cfg = {"travel_window_cycles": 1.0, "speed_window_cycles": 1.0, **cfg}  # one window of a cycle
+    cfg = {"travel_window_cycles": 1.0, "speed_window_cycles": 1.0, "outer_every": 1, **cfg}  # every tick
     st = Steering(ref, capabilities(ref), dataclasses.replace(WalkerConfig(), **cfg), 2, DT)
     st.reset([0.0, 0.0])
     return st
@@ -102,7 +102,7 @@ def test_travel_error_feeds_the_turn_blend():
     from synergait.controllers.cpg_reference import make_reference
 
     ref = make_reference("cpg", "walk")
-    cfg = dataclasses.replace(WalkerConfig(), turn_blend_travel=1.0, travel_ki=0.0)
+    cfg = dataclasses.replace(WalkerConfig(), turn_blend_travel=1.0, travel_ki=0.0, outer_every=1)
     st = Steering(ref, capabilities(ref), cfg, 1, DT)
     st.reset([0.0])
     st.command([0.0])
@@ -118,7 +118,8 @@ def test_travel_error_feeds_the_turn_blend():
 
 def test_speed_loop_raises_the_desired_speed_and_the_cadence(walk_ref):
     cfg = dataclasses.replace(WalkerConfig(), speed_loop_kp=0.5, speed_loop_ki=2.0, speed_loop_max=0.3,
-                              speed_loop_step=0.01, speed_loop_rate=0.0)
+                              speed_loop_step=0.01, speed_loop_rate=0.0,
+                              outer_every=1)
     w = PhysicsWalker(walk_ref, config=cfg, seed=0)
     v0 = walk_ref.speed_mps
     w._speed_loop(np.array([0.5 * v0]))  # no speed command yet: nothing
@@ -142,7 +143,7 @@ def test_speed_loop_raises_the_desired_speed_and_the_cadence(walk_ref):
 
 def test_speed_loop_is_rate_limited_and_ends_at_a_stop(walk_ref):
     cfg = dataclasses.replace(WalkerConfig(), speed_loop_kp=1.0, speed_loop_ki=1.0, speed_loop_rate=0.5,
-                              speed_loop_step=0.01)
+                              speed_loop_step=0.01, outer_every=1)
     w = PhysicsWalker(walk_ref, config=cfg, seed=0)
     v0 = walk_ref.speed_mps
     w.set_command(speed=v0)
