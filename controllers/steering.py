@@ -13,6 +13,16 @@ cycle, :meth:`CPGReference.style_yaw_rate`). With a command:
   when they change: ``"parameters"`` to the CPG's eq. 5.4 morph, ``"hinges"`` as a hinge-space blend of
   the other styles' limit cycles added in the tick, :meth:`hinge_delta`);
 * any other reference: the heading turns at ``WalkerConfig.max_turn_rate``.
+
+Travel-direction feedback (under a heading command): the body does not walk where its heading frame
+points (a steady drift per style and cadence, a lag in turns). :meth:`track` keeps a window of each
+character's COM positions; the walking direction (the COM displacement over ``travel_window_cycles``
+gait cycles) is compared
+with the rate-limited heading at the window's centre, and a PI on that error turns the heading frame
+the balance controller walks in (``frame = yaw_cmd + travel_corr``): ``travel_kp``, ``travel_ki``,
+clamped to +-``travel_max``. ``yaw_cmd`` stays the rate-limited command, the direction the body is
+asked to travel in. The travel speed (``travel_speed``: the displacement over ``speed_window_cycles``
+/ its duration) feeds the walker's speed loop.
 """
 
 from __future__ import annotations
@@ -77,12 +87,45 @@ class Steering:
             self.turn_blend = np.zeros(n)  # u in [-1, 1]: left > 0, right < 0
             self.hinge_extra = np.zeros_like(self.style_w)
             self.hinge_any = np.zeros(n, dtype=bool)
+        # travel-direction feedback: one gait cycle of COM positions and rate-limited headings per character
+        self._every = max(1, int(self.config.outer_every))
+        self._due = 0
+        self.dt_outer = self.dt * self._every  # [s] between two updates of the outer loops
+        cyc = float(self.ref.period_s) / self.dt_outer  # samples per nominal gait cycle
+        self._w_dir = max(4, int(round(self.config.travel_window_cycles * cyc)))
+        self._w_speed = max(4, int(round(self.config.speed_window_cycles * cyc)))
+        W = max(self._w_dir, self._w_speed)
+        self._hist_com = np.zeros((W, n, 2))
+        self._hist_cmd = np.zeros((W, n))
+        self._hist_k = 0
+        self._walk_n = np.zeros(n, dtype=int)
+        self.travel_dir = np.full(n, np.nan)  # [rad] direction of the COM displacement over the last cycle
+        self.travel_speed = np.full(n, np.nan)  # [m/s] the COM displacement over the speed window / its length
+        self.travel_err = np.zeros(n)  # [rad] rate-limited heading at the window's centre - travel_dir
+        self._travel_int = np.zeros(n)  # [rad s] integral of travel_err
+        self.travel_corr = np.zeros(n)  # [rad] the heading frame's turn off yaw_cmd
+        self.frame = self.yaw_cmd.copy()  # [rad] the heading frame the balance controller walks in
+        self._corr_any = False  # some travel_corr is not 0
+        self._rate_f = np.zeros(n)  # [rad/s] the heading's rate under a command, lagged by turn_rate_lag_s
 
     def command(self, yaw) -> None:
         self.yaw_target[:] = yaw
         self.commanded = True
 
+    def due(self) -> bool:
+        """True every ``WalkerConfig.outer_every`` ticks: the walker then calls :meth:`track` (and its
+        speed loop); the loops are slow, their numpy work per tick would cost a share of the physics."""
+        self._due += 1
+        if self._due >= self._every:
+            self._due = 0
+            return True
+        return False
+
     def advance(self, body_yaw=None) -> None:
+        self._advance(body_yaw)
+        self.frame = self.yaw_cmd + self.travel_corr if self._corr_any else self.yaw_cmd
+
+    def _advance(self, body_yaw=None) -> None:
         """One tick: the walking heading toward the command (and the turn blend), or along the style's
         own turn when there is no command; then, for characters walking a turning style without a
         command, toward the pelvis's yaw ``body_yaw`` (n,) [rad] at ``config.heading_follow`` [1/s] (the
@@ -101,6 +144,42 @@ class Steering:
         self.yaw_cmd += follow * self.dt * wrap(body_yaw - self.yaw_cmd)
         if not self.commanded:
             self.yaw_target[:] = self.yaw_cmd
+
+    def track(self, com_xy: np.ndarray, walking: np.ndarray) -> None:
+        """One update (every ``outer_every`` ticks) of the travel estimate and (under a heading command) its PI on the heading frame.
+        com_xy (n, 2) [m]: each character's COM now; walking (n,) bool: characters in the walking tick
+        (the others' integrals hold; the estimate needs a whole window walked since the last break). Sets ``frame = yaw_cmd + travel_corr``."""
+        cfg = self.config
+        W, Wd, Ws = len(self._hist_com), self._w_dir, self._w_speed
+        k = self._hist_k
+        old_d = self._hist_com[(k - Wd) % W].copy()  # Wd updates ago
+        old_s = self._hist_com[(k - Ws) % W].copy()
+        self._hist_com[k] = com_xy
+        self._hist_cmd[k] = self.yaw_cmd
+        self._hist_k = (k + 1) % W
+        self._walk_n = np.where(walking, self._walk_n + 1, 0)  # updates walked without a break
+        full = self._walk_n > W  # a whole window of walking (not a start from standing)
+        if not full.all():  # no estimate without a whole window walked (none kept from before a stop)
+            self.travel_speed = np.where(full, self.travel_speed, np.nan)
+            self.travel_dir = np.where(full, self.travel_dir, np.nan)
+        if full.any():
+            ds = com_xy - old_s
+            self.travel_speed = np.where(full, np.hypot(ds[:, 0], ds[:, 1]) / (Ws * self.dt_outer), np.nan)
+            disp = com_xy - old_d
+            self.travel_dir = np.where(full, np.arctan2(disp[:, 1], disp[:, 0]), np.nan)
+            if self.commanded and (cfg.travel_kp or cfg.travel_ki or cfg.turn_blend_travel):
+                mid = self._hist_cmd[(k - Wd // 2) % W]  # the heading commanded at the window's centre
+                on = full & (np.hypot(disp[:, 0], disp[:, 1]) > cfg.travel_min_speed * Wd * self.dt_outer)
+                err = np.where(on, wrap(mid - self.travel_dir), 0.0)
+                self.travel_err = err
+                lim = cfg.travel_max
+                if cfg.travel_ki:
+                    self._travel_int = np.clip(self._travel_int + err * self.dt_outer, -lim / cfg.travel_ki,
+                                               lim / cfg.travel_ki)
+                corr = np.clip(cfg.travel_kp * err + cfg.travel_ki * self._travel_int, -lim, lim)
+                self.travel_corr = np.where(walking, corr, self.travel_corr)
+                self._corr_any = bool(self.travel_corr.any())
+        self.frame = self.yaw_cmd + self.travel_corr if self._corr_any else self.yaw_cmd
 
     def _command_step(self) -> None:
         if self.commanded:
@@ -123,9 +202,13 @@ class Steering:
             ref.set_weights([1.0 - abs(u), max(u, 0.0), max(-u, 0.0)])
             rate = abs(ref.yaw_rate - ref.weights[0] * ref.clip_yaw_rates[0])
         elif self.styles is not None and self.styles["left"] is not None:
-            rate = self._steer_cpg(err)
+            rate = self._steer_cpg(err + self.config.turn_blend_travel * self.travel_err)
         else:
             rate = self.config.max_turn_rate
+        lag = self.config.turn_rate_lag_s
+        if lag > 0.0:  # the body's turn builds up over about a step: so does the heading's rate
+            self._rate_f = self._rate_f + (rate - self._rate_f) * min(self.dt / lag, 1.0)
+            rate = self._rate_f
         step = rate * self.dt
         turn = np.clip(err, -step, step)
         self.yaw_cmd += turn
