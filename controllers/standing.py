@@ -114,10 +114,10 @@ class StandingGains:
     stagger_max: float = 0.3  # [m]
     # the stopping step (the walking tick's last) lands this x the inverted pendulum's capture step
     # v sqrt(h/g + v^2/(4 g^2)) ahead of the COM (at least where the walking placement puts it)
-    stop_sag: float = 0.9601
+    stop_sag: float = 0.0
     # the stopping step's desired speed in the walking tick's feedback, x the walking speed (0: it brakes;
     # at 1 the longer stopping step sped the walker up to 1.5 m/s before it landed)
-    stop_speed_scale: float = 0
+    stop_speed_scale: float = 1.0
     close_speed: float = 0.1801  # a closing step starts once the COM is slower than this [m/s]
     fade_s: float = 0.6  # the CPG's synthesis amplitude fades out (stop) or in (start) over this [s]
     # gait initiation: the COM target moves over the first stance foot (this share of the way from
@@ -126,6 +126,34 @@ class StandingGains:
     start_share: float = 0.8
     start_lead_m: float = 0.03
     start_foot: float = 0.0  # first stance foot: 0 left, 1 right
+    # recovery step: in double support, once the capture point leaves the feet's support rectangle (heading
+    # frame, the foot boxes' extent) by more than recover_margin, a step of the foot that can catch it (the
+    # rear one forward, the front one back, the outer one sideways) to where it lands on the capture point
+    # (forward by its lead beyond capture_ok, within step_max; sideways out to recover_width_max from the
+    # stance foot); not within recover_wait_s of the double support's start (the landing's transient)
+    recover_margin: float = 0.02  # [m]
+    recover_wait_s: float = 0.05  # [s]
+    recover_lat_extra: float = 0.05  # the sideways step lands this much beyond the capture point [m]
+    recover_width_max: float = 0.4  # [m]
+    # after a closing step the support knees go from step_support_knee to knee over this [s] (a jump
+    # straightened the legs at once: the body popped up and unloaded its feet)
+    knee_blend_s: float = 0.5
+    # the support hips turn the pelvis from its yaw at the stop (the gait's yaw swing: up to 0.3 rad off the
+    # heading at a touch-down) to the heading over this [s] (at once: a twist while braking)
+    yaw_blend_s: float = 1.0
+    # clamp of the support hips' yaw servo offset [rad] (x the hip servo's 500 Nm/rad: 20 Nm): unclamped, a
+    # 0.1 rad pelvis yaw error twisted the support foot off its grip (it spun 1.6 rad in a closing step)
+    yaw_max: float = 0.04
+    # the stop begins (the closing step) at a touch-down where the capture point lies at most close_xi_max
+    # ahead of the landed foot's centre (within its toe: that foot can brake the body alone); at another the
+    # walker walks one more step, at most close_wait_steps of them (then it closes wherever it is)
+    close_xi_max: float = 0.085  # [m]
+    close_wait_steps: int = 3
+    # after the closing step the centre-of-mass target goes to the capture point, held within the feet
+    # (Standing._rest_point; 0.5 and 0: the feet's middle)
+    rest_share_min: float = 0.25
+    rest_lead_max: float = 0.05  # [m]
+    rest_capture: float = 1.0  # the rest point: the centre of mass (0) ... its capture point (1)
 
 
 class StandInputs(NamedTuple):
@@ -152,6 +180,8 @@ class StandInputs(NamedTuple):
     subtree_com: np.ndarray  # (n, H, 3)
     gc_weight: np.ndarray  # (n, H) subtree mass x g per hinge (gravity compensation; masked here)
     jac: np.ndarray  # (n, 2, 3, 7) translational Jacobian of each foot's ankle point, that leg's dofs
+    knee: np.ndarray | None = None  # (n,) support knee bend (None: step_support_knee closing, else knee) [rad]
+    pelvis_yaw: np.ndarray | None = None  # (n,) the support hips' pelvis yaw target (None: the heading) [rad]
 
 
 def capture_point(e, v, h):
@@ -201,8 +231,8 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: f
     # as a support point, so that the support leg crouches enough for the swing leg to reach the floor
     ank = x.ankles.copy()
     ank[closing, x.swing[closing], :2] = x.swing_target[closing]
-    knees = support_knees(x.hips, ank, np.ones((n, 2)), thigh, shin,
-                          np.where(closing, g.step_support_knee, g.knee)[:, None])
+    bend = np.where(closing, g.step_support_knee, g.knee) if x.knee is None else x.knee
+    knees = support_knees(x.hips, ank, np.ones((n, 2)), thigh, shin, bend[:, None])
     for s in (0, 1):
         hy, hx, hz = limbs.hip[s]
         kn, ay = limbs.knee[s], limbs.ankle_y[s]
@@ -217,7 +247,8 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: f
         # where the knees break the parallelogram and the pelvis would pitch instead)
         par = np.where(closing, 0.0, g.parallel)[sup]
         tgt[sup, hx] = q[sup, hx] + roll[sup] - par * d_ank_x[sup]
-        tgt[sup, hz] = q[sup, hz] + wrap(yaw[sup] - x.heading[sup])
+        yaw_d = x.heading if x.pelvis_yaw is None else x.pelvis_yaw
+        tgt[sup, hz] = q[sup, hz] + np.clip(wrap(yaw[sup] - yaw_d[sup]), -g.yaw_max, g.yaw_max)
         tgt[sup, kn] = knees[sup, s]
         _, fp_s, fr_s = pelvis_angles(x.feet_R[:, s])  # a support foot is held level on the floor
         tgt[sup, ay] = q[sup, ay] - fp_s[sup] + d_ank_y[sup]
@@ -298,6 +329,8 @@ class Standing:
         # segment lengths from the model: hip to knee (shin body's offset), knee to ankle (foot body's)
         body = walker.idx[0].body
         self.thigh = float(np.linalg.norm(m.body_pos[body["left_shin"]]))
+        fg = walker.foot_geom[0]["left"]
+        self.foot_half = (float(m.geom_size[fg][0]), float(m.geom_size[fg][1]))  # foot box half length, width [m]
         self.shin = float(np.linalg.norm(m.body_pos[body["left_foot"]]))
         self.reset()
 
@@ -316,6 +349,12 @@ class Standing:
         self.again = np.zeros(n, dtype=bool)  # a second closing step is due after the weight shift  # a walking speed is commanded
         self.amp = np.ones(n)  # the CPG's synthesis amplitude set by this controller
         self.stopped_at = np.full(n, np.nan)  # time the closing step's foot landed [s]
+        self.recover = np.zeros(n, dtype=bool)  # the present step is a recovery step
+        self.knee_from = np.full(n, self.g.knee)  # support knee bend at the double support's start [rad]
+        self.recoveries = np.zeros(n, dtype=int)  # recovery steps taken
+        self.yaw0 = np.zeros(n)  # pelvis yaw at the stop [rad]
+        self.t_stop = np.full(n, -1e9)  # time of the stop (the closing step's start) [s]
+        self.waited = np.zeros(n, dtype=int)  # steps a stopping character has walked on (begin_stop)
 
     # ------------------------------------------------------------------ transitions
     def share(self, c: int) -> tuple[float, float]:
@@ -326,14 +365,25 @@ class Standing:
         return self.share0[c] + (self.share1[c] - self.share0[c]) * a, self.lead0[c] + (self.lead1[c] - self.lead0[c]) * a
 
     def begin_stop(self, c: int) -> None:
-        """Character ``c``'s last walking step has landed: the closing step of its rear foot."""
+        """A step of stopping character ``c`` has landed: the closing step of its rear foot where the capture
+        point is within ``close_xi_max`` of the landed foot (else it walks on, at most ``close_wait_steps``)."""
+        if self.waited[c] < self.g.close_wait_steps and self._lead_of_capture(c) > self.g.close_xi_max:
+            self.waited[c] += 1
+            return
+        self.waited[c] = 0
         self.w.mode[c] = STANDING
         self._servos_on(c)
+        R = self.w.data.xmat[self.w.idx[c].body["pelvis"]]
+        self.yaw0[c] = math.atan2(R[3], R[0])
+        self.t_stop[c] = self.w.t
         self._begin_closing(c, 1 - int(self.w.stance[c]))
 
-    def _begin_closing(self, c: int, sw: int) -> None:
-        """A closing step of foot ``sw`` (0 left, 1 right) to beside the other foot (:meth:`_aim`)."""
+    def _begin_closing(self, c: int, sw: int, recover: bool = False) -> None:
+        """A closing step of foot ``sw`` (0 left, 1 right) to beside the other foot (:meth:`_aim`);
+        ``recover``: a recovery step (to the capture point, any direction)."""
         self.kind[c] = CLOSING
+        self.recover[c] = recover
+        self.recoveries[c] += int(recover)
         self.swing[c] = sw
         self.t0[c] = self.w.t
         self.liftoff[c] = self._feet(c)[sw, :2]
@@ -353,9 +403,66 @@ class Standing:
         h = w.yaw_cmd[c]
         fwd = np.array([math.cos(h), math.sin(h)])
         xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - feet[st, 2]]))[0]
-        lead = float(np.clip((xi - feet[st, :2]) @ fwd - g.capture_ok, 0.0, g.step_max))
-        sign = np.array([1.0 if sw == 0 else -1.0])
-        self.target[c] = side_by_side(feet[st][None], np.array([h]), sign, g.stance_width)[0] + lead * fwd
+        rec = bool(self.recover[c])
+        lead = float(np.clip((xi - feet[st, :2]) @ fwd - g.capture_ok, -g.step_max if rec else 0.0, g.step_max))
+        side = 1.0 if sw == 0 else -1.0
+        width = g.stance_width
+        if rec:  # sideways out to the capture point
+            lat = np.array([-fwd[1], fwd[0]])
+            width = float(np.clip(side * ((xi - feet[st, :2]) @ lat) + g.recover_lat_extra, g.stance_width,
+                                  g.recover_width_max))
+        self.target[c] = side_by_side(feet[st][None], np.array([h]), np.array([side]), width)[0] + lead * fwd
+
+    def _rest_point(self, c: int) -> tuple[float, float]:
+        """(right foot's share, forward lead [m]) of the centre-of-mass target at character ``c``'s capture
+        point, held within the feet: share in ``rest_share_min`` .. 1 - it along the line between the feet,
+        lead within +-``rest_lead_max`` (where the body comes to rest by itself: less standing drift
+        than moving it on to the feet's middle)."""
+        w, g, d = self.w, self.g, self.w.data
+        feet = self._feet(c)
+        pel = w.idx[c].body["pelvis"]
+        com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
+        xi = capture_point(com[None, :2], g.rest_capture * comv[None, :2], np.array([com[2] - feet[:, 2].mean()]))[0]
+        u = feet[1, :2] - feet[0, :2]
+        a = float(np.clip((xi - feet[0, :2]) @ u / max(float(u @ u), 1e-4), g.rest_share_min, 1.0 - g.rest_share_min))
+        h = w.yaw_cmd[c]
+        lead = float(np.clip((xi - feet[0, :2] - a * u) @ np.array([math.cos(h), math.sin(h)]),
+                             -g.rest_lead_max, g.rest_lead_max))
+        return a, lead
+
+    def _lead_of_capture(self, c: int) -> float:
+        """How far [m] character ``c``'s capture point lies ahead of its stance foot's centre (heading)."""
+        w, d = self.w, self.w.data
+        st = int(w.stance[c])
+        foot = self._feet(c)[st]
+        pel = w.idx[c].body["pelvis"]
+        com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
+        h = w.yaw_cmd[c]
+        xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - foot[2]]))[0]
+        return float((xi - foot[:2]) @ np.array([math.cos(h), math.sin(h)]))
+
+    def _recovery_foot(self, c: int) -> int:
+        """The foot (0 left, 1 right) that catches character ``c``'s capture point where it has left the
+        feet's support rectangle by more than ``recover_margin``, else -1 (heading frame; the foot boxes'
+        half length and width from the model)."""
+        w, g, d = self.w, self.g, self.w.data
+        feet = self._feet(c)
+        pel = w.idx[c].body["pelvis"]
+        com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
+        h = w.yaw_cmd[c]
+        fwd = np.array([math.cos(h), math.sin(h)])
+        lat = np.array([-fwd[1], fwd[0]])
+        xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - feet[:, 2].mean()]))[0]
+        f = (feet[:, :2] - xi) @ fwd  # feet from the capture point
+        l = (feet[:, :2] - xi) @ lat
+        hl, hw = self.foot_half
+        ex_f = max(f.min() - hl, 0.0) - max(-f.max() - hl, 0.0)  # > 0: the capture point behind the feet
+        ex_l = max(l.min() - hw, 0.0) - max(-l.max() - hw, 0.0)  # > 0: right of the feet
+        if max(abs(ex_f), abs(ex_l)) <= g.recover_margin:
+            return -1
+        if abs(ex_l) > abs(ex_f):
+            return 1 if ex_l > 0 else 0  # the outer foot steps out
+        return int(np.argmax(f)) if ex_f > 0 else int(np.argmin(f))  # front foot back, rear foot forward
 
     def begin_standing(self, c: int) -> None:
         """Character ``c`` stands from the start (feet side by side)."""
@@ -365,12 +472,14 @@ class Standing:
         self.share0[c] = self.share1[c] = 0.5
         self.lead0[c] = self.lead1[c] = 0.0
         self.amp[c] = 0.0
+        self.knee_from[c] = self.g.knee
         self.w.mode[c] = STANDING
         self._servos_on(c)
 
     def request(self, walk) -> None:
         """Speed commands: ``walk`` (n,) bool, a walking speed is commanded."""
         self.walk[:] = walk
+        self.waited[np.asarray(walk, dtype=bool)] = 0
 
     def _begin_start(self, c: int) -> None:
         g = self.g
@@ -421,13 +530,21 @@ class Standing:
                     self.kind[c] = DOUBLE
                     self.t0[c] = t
                     self.swing[c] = -1
+                    self.recover[c] = False
+                    self.knee_from[c] = g.step_support_knee
                     # staggered: the weight onto the front foot, then the rear foot closes up
                     self.again[c] = abs(stagger) > g.stagger_max
                     front = sw if stagger > 0 else 1 - sw
-                    self.share0[c], self.share1[c] = float(1 - sw), (float(front) if self.again[c] else 0.5)
+                    self.share0[c], self.share1[c] = float(1 - sw), float(front)
+                    self.lead0[c] = self.lead1[c] = 0.0
+                    if not self.again[c]:  # the centre of mass comes to rest where its capture point is
+                        self.share1[c], self.lead1[c] = self._rest_point(c)
                     self.stopped_at[c] = t
                 else:
                     self._aim(c)
+            elif kind == DOUBLE and t - self.t0[c] >= g.recover_wait_s and (rf := self._recovery_foot(c)) >= 0:
+                self.again[c] = False
+                self._begin_closing(c, rf, recover=True)
             elif kind == DOUBLE and self.again[c] and t - self.t0[c] >= g.shift_s and self._slow(c):
                 self.again[c] = False
                 self._begin_closing(c, 1 - int(round(self.share1[c])))
@@ -486,6 +603,8 @@ class Standing:
         sub = np.empty((n, H, 3))
         gc = np.empty((n, H))
         jac = np.empty((n, 2, 3, 7))
+        knee = np.empty(n)
+        yaw_d = w.yaw_cmd[chars].copy()
         for k, c in enumerate(chars):
             idx, jnt = w.idx[c], w.jnt[c]
             pel = idx.body["pelvis"]
@@ -514,12 +633,17 @@ class Standing:
                 prog[k] = p
                 sm = float(smoothstep(p))
                 want[k] = self.liftoff[c] + (self.target[c] - self.liftoff[c]) * sm
+                knee[k] = g.step_support_knee
             else:
                 support[k] = (1.0 - a, a)
+                b = float(smoothstep((w.t - self.t0[c]) / max(g.knee_blend_s, 1e-6)))
+                knee[k] = self.knee_from[c] + (g.knee - self.knee_from[c]) * b
             h = w.yaw_cmd[c]
+            b = float(smoothstep((w.t - self.t_stop[c]) / max(g.yaw_blend_s, 1e-6)))
+            yaw_d[k] = self.yaw0[c] + wrap(h - self.yaw0[c]) * b
             com_target[k] = (1.0 - a) * feet[k, 0, :2] + a * feet[k, 1, :2] + lead * np.array([math.cos(h), math.sin(h)])
         return StandInputs(q, posture, R, com, comv, feet, feet_R, ankles, hips, w.yaw_cmd[chars].copy(), support, com_target,
-                           swing, want, self.target[chars].copy(), prog, axes, anchors, sub, gc, jac)
+                           swing, want, self.target[chars].copy(), prog, axes, anchors, sub, gc, jac, knee, yaw_d)
 
 
 __all__ = ["WALKING", "STOPPING", "STANDING", "STARTING", "MODE_NAMES", "DOUBLE", "CLOSING", "SHIFT",

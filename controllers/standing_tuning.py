@@ -31,7 +31,8 @@ SPACE: dict[str, tuple[float, float]] = {
     "stance_width": (0.15, 0.3), "step_s": (0.3, 0.7), "step_lift": (0.2, 1.0), "step_support_knee": (-0.6, 0.0),
     "step_track": (0.2, 1.0), "capture_ok": (-0.05, 0.1), "step_max": (0.2, 0.7), "stagger_max": (0.05, 0.3),
     "stop_sag": (0.5, 1.6), "stop_speed_scale": (0.0, 1.0), "close_speed": (0.03, 0.4), "shift_s": (0.2, 1.2),
-    "hip_gain": (0.0, 2.0),
+    "hip_gain": (0.0, 2.0), "recover_margin": (0.0, 0.08), "recover_lat_extra": (0.0, 0.1),
+    "knee_blend_s": (0.1, 1.0),
 }
 
 
