@@ -178,6 +178,9 @@ class PhysicsLimits:
     go_above: float = 0.5  # ... above which a stopped character sets off again (hysteresis)
     speed_rise_s: float = 1.0  # the speed factor's low pass when it rises (it falls at once) [s]
     stop_after_s: float = 1.0  # no stop before hold_s + this [s] (the start transient)
+    # a character that sets off again keeps the heading it stopped with for this long [s] (gait initiation
+    # straight ahead: a turn commanded into the first steps fell restarting walkers)
+    restart_hold_s: float = 1.5
     # walking (not stopped) never slower than the cadence floor's speed v_ref cadence_min^2: today's
     # gait fell at every speed command of 0.6 v_ref and below; slower than that means stop
     walk_speed_floor: bool = True
@@ -372,6 +375,7 @@ class PhysicsCrowd:
         self._walk_f = np.ones(n)  # ... low-passed over cadence_tau_s: the walking speed's factor
         self._yaw_sent = self.yaw0.copy()  # heading command last sent [rad]
         self._yaw_stop = self.yaw0.copy()  # heading held while stopped [rad]
+        self._go_time = np.full(n, -np.inf)  # when each character last set off from a stop [s]
         self._touch = {"ticks": 0, "pairs": set(), "min_dist": np.inf, "checks": 0}
         self.start = start
         self.v_ref = float(self.ref.speed_mps)
@@ -576,6 +580,7 @@ class PhysicsCrowd:
             stop |= ~self.nav.active & ~w.fell  # arrived: stand
             stop &= w.t >= lim.hold_s + lim.stop_after_s  # not in the start transient
             new = stop & ~self.stopped
+            self._go_time = np.where(self.stopped & ~stop, w.t, self._go_time)
             self._yaw_stop = np.where(new, self._yaw_sent, self._yaw_stop)  # heading held while stopped
             self.stopped = stop
             slow = np.ones(self.n)
@@ -603,7 +608,7 @@ class PhysicsCrowd:
                 self._walk_f += a * (self.speed_f - self._walk_f)
                 self._walk_f = np.where(self.stopped, self.speed_f, self._walk_f)  # sets off again at its factor
                 speed = np.where(self.stopped, 0.0, np.maximum(speed * self._walk_f, floor))
-                yaw = np.where(self.stopped, self._yaw_stop, yaw)
+                yaw = np.where(self.stopped | (w.t - self._go_time < lim.restart_hold_s), self._yaw_stop, yaw)
             self._yaw_sent = yaw
             w.set_command(yaw=yaw, speed=speed)
         return cad

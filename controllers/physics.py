@@ -130,6 +130,10 @@ class PhysicsWalker:
     come from its own phase (and a live CPG starts there).
     """
 
+    #: stops and stands on a speed-0 command wherever in the step cycle it comes (controllers/standing.py;
+    #: crowds send speed 0 where their kinematic characters wait: crowd_physics.walker_can_stand)
+    can_stand = True
+
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
                  poses: Sequence[Pose] | None = None, config: WalkerConfig = WalkerConfig(),
                  seed: int | None = 0, init_noise: float = 0.0, phase0=None,
@@ -435,6 +439,7 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         steer = self.steering
         steer.advance(self._tick[:, tk.PELVIS_YAW])
+        self.standing.observe()  # the direction of travel a stop stands in
         standing = self.mode.any()  # some character is not walking: the standing controller's transitions
         if standing:
             self.standing.transitions(np.flatnonzero(self.mode >= STANDING))

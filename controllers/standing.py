@@ -126,6 +126,8 @@ class StandingGains:
     start_share: float = 0.8
     start_lead_m: float = 0.03
     start_foot: float = 0.0  # first stance foot: 0 left, 1 right
+    travel_tau_s: float = 0.25  # low pass of the direction of travel (Standing.observe) [s]
+    start_settle_s: float = 0.4  # a start waits this long into the double support [s] and for close_speed
     # recovery step: in double support, once the capture point leaves the feet's support rectangle (heading
     # frame, the foot boxes' extent) by more than recover_margin, a step of the foot that can catch it (the
     # rear one forward, the front one back, the outer one sideways) to where it lands on the capture point
@@ -153,7 +155,7 @@ class StandingGains:
     # (Standing._rest_point; 0.5 and 0: the feet's middle)
     rest_share_min: float = 0.25
     rest_lead_max: float = 0.05  # [m]
-    rest_capture: float = 1.0  # the rest point: the centre of mass (0) ... its capture point (1)
+    rest_capture: float = 0.0  # the rest point: the centre of mass (0) ... its capture point (1)
 
 
 class StandInputs(NamedTuple):
@@ -349,12 +351,15 @@ class Standing:
         self.again = np.zeros(n, dtype=bool)  # a second closing step is due after the weight shift  # a walking speed is commanded
         self.amp = np.ones(n)  # the CPG's synthesis amplitude set by this controller
         self.stopped_at = np.full(n, np.nan)  # time the closing step's foot landed [s]
+        self._pelvis = None
         self.recover = np.zeros(n, dtype=bool)  # the present step is a recovery step
         self.knee_from = np.full(n, self.g.knee)  # support knee bend at the double support's start [rad]
         self.recoveries = np.zeros(n, dtype=int)  # recovery steps taken
         self.yaw0 = np.zeros(n)  # pelvis yaw at the stop [rad]
         self.t_stop = np.full(n, -1e9)  # time of the stop (the closing step's start) [s]
         self.waited = np.zeros(n, dtype=int)  # steps a stopping character has walked on (begin_stop)
+        self.vel_lp = np.zeros((n, 2))  # centre-of-mass velocity low-passed over travel_tau_s (observe) [m/s]
+        self.heading = np.full(n, np.nan)  # the standing frame's heading, fixed at the stop [rad] (nan: walking)
 
     # ------------------------------------------------------------------ transitions
     def share(self, c: int) -> tuple[float, float]:
@@ -364,6 +369,27 @@ class Standing:
         a = float(smoothstep((t - self.t0[c]) / max(span, 1e-6)))
         return self.share0[c] + (self.share1[c] - self.share0[c]) * a, self.lead0[c] + (self.lead1[c] - self.lead0[c]) * a
 
+    def observe(self) -> None:
+        """Every control tick (the walker calls it): the low-passed centre-of-mass velocity of every
+        character, whose direction is its direction of travel (the gait's sway and yaw swing averaged out;
+        under a heading command the walker walks off its commanded heading by a drift angle)."""
+        w = self.w
+        if self._pelvis is None:
+            self._pelvis = np.array([i.body["pelvis"] for i in w.idx])
+        a = min(1.0, w.dt / max(self.g.travel_tau_s, 1e-6))
+        self.vel_lp += a * (w.data.subtree_linvel[self._pelvis, :2] - self.vel_lp)
+
+    def heading_of(self, c: int) -> float:
+        """The heading [rad] of character ``c``'s standing frame: fixed at its stop (its direction of
+        travel then); else its direction of travel now (the pelvis's yaw when slower than 0.2 m/s)."""
+        if not np.isnan(self.heading[c]):
+            return float(self.heading[c])
+        v = self.vel_lp[c]
+        if math.hypot(v[0], v[1]) > 0.2:
+            return math.atan2(v[1], v[0])
+        R = self.w.data.xmat[self.w.idx[c].body["pelvis"]]
+        return math.atan2(R[3], R[0])
+
     def begin_stop(self, c: int) -> None:
         """A step of stopping character ``c`` has landed: the closing step of its rear foot where the capture
         point is within ``close_xi_max`` of the landed foot (else it walks on, at most ``close_wait_steps``)."""
@@ -371,6 +397,7 @@ class Standing:
             self.waited[c] += 1
             return
         self.waited[c] = 0
+        self.heading[c] = self.heading_of(c)
         self.w.mode[c] = STANDING
         self._servos_on(c)
         R = self.w.data.xmat[self.w.idx[c].body["pelvis"]]
@@ -400,7 +427,7 @@ class Standing:
         feet = self._feet(c)
         pel = w.idx[c].body["pelvis"]
         com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
-        h = w.yaw_cmd[c]
+        h = self.heading_of(c)
         fwd = np.array([math.cos(h), math.sin(h)])
         xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - feet[st, 2]]))[0]
         rec = bool(self.recover[c])
@@ -425,7 +452,7 @@ class Standing:
         xi = capture_point(com[None, :2], g.rest_capture * comv[None, :2], np.array([com[2] - feet[:, 2].mean()]))[0]
         u = feet[1, :2] - feet[0, :2]
         a = float(np.clip((xi - feet[0, :2]) @ u / max(float(u @ u), 1e-4), g.rest_share_min, 1.0 - g.rest_share_min))
-        h = w.yaw_cmd[c]
+        h = self.heading_of(c)
         lead = float(np.clip((xi - feet[0, :2] - a * u) @ np.array([math.cos(h), math.sin(h)]),
                              -g.rest_lead_max, g.rest_lead_max))
         return a, lead
@@ -437,7 +464,7 @@ class Standing:
         foot = self._feet(c)[st]
         pel = w.idx[c].body["pelvis"]
         com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
-        h = w.yaw_cmd[c]
+        h = self.heading_of(c)
         xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - foot[2]]))[0]
         return float((xi - foot[:2]) @ np.array([math.cos(h), math.sin(h)]))
 
@@ -449,7 +476,7 @@ class Standing:
         feet = self._feet(c)
         pel = w.idx[c].body["pelvis"]
         com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
-        h = w.yaw_cmd[c]
+        h = self.heading_of(c)
         fwd = np.array([math.cos(h), math.sin(h)])
         lat = np.array([-fwd[1], fwd[0]])
         xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - feet[:, 2].mean()]))[0]
@@ -468,11 +495,13 @@ class Standing:
         """Character ``c`` stands from the start (feet side by side)."""
         self.kind[c] = DOUBLE
         self.swing[c] = -1
-        self.t0[c] = self.w.t
+        self.t0[c] = self.w.t - self.g.start_settle_s  # at rest already: it may set off at once
         self.share0[c] = self.share1[c] = 0.5
         self.lead0[c] = self.lead1[c] = 0.0
         self.amp[c] = 0.0
         self.knee_from[c] = self.g.knee
+        R = self.w.data.xmat[self.w.idx[c].body["pelvis"]]
+        self.heading[c] = math.atan2(R[3], R[0])
         self.w.mode[c] = STANDING
         self._servos_on(c)
 
@@ -525,7 +554,7 @@ class Standing:
                 down = d.sensordata[w._touch_adr[c][("left", "right")[sw]]] > touch_n
                 if (down and prog > g.step_min_fraction) or prog > 1.5:
                     feet = self._feet(c)
-                    h = w.yaw_cmd[c]
+                    h = self.heading_of(c)
                     stagger = (feet[sw, :2] - feet[1 - sw, :2]) @ np.array([math.cos(h), math.sin(h)])
                     self.kind[c] = DOUBLE
                     self.t0[c] = t
@@ -548,7 +577,8 @@ class Standing:
             elif kind == DOUBLE and self.again[c] and t - self.t0[c] >= g.shift_s and self._slow(c):
                 self.again[c] = False
                 self._begin_closing(c, 1 - int(round(self.share1[c])))
-            elif mode == STANDING and self.walk[c] and not self.again[c]:
+            elif (mode == STANDING and self.walk[c] and not self.again[c] and t - self.t0[c] >= g.start_settle_s
+                  and self._slow(c)):  # sets off once settled (a start straight out of a closing step fell)
                 self._begin_start(c)
             elif mode == STARTING and not self.walk[c]:
                 a, lead = self.share(c)
@@ -560,6 +590,7 @@ class Standing:
                 self.amp[c] = 1.0
                 if self.live:
                     w.ref.cpg.set_amplitude(1.0, np.array([c]))
+                self.heading[c] = np.nan
                 w._resume_walking(c, int(g.start_foot))
 
     def tick(self, chars, q_live=None) -> np.ndarray:
@@ -604,7 +635,8 @@ class Standing:
         gc = np.empty((n, H))
         jac = np.empty((n, 2, 3, 7))
         knee = np.empty(n)
-        yaw_d = w.yaw_cmd[chars].copy()
+        heading = np.array([self.heading_of(c) for c in chars])
+        yaw_d = heading.copy()
         for k, c in enumerate(chars):
             idx, jnt = w.idx[c], w.jnt[c]
             pel = idx.body["pelvis"]
@@ -638,11 +670,11 @@ class Standing:
                 support[k] = (1.0 - a, a)
                 b = float(smoothstep((w.t - self.t0[c]) / max(g.knee_blend_s, 1e-6)))
                 knee[k] = self.knee_from[c] + (g.knee - self.knee_from[c]) * b
-            h = w.yaw_cmd[c]
+            h = heading[k]
             b = float(smoothstep((w.t - self.t_stop[c]) / max(g.yaw_blend_s, 1e-6)))
             yaw_d[k] = self.yaw0[c] + wrap(h - self.yaw0[c]) * b
             com_target[k] = (1.0 - a) * feet[k, 0, :2] + a * feet[k, 1, :2] + lead * np.array([math.cos(h), math.sin(h)])
-        return StandInputs(q, posture, R, com, comv, feet, feet_R, ankles, hips, w.yaw_cmd[chars].copy(), support, com_target,
+        return StandInputs(q, posture, R, com, comv, feet, feet_R, ankles, hips, heading, support, com_target,
                            swing, want, self.target[chars].copy(), prog, axes, anchors, sub, gc, jac, knee, yaw_d)
 
 

@@ -125,3 +125,75 @@ def test_play_starts_standing_on_request(capsys):
     assert out["start"] == "standing" and out["fell"] is False
     assert out["distance_m"] > 1.0  # set off from rest: weight shift, first step, walking
     assert cli.main(["play", "--robot", "servo_biped", "--physics", "--start", "standing"]) == 2  # humanoid only
+
+
+@pytest.mark.parametrize("t_stop", [6.0, 6.2, 6.4, 6.6, 6.8])
+def test_a_stop_commanded_anywhere_in_the_step_cycle_stands_and_walks_on(ref, t_stop):
+    """One step cycle of stop moments (right after a touch-down, mid-swing, waiting for touch-down, both
+    feet): each comes to a safe stand within the issue's 3 s and sets off again."""
+    w = PhysicsWalker(ref)
+    out = stop_and_restart(w, t_stop, 3.5, 2.5)
+    assert not out["fell"], out
+    assert out["stop_time_s"] is not None and out["stop_time_s"] <= 3.0, out
+    assert out["standing_drift_m"] <= 0.1, out
+    assert out["restart_distance_m"] >= 0.8, out  # [m] in 2.5 s, weight shift included
+    assert out["mode_at_end"] == "walking"
+
+
+def test_the_closing_step_waits_for_a_touch_down_the_landed_foot_can_brake(ref):
+    """close_xi_max < 0 rejects every touch-down: the walker walks close_wait_steps more steps in STOPPING
+    before its closing step (the gate is what picks the touch-down)."""
+    from dataclasses import replace
+
+    g = replace(StandingGains(), close_xi_max=-1.0, close_wait_steps=2)
+    w = PhysicsWalker(ref, standing_gains=g)
+    w.run(4.0)
+    w.set_command(speed=0.0)
+    steps, last = 0, int(w.stance[0])
+    while w.mode[0] == STOPPING and w.t < 8.0:
+        w.step()
+        if w.mode[0] == STOPPING and int(w.stance[0]) != last:
+            steps, last = steps + 1, int(w.stance[0])
+    assert w.mode[0] == STANDING
+    assert steps == 2  # touch-downs walked through before the one the closing step starts at
+    assert w.standing.waited[0] == 0
+
+
+def test_standing_frame_is_the_direction_of_travel_fixed_at_the_stop(ref):
+    w = PhysicsWalker(ref)
+    w.run(5.0)
+    v = w.standing.vel_lp[0]
+    assert np.hypot(*v) > 0.5  # walking: the low-passed velocity
+    assert abs(w.standing.heading_of(0) - np.arctan2(v[1], v[0])) < 1e-12
+    w.set_command(speed=0.0)
+    while w.mode[0] == STOPPING:
+        w.step()
+    h = w.standing.heading[0]
+    assert np.isfinite(h)
+    w.run(1.0)
+    assert w.standing.heading_of(0) == h  # fixed while standing
+
+
+def test_a_larger_push_in_stance_is_caught_by_a_recovery_step(ref):
+    w = PhysicsWalker(ref, start="standing")
+    pel = w.idx[0].body["pelvis"]
+    w.run(1.0)
+
+    def push(wk):  # 20 N s backward over 0.2 s: beyond the ankle strategy (the small push test: 10 N s)
+        wk.data.xfrc_applied[pel, :3] = (-100.0, 0.0, 0.0) if wk.t < 1.2 else 0.0
+
+    r = w.run(3.0, callback=push)
+    assert not r.fell[0]
+    assert w.standing.recoveries[0] >= 1
+    assert w.mode[0] == STANDING
+
+
+def test_bench_stop_at_several_moments(capsys):
+    assert cli.main(["bench", "stop", "--stop-at", "5.0", "5.3", "--stand", "3", "--restart", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_moments"] == 2 and [m["stop_at_s"] for m in out["moments"]] == [5.0, 5.3]
+    assert out["stayed_up"] == sum(not m["fell"] for m in out["moments"]) == 2
+    p = [m["step_progress_at_command"] for m in out["moments"]]
+    assert p[0] != p[1] and all(0.0 <= x <= 1.2 for x in p)
+    # 1 s of restart cannot meet restart_distance_m >= 5: the bounds are applied per moment
+    assert out["passed_moments"] == 0 and out["passed"] is False
