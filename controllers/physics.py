@@ -130,9 +130,11 @@ class PhysicsWalker:
     come from its own phase (and a live CPG starts there).
     """
 
-    #: stops and stands on a speed-0 command wherever in the step cycle it comes (controllers/standing.py;
-    #: crowds send speed 0 where their kinematic characters wait: crowd_physics.walker_can_stand)
-    can_stand = True
+    #: whether crowds send it speed 0 where their kinematic characters wait (crowd_physics.walker_can_stand).
+    #: False: a lone walker stops anywhere in the step cycle (bench stop --stop-at: 24 of 24 moments), but in
+    #: the crowds stands fell more walkers than the cadence floor (emotion_groups 7 of 12 against 0, folk_dance
+    #: 11 of 16 against 11); PhysicsLimits(stop="on") runs them with stops
+    can_stand = False
 
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
                  poses: Sequence[Pose] | None = None, config: WalkerConfig = WalkerConfig(),

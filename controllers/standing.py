@@ -4,17 +4,30 @@ The walker (:class:`synergait.controllers.physics.PhysicsWalker`) keeps one mode
 (:data:`WALKING`, :data:`STOPPING`, :data:`STANDING`, :data:`STARTING`); its walking tick serves
 ``WALKING`` and ``STOPPING``, this module the other two. The sequence:
 
-* ``set_command(speed=0)`` -> ``STOPPING``: the walking tick finishes the present step as a braking
-  step: for this character only, its desired speed is ``stop_speed_scale`` x the walking speed (0) and
-  its swing foot lands at least ``stop_sag`` x the inverted pendulum's capture step ahead of the COM
-  (its cadence, gains and every other walking character are unchanged).
-* At that touch-down -> ``STANDING``, closing step (:data:`CLOSING`): single support on the foot that
-  just landed; the centre of mass is braked over it by the ankle strategy, and the rear foot swings to
-  beside it (``stance_width`` apart across the heading, ahead by the capture point's lead beyond
-  ``capture_ok``). At its touch-down -> double support (:data:`DOUBLE`): the centre-of-mass target
-  moves to the middle of the feet over ``shift_s`` (with the feet more than ``stagger_max`` apart along
-  the heading, onto the front foot, and the rear one closes up in a second step).
-* ``set_command(speed>0)`` from standing -> ``STARTING`` (:data:`SHIFT`): the centre-of-mass target
+* ``set_command(speed=0)`` -> ``STOPPING``: the walking tick walks on unchanged (``stop_speed_scale``
+  1, ``stop_sag`` 0: the stopping step is an ordinary walking step, so the closing step starts from the
+  gait's own touch-down state whenever the command came: mid-swing, right after a touch-down or in
+  double support). Braking the step in progress (desired speed 0, a capture-point landing) made the
+  state at the closing step depend on the moment of the command: 5 of 24 stop moments stood.
+* At a touch-down whose capture point lies within ``close_xi_max`` ahead of the landed foot's centre
+  (that foot can brake the body alone; else one more walking step, at most ``close_wait_steps``) ->
+  ``STANDING``, closing step (:data:`CLOSING`): single support on the foot that just landed; the centre
+  of mass is braked over it by the ankle strategy, and the rear foot swings to beside it
+  (``stance_width`` apart across the heading, ahead by the capture point's lead beyond ``capture_ok``).
+  The standing frame's heading is the direction of travel at the stop (:meth:`Standing.observe`: the
+  centre-of-mass velocity low-passed over ``travel_tau_s``; under heading commands the walker walks off
+  its command by a drift angle), fixed while standing; the pelvis yaw target goes from its yaw at the
+  stop to it over ``yaw_blend_s``, the support hips' yaw offset clamped to ``yaw_max`` (a support foot
+  twisted off its grip spun on the floor). At its touch-down -> double support (:data:`DOUBLE`): the
+  centre-of-mass target moves over ``shift_s`` to the rest point (:meth:`Standing._rest_point`, the
+  centre of mass held within the feet), the support knees from ``step_support_knee`` to ``knee`` over
+  ``knee_blend_s`` (with the feet more than ``stagger_max`` apart along the heading, onto the front
+  foot, and the rear one closes up in a second step).
+* Recovery step: in double support, a capture point beyond the feet's support rectangle by
+  ``recover_margin`` starts a step of the foot that can catch it (rear foot forward, front foot back,
+  outer foot sideways) onto it (:meth:`Standing._recovery_foot`), then double support again.
+* ``set_command(speed>0)`` from standing (settled: ``start_settle_s`` into double support and slower
+  than ``close_speed``) -> ``STARTING`` (:data:`SHIFT`): the centre-of-mass target
   moves over the first stance foot (and ``start_lead_m`` ahead of it) over ``start_shift_s``, the
   weight shift of gait initiation; then the walking tick takes over with that foot in stance, its
   phase at the foot's strike (the first step of the other foot).
@@ -75,7 +88,8 @@ class StandingGains:
     # values: `python -m synergait.controllers.standing_tuning --evals 120 --stops 5 7.3 10 --workers 2`, then
     # `--evals 80 --drift-weight 2 --sigma 0.05` and `--evals 96 --stops 3 4.5 6 7.3 8.6 10 11.3 12.6
     # --drift-weight 2 --sigma 0.08`, each from the previous best, on the shipped walking gains
-    # (docs/tuning/standing-gains-stand3.json, -stand4.json); the rest hand-set
+    # (docs/tuning/standing-gains-stand3.json, -stand4.json); the rest hand-set (stop_sag, stop_speed_scale and
+    # the gains from yaw_blend_s on: by the touch-down scan and the 24 stop moments of the standing branch)
     stop_speed_mps: float = 0.05  # a speed command at or below this stops the walker [m/s]
     knee: float = -0.2949  # support knee angle when standing [rad] (negative is flexion)
     pelvis_pitch: float = -0.2  # pelvis pitch target [rad] (forward positive)
@@ -113,10 +127,11 @@ class StandingGains:
     step_max: float = 0.4944  # [m]
     stagger_max: float = 0.3  # [m]
     # the stopping step (the walking tick's last) lands this x the inverted pendulum's capture step
-    # v sqrt(h/g + v^2/(4 g^2)) ahead of the COM (at least where the walking placement puts it)
+    # v sqrt(h/g + v^2/(4 g^2)) ahead of the COM (at least where the walking placement puts it); 0: off
     stop_sag: float = 0.0
-    # the stopping step's desired speed in the walking tick's feedback, x the walking speed (0: it brakes;
-    # at 1 the longer stopping step sped the walker up to 1.5 m/s before it landed)
+    # the stopping step's desired speed in the walking tick's feedback, x the walking speed; 1: an ordinary
+    # walking step (with 0 and stop_sag 0.96, a braking step, 5 of 24 stop moments stood: its state at the
+    # closing step depended on when the command came, mid-swing braking changed the foot's target late)
     stop_speed_scale: float = 1.0
     close_speed: float = 0.1801  # a closing step starts once the COM is slower than this [m/s]
     fade_s: float = 0.6  # the CPG's synthesis amplitude fades out (stop) or in (start) over this [s]
