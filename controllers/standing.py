@@ -94,8 +94,8 @@ class StandingGains:
     knee: float = -0.2949  # support knee angle when standing [rad] (negative is flexion)
     pelvis_pitch: float = -0.2  # pelvis pitch target [rad] (forward positive)
     # ankle strategy: ankle servo target offset per metre of COM error and per m/s of COM velocity
-    ankle_kp_sag: float = 4.112  # [rad/m]
-    ankle_kd_sag: float = 1.849  # [rad s/m]
+    ankle_kp_sag: float = 6.0  # [rad/m] (4.112 tuned before the standing branch: drift up to 0.09 m)
+    ankle_kd_sag: float = 2.0  # [rad s/m] (1.849)
     ankle_kp_lat: float = 3.61
     ankle_kd_lat: float = 1.029
     ankle_max: float = 0.3287  # clamp of the ankle offset [rad]

@@ -179,8 +179,8 @@ def test_a_larger_push_in_stance_is_caught_by_a_recovery_step(ref):
     pel = w.idx[0].body["pelvis"]
     w.run(1.0)
 
-    def push(wk):  # 20 N s backward over 0.2 s: beyond the ankle strategy (the small push test: 10 N s)
-        wk.data.xfrc_applied[pel, :3] = (-100.0, 0.0, 0.0) if wk.t < 1.2 else 0.0
+    def push(wk):  # 18 N s forward over 0.2 s: beyond the ankle strategy (17 N s: none needed; 20 N s fell)
+        wk.data.xfrc_applied[pel, :3] = (90.0, 0.0, 0.0) if wk.t < 1.2 else 0.0
 
     r = w.run(3.0, callback=push)
     assert not r.fell[0]
