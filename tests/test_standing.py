@@ -197,3 +197,14 @@ def test_bench_stop_at_several_moments(capsys):
     assert p[0] != p[1] and all(0.0 <= x <= 1.2 for x in p)
     # 1 s of restart cannot meet restart_distance_m >= 5: the bounds are applied per moment
     assert out["passed_moments"] == 0 and out["passed"] is False
+
+
+def test_standing_tuner_space_names_standing_gains():
+    from dataclasses import fields
+
+    from synergait.controllers.standing_tuning import SPACE
+
+    names = {f.name for f in fields(StandingGains)}
+    assert set(SPACE) <= names, set(SPACE) - names
+    assert {"recover_margin", "recover_lat_extra", "knee_blend_s"} <= set(SPACE)
+    assert all(lo < hi for lo, hi in SPACE.values())
