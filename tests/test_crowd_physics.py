@@ -353,3 +353,18 @@ def test_crowd_json_says_the_bodies_collide(capsys):
     assert m["body_contact"] is True and m["characters"] == 16
     assert set(m["body_contacts"]) >= {"pairs_touched", "contact_time_s", "max_penetration_m", "first_contact_s"}
     assert m["stops"]["speed_zero"] is cp.walker_can_stand(PhysicsWalker(CPGReference(styles=("walk",))))
+
+
+def test_crowd_seeds_passes_the_stop_limit(capsys, tmp_path):
+    import json
+
+    from synergait import cli
+
+    out = tmp_path / "runs.jsonl"
+    assert cli.main(["bench", "crowd_seeds", "--scenario", "emotion_groups", "--seeds", "0", "--seconds", "0.5",
+                     "--workers", "0", "--stop", "on", "--out", str(out), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["stop"] == "on"
+    rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
+    m = [row["metrics"] for row in rows if "metrics" in row][0]
+    assert m["physics_limits"]["stop"] == "on" and m["stops"]["speed_zero"] is True

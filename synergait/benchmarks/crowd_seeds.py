@@ -12,7 +12,9 @@ with columns, else None), ``min_separation_m`` (smallest over the seeds), ``body
 (every run had contacts between the characters' bodies), ``body_pairs_touched_max``,
 ``realtime_factor_min`` (worst seed; run ``--workers 0`` for timings that are not shared with
 other seeds' runs on the same cores) and ``passed`` (all four: fallen 0, collisions 0, body contact,
-real-time factor >= 1); ``per_seed`` holds each seed's figures.
+real-time factor >= 1); ``per_seed`` holds each seed's figures. ``--stop`` sets the physics limit
+``PhysicsLimits.stop`` (``auto``: speed 0 where the kinematic characters wait when the walker can stand;
+``on``: always; ``off``: never), reported as ``stop``.
 Engine options as for every sweep: ``--workers`` (Ray, default this machine's CPUs; 0 in this
 process), ``--address``, ``--out FILE.jsonl`` and ``--resume``.
 """
@@ -36,6 +38,8 @@ def add_arguments(p) -> None:
     p.add_argument("--scenario", type=ct.named_or_file(_scenario_path, "scenario"), default="lockstep", help="shipped scenario name or .toml path (default: %(default)s)")
     p.add_argument("--seeds", type=ct.seed, nargs="+", default=[0, 1, 2, 3], help="start seeds (default: %(default)s)")
     p.add_argument("--seconds", type=ct.seconds(0.5), default=10.0, help="duration of each run [s] (default: %(default)s)")
+    p.add_argument("--stop", choices=("auto", "on", "off"), default="auto",
+                   help="physics limit stop: speed 0 where the kinematic characters wait (default: %(default)s)")
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-seed runs")
 
 
@@ -61,13 +65,17 @@ class CrowdRun:
 
     scenario: str
     seconds: float
+    stop: str = "auto"
 
     def __call__(self, params, seed):
         from synergait.controllers import crowd_physics
         from synergait.controllers import scenarios as sc
 
+        from dataclasses import replace
+
         cfg = sc.load_scenario(self.scenario).changed(seed=int(seed))
-        m = crowd_physics.run_crowd(cfg, seconds=self.seconds, progress=False)
+        limits = replace(crowd_physics.PhysicsLimits(), stop=self.stop)
+        m = crowd_physics.run_crowd(cfg, seconds=self.seconds, progress=False, limits=limits)
         standing = 1.0 - m["fallen"] / max(m["characters"], 1)
         out = _untimed(m)
         out["timing"] = {k: m[k] for k in TIMING_KEYS if k in m}
@@ -85,8 +93,9 @@ def run(args) -> dict:
     from synergait.controllers import scenarios as sc
 
     cfg = sc.load_scenario(args.scenario)
-    tasks = [sweeps.Task(int(s), {"scenario": cfg.name, "seconds": args.seconds}, int(s)) for s in args.seeds]
-    rows, info = sweeps.run_tasks(CrowdRun(str(args.scenario), float(args.seconds)), tasks, args,
+    tasks = [sweeps.Task(int(s), {"scenario": cfg.name, "seconds": args.seconds, "stop": args.stop}, int(s))
+             for s in args.seeds]
+    rows, info = sweeps.run_tasks(CrowdRun(str(args.scenario), float(args.seconds), args.stop), tasks, args,
                                   desc=f"crowd {cfg.name}")
     per_seed = {}
     for s, r in zip(args.seeds, rows.values()):
@@ -106,7 +115,7 @@ def run(args) -> dict:
         v = [p[key] for p in P if p[key] is not None]
         return f(v) if v else None
 
-    out = {"scenario": cfg.name, "kind": cfg.kind, "seconds": args.seconds, "seeds": list(args.seeds),
+    out = {"scenario": cfg.name, "kind": cfg.kind, "seconds": args.seconds, "stop": args.stop, "seeds": list(args.seeds),
            "characters": next(iter(rows.values()))["metrics"]["characters"],
            "all_standing_runs": int(sum(r["metrics"]["all_standing"] for r in rows.values())),
            "standing_fraction_mean": float(scores.mean()), "standing_fraction_min": float(scores.min()),
