@@ -804,9 +804,10 @@ def walker_can_stand(walker) -> bool:
     (``PhysicsWalker.can_stand``, absent: False). Explicit, not "has a standing controller": with
     the standing branch at 6b6f143 merged, stop = "on" felled 12 of 12 emotion-group walkers and 16 of 16
     folk dancers (stops early in a walk fell: a stop 4 s after the start fell at 6.2 s, at 10 s it
-    stood), against 5 and 7 with the cadence floor. With the stops of the standing branch at c3eeb10 (24 of 24
-    stop moments of a lone walker stand) stop = "on" felled 7 of 12 emotion-group walkers (0 with the cadence
-    floor) and 11 of 16 folk dancers (11), with this branch's synergy model and walking gains."""
+    stood), against 5 and 7 with the cadence floor. With the stops of the standing branch (24 of 24
+    stop moments of a lone walker stand) stop = "on" felled 5 / 8 / 7 of 12 emotion-group walkers over start
+    seeds 0 / 1 / 2 (0 / 1 / 6 with the cadence floor) and 14 / 8 / 13 of 16 folk dancers (11 / 7 / 11):
+    bench crowd_seeds --seeds 0 1 2 --stop on / auto, the full scenario durations."""
     return bool(getattr(walker, "can_stand", False))
 
 

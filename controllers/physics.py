@@ -132,8 +132,9 @@ class PhysicsWalker:
 
     #: whether crowds send it speed 0 where their kinematic characters wait (crowd_physics.walker_can_stand).
     #: False: a lone walker stops anywhere in the step cycle (bench stop --stop-at: 24 of 24 moments), but in
-    #: the crowds stands fell more walkers than the cadence floor (emotion_groups 7 of 12 against 0, folk_dance
-    #: 11 of 16 against 11); PhysicsLimits(stop="on") runs them with stops
+    #: the crowds stands fell more walkers than the cadence floor (bench crowd_seeds, seeds 0 1 2, --stop on
+    #: against auto: emotion_groups 5 / 8 / 7 of 12 fell against 0 / 1 / 6, folk_dance 14 / 8 / 13 of 16
+    #: against 11 / 7 / 11); PhysicsLimits(stop="on") (crowd_seeds --stop on) runs them with stops
     can_stand = False
 
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
