@@ -182,6 +182,13 @@ class PhysicsWalker:
     come from its own phase (and a live CPG starts there).
     """
 
+    #: whether crowds send it speed 0 where their kinematic characters wait (crowd_physics.walker_can_stand).
+    #: False: a lone walker stops anywhere in the step cycle (bench stop --stop-at: 24 of 24 moments), but in
+    #: the crowds stands fell more walkers than the cadence floor (bench crowd_seeds, seeds 0 1 2, --stop on
+    #: against auto: emotion_groups 5 / 8 / 7 of 12 fell against 0 / 1 / 6, folk_dance 14 / 8 / 13 of 16
+    #: against 11 / 7 / 11); PhysicsLimits(stop="on") (crowd_seeds --stop on) runs them with stops
+    can_stand = False
+
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
                  poses: Sequence[Pose] | None = None, config: WalkerConfig = WalkerConfig(),
                  seed: int | None = 0, init_noise: float = 0.0, phase0=None,
@@ -532,6 +539,7 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         steer = self.steering
         steer.advance(self._tick[:, tk.PELVIS_YAW])
+        self.standing.observe()  # the direction of travel a stop stands in
         if steer.due():  # the outer loops (slow): every config.outer_every ticks
             steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING)
             if cfg.speed_loop_kp or cfg.speed_loop_ki:
