@@ -36,9 +36,11 @@ REFIT_PERIOD_S = (0.9, 1.4)
 #: the refitted style's targets, pelvis attitude and start velocity are blended in hinge space with the
 #: shipped ``walk`` style's limit cycle (shifted onto the refitted style's foot strikes) at this weight of
 #: the home style for a clip inside REFIT_PERIOD_S, more for a clip whose cadence was clamped
-#: (:func:`refit_home_weight`); the clip's cadence, speed, strike timing and up to 25 % of its pose stay
+#: (:func:`refit_home_weight`); the clip's cadence, speed, strike timing and up to 20 % of its pose stay.
+#: 0.8 with the session-6 gains (nm2-e48): 18 of 18 30 s rollouts of the six outside walks stand (seed 0 and
+#: two seeds with 0.05 rad/s init noise); at 0.75 zombie_walk fell at 8.7 s (seed 0)
 REFIT_HOME_STYLE = "walk"
-REFIT_HOME_WEIGHT = 0.75
+REFIT_HOME_WEIGHT = 0.8
 #: a refitted style starts this many cycles after its right foot's strike (the shipped walk starts there:
 #: strike 0.94, start phase 0), not at the clip's frame 0, which may lie just before a touch-down
 START_AFTER_STRIKE = 0.06
@@ -362,7 +364,7 @@ def refit_home_weight(clip_period_s: float, period_s: float) -> float:
     ``clip_period_s`` [s]: ``1 - (1 - REFIT_HOME_WEIGHT) min(f, 1 / f)``, f = clip_period_s / period_s.
     The clip's share shrinks as 1 / f when its cycle is played f times faster (or slower), so that the
     joint velocities of the clip's share stay at most those of the clip itself (stealthy_walk, f = 2.86:
-    0.91; zombie_walk, f = 1.2: 0.79; a clip inside REFIT_PERIOD_S: REFIT_HOME_WEIGHT)."""
+    0.93; zombie_walk, f = 1.2: 0.83; a clip inside REFIT_PERIOD_S: REFIT_HOME_WEIGHT)."""
     f = float(clip_period_s) / float(period_s)
     return 1.0 - (1.0 - REFIT_HOME_WEIGHT) * min(f, 1.0 / f)
 

@@ -61,7 +61,7 @@ def register(sub) -> None:
                         "off at once (weight shift onto the left foot, then the first step)")
     p.add_argument("--clip-share", type=ct.real(0.0, 1.0, lo_open=True), default=None,
                    help="physics, a clip file that is not a style of the model: the share of its own pose the walker "
-                        "plays, the rest the shipped walk (default: automatic, 0.25 for a clip whose cycle lasts "
+                        "plays, the rest the shipped walk (default: automatic, 0.2 for a clip whose cycle lasts "
                         "0.9-1.4 s, less when its cadence is clamped; 1: the clip alone, which the shipped gains "
                         "may not balance)")
     p.add_argument("--viewer", action="store_true", help="open the interactive MuJoCo viewer")
