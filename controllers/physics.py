@@ -539,8 +539,8 @@ class PhysicsWalker:
         mujoco.mj_subtreeVel(m, d)
         steer = self.steering
         steer.advance(self._tick[:, tk.PELVIS_YAW])
-        self.standing.observe()  # the direction of travel a stop stands in
         if steer.due():  # the outer loops (slow): every config.outer_every ticks
+            self.standing.observe(cfg.outer_every * self.dt)  # the direction of travel a stop stands in
             steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING)
             if cfg.speed_loop_kp or cfg.speed_loop_ki:
                 self._speed_loop(steer.travel_speed)

@@ -384,14 +384,15 @@ class Standing:
         a = float(smoothstep((t - self.t0[c]) / max(span, 1e-6)))
         return self.share0[c] + (self.share1[c] - self.share0[c]) * a, self.lead0[c] + (self.lead1[c] - self.lead0[c]) * a
 
-    def observe(self) -> None:
-        """Every control tick (the walker calls it): the low-passed centre-of-mass velocity of every
-        character, whose direction is its direction of travel (the gait's sway and yaw swing averaged out;
-        under a heading command the walker walks off its commanded heading by a drift angle)."""
+    def observe(self, dt: float | None = None) -> None:
+        """Every ``dt`` [s] (default one control tick; the walker calls it with its outer loops, every
+        ``WalkerConfig.outer_every`` ticks): the low-passed centre-of-mass velocity of every character, whose
+        direction is its direction of travel (the gait's sway and yaw swing averaged out; under a heading
+        command the walker walks off its commanded heading by a drift angle)."""
         w = self.w
         if self._pelvis is None:
             self._pelvis = np.array([i.body["pelvis"] for i in w.idx])
-        a = min(1.0, w.dt / max(self.g.travel_tau_s, 1e-6))
+        a = min(1.0, (w.dt if dt is None else dt) / max(self.g.travel_tau_s, 1e-6))
         self.vel_lp += a * (w.data.subtree_linvel[self._pelvis, :2] - self.vel_lp)
 
     def heading_of(self, c: int) -> float:
