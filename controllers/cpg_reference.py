@@ -20,7 +20,7 @@ from synergait.learning import mocap
 from synergait.learning.synergy_model import SynergyModel
 
 from .cpg import SynergyCPG
-from .reference import ClipReference, GaitReference, GaitReferenceError, _table_lookup, strike_alignment
+from .reference import ClipReference, GaitReference, GaitReferenceError, table_lookup, strike_alignment
 
 # How a refitted style (a looping clip from outside the shipped set) is fed to the physics walker, whose one
 # gain set was tuned on the shipped styles (cycles of 1.23-1.27 s, the shipped walk's leg pattern). Measured
@@ -154,7 +154,7 @@ class CPGReference(GaitReference):
         self._qd = (1.0 - weight) * self._qd + weight * hqd
         n_feat = self._features.shape[0] - 1
         fgrid = np.arange(n_feat + 1) / n_feat
-        self._features = (1.0 - weight) * self._features + weight * _table_lookup(other._features, fgrid - shift)
+        self._features = (1.0 - weight) * self._features + weight * table_lookup(other._features, fgrid - shift)
         self.home, self.home_weight = home, weight
         self._home_ref, self._home_shift = other, float(shift)
 
@@ -187,7 +187,7 @@ class CPGReference(GaitReference):
         """The CPG's own limit cycle at ``phase`` (before any home blend; the live CPG's states)."""
         if self.home is None:
             return self.sample(phase)[0]
-        return _table_lookup(self._q_own, phase)
+        return table_lookup(self._q_own, phase)
 
     def features(self, phase: float) -> np.ndarray:
         """The walker's per-tick row (see ClipReference.features): the CPG's limit-cycle targets in
@@ -277,8 +277,8 @@ class CPGReference(GaitReference):
             q, qd, p = self._qa + f * self._dq, self._qd_live, (self._pa + f * self._dp) % 1.0
         if self.home is not None:  # hinge-space blend with the home style's cycle at the same phase
             a = self.home_weight
-            q = (1.0 - a) * q + a * _table_lookup(self._q_home, p)
-            qd = (1.0 - a) * qd + a * _table_lookup(self._qd_home, p)
+            q = (1.0 - a) * q + a * table_lookup(self._q_home, p)
+            qd = (1.0 - a) * qd + a * table_lookup(self._qd_home, p)
         if self._any_held:  # frozen characters keep the pose and phase they were held at
             held = self._held
             q, qd, p = q.copy(), qd.copy(), p.copy()

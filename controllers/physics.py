@@ -109,7 +109,7 @@ class WalkerConfig:
     # travel-direction feedback under a heading command (controllers/steering.py, Steering.track): the
     # body walks off its heading frame (a steady drift per style and cadence, a lag in turns), so the
     # frame is turned by a PI on (rate-limited heading - COM travel direction over a gait cycle)
-    # (bench steer with the shipped gains: heading_rmse_deg 25.3 -> about 8-10; more kp or ki: falls or worse)
+    # (bench steer with the session-5 gains: heading_rmse_deg 25.3 -> about 8-10; more kp or ki: falls or worse)
     outer_every: int = 5  # the outer loops (travel, speed) update every this many control ticks (their numpy work)
     travel_kp: float = 0.0  # [rad/rad]
     travel_ki: float = 0.2  # [1/s]
@@ -129,7 +129,7 @@ class WalkerConfig:
     # timing barely follow the command), so the desired speed sent to the CPG's cadence and the balance
     # feedback is speed_cmd x (1 + s), s a PI on the relative error (speed_cmd - travel speed over a gait
     # cycle) / speed_cmd, clamped to [speed_loop_min, speed_loop_max] and quantised to speed_loop_step
-    # (shipped gains: bench speed max_ratio_error 0.32 -> 0.16, bench steer speed_ratio_error 0.14 -> 0.09;
+    # (session-5 gains: bench speed max_ratio_error 0.32 -> 0.16, bench steer speed_ratio_error 0.14 -> 0.09;
     # 1.4x saturates at speed_loop_max: 1.0 gave 0.13 but bench steer fell at 59.8 s with init_noise 0.05
     # seed 1 (0.7 walked it), 1.3 and 1.6 fell at 1.4x after about 9-10 s)
     speed_loop_kp: float = 1.0
@@ -184,9 +184,9 @@ class PhysicsWalker:
 
     #: whether crowds send it speed 0 where their kinematic characters wait (crowd_physics.walker_can_stand).
     #: False: a lone walker stops anywhere in the step cycle (bench stop --stop-at: 24 of 24 moments), but in
-    #: the crowds stands fell more walkers than the cadence floor (bench crowd_seeds, seeds 0 1 2, --stop on
-    #: against auto: emotion_groups 5 / 8 / 7 of 12 fell against 0 / 1 / 6, folk_dance 14 / 8 / 13 of 16
-    #: against 11 / 7 / 11); PhysicsLimits(stop="on") (crowd_seeds --stop on) runs them with stops
+    #: the crowds stands fell more walkers than the cadence floor (bench crowd_seeds --scenario emotion_groups
+    #: --seeds 0 1 2, shipped gains: --stop on 8 / 6 / 9 of 12 fell against 6 / 4 / 4 with auto; the support
+    #: foot spins in closing steps near others); PhysicsLimits(stop="on") (crowd_seeds --stop on) runs them
     can_stand = False
 
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,

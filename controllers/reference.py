@@ -148,7 +148,7 @@ def capabilities(ref) -> ReferenceCaps:
                          path_speed_mps=float(getattr(ref, "path_speed_mps", getattr(ref, "speed_mps", 1.0))), yaw_rate=float(getattr(ref, "yaw_rate", 0.0)))
 
 
-def _table_lookup(table: np.ndarray, phase):
+def table_lookup(table: np.ndarray, phase):
     """Linear interpolation in a periodic table (N+1, ...) sampled at phases k/N."""
     n = table.shape[0] - 1
     p = np.mod(np.asarray(phase, dtype=float), 1.0) * n
@@ -202,7 +202,7 @@ class ClipReference(GaitReference):
         self._root_vel = vspline(grid)  # (N+1, 3)
         self.strike_phase = self._find_strikes()
         com_tab = np.concatenate([self._com_off[:, 0], self._com_off[:, 1], self._com_vel], axis=1)  # (201, 6)
-        com_fine = _table_lookup(com_tab, grid)  # onto the fine grid
+        com_fine = table_lookup(com_tab, grid)  # onto the fine grid
         self._features = np.concatenate([self._q, self._tilt, com_fine], axis=1)  # (N+1, H + 9)
         self.speed_mps = clip.mean_speed
         self.path_speed_mps = clip.path_speed
@@ -211,7 +211,7 @@ class ClipReference(GaitReference):
         self.yaw_rate = rate if abs(rate) >= TURN_DEADBAND else 0.0
 
     def sample(self, phase):
-        return _table_lookup(self._q, phase), _table_lookup(self._qd, phase)
+        return table_lookup(self._q, phase), table_lookup(self._qd, phase)
 
     def features(self, phase: float) -> np.ndarray:
         """Everything the controller reads per tick in one lookup (scalar ``phase``): a row
@@ -226,24 +226,24 @@ class ClipReference(GaitReference):
         return tab[i] + f * (tab[i + 1] - tab[i])
 
     def root_tilt(self, phase):
-        t = _table_lookup(self._tilt, phase)
+        t = table_lookup(self._tilt, phase)
         return t[..., 0], t[..., 1]
 
     def root_yaw(self, phase):
         """Pelvis yaw about the heading [rad] (the clip's yaw oscillation, trend removed)."""
-        return _table_lookup(self._tilt, phase)[..., 2]
+        return table_lookup(self._tilt, phase)[..., 2]
 
     def root_velocity(self, phase):
         """Root velocity (forward, left, up) [m/s] in the heading frame at ``phase``."""
-        return _table_lookup(self._root_vel, phase)
+        return table_lookup(self._root_vel, phase)
 
     def com_offset(self, phase, side: int):
         """Reference COM offset (forward, left) [m] from the ``side`` ankle (0 left, 1 right)."""
-        return _table_lookup(self._com_off[:, side], phase)
+        return table_lookup(self._com_off[:, side], phase)
 
     def com_velocity(self, phase):
         """Reference COM velocity (forward, left) [m/s] in the heading frame."""
-        return _table_lookup(self._com_vel, phase)
+        return table_lookup(self._com_vel, phase)
 
     def _find_strikes(self) -> dict:
         """Phase of each foot's touch-down in the clip: the foot sole's lowest-height onset, found by

@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - the one place that turns errors into messages
         if debug:
             raise
-        code = 2 if isinstance(exc, UsageError) else 1
+        code = 2 if isinstance(exc, UsageError) else int(getattr(exc, "exit_code", 1))
         if isinstance(exc, (SynergaitError, OSError, *_package_roots())):
             print(f"synergait: error: {_message(exc)}", file=sys.stderr)
         else:

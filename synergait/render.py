@@ -47,7 +47,10 @@ def _umask() -> int:
 
 
 class RenderError(SynergaitError, RuntimeError):
-    """Rendering cannot start (no GL backend, no ffmpeg, no display); the message says what to install."""
+    """Rendering cannot start (no GL backend, no ffmpeg, no display); the message says what to install.
+    The CLI exits with ``exit_code`` (2: the requested --video / --viewer cannot be served here)."""
+
+    exit_code = 2
 
 
 @functools.lru_cache(maxsize=None)

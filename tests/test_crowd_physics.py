@@ -248,7 +248,9 @@ def test_small_physics_soldiers_couple_distance_to_speed_and_stay_up():
 def test_viewer_without_display_is_refused_before_running(capsys, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    assert _cli(["lockstep", "--physics", "--viewer", "--seconds", "1"]) == 2
+    from synergait import cli
+
+    assert cli.main(["crowd", "lockstep", "--physics", "--viewer", "--seconds", "1"]) == 2  # RenderError -> 2
     assert "--viewer needs a display" in capsys.readouterr().err
     assert not os.environ.get("DISPLAY")
 

@@ -93,13 +93,9 @@ def _print_text(m: dict) -> None:
 def run(args) -> int:
     _fill_defaults(args)  # when called without the CLI's check_args
     if args.video or args.viewer:  # before mujoco is imported: the GL backend is chosen at import
-        from synergait.render import RenderError, prepare
+        from synergait.render import prepare
 
-        try:
-            prepare(viewer=args.viewer)
-        except RenderError as exc:
-            print(f"synergait crowd: error: {exc}", file=sys.stderr)
-            return 2
+        prepare(viewer=args.viewer)  # RenderError: the CLI exits 2 with its message
     from synergait.controllers import scenarios as sc
 
     if args.list:
@@ -123,12 +119,12 @@ def run(args) -> int:
                          f"dt = {cfg.dt:g} s")
     if args.physics:
         from synergait.controllers import crowd_physics as cp
-        from synergait.render import RenderError, parse_size
+        from synergait.render import parse_size
 
         try:
             metrics = cp.run_crowd(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video,
                                    progress=True, fps=args.fps, size=parse_size(args.size))
-        except (cp.PhysicsCrowdError, cp.ViewerError, RenderError) as exc:
+        except (cp.PhysicsCrowdError, cp.ViewerError) as exc:
             print(f"synergait crowd: error: {exc}", file=sys.stderr)
             return 2
         except sc.ScenarioError as exc:
@@ -139,16 +135,12 @@ def run(args) -> int:
     record = bool(args.video or args.viewer)
     res = sc.run_scenario(cfg, seconds=args.seconds, record=record)
     if args.video or args.viewer:
-        from synergait.render import RenderError, parse_size, scenario_video, scenario_viewer
+        from synergait.render import parse_size, scenario_video, scenario_viewer
 
-        try:
-            if args.video:
-                res.metrics["video"] = scenario_video(res, args.video, fps=args.fps, size=parse_size(args.size))
-            else:
-                scenario_viewer(res)
-        except RenderError as exc:
-            print(f"synergait crowd: error: {exc}", file=sys.stderr)
-            return 2
+        if args.video:  # a RenderError: the CLI exits 2 with its message
+            res.metrics["video"] = scenario_video(res, args.video, fps=args.fps, size=parse_size(args.size))
+        else:
+            scenario_viewer(res)
     if args.json:
         print(to_json(res.metrics))
     else:

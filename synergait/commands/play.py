@@ -228,13 +228,9 @@ def run(args) -> int:
         print("synergait: error: choose --viewer or --video, not both", file=sys.stderr)
         return 2
     if args.video or args.viewer:  # before mujoco is imported: the GL backend is chosen at import
-        from synergait.render import RenderError, prepare
+        from synergait.render import prepare
 
-        try:
-            prepare(viewer=args.viewer)
-        except RenderError as exc:
-            print(f"synergait: error: {exc}", file=sys.stderr)
-            return 2
+        prepare(viewer=args.viewer)  # RenderError: the CLI exits 2 with its message
     if args.physics and args.kinematic:
         print("synergait: error: choose --physics or --kinematic, not both", file=sys.stderr)
         return 2
