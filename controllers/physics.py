@@ -541,8 +541,10 @@ class PhysicsWalker:
         steer.advance(self._tick[:, tk.PELVIS_YAW])
         if steer.due():  # the outer loops (slow): every config.outer_every ticks
             self.standing.observe(cfg.outer_every * self.dt)  # the direction of travel a stop stands in
-            steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING)
-            if cfg.speed_loop_kp or cfg.speed_loop_ki:
+            speed_loop = bool(cfg.speed_loop_kp or cfg.speed_loop_ki) and self._speed_commanded.any()
+            steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING,
+                        estimate=steer.commanded or speed_loop)
+            if speed_loop:
                 self._speed_loop(steer.travel_speed)
         standing = self.mode.any()  # some character is not walking: the standing controller's transitions
         if standing:

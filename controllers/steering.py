@@ -145,10 +145,11 @@ class Steering:
         if not self.commanded:
             self.yaw_target[:] = self.yaw_cmd
 
-    def track(self, com_xy: np.ndarray, walking: np.ndarray) -> None:
+    def track(self, com_xy: np.ndarray, walking: np.ndarray, estimate: bool = True) -> None:
         """One update (every ``outer_every`` ticks) of the travel estimate and (under a heading command) its PI on the heading frame.
         com_xy (n, 2) [m]: each character's COM now; walking (n,) bool: characters in the walking tick
-        (the others' integrals hold; the estimate needs a whole window walked since the last break). Sets ``frame = yaw_cmd + travel_corr``."""
+        (the others' integrals hold; the estimate needs a whole window walked since the last break). Sets ``frame = yaw_cmd + travel_corr``.
+        estimate False (no heading or speed command has been given): only the history is kept."""
         cfg = self.config
         W, Wd, Ws = len(self._hist_com), self._w_dir, self._w_speed
         k = self._hist_k
@@ -158,6 +159,8 @@ class Steering:
         self._hist_cmd[k] = self.yaw_cmd
         self._hist_k = (k + 1) % W
         self._walk_n = np.where(walking, self._walk_n + 1, 0)  # updates walked without a break
+        if not estimate:  # no command reads the estimates yet (a plain walk): the history is enough
+            return
         full = self._walk_n > W  # a whole window of walking (not a start from standing)
         if not full.all():  # no estimate without a whole window walked (none kept from before a stop)
             self.travel_speed = np.where(full, self.travel_speed, np.nan)
