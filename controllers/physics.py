@@ -113,7 +113,9 @@ class WalkerConfig:
     outer_every: int = 5  # the outer loops (travel, speed) update every this many control ticks (their numpy work)
     travel_kp: float = 0.0  # [rad/rad]
     travel_ki: float = 0.2  # [1/s]
-    travel_max: float = 0.7  # [rad] largest turn of the frame off the heading
+    # [rad] largest turn of the frame off the heading (0.7 saturated at 0.7x speed with the stride:
+    # bench steer's body walks 25-40 deg off its frame at 0.7x-1.0x)
+    travel_max: float = 1.0
     travel_min_speed: float = 0.2  # [m/s] slower than this over the cycle: no direction (the error holds at 0)
     # the direction window [nominal gait cycles]: half a cycle reacts faster (bench steer's start); the
     # speed window: a whole cycle (no sway in the speed)
@@ -144,12 +146,30 @@ class WalkerConfig:
     # only (0.6x fell when the whole correction slowed the cadence: at s -0.35 after 9 s); a positive one
     # goes to the cadence in full
     speed_loop_cadence_slow: float = 0.5
+    # the speed loop's second actuator, the foot placement: its gain on the speed error (m per m/s) for the
+    # characters in the loop, in place of BalanceGains.ip_speed_gain (the tuned 0.03 barely moves the foot, so
+    # the loop saturated: bench speed 1.2x / 1.4x at +0.70 walked 1.04 m/s). Only under a speed command:
+    # without one there is no speed to track, and 0.10-0.15 for every walk let 2-6 of the 45 style morphs
+    # fall in their first 5 s
+    speed_loop_placement_gain: float = 0.15
+    # [m/s^2] a walking character's speed command ramps to a new value at this rate (0: at once). A step
+    # change of stride and cadence swerved the body: bench steer's speed steps turned the walking direction
+    # by 22-28 deg for two seconds (heading_rmse_deg 10.3 at once, 8.8 with 0.15; 0.1 fell in bench speed)
+    speed_ramp_mps2: float = 0.15
+    # stride: under a speed command the CPG's synthesis amplitude (step size) is (v / v_style) ** this, v the
+    # speed the cadence is set for, clamped to [stride_min, stride_max]: step length and cadence grow together
+    # (each about the square root of the speed, as in human walking); 0 keeps the style's own amplitude.
+    # Live CPG references only (a clip table has no amplitude)
+    stride_exponent: float = 0.5
+    stride_min: float = 0.6
+    stride_max: float = 1.4  # 1.5: one of 10 noisy 1.2x / 1.4x runs fell (init_noise 0.05, seeds 0-4)
 
 
 #: WalkerConfig fields that switch the command layer's outer loops off (travel-direction and speed
 #: feedback): for callers that compensate the walker's drift and pace themselves (the physics crowd)
 OUTER_LOOPS_OFF = {"travel_kp": 0.0, "travel_ki": 0.0, "turn_blend_travel": 0.0, "speed_loop_kp": 0.0,
-                   "speed_loop_ki": 0.0}
+                   "speed_loop_ki": 0.0, "stride_exponent": 0.0,
+                   "speed_ramp_mps2": 0.0}
 
 
 class RolloutResult(NamedTuple):
@@ -294,11 +314,13 @@ class PhysicsWalker:
         self.steering.reset(self.heading)
         self._tick[:, tk.PELVIS_YAW] = self.heading
         self.speed_cmd = np.full(self.n, caps.speed_mps)
+        self.speed_target = self.speed_cmd.copy()  # the commanded speed speed_cmd ramps to
         self.speed_corr = np.zeros(self.n)  # the speed loop's s (quantised): desired speed = speed_cmd x (1 + s)
         self._speed_int = np.zeros(self.n)
         self._speed_raw = np.zeros(self.n)  # s before its quantisation
         self._speed_commanded = np.zeros(self.n, dtype=bool)  # set_command gave these a speed
         self._cadence = None  # from speed_cmd at the first tick
+        self.stride = np.ones(self.n)  # factor on the live CPG's amplitude under a speed command (_set_stride)
         self._cadence_sent = False
         same = bool(np.all(p0 == p0[0]))
         if caps.live:  # a running CPG supplies the targets: start it at the start phases
@@ -422,9 +444,11 @@ class PhysicsWalker:
         in by the heading error (of character 0) and the heading turns at the blend's rate; with a live
         CPG reference that has the turn styles ``config.cpg_turn_styles``, per character: its style
         weights blend its straight style with the turn style by its own heading error and its heading
-        turns at the blend's yaw rate; with any other reference at ``config.max_turn_rate``. Speed scales
-        the cadence by ``sqrt(speed / reference speed)`` (per character) and the desired speed of the
-        balance feedback; a speed at or below ``StandingGains.stop_speed_mps`` stops the character.
+        turns at the blend's yaw rate; with any other reference at ``config.max_turn_rate``. A walking
+        character's speed ramps to the command (``config.speed_ramp_mps2``); the speed scales the cadence
+        by ``sqrt(speed / reference speed)`` (per character), the live CPG's stride (``config.stride_*``) and
+        the desired speed of the balance feedback; a speed at or below ``StandingGains.stop_speed_mps``
+        stops the character.
         WalkerCommandError for a non-finite heading or speed, a negative speed or a wrong shape.
         """
         yaw_a = None if yaw is None else self._command_array("yaw", yaw)
@@ -435,7 +459,10 @@ class PhysicsWalker:
             self.steering.command(yaw_a)
         if s is not None:
             stop = s <= self.standing.g.stop_speed_mps  # these stop (controllers/standing.py); the walking
-            self.speed_cmd[~stop] = s[~stop]  # tick finishes their step at the speed they walked
+            self.speed_target[~stop] = s[~stop]  # tick finishes their step at the speed they walked
+            # a walking character ramps to the new speed (WalkerConfig.speed_ramp_mps2); the others take it at once
+            jump = ~stop & ((self.mode != WALKING) | (self.config.speed_ramp_mps2 <= 0.0))
+            self.speed_cmd[jump] = s[jump]
             self._speed_commanded[~stop] = True
             self.mode[stop & (self.mode == WALKING)] = STOPPING
             self.mode[~stop & (self.mode == STOPPING)] = WALKING
@@ -447,6 +474,42 @@ class PhysicsWalker:
         """(n,) desired speed [m/s] sent to the cadence and the balance feedback: the speed command
         corrected by the speed loop (``WalkerConfig.speed_loop_*``; the command itself without it)."""
         return self.speed_cmd * (1.0 + self.speed_corr)
+
+    @property
+    def in_speed_loop(self) -> np.ndarray:
+        """(n,) bool: walking characters with a speed command whose speed loop is on."""
+        cfg = self.config
+        on = bool(cfg.speed_loop_kp or cfg.speed_loop_ki)
+        return self._speed_commanded & (self.mode == WALKING) & on
+
+    @property
+    def placement_speed_gain(self) -> np.ndarray:
+        """(n,) the foot placement's gain on the speed error [s]: ``WalkerConfig.speed_loop_placement_gain``
+        for the characters in the speed loop, ``BalanceGains.ip_speed_gain`` for the others."""
+        return np.where(self.in_speed_loop, self.config.speed_loop_placement_gain, self.gains.ip_speed_gain)
+
+    def _set_stride(self, v_cad: np.ndarray) -> None:
+        """The stride factor (n,) for the speed ``v_cad`` the cadence is set for
+        (``WalkerConfig.stride_*``), sent to the live CPG's amplitude of the walking characters."""
+        cfg = self.config
+        if not cfg.stride_exponent or not self.caps.live:
+            return
+        ratio = np.maximum(v_cad, 0.05) / self.caps.speed_mps
+        stride = np.where(self._speed_commanded, np.clip(ratio ** cfg.stride_exponent, cfg.stride_min,
+                                                         cfg.stride_max), 1.0)
+        walking = np.flatnonzero(self.mode == WALKING)
+        if len(walking) and (stride[walking] != self.stride[walking]).any():
+            self.ref.cpg.set_amplitude(stride[walking], walking)
+        self.stride = stride
+
+    def _ramp_speed(self, dt: float) -> None:
+        """speed_cmd one outer step (dt [s]) toward speed_target at ``WalkerConfig.speed_ramp_mps2``."""
+        gap = self.speed_target - self.speed_cmd
+        if not gap.any():
+            return
+        step = self.config.speed_ramp_mps2 * dt
+        self.speed_cmd = np.where(self.mode == WALKING, self.speed_cmd + np.clip(gap, -step, step), self.speed_target)
+        self._cadence = None
 
     def _speed_loop(self, v_travel: np.ndarray) -> None:
         """One update (every ``outer_every`` ticks) of the speed loop (``WalkerConfig.speed_loop_*``) for the walking characters that
@@ -541,6 +604,7 @@ class PhysicsWalker:
         steer.advance(self._tick[:, tk.PELVIS_YAW])
         if steer.due():  # the outer loops (slow): every config.outer_every ticks
             self.standing.observe(cfg.outer_every * self.dt)  # the direction of travel a stop stands in
+            self._ramp_speed(cfg.outer_every * self.dt)
             speed_loop = bool(cfg.speed_loop_kp or cfg.speed_loop_ki) and self._speed_commanded.any()
             steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING,
                         estimate=steer.commanded or speed_loop)
@@ -554,6 +618,7 @@ class PhysicsWalker:
             v_cad = self.speed_cmd * (1.0 + np.where(s < 0.0, cfg.speed_loop_cadence_slow * s, s))
             self._cadence = np.sqrt(np.maximum(v_cad, 0.05) / self.caps.speed_mps)
             self._cadence_sent = False
+            self._set_stride(v_cad)
         if self._gains_src is not g:  # the kernel reads the gains as one array
             self._gains_vec, self._gains_src = tk.gains_vector(g), g
         qrefs = np.empty((self.n, self.H))
@@ -628,6 +693,7 @@ class PhysicsWalker:
         tick[:, tk.TURN_RATE] = turn_rate
         tick[:, tk.V_DES] = self.speed_des * g.speed_scale
         tick[:, tk.STOP_SAG] = 0.0
+        tick[:, tk.SPEED_GAIN] = self.placement_speed_gain
         if standing:  # a stopping character's last step brakes and lands on the capture point
             stopping = self.mode == STOPPING
             tick[stopping, tk.V_DES] *= self.standing.g.stop_speed_scale

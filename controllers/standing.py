@@ -605,7 +605,7 @@ class Standing:
             elif mode == STARTING and t - self.t0[c] >= g.start_shift_s:
                 self.amp[c] = 1.0
                 if self.live:
-                    w.ref.cpg.set_amplitude(1.0, np.array([c]))
+                    w.ref.cpg.set_amplitude(w.stride[c], np.array([c]))
                 self.heading[c] = np.nan
                 w._resume_walking(c, int(g.start_foot))
 
@@ -618,7 +618,7 @@ class Standing:
         step = w.dt / max(g.fade_s, 1e-6)
         amp = self.amp[chars] + np.clip(goal - self.amp[chars], -step, step)
         if self.live and np.any(amp != self.amp[chars]):
-            w.ref.cpg.set_amplitude(amp, chars)
+            w.ref.cpg.set_amplitude(amp * w.stride[chars], chars)  # faded in to the walker's stride
         self.amp[chars] = amp
         x = self._inputs(chars, q_live)
         tgt, tau = stand_control(g, x, w.limbs, w.mass, self.thigh, self.shin)

@@ -31,13 +31,14 @@ G = IntEnum("G", [(f.name, i) for i, f in enumerate(fields(BalanceGains))])
 QPOS, QVEL, SERVO, MOTOR, JOINT, BODY = range(6)
 #: Columns of the per-character body table (n, 4).
 PELVIS, FOOT_LEFT, FOOT_RIGHT, ROOT_DOF = range(4)
-#: Columns of the per-tick table (n, 12): inputs the walker fills before the kernel (ACTIVE 0: the
+#: Columns of the per-tick table (n, 13): inputs the walker fills before the kernel (ACTIVE 0: the
 #: character is standing, controllers/standing.py drives it; STOP_SAG > 0: its last step lands at least
-#: this x the inverted-pendulum step ahead), and the pelvis yaw the kernel writes (the steering's
+#: this x the inverted-pendulum step ahead; SPEED_GAIN: the foot placement's gain on the speed error,
+#: ``ip_speed_gain`` or the speed loop's own), and the pelvis yaw the kernel writes (the steering's
 #: heading follows the body with it, next tick).
 (PITCH_REF, ROLL_REF, YAW_REF, D_NOM, PROGRESS, YAW_CMD, TURN_RATE, V_DES, STANCE, ACTIVE, STOP_SAG,
- PELVIS_YAW) = range(12)
-N_TICK_INPUTS = 12
+ SPEED_GAIN, PELVIS_YAW) = range(13)
+N_TICK_INPUTS = 13
 
 IG2 = 1.0 / (4.0 * GRAVITY * GRAVITY)
 
@@ -133,7 +134,7 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
             v_int[c] = vi
             hg = h / GRAVITY
             tx = (gains[G.ip_sag] * v_f * math.sqrt(hg + v_f * v_f * IG2) + gains[G.sag_offset]
-                  - gains[G.ip_speed_gain] * e_v - gains[G.speed_ki] * vi + gains[G.step_speed_ff] * (v_des - v_nom))
+                  - tick[c, SPEED_GAIN] * e_v - gains[G.speed_ki] * vi + gains[G.step_speed_ff] * (v_des - v_nom))
             ty = (gains[G.ip_lat] * v_l * math.sqrt(hg + v_l * v_l * IG2) + lat_sign * gains[G.step_width]
                   - gains[G.turn_placement] * v_f * tick[c, TURN_RATE] * hg)  # outward of a curve
             if tick[c, STOP_SAG] > 0.0:  # the last step lands on the capture point

@@ -42,6 +42,7 @@ def _gather(w: PhysicsWalker, pre: dict, progress: np.ndarray, q_ref: np.ndarray
     return TickInputs(q_ref=q_ref, tilt_ref=feats[:, H:H + 3], d_nom=feats[np.arange(n), H + 3 + 2 * s_i],
                       stance=s_i, progress=progress, yaw_cmd=w.yaw_cmd.copy(), v_des=w.speed_cmd * w.gains.speed_scale,
                       turn_rate=w.steering.turn_rate.copy(), v_nom=np.full(n, w.ref.speed_mps * w.gains.speed_scale),
+                      speed_gain=w.placement_speed_gain,
                       liftoff=pre["liftoff"], new_step=w.switch_time != pre["t_switch_seen"], v_int=pre["v_int"],
                       q_switch=w.q_switch.copy(), since_switch=w.t - w.switch_time, **stack)
 

@@ -75,7 +75,8 @@ def test_speed_commands_switch_modes_per_character(ref):
     w.set_command(speed=np.array([0.0, 0.8]))
     assert list(w.mode) == [STOPPING, WALKING]
     assert w.speed_cmd[0] == v0[0]  # the stopping character finishes its step at the speed it walked
-    assert w.speed_cmd[1] == 0.8
+    assert w.speed_target[1] == 0.8  # the walking one ramps to it (WalkerConfig.speed_ramp_mps2)
+    assert w.speed_cmd[1] == v0[1]
     w.set_command(speed=0.9)
     assert list(w.mode) == [WALKING, WALKING]
     with pytest.raises(ControllerError, match="start='sitting'"):

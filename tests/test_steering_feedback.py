@@ -177,3 +177,31 @@ def test_outer_loops_walk_the_commanded_direction_and_speed():
     (dir_on, v_on), (dir_off, v_off) = out["on"], out["off"]
     assert abs(v_on - 1.0) < LOOP_SPEED_TOL and v_on > v_off + 0.1, out
     assert abs(dir_on) < abs(dir_off) - 3.0, out
+
+
+def test_speed_command_ramps_and_sets_stride_and_placement_gain():
+    """A walking character's speed command ramps at speed_ramp_mps2; the live CPG's amplitude (stride)
+    follows (speed / style speed) ** stride_exponent, clamped; the placement's speed gain is the speed
+    loop's only for characters with a speed command."""
+    from synergait.controllers.cpg_reference import make_reference
+
+    ref = make_reference("cpg", "walk")
+    cfg = dataclasses.replace(WalkerConfig(), speed_loop_kp=0.0, speed_loop_ki=1e-9, speed_ramp_mps2=0.5,
+                              outer_every=1)
+    w = PhysicsWalker(ref, n_characters=2, poses=[(0.0, 0.0, 0.88, 0.0), (0.0, 2.0, 0.88, 0.0)], config=cfg, seed=0)
+    v0 = ref.speed_mps
+    assert np.allclose(w.placement_speed_gain, w.gains.ip_speed_gain)
+    w.set_command(speed=np.array([0.5 * v0, v0]))
+    assert np.allclose(w.placement_speed_gain, cfg.speed_loop_placement_gain)
+    for k in range(10):
+        w.step()
+    drop = v0 - w.speed_cmd[0]  # 10 ticks at 0.5 m/s^2 (the outer update runs before each tick's control)
+    assert drop == pytest.approx(0.5 * 10 * w.dt, rel=1e-6)
+    assert w.speed_cmd[1] == v0
+    ratio = w.speed_cmd / v0
+    expect = np.clip(ratio ** cfg.stride_exponent, cfg.stride_min, cfg.stride_max)
+    assert np.allclose(w.stride, expect) and np.allclose(ref.cpg.amplitude, expect)
+    for k in range(200):
+        w.step()
+    assert w.speed_cmd[0] == pytest.approx(0.5 * v0)  # the ramp ends at the command
+    assert ref.cpg.amplitude[0] == pytest.approx(max(np.sqrt(0.5), cfg.stride_min))

@@ -1,9 +1,9 @@
 """``synergait bench speed``: commanded walking speeds on the physics walker.
 
 For each ratio of the style's reference speed (default 0.6, 0.8, 1.0, 1.2, 1.4) the walker starts in
-``--clip``'s style with the speed command ``ratio x reference speed`` (cadence x sqrt(ratio) through the
-CPG's eigenfrequency, step length by foot placement, both corrected by the walker's speed loop,
-``WalkerConfig.speed_loop_*``) and walks ``--seconds`` (20 s); the measured speed
+``--clip``'s style with the speed command ``ratio x reference speed`` (cadence and stride, the CPG's amplitude, each x sqrt(ratio),
+the foot placement's speed feedback, all corrected by the walker's speed loop, ``WalkerConfig.speed_loop_*`` /
+``stride_*``) and walks ``--seconds`` (20 s); the measured speed
 is the pelvis's horizontal path length over the last ``--window`` seconds (10 s) divided by that time.
 ``max_ratio_error`` is the largest ``|measured / commanded - 1|`` (1.0 for a run that fell).
 """
