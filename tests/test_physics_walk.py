@@ -124,6 +124,19 @@ def test_play_json(capsys):
     assert m["distance_m"] > 0.5
 
 
+def test_play_speed_ratio_commands_a_speed(capsys):
+    """--speed-ratio R commands R x the style's speed: the slow run walks a shorter path than the fast one."""
+    paths = {}
+    for ratio in ("0.7", "1.3"):
+        assert cli.main(["play", "--physics", "--seconds", "6", "--speed-ratio", ratio, "--json"]) == 0
+        m = json.loads(capsys.readouterr().out)
+        assert m["fell"] is False
+        assert m["commanded_speed_mps"] == pytest.approx(float(ratio) * m["reference_chord_speed_mps"])  # as bench speed
+        paths[ratio] = m["path_speed_mps"]
+    assert paths["0.7"] < paths["1.3"] - 0.1, paths
+    assert cli.main(["play", "--kinematic", "--speed-ratio", "0.7"]) == 2
+
+
 def test_play_text_summary(capsys):
     assert cli.main(["play", "--physics", "--seconds", "0.5"]) == 0
     out = capsys.readouterr().out

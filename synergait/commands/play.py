@@ -59,6 +59,10 @@ def register(sub) -> None:
     p.add_argument("--start", choices=("walking", "standing"), default=None,
                    help="physics: start in mid-stride at walking speed (default) or at rest on both feet, setting "
                         "off at once (weight shift onto the left foot, then the first step)")
+    p.add_argument("--speed-ratio", type=ct.real(0.0, MAX_SPEED_RATIO, lo_open=True), default=None, metavar="R",
+                   help="physics: command R x the style's speed (reference_chord_speed_mps, as bench speed) from "
+                        "the start (the walker ramps to it; cadence and stride each x sqrt(R), tracked by the speed "
+                        "loop; bench speed measures 0.6-1.4)")
     p.add_argument("--clip-share", type=ct.real(0.0, 1.0, lo_open=True), default=None,
                    help="physics, a clip file that is not a style of the model: the share of its own pose the walker "
                         "plays, the rest the shipped walk (default: automatic, 0.2 for a clip whose cycle lasts "
@@ -77,6 +81,7 @@ def register(sub) -> None:
 MAX_CHARACTERS = 100
 MIN_SECONDS = 0.5  # [s]: a few control ticks and video frames
 MAX_INIT_NOISE = 50.0  # [rad/s]
+MAX_SPEED_RATIO = 2.0  # the stride clamps at 1.4 and bench speed measures up to 1.4x: 2x is already a run
 MIN_FPS, MAX_FPS = 5, 240
 FRAME_BUFFER = (640, 480)
 _DEFAULTS = {"start": "walking", "clip": "walk", "robot": "humanoid", "init_noise": 0.0, "characters": 1, "fps": 30, "size": "480x360"}
@@ -97,12 +102,12 @@ def check_args(args) -> None:
         raise UsageError("--robot servo_biped needs --physics")
     clip_options = {"clip", "mapping", "cycle"}
     used = {"physics": clip_options | {"reference", "gains", "init_noise", "characters", "fps", "size", "bvh", "start",
-                                       "clip_share"},
+                                       "clip_share", "speed_ratio"},
             "servo biped physics": {"reference"},
             "--kinematic": clip_options | {"fps", "size", "bvh"},
             "clip playback": clip_options | {"size"}}[mode]
     for name in ("clip", "mapping", "cycle", "bvh", "reference", "gains", "init_noise", "characters", "fps", "size",
-                 "start", "clip_share"):
+                 "start", "clip_share", "speed_ratio"):
         if getattr(args, name) is not None and name not in used:
             raise UsageError(f"--{name.replace('_', '-')} has no effect in {mode} mode")
     if args.reference == "pattern" and not biped:
@@ -148,8 +153,9 @@ def _walker(args):
                          f"(--clip {args.clip} with --reference {args.reference or 'cpg'} is not)")
     walker = PhysicsWalker(ref, load_gains(args.gains), n_characters=args.characters, seed=args.seed,
                            init_noise=args.init_noise, start=args.start)
-    if args.start == "standing":  # set off at once: gait initiation from rest (controllers/standing.py)
-        walker.set_command(speed=walker.caps.speed_mps)
+    ratio = getattr(args, "speed_ratio", None)
+    if args.start == "standing" or ratio is not None:  # standing: set off at once (controllers/standing.py)
+        walker.set_command(speed=(1.0 if ratio is None else ratio) * walker.caps.speed_mps)
     return walker
 
 
@@ -252,6 +258,8 @@ def run(args) -> int:
     m["clip"] = args.clip
     m["reference"] = args.reference or "cpg"
     m["start"] = args.start
+    if getattr(args, "speed_ratio", None) is not None:
+        m["commanded_speed_mps"] = float(walker.speed_target[0])
     ref = walker.ref
     if _refitted(ref):  # a refitted clip: how it was fed to the walker
         m["refit"] = {"clip_period_s": ref.clip_period_s, "period_s": float(ref.period_s),
