@@ -366,6 +366,7 @@ class PhysicsWalker:
         self._restore_servos()
         self._servo_stance = np.full(self.n, -1)
         self.mode[:] = WALKING
+        self._speed_gain = self.placement_speed_gain  # (n,) the kernel's SPEED_GAIN (mode or command changes)
         self.standing.reset()
         if self.start == "standing":
             self._reset_standing()
@@ -422,6 +423,7 @@ class PhysicsWalker:
             ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
         self.mode[c] = WALKING
         self._servo_stance[c] = -1
+        self._speed_gain = self.placement_speed_gain
 
     def _foot_low(self, c: int, side: str) -> float:
         g = self.foot_geom[c][side]
@@ -468,6 +470,7 @@ class PhysicsWalker:
             self.mode[~stop & (self.mode == STOPPING)] = WALKING
             self.standing.request(~stop)
             self._cadence = None  # recomputed at the next tick
+            self._speed_gain = self.placement_speed_gain
 
     @property
     def speed_des(self) -> np.ndarray:
@@ -605,6 +608,7 @@ class PhysicsWalker:
         if steer.due():  # the outer loops (slow): every config.outer_every ticks
             self.standing.observe(cfg.outer_every * self.dt)  # the direction of travel a stop stands in
             self._ramp_speed(cfg.outer_every * self.dt)
+            self._speed_gain = self.placement_speed_gain
             speed_loop = bool(cfg.speed_loop_kp or cfg.speed_loop_ki) and self._speed_commanded.any()
             steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING,
                         estimate=steer.commanded or speed_loop)
@@ -621,6 +625,7 @@ class PhysicsWalker:
             self._set_stride(v_cad)
         if self._gains_src is not g:  # the kernel reads the gains as one array
             self._gains_vec, self._gains_src = tk.gains_vector(g), g
+            self._speed_gain = self.placement_speed_gain
         qrefs = np.empty((self.n, self.H))
         tick = self._tick
         period = ref.period_s
@@ -693,7 +698,7 @@ class PhysicsWalker:
         tick[:, tk.TURN_RATE] = turn_rate
         tick[:, tk.V_DES] = self.speed_des * g.speed_scale
         tick[:, tk.STOP_SAG] = 0.0
-        tick[:, tk.SPEED_GAIN] = self.placement_speed_gain
+        tick[:, tk.SPEED_GAIN] = self._speed_gain
         if standing:  # a stopping character's last step brakes and lands on the capture point
             stopping = self.mode == STOPPING
             tick[stopping, tk.V_DES] *= self.standing.g.stop_speed_scale
