@@ -185,6 +185,7 @@ class RolloutResult(NamedTuple):
     fell: np.ndarray  # (n,) bool
     fall_time: np.ndarray  # (n,) [s], nan if standing
     metrics: dict
+    pelvis_yaw: np.ndarray | None = None  # (n, T) [rad]
 
 
 def _steps(config: WalkerConfig) -> int:
@@ -764,7 +765,7 @@ class PhysicsWalker:
         n_ticks = int(round(seconds / self.dt))
         d = self.data
         T = []
-        pel, com, ph, stn, qp, qr = [], [], [], [], [], []
+        pel, com, ph, stn, qp, qr, yw = [], [], [], [], [], [], []
         slip_sum, slip_n = 0.0, 0
         prev_feet = np.array([[d.geom_xpos[self.foot_geom[c][s]] for s in SIDES] for c in range(self.n)])
         self.controller_time = self.physics_time = 0.0
@@ -773,6 +774,7 @@ class PhysicsWalker:
             qrefs = self.step()
             T.append(self.t)
             pel.append(self.pelvis_pos())
+            yw.append(self._tick[:, tk.PELVIS_YAW].copy())  # the kernel's, this tick
             com.append(np.array([d.subtree_com[i.body["pelvis"]] for i in self.idx]))
             ph.append(self.phase.copy())
             stn.append(self.stance.copy())
@@ -812,6 +814,7 @@ class PhysicsWalker:
             # like for like with path_speed_mps: the clip root's path per second (a turn's arc)
             "reference_speed_mps": self.caps.path_speed_mps,
             "reference_chord_speed_mps": self.caps.speed_mps,  # its cycle's start-to-end displacement
+            "crab_deg": crab_angle_deg(pel_a, np.stack(yw, axis=1), int(round(self.ref.period_s / self.dt))),
             "tracking_rmse_rad": float(np.sqrt(np.mean((qp_a - qr_a) ** 2))),
             "foot_slip_mps": float(slip_sum / max(slip_n, 1)),
             "realtime_factor": float(sim_t / max(wall, 1e-9)),
@@ -821,7 +824,25 @@ class PhysicsWalker:
             "n_characters": self.n,
         }
         return RolloutResult(np.array(T), pel_a, np.stack(com, axis=1), np.stack(ph, axis=1),
-                             np.stack(stn, axis=1), qp_a, qr_a, self.fell.copy(), self.fall_time.copy(), metrics)
+                             np.stack(stn, axis=1), qp_a, qr_a, self.fell.copy(), self.fall_time.copy(), metrics,
+                             np.stack(yw, axis=1))
+
+
+def crab_angle_deg(pelvis: np.ndarray, yaw: np.ndarray, window: int) -> float | None:
+    """How far the body walks off where its pelvis points [deg], left positive: over the second half of
+    the run, the direction of each ``window``-tick pelvis displacement (one gait cycle) minus the pelvis
+    yaw averaged over that window, averaged on the circle; mean over characters. pelvis (n, T, 3), yaw
+    (n, T) [rad]. None when the second half is shorter than a window."""
+    n, T = yaw.shape
+    k0 = T // 2
+    if window < 1 or T - k0 <= window:
+        return None
+    yaw_u = np.unwrap(yaw, axis=1)
+    csum = np.cumsum(yaw_u, axis=1)
+    mean_yaw = (csum[:, k0 + window:] - csum[:, k0:T - window]) / window  # mean over ticks (k, k + window]
+    disp = pelvis[:, k0 + window:, :2] - pelvis[:, k0:T - window, :2]
+    off = np.arctan2(disp[..., 1], disp[..., 0]) - mean_yaw
+    return float(np.degrees(np.arctan2(np.sin(off).mean(), np.cos(off).mean())))
 
 
 def rollout(seconds: float = 10.0, clip: str = "walk", gains: BalanceGains | None = None,

@@ -5,7 +5,9 @@ styles as starting styles, commanded speeds, the CPG's parameter morph and pushe
 
 Per candidate (each rollout on the live synergy CPG, ``--seconds`` long):
 
-* every style of ``--styles`` as the starting style: time upright - w |path speed / reference - 1|;
+* every style of ``--styles`` as the starting style: time upright - w |path speed / reference - 1|
+  - ``--crab-weight`` x |crab| [rad] (the walking direction off the pelvis's, ``crab_deg``: a gain set can
+  walk a style 30 deg sideways of where its pelvis points and still score well on speed and time);
 * walk at each ``--speeds`` ratio (commanded from the start): time upright - w |v / v_cmd - 1|, v the
   pelvis path speed over the second half;
 * walk pushed at ``--push-at`` by ``--push`` N s forward, backward, left, right (0.2 s): time upright;
@@ -95,6 +97,7 @@ class AllGaitsSettings:
     morphs: tuple = ()  # (style A, style B, weight of B)
     speed_weight: float = 4.0
     seeds: tuple = (0,)  # the walker's seed in every rollout (no init noise)
+    crab_weight: float = 0.0  # [1/rad] on the style rollouts' |crab|  # the walker's seed in every rollout (no init noise)
 
 
 _refs: dict = {}  # per process (each Ray worker builds its own): gait references by style / morph
@@ -131,8 +134,11 @@ class AllGaitsObjective(tuning.Objective):
             ref = _reference(part["style"])
             m = PhysicsWalker(ref, gains, seed=0).run(T).metrics
             err = 1.0 if m["fell"] else abs(m["path_speed_mps"] / ref.speed_mps - 1.0)
-            score, row = m["seconds"] - st.speed_weight * err, {"style": part["style"], "seconds": round(m["seconds"], 2),
-                                                                 "path_speed": round(m["path_speed_mps"], 3)}
+            crab = m["crab_deg"]
+            crab_cost = st.crab_weight * (np.pi / 2 if m["fell"] or crab is None else abs(np.radians(crab)))
+            score, row = m["seconds"] - st.speed_weight * err - crab_cost, {
+                "style": part["style"], "seconds": round(m["seconds"], 2), "path_speed": round(m["path_speed_mps"], 3),
+                "crab_deg": None if crab is None else round(crab, 1)}
         elif "speed" in part:
             walk, ratio = _reference("walk"), part["speed"]
             w = PhysicsWalker(walk, gains, seed=0)
@@ -171,6 +177,8 @@ def main(argv=None) -> int:
     p.add_argument("--push-at", type=float, default=4.0)
     p.add_argument("--morph", nargs="*", default=[], metavar="A:B:W")
     p.add_argument("--speed-weight", type=float, default=4.0)
+    p.add_argument("--crab-weight", type=float, default=0.0,
+                   help="cost per rad of a style's walking direction off its pelvis's (crab_deg); 0: not scored")
     p.add_argument("--sigma", type=float, default=0.1)
     p.add_argument("--popsize", type=int, default=10)
     p.add_argument("--seed", type=int, default=1)
@@ -188,7 +196,8 @@ def main(argv=None) -> int:
         start = BalanceGains.from_dict({**start.to_dict(), **dict(kv.split("=", 1) for kv in args.set)}, "--set")
     morphs = tuple((m.split(":")[0], m.split(":")[1], float(m.split(":")[2])) for m in args.morph)
     settings = AllGaitsSettings(tuple(args.styles), float(args.seconds), tuple(args.speeds), float(args.push),
-                                float(args.push_at), morphs, float(args.speed_weight))
+                                float(args.push_at), morphs, float(args.speed_weight),
+                                crab_weight=float(args.crab_weight))
     objective = AllGaitsObjective(start.to_dict(), settings)
     names = list(args.params)
     results = ResultsFile(args.out + ".jsonl", resume=args.resume)

@@ -224,3 +224,17 @@ def test_bad_commands_are_refused_and_change_nothing(command, what):
     np.testing.assert_array_equal(w.speed_cmd, before[0])
     np.testing.assert_array_equal(w.yaw_target, before[1])
     np.testing.assert_array_equal(w.mode, before[2])
+
+
+def test_crab_angle_is_the_walking_direction_off_the_pelvis():
+    """crab_angle_deg: a body moving at +30 deg while its pelvis points at 0 crabs +30 deg; one moving where it
+    points, 0; a pelvis yaw that wraps past pi changes nothing."""
+    T = 400
+    t = np.arange(T) * 0.01
+    for heading, drift in ((0.0, 30.0), (3.1, 0.0), (-1.0, -12.0)):
+        move = heading + np.radians(drift)
+        pel = np.stack([t * np.cos(move), t * np.sin(move), np.full(T, 0.9)], axis=-1)[None]
+        yaw = np.full((1, T), heading) + 0.05 * np.sin(2 * np.pi * t)  # a sway of the yaw over a 1 s cycle
+        yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
+        assert physics.crab_angle_deg(pel, yaw, 100) == pytest.approx(drift, abs=0.01)
+    assert physics.crab_angle_deg(pel[:, :120], yaw[:, :120], 100) is None  # second half shorter than a cycle

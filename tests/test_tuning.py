@@ -173,3 +173,18 @@ def test_every_tuning_bound_lies_inside_the_gains_file_schema():
         bounds = props[name]
         assert lo >= bounds.get("minimum", -np.inf) and hi <= bounds.get("maximum", np.inf), name
         assert "enum" not in bounds or {lo, hi} <= set(bounds["enum"]), name
+
+
+def test_all_gaits_style_score_pays_for_the_crab():
+    """A style rollout's score is lower by crab_weight x |crab| [rad], the crab recorded in its row."""
+    from synergait.controllers.walker_tuning import AllGaitsObjective, AllGaitsSettings
+
+    start = load_gains().to_dict()
+    out = {}
+    for wt in (0.0, 2.0):
+        obj = AllGaitsObjective(start, AllGaitsSettings(styles=("walk",), seconds=4.0, speeds=(), push=0.0,
+                                                        crab_weight=wt))
+        out[wt] = obj.run_part({}, {"style": "walk"})
+    row = out[0.0].metrics["rollouts"][0]
+    assert row["crab_deg"] is not None and abs(row["crab_deg"]) > 1.0  # the shipped walk crabs
+    assert out[0.0].score - out[2.0].score == pytest.approx(2.0 * abs(np.radians(row["crab_deg"])), abs=0.01)

@@ -222,6 +222,8 @@ def format_text(m: dict) -> str:
         f"(reference {m['reference_speed_mps']:.3f} m/s)",
         f"  tracking RMSE   {m['tracking_rmse_rad']:.3f} rad (joints vs reference targets)",
         f"  foot slip       {m['foot_slip_mps']:.3f} m/s (feet in contact)",
+        *([f"  crab            {m['crab_deg']:+.1f} deg (walking direction off the pelvis's, second half)"]
+          if m.get("crab_deg") is not None else []),
         f"  realtime factor {m['realtime_factor']:.1f}x",
         f"  controller      {m['controller_share']:.1%} of physics time "
         f"(control {1000 * m['control_period_s']:.0f} ms, physics step {1000 * m['physics_step_s']:.1f} ms)",
