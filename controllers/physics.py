@@ -508,11 +508,11 @@ class PhysicsWalker:
 
     def _ramp_speed(self, dt: float) -> None:
         """speed_cmd one outer step (dt [s]) toward speed_target at ``WalkerConfig.speed_ramp_mps2``."""
-        gap = self.speed_target - self.speed_cmd
+        gap = np.where(self.mode == WALKING, self.speed_target - self.speed_cmd, 0.0)  # a stopping one keeps its pace
         if not gap.any():
             return
         step = self.config.speed_ramp_mps2 * dt
-        self.speed_cmd = np.where(self.mode == WALKING, self.speed_cmd + np.clip(gap, -step, step), self.speed_target)
+        self.speed_cmd = self.speed_cmd + np.clip(gap, -step, step)
         self._cadence = None
 
     def _speed_loop(self, v_travel: np.ndarray) -> None:

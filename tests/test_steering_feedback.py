@@ -205,3 +205,12 @@ def test_speed_command_ramps_and_sets_stride_and_placement_gain():
         w.step()
     assert w.speed_cmd[0] == pytest.approx(0.5 * v0)  # the ramp ends at the command
     assert ref.cpg.amplitude[0] == pytest.approx(max(np.sqrt(0.5), cfg.stride_min))
+    w.set_command(speed=np.array([v0, v0]))  # back up, then a stop halfway: the stopping step keeps its pace
+    for k in range(10):
+        w.step()
+    mid = w.speed_cmd[0]
+    assert 0.5 * v0 < mid < v0
+    w.set_command(speed=np.array([0.0, v0]))
+    for k in range(5):
+        w.step()
+    assert w.speed_cmd[0] == mid
