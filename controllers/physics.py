@@ -165,8 +165,9 @@ class WalkerConfig:
     stride_max: float = 1.4  # 1.5: one of 10 noisy 1.2x / 1.4x runs fell (init_noise 0.05, seeds 0-4)
 
 
-#: WalkerConfig fields that switch the command layer's outer loops off (travel-direction and speed
-#: feedback): for callers that compensate the walker's drift and pace themselves (the physics crowd)
+#: WalkerConfig fields that switch the command layer off: the outer loops (travel-direction and speed
+#: feedback), the stride and the speed ramp, for callers that compensate the walker's drift and set its
+#: pace themselves (the physics crowd: a speed command there sets the cadence alone)
 OUTER_LOOPS_OFF = {"travel_kp": 0.0, "travel_ki": 0.0, "turn_blend_travel": 0.0, "speed_loop_kp": 0.0,
                    "speed_loop_ki": 0.0, "stride_exponent": 0.0,
                    "speed_ramp_mps2": 0.0}
@@ -480,11 +481,14 @@ class PhysicsWalker:
         return self.speed_cmd * (1.0 + self.speed_corr)
 
     @property
+    def speed_loop_on(self) -> bool:
+        """The speed loop has a gain (``WalkerConfig.speed_loop_kp`` / ``speed_loop_ki``)."""
+        return bool(self.config.speed_loop_kp or self.config.speed_loop_ki)
+
+    @property
     def in_speed_loop(self) -> np.ndarray:
         """(n,) bool: walking characters with a speed command whose speed loop is on."""
-        cfg = self.config
-        on = bool(cfg.speed_loop_kp or cfg.speed_loop_ki)
-        return self._speed_commanded & (self.mode == WALKING) & on
+        return self._speed_commanded & (self.mode == WALKING) & self.speed_loop_on
 
     @property
     def placement_speed_gain(self) -> np.ndarray:
@@ -610,7 +614,7 @@ class PhysicsWalker:
             self.standing.observe(cfg.outer_every * self.dt)  # the direction of travel a stop stands in
             self._ramp_speed(cfg.outer_every * self.dt)
             self._speed_gain = self.placement_speed_gain
-            speed_loop = bool(cfg.speed_loop_kp or cfg.speed_loop_ki) and self._speed_commanded.any()
+            speed_loop = self.speed_loop_on and self._speed_commanded.any()
             steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING,
                         estimate=steer.commanded or speed_loop)
             if speed_loop:
@@ -831,9 +835,9 @@ class PhysicsWalker:
 def crab_angle_deg(pelvis: np.ndarray, yaw: np.ndarray, window: int) -> float | None:
     """How far the body walks off where its pelvis points [deg], left positive: over the second half of
     the run, the direction of each ``window``-tick pelvis displacement (one gait cycle) minus the pelvis
-    yaw averaged over that window, averaged on the circle; mean over characters. pelvis (n, T, 3), yaw
-    (n, T) [rad]. None when the second half is shorter than a window."""
-    n, T = yaw.shape
+    yaw averaged over that window, averaged on the circle over every window and character. pelvis (n, T, 3),
+    yaw (n, T) [rad]. None when the second half is shorter than a window."""
+    T = yaw.shape[1]
     k0 = T // 2
     if window < 1 or T - k0 <= window:
         return None

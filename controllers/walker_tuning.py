@@ -191,6 +191,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
+    if not np.isfinite(args.crab_weight) or args.crab_weight < 0:
+        p.error(f"--crab-weight {args.crab_weight:g}: expected a finite number >= 0 (a negative weight rewards the crab)")
     start = load_gains(args.start)
     if args.set:
         start = BalanceGains.from_dict({**start.to_dict(), **dict(kv.split("=", 1) for kv in args.set)}, "--set")

@@ -188,3 +188,12 @@ def test_all_gaits_style_score_pays_for_the_crab():
     row = out[0.0].metrics["rollouts"][0]
     assert row["crab_deg"] is not None and abs(row["crab_deg"]) > 1.0  # the shipped walk crabs
     assert out[0.0].score - out[2.0].score == pytest.approx(2.0 * abs(np.radians(row["crab_deg"])), abs=0.01)
+
+
+@pytest.mark.parametrize("weight", ["-1", "nan"])
+def test_walker_tuning_refuses_a_bad_crab_weight(weight, capsys, tmp_path):
+    from synergait.controllers import walker_tuning
+
+    with pytest.raises(SystemExit) as e:
+        walker_tuning.main(["--crab-weight", weight, "--out", str(tmp_path / "w.json")])
+    assert e.value.code == 2 and "--crab-weight" in capsys.readouterr().err
