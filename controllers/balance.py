@@ -290,13 +290,14 @@ class SwingState(NamedTuple):
 
 
 def placement_target(g: BalanceGains, v_h, h, v_des, lateral_sign, v_int, dt: float, turn_rate=0.0, v_nom=None,
-                     speed_gain=None):
+                     speed_gain=None, lateral_bias=0.0):
     """Swing-foot target (n, 2) from the COM in the heading frame [m]: the inverted-pendulum step of the
     COM velocity ``v_h`` (n, 2) at height ``h`` (n,), plus the forward offset, step width and the speed
     regulation (``ip_speed_gain`` x error + ``speed_ki`` x its clamped integral) and, walking a curve at
     ``turn_rate`` (n,) [rad/s], ``turn_placement`` x the pendulum's outward offset ``v w h / g``.
-    ``speed_gain`` (n,) replaces ``ip_speed_gain`` where given (the walker's speed loop).
-    Returns (target, v_int)."""
+    ``speed_gain`` (n,) replaces ``ip_speed_gain`` where given (the walker's speed loop). ``lateral_bias``
+    (n,) [m] (the steering's lateral drift correction) moves the foot outward only: a step that would
+    cross the stance foot's line is not asked for. Returns (target, v_int)."""
     e_v = v_des - v_h[:, 0]
     v_int = np.clip(v_int + e_v * dt, -g.speed_int_max, g.speed_int_max)
     k_v = g.ip_speed_gain if speed_gain is None else speed_gain
@@ -304,7 +305,8 @@ def placement_target(g: BalanceGains, v_h, h, v_des, lateral_sign, v_int, dt: fl
     if v_nom is not None:  # a commanded speed other than the style's own: steps longer or shorter by
         tx = tx + g.step_speed_ff * (v_des - v_nom)  # step_speed_ff x the difference
     ty = (g.ip_lat * ip_step(v_h[:, 1], h) + lateral_sign * g.step_width
-          - g.turn_placement * v_h[:, 0] * turn_rate * h / GRAVITY)
+          - g.turn_placement * v_h[:, 0] * turn_rate * h / GRAVITY
+          + np.maximum(lateral_sign * lateral_bias, 0.0) * lateral_sign)
     return np.stack([tx, ty], axis=1), v_int
 
 
@@ -406,6 +408,7 @@ class TickInputs(NamedTuple):
     turn_rate: np.ndarray  # (n,) heading rate [rad/s]
     v_nom: np.ndarray  # (n,) the style's own speed x speed_scale [m/s]
     speed_gain: np.ndarray  # (n,) the placement's gain on the speed error [s] (ip_speed_gain or the speed loop's)
+    lateral_bias: np.ndarray  # (n,) the lateral drift correction [m] (controllers/steering.py, Steering.stride)
     liftoff: np.ndarray  # (n, 2) the stored lift-off point (heading frame, from the COM) [m]
     new_step: np.ndarray  # (n,) bool: a step began since the lift-off point was stored
     v_int: np.ndarray  # (n,) speed-error integral [m]
@@ -454,7 +457,7 @@ def control_arrays(g: BalanceGains, x: TickInputs, limbs: Limbs, kp, kv, mass: f
     if g.ip_placement:
         h = np.maximum(x.com[:, 2] - x.ankle[:, 2], 0.3)
         target, v_int = placement_target(g, v_h, h, x.v_des, lat_sign, x.v_int, dt, x.turn_rate, x.v_nom,
-                                          x.speed_gain)
+                                          x.speed_gain, x.lateral_bias)
         foot_h = to_heading(x.yaw_cmd, x.swing_foot - x.com)
         liftoff = np.where(x.new_step[:, None], foot_h, x.liftoff)
         leg = x.swing_foot - x.swing_hip

@@ -107,23 +107,30 @@ class WalkerConfig:
     heading_follow: float = 2.0
     heading_follow_commanded: float = 0.0  # the same under a heading command
     # travel-direction feedback under a heading command (controllers/steering.py, Steering.track): the
-    # body walks off its heading frame (a steady drift per style and cadence, a lag in turns), so the
+    # body walks off its heading frame (a lag in turns, a drift the lateral correction below leaves), so the
     # frame is turned by a PI on (rate-limited heading - COM travel direction over a gait cycle)
-    # (bench steer with the session-5 gains: heading_rmse_deg 25.3 -> about 8-10; more kp or ki: falls or worse)
+    # (bench steer with the session-5 gains: heading_rmse_deg 25.3 -> about 8-10; with the lateral correction,
+    # kp 0.5 / ki 0.1 / turn_blend_travel 0.5: 5.9 mean over init-noise seeds 0-3, against 10.4 with kp 0 /
+    # ki 0.2 / 1.0 and no lateral correction; kp 0.7 or ki 0.15: 6.4-7.8)
     outer_every: int = 5  # the outer loops (travel, speed) update every this many control ticks (their numpy work)
-    travel_kp: float = 0.0  # [rad/rad]
-    travel_ki: float = 0.2  # [1/s]
+    travel_kp: float = 0.5  # [rad/rad]
+    travel_ki: float = 0.1  # [1/s]
     # [rad] largest turn of the frame off the heading (0.7 saturated at 0.7x speed with the stride:
     # bench steer's body walks 25-40 deg off its frame at 0.7x-1.0x)
     travel_max: float = 1.0
     travel_min_speed: float = 0.2  # [m/s] slower than this over the cycle: no direction (the error holds at 0)
+    # [rad] the travel error is clipped to +-this: a stumble swings the direction of travel by 90 deg and more,
+    # and a frame turned after it spun the body (two walkers turned +-60 deg on the four-style CPG: 4 of 8
+    # fell 3-5 s after the turn without the clip, 1 of 8 with 0.35; 0.6: 4 of 8; bench steer 5.8 deg mean
+    # over init-noise seeds 0-3 with 0.35, 6.2 without)
+    travel_err_max: float = 0.35
     # the direction window [nominal gait cycles]: half a cycle reacts faster (bench steer's start); the
     # speed window: a whole cycle (no sway in the speed)
     travel_window_cycles: float = 0.5
     speed_window_cycles: float = 1.0
     # live CPG turn blend: its heading error also counts this x the travel error, so the turn styles keep
-    # turning a body that lags its heading and turn it back when it overshoots
-    turn_blend_travel: float = 1.0
+    # turning a body that lags its heading and turn it back when it overshoots (0: bench steer 10.0 deg)
+    turn_blend_travel: float = 0.5
     # [s] the commanded heading's rate builds up with this first-order lag (the body's turn under a turn
     # style's blend starts about a step late); 0: the blend's rate at once
     turn_rate_lag_s: float = 0.0
@@ -163,6 +170,18 @@ class WalkerConfig:
     stride_exponent: float = 0.5
     stride_min: float = 0.6
     stride_max: float = 1.4  # 1.5: one of 10 noisy 1.2x / 1.4x runs fell (init_noise 0.05, seeds 0-4)
+    # lateral drift correction (controllers/steering.py, Steering.stride): with the tuned step_width 0 a
+    # sideways drift is an equilibrium of the capture-point placement (the walk style walked 38 deg off its
+    # start heading, pelvis 29 deg off its travel). At each touch-down the COM's mean lateral velocity in the
+    # heading frame over the last gait cycle, v_lat, sets a lateral offset kp x v_lat + ki x its integral
+    # (clamped to +-lat_drift_max [m]) for outward steps; straight gaits only (turn styles pulled onto their
+    # frame fell). 0.05 / 0.05: the walk within 2 deg of its start heading, crab 1 deg; 0.1 in either or
+    # 0.08 ki: 0.6x fell in bench speed (its lateral velocity wanders +-0.5 m/s). The walk settles at about
+    # 0.05 m; a larger clamp lets the first seconds overshoot (0.07 or 0.1: 19-20 of 24 `bench stop --stop-at`
+    # moments passed, one fell standing; 0.05: 24)
+    lat_drift_kp: float = 0.05  # [s]
+    lat_drift_ki: float = 0.05  # [1]
+    lat_drift_max: float = 0.05
 
 
 #: WalkerConfig fields that switch the command layer off: the outer loops (travel-direction and speed
@@ -170,7 +189,7 @@ class WalkerConfig:
 #: pace themselves (the physics crowd: a speed command there sets the cadence alone)
 OUTER_LOOPS_OFF = {"travel_kp": 0.0, "travel_ki": 0.0, "turn_blend_travel": 0.0, "speed_loop_kp": 0.0,
                    "speed_loop_ki": 0.0, "stride_exponent": 0.0,
-                   "speed_ramp_mps2": 0.0}
+                   "speed_ramp_mps2": 0.0, "lat_drift_kp": 0.0, "lat_drift_ki": 0.0}
 
 
 class RolloutResult(NamedTuple):
@@ -315,6 +334,7 @@ class PhysicsWalker:
         self.heading = np.array([p.yaw for p in self.poses], dtype=float)
         self.steering.reset(self.heading)
         self._tick[:, tk.PELVIS_YAW] = self.heading
+        self._tick[:, tk.LAT_BIAS] = 0.0
         self.speed_cmd = np.full(self.n, caps.speed_mps)
         self.speed_target = self.speed_cmd.copy()  # the commanded speed speed_cmd ramps to
         self.speed_corr = np.zeros(self.n)  # the speed loop's s (quantised): desired speed = speed_cmd x (1 + s)
@@ -426,6 +446,13 @@ class PhysicsWalker:
         self.mode[c] = WALKING
         self._servo_stance[c] = -1
         self._speed_gain = self.placement_speed_gain
+        self._lateral_bias_by_mode()
+
+    def _lateral_bias_by_mode(self) -> None:
+        """The kernel's lateral drift correction: the steering's for walking characters, none for the
+        others (a stop's last steps land the feet side by side: with the correction 2 of 24 ``bench stop
+        --stop-at`` moments fell standing)."""
+        self._tick[:, tk.LAT_BIAS] = np.where(self.mode == WALKING, self.steering.lat_bias, 0.0)
 
     def _foot_low(self, c: int, side: str) -> float:
         g = self.foot_geom[c][side]
@@ -473,6 +500,7 @@ class PhysicsWalker:
             self.standing.request(~stop)
             self._cadence = None  # recomputed at the next tick
             self._speed_gain = self.placement_speed_gain
+            self._lateral_bias_by_mode()
 
     @property
     def speed_des(self) -> np.ndarray:
@@ -495,6 +523,12 @@ class PhysicsWalker:
         """(n,) the foot placement's gain on the speed error [s]: ``WalkerConfig.speed_loop_placement_gain``
         for the characters in the speed loop, ``BalanceGains.ip_speed_gain`` for the others."""
         return np.where(self.in_speed_loop, self.config.speed_loop_placement_gain, self.gains.ip_speed_gain)
+
+    @property
+    def lateral_bias(self) -> np.ndarray:
+        """(n,) [m] the lateral drift correction the foot placement uses now (left > 0; outward steps only,
+        ``WalkerConfig.lat_drift_*``)."""
+        return self._tick[:, tk.LAT_BIAS].copy()
 
     def _set_stride(self, v_cad: np.ndarray) -> None:
         """The stride factor (n,) for the speed ``v_cad`` the cadence is set for
@@ -670,6 +704,10 @@ class PhysicsWalker:
                     ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
                 progress = 0.0
                 self.switch_time[c] = self.t
+                if steer.lateral_drift_on and self.mode[c] == WALKING:  # a stop's steps: none (see below)
+                    bias = steer.stride(c, s_i, d.subtree_com[self._pelvis_ids[c], :2], self.t)
+                    if bias is not None:
+                        tick[c, tk.LAT_BIAS] = bias
                 self.q_switch[c] = qpos[self.idx[c].qpos]
             elif progress > cfg.max_step_fraction:
                 self.phase[c] = self.step_start[c] + cfg.max_step_fraction * half

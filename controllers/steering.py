@@ -23,9 +23,17 @@ the balance controller walks in (``frame = yaw_cmd + travel_corr``): ``travel_kp
 clamped to +-``travel_max``. ``yaw_cmd`` stays the rate-limited command, the direction the body is
 asked to travel in. The travel speed (``travel_speed``: the displacement over ``speed_window_cycles``
 / its duration) feeds the walker's speed loop.
+
+Lateral drift correction (straight gaits, with or without a command): the capture-point placement with
+no step width lets the body settle into a sideways drift. :meth:`stride`, called at each touch-down,
+measures the COM's mean lateral velocity in the heading frame over the last gait cycle (same foot to
+same foot, so the sway cancels at any cadence) and sets ``lat_bias``, a PI's lateral offset of the next
+outward steps (``lat_drift_kp``, ``lat_drift_ki``, clamped to +-``lat_drift_max``).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -107,6 +115,12 @@ class Steering:
         self.frame = self.yaw_cmd.copy()  # [rad] the heading frame the balance controller walks in
         self._corr_any = False  # some travel_corr is not 0
         self._rate_f = np.zeros(n)  # [rad/s] the heading's rate under a command, lagged by turn_rate_lag_s
+        # lateral drift correction (WalkerConfig.lat_drift_*): the foot's lateral offset [m], its integral
+        self.lateral_drift_on = bool(self.config.lat_drift_kp or self.config.lat_drift_ki)
+        self.lat_bias = np.zeros(n)
+        self.lateral_velocity = np.zeros(n)  # [m/s] mean over the last gait cycle, heading frame, left > 0
+        self._lat_int = np.zeros(n)  # [m] integral of lateral_velocity
+        self._touchdown = np.full((n, 2, 4), np.nan)  # per foot: the COM x, y, time and frame at its last touch-down
 
     def command(self, yaw) -> None:
         self.yaw_target[:] = yaw
@@ -173,7 +187,9 @@ class Steering:
             if self.commanded and (cfg.travel_kp or cfg.travel_ki or cfg.turn_blend_travel):
                 mid = self._hist_cmd[(k - Wd // 2) % W]  # the heading commanded at the window's centre
                 on = full & (np.hypot(disp[:, 0], disp[:, 1]) > cfg.travel_min_speed * Wd * self.dt_outer)
-                err = np.where(on, wrap(mid - self.travel_dir), 0.0)
+                # clipped: a stumble swings the direction of travel by 90 deg and more, which the PI must not
+                # follow (a frame turned by kp x 180 deg fells the body)
+                err = np.where(on, np.clip(wrap(mid - self.travel_dir), -cfg.travel_err_max, cfg.travel_err_max), 0.0)
                 self.travel_err = err
                 lim = cfg.travel_max
                 if cfg.travel_ki:
@@ -183,6 +199,44 @@ class Steering:
                 self.travel_corr = np.where(walking, corr, self.travel_corr)
                 self._corr_any = bool(self.travel_corr.any())
         self.frame = self.yaw_cmd + self.travel_corr if self._corr_any else self.yaw_cmd
+
+    def stride(self, c: int, side: int, com_xy, t: float) -> float | None:
+        """A touch-down of character ``c``'s foot ``side`` (0 left, 1 right) with its COM at ``com_xy`` [m] at
+        time ``t`` [s]: the lateral drift correction's update. The COM displacement since the same foot's
+        last touch-down (a whole gait cycle at whatever cadence: the sway cancels) gives the mean lateral
+        velocity in the heading frame (left > 0); a PI on it (``lat_drift_kp``, ``lat_drift_ki``, scaled by
+        :meth:`straightness`) sets ``lat_bias[c]``, the swing foot's lateral offset [m], so the body walks
+        where its frame points instead of drifting off it. Returns the new bias (None: no update)."""
+        cfg = self.config
+        prev = self._touchdown[c, side].copy()
+        frame = float(self.frame[c])
+        self._touchdown[c, side] = (com_xy[0], com_xy[1], t, frame)
+        span = t - prev[2]
+        period = float(self.ref.period_s)
+        if not self.lateral_drift_on or not (0.4 * period < span < 2.5 * period):  # none yet, or a stop in between
+            return None
+        heading = prev[3] + 0.5 * float(wrap(frame - prev[3]))
+        v_lat = (math.cos(heading) * (com_xy[1] - prev[1]) - math.sin(heading) * (com_xy[0] - prev[0])) / span
+        self.lateral_velocity[c] = v_lat
+        straight = float(self.straightness()[c])
+        lim = cfg.lat_drift_max
+        if cfg.lat_drift_ki:
+            k = lim / cfg.lat_drift_ki
+            self._lat_int[c] = min(max(self._lat_int[c] + straight * v_lat * 0.5 * span, -k), k)
+        bias = straight * min(max(cfg.lat_drift_kp * v_lat + cfg.lat_drift_ki * self._lat_int[c], -lim), lim)
+        self.lat_bias[c] = bias
+        return bias
+
+    def straightness(self) -> np.ndarray:
+        """(n,) in [0, 1]: how much of each character's gait walks straight (1 - its turn blend under a
+        heading command; 0 for a turning style): a turning gait's body walks off its frame by its own
+        dynamics, and pulling it onto the frame felled turn_right0 / turn_right1."""
+        if self.styles is None:
+            return np.full(self.n, float(self.caps.yaw_rate == 0.0 and not self.caps.clip_morph))
+        straight = (np.abs(self.straight_w @ self.styles["rates"]) < 1e-9).astype(float)
+        if self.commanded:
+            straight = straight * (1.0 - np.abs(self.turn_blend))
+        return straight
 
     def _command_step(self) -> None:
         if self.commanded:

@@ -34,11 +34,12 @@ PELVIS, FOOT_LEFT, FOOT_RIGHT, ROOT_DOF = range(4)
 #: Columns of the per-tick table (n, 13): inputs the walker fills before the kernel (ACTIVE 0: the
 #: character is standing, controllers/standing.py drives it; STOP_SAG > 0: its last step lands at least
 #: this x the inverted-pendulum step ahead; SPEED_GAIN: the foot placement's gain on the speed error,
-#: ``ip_speed_gain`` or the speed loop's own), and the pelvis yaw the kernel writes (the steering's
+#: ``ip_speed_gain`` or the speed loop's own; LAT_BIAS: the lateral drift correction added to the foot's
+#: lateral target [m], controllers/steering.py), and the pelvis yaw the kernel writes (the steering's
 #: heading follows the body with it, next tick).
 (PITCH_REF, ROLL_REF, YAW_REF, D_NOM, PROGRESS, YAW_CMD, TURN_RATE, V_DES, STANCE, ACTIVE, STOP_SAG,
- SPEED_GAIN, PELVIS_YAW) = range(13)
-N_TICK_INPUTS = 13
+ SPEED_GAIN, LAT_BIAS, PELVIS_YAW) = range(14)
+N_TICK_INPUTS = 14
 
 IG2 = 1.0 / (4.0 * GRAVITY * GRAVITY)
 
@@ -74,7 +75,7 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
     """One tick for every character; writes ``ctrl`` and updates ``v_int``, ``liftoff`` and
     ``t_switch_seen`` in place. Same expressions, in the same order, as ``control_arrays``.
 
-    gains: (n_gains,) in :data:`G` order. tick: (n, 12) per-tick inputs (columns :data:`PITCH_REF` ..).
+    gains: (n_gains,) in :data:`G` order. tick: (n, N_TICK_INPUTS) per-tick inputs (columns :data:`PITCH_REF` ..).
     q_ref: (n, H) reference targets. hinges (n, 6, H), bodies (n, 4): MjData indices. hip (2, 3),
     leg (2, 7), knee (2,), ankle_y (2,), chest (3,): hinge indices per side (0 left, 1 right).
     kp, kv: (H,) servo gains. gc_weight: (n, 2, H) subtree mass x g by stance side (0 on the stance leg).
@@ -136,7 +137,8 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
             tx = (gains[G.ip_sag] * v_f * math.sqrt(hg + v_f * v_f * IG2) + gains[G.sag_offset]
                   - tick[c, SPEED_GAIN] * e_v - gains[G.speed_ki] * vi + gains[G.step_speed_ff] * (v_des - v_nom))
             ty = (gains[G.ip_lat] * v_l * math.sqrt(hg + v_l * v_l * IG2) + lat_sign * gains[G.step_width]
-                  - gains[G.turn_placement] * v_f * tick[c, TURN_RATE] * hg)  # outward of a curve
+                  - gains[G.turn_placement] * v_f * tick[c, TURN_RATE] * hg  # outward of a curve
+                  + max(lat_sign * tick[c, LAT_BIAS], 0.0) * lat_sign)  # outward steps only: no crossing
             if tick[c, STOP_SAG] > 0.0:  # the last step lands on the capture point
                 tx = max(tx, tick[c, STOP_SAG] * v_f * math.sqrt(hg + v_f * v_f * IG2))
             foot = xpos[swing_foot]

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from synergait.controllers import balance
+from synergait.controllers import tick_kernel as tk
 from synergait.controllers.balance import BalanceGains, TickInputs
 from synergait.controllers.cpg_reference import CPGReference
 from synergait.controllers.physics import SIDES, PhysicsWalker
@@ -42,15 +43,18 @@ def _gather(w: PhysicsWalker, pre: dict, progress: np.ndarray, q_ref: np.ndarray
     return TickInputs(q_ref=q_ref, tilt_ref=feats[:, H:H + 3], d_nom=feats[np.arange(n), H + 3 + 2 * s_i],
                       stance=s_i, progress=progress, yaw_cmd=w.yaw_cmd.copy(), v_des=w.speed_cmd * w.gains.speed_scale,
                       turn_rate=w.steering.turn_rate.copy(), v_nom=np.full(n, w.ref.speed_mps * w.gains.speed_scale),
-                      speed_gain=w.placement_speed_gain,
+                      speed_gain=w.placement_speed_gain, lateral_bias=w.lateral_bias,
                       liftoff=pre["liftoff"], new_step=w.switch_time != pre["t_switch_seen"], v_int=pre["v_int"],
                       q_switch=w.q_switch.copy(), since_switch=w.t - w.switch_time, **stack)
 
 
-def _check_ticks(w: PhysicsWalker, ticks: int, start_ticks: int) -> int:
-    """Roll out; from ``start_ticks`` on compare every tick with the oracle. Returns the touch-downs seen."""
+def _check_ticks(w: PhysicsWalker, ticks: int, start_ticks: int, lateral_bias=None) -> int:
+    """Roll out; from ``start_ticks`` on compare every tick with the oracle. Returns the touch-downs seen.
+    ``lateral_bias`` (n,) [m]: set as the steering's drift correction after the start ticks."""
     for _ in range(start_ticks):
         w.step()
+    if lateral_bias is not None:
+        w._tick[:, tk.LAT_BIAS] = lateral_bias
     strike = np.array([w.ref.strike_phase[s] for s in SIDES])
     cfg = w.config
     switches = 0
@@ -96,6 +100,23 @@ def test_fused_tick_equals_the_array_functions(clip, gains):
     switches = _check_ticks(w, ticks=90, start_ticks=20)
     assert ref.yaw_rate == 0.0 or np.all(np.abs(w.steering.turn_rate) > 0.3)
     assert switches >= 2  # touch-downs (stance switches, lift-off points, leg blends) were covered
+
+
+def test_fused_tick_moves_the_foot_outward_by_the_lateral_bias():
+    """The drift correction's lateral offset: outward steps take it, inward ones do not (both cases:
+    each character steps with both feet in the ticks checked)."""
+    ref = ClipReference(mocap.shipped_clip("walk_forward"))
+    w = PhysicsWalker(ref, None, n_characters=2, phase0=np.array([0.0, 0.3]), seed=0)
+    switches = _check_ticks(w, ticks=90, start_ticks=20, lateral_bias=np.array([0.04, -0.03]))
+    assert switches >= 2
+    bias = np.array([0.04, -0.03])
+    left_swing = balance.placement_target(w.gains, np.zeros((2, 2)), np.full(2, 0.9), np.zeros(2), np.ones(2),
+                                          np.zeros(2), 0.01, lateral_bias=bias)[0][:, 1]
+    right_swing = balance.placement_target(w.gains, np.zeros((2, 2)), np.full(2, 0.9), np.zeros(2), -np.ones(2),
+                                           np.zeros(2), 0.01, lateral_bias=bias)[0][:, 1]
+    sw = w.gains.step_width
+    np.testing.assert_allclose(left_swing, [sw + 0.04, sw])  # the left foot goes further left, never inward
+    np.testing.assert_allclose(right_swing, [-sw, -sw - 0.03])
 
 
 def test_fused_tick_equals_the_array_functions_on_the_live_cpg():

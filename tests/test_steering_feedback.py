@@ -72,7 +72,7 @@ def test_direction_and_speed_windows_differ(walk_ref):
 
 def test_travel_pi_turns_the_frame_against_the_drift_and_clamps(walk_ref):
     kp, ki, lim = 0.4, 0.5, 0.25
-    st = _steering(walk_ref, travel_kp=kp, travel_ki=ki, travel_max=lim)
+    st = _steering(walk_ref, travel_kp=kp, travel_ki=ki, travel_max=lim, travel_err_max=1.0)
     st.command([0.0, 0.0])
     W = len(st._hist_com)
     _feed(st, W + 11, [0.1, -0.4])  # 11 ticks with a full window
@@ -84,6 +84,16 @@ def test_travel_pi_turns_the_frame_against_the_drift_and_clamps(walk_ref):
     _feed(st, 400, [0.1, -0.4], start=W + 11)
     # character 0: kp err + ki 4.11 s err, inside the clamp; character 1: the clamp
     np.testing.assert_allclose(st.frame, [kp * -0.1 + ki * 4.11 * -0.1, lim], atol=1e-9)
+
+
+def test_travel_error_is_clipped(walk_ref):
+    """A stumble's direction of travel (here 2 rad off the command) enters the PI as travel_err_max."""
+    st = _steering(walk_ref, travel_kp=0.5, travel_ki=0.0, travel_err_max=0.35)
+    st.command([0.0, 0.0])
+    W = len(st._hist_com)
+    _feed(st, W + 3, [2.0, -0.2])
+    np.testing.assert_allclose(st.travel_err, [-0.35, 0.2], atol=1e-9)
+    np.testing.assert_allclose(st.frame, [-0.175, 0.1], atol=1e-9)
 
 
 def test_travel_pi_off_without_gains_or_command(walk_ref):
@@ -160,7 +170,7 @@ def test_speed_loop_is_rate_limited_and_ends_at_a_stop(walk_ref):
 def test_outer_loops_walk_the_commanded_direction_and_speed():
     """A short physics walk at 1.0x with heading 0 commanded: with the outer loops (the defaults) the body
     travels nearer the commanded direction and speed than with them off (OUTER_LOOPS_OFF): measured
-    2.8 deg / 0.98 of the command on, 11.3 deg / 0.81 off, over the last two cycles of 10 s."""
+    -2.8 deg / 1.04 of the command on, 37.4 deg / 0.85 off, over the last two cycles of 10 s."""
     from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import OUTER_LOOPS_OFF
 
@@ -214,3 +224,53 @@ def test_speed_command_ramps_and_sets_stride_and_placement_gain():
     for k in range(5):
         w.step()
     assert w.speed_cmd[0] == mid
+
+
+def test_lateral_drift_pi_at_touch_downs(walk_ref):
+    """Steering.stride: a same-foot touch-down a cycle later gives the mean lateral velocity in the heading
+    frame; the bias is kp v + ki x its integral (half the cycle per step), clamped; none across a stop."""
+    kp, ki, lim = 0.05, 0.2, 0.03
+    st = _steering(walk_ref, lat_drift_kp=kp, lat_drift_ki=ki, lat_drift_max=lim)
+    T = walk_ref.period_s
+    assert st.stride(0, 0, np.array([0.0, 0.0]), 1.0) is None  # the first touch-down of that foot: no cycle yet
+    bias = st.stride(0, 0, np.array([1.0, 0.2]), 1.0 + T)  # 0.2 m to the left over a cycle
+    v = 0.2 / T
+    assert st.lateral_velocity[0] == pytest.approx(v)
+    assert bias == pytest.approx(kp * v + ki * v * 0.5 * T)
+    assert st.lat_bias[0] == bias and st.lat_bias[1] == 0.0
+    for k in range(2, 40):  # a steady drift: the integral runs into the clamp
+        bias = st.stride(0, 0, np.array([float(k), 0.2 * k]), 1.0 + k * T)
+    assert bias == pytest.approx(lim)
+    assert st.stride(0, 0, np.array([50.0, 8.0]), 1.0 + 45 * T) is None  # 6 cycles since: a stop in between
+    st = _steering(walk_ref, lat_drift_kp=kp, lat_drift_ki=ki)
+    st.frame[:] = np.pi / 2  # heading +y: a drift toward -x is to the left
+    st.stride(1, 1, np.array([0.0, 0.0]), 1.0)
+    assert st.stride(1, 1, np.array([-0.2, 1.0]), 1.0 + T) > 0.0
+
+
+def test_lateral_drift_is_off_for_turning_gaits():
+    """A turning style walks off its frame by its own dynamics: its straightness is 0, so no correction."""
+    from synergait.controllers.cpg_reference import make_reference
+
+    for style, straight in (("walk", 1.0), ("turn_left0", 0.0)):
+        ref = make_reference("cpg", style)
+        st = Steering(ref, capabilities(ref), WalkerConfig(), 1, DT)
+        st.reset([0.0])
+        assert st.straightness()[0] == straight
+        st.stride(0, 0, np.array([0.0, 0.0]), 1.0)
+        st.stride(0, 0, np.array([1.0, 0.3]), 1.0 + ref.period_s)
+        assert (st.lat_bias[0] > 0.0) == bool(straight)
+
+
+def test_plain_walk_walks_its_start_heading():
+    """No command: the walk style crabbed 38 deg off its start heading (the tuned step_width 0); with the
+    lateral drift correction it keeps it. Measured over 20 s (start to end): 4.4 deg on, 35.6 deg off."""
+    from synergait.controllers.physics import rollout
+
+    out = {}
+    for name, cfg in (("on", WalkerConfig()), ("off", WalkerConfig(lat_drift_kp=0.0, lat_drift_ki=0.0))):
+        r = rollout(20.0, "walk", config=cfg)
+        assert not r.metrics["fell"], name
+        d = r.pelvis[0, -1, :2] - r.pelvis[0, 0, :2]
+        out[name] = float(np.degrees(np.arctan2(d[1], d[0])))
+    assert abs(out["on"]) < 8.0 and abs(out["off"]) > 20.0, out
