@@ -92,9 +92,8 @@ def test_two_characters_turn_to_their_own_headings():
     assert seen["w"][0, k("turn_left0")] == pytest.approx(top) and seen["w"][1, k("turn_right1")] == pytest.approx(top)
     assert seen["w"][0, k("walk")] == pytest.approx(1.0 - top) and seen["w"][0, k("turn_right1")] == 0.0
     np.testing.assert_allclose(np.degrees(w.yaw_cmd), [60.0, -60.0], atol=1.0)  # heading commands reached
-    # walking direction over the cycle that ends 4 s after the command (the turn done): measured 49 / -26 deg.
-    # Later the bodies drift off the held heading (-5 / +8 deg at 8 s with the shipped gains; open in issue 10:
-    # a heading command is tracked on the walking heading, not on the body's direction of travel)
+    # walking direction over the cycle that ends 4 s after the command (the turn done): measured 45 / -48 deg
+    # with the travel feedback and the lateral drift correction (session 8; 49 / -26 before)
     k = int(round(6.0 / w.dt))
     d = r.pelvis[:, k, :2] - r.pelvis[:, k - 128, :2]
     direction = np.degrees(np.arctan2(d[:, 1], d[:, 0]))

@@ -170,7 +170,7 @@ def test_speed_loop_is_rate_limited_and_ends_at_a_stop(walk_ref):
 def test_outer_loops_walk_the_commanded_direction_and_speed():
     """A short physics walk at 1.0x with heading 0 commanded: with the outer loops (the defaults) the body
     travels nearer the commanded direction and speed than with them off (OUTER_LOOPS_OFF): measured
-    -2.8 deg / 1.04 of the command on, 37.4 deg / 0.85 off, over the last two cycles of 10 s."""
+    +0.5 deg / 1.02 of the command on, 37.4 deg / 0.85 off, over the last two cycles of 10 s."""
     from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import OUTER_LOOPS_OFF
 
