@@ -74,6 +74,10 @@ below was found by a run that fell without it (the numbers are the defaults):
   report the file graph's certificate and, under ``physics_coupling``, what acted.
 * ``personal_space_m`` 1.2 m: neighbours closer than this push the navigation heading away whatever
   their bearing (eq. 5.9 ignores side-by-side neighbours; physics partners drift into each other).
+  ``emotion_personal_space_m`` 2.0 m for the head-on groups (most of their falls came within a second of
+  a body touch): with the stride below 0 / 0 / 4 of 12 fell over seeds 0-2 (1.2 m: 6 / 4 / 4; 1.6 and
+  2.4 m: more). 2.0 m for every kind let 2-4 of the 16 folk dancers fall after 50 s (its hurry and
+  re-sync zones).
 * Without a standing walker (``stop``) an arrived character walks on along its heading; arrival
   counts within ``nav.arrive_radius`` of the goal or when the goal lies behind it within
   ``arrive_behind_m``. A fallen character stays where it fell, an obstacle.
@@ -84,10 +88,12 @@ below was found by a run that fell without it (the numbers are the defaults):
   cadence and fell at 4.1 s; both changes together keep it up. The contagion weights go to
   ``set_straight_style`` in steps of ``style_weight_quantum``. Arrival also counts when a character crosses its goal's line (dodges took characters
   past their goals more than arrive_behind_m aside; they turned back towards the goal, the heading
-  command flipped at the +-heading_limit clip and three fell). Physics walkers cannot slow below
-  cadence_min nor stop, so the head-on crossing has body-radius overlaps the kinematic run avoids;
-  a 45 deg heading limit (30 s: 5 overlaps, 5 column overlaps; defaults 5 / 6) and with it
-  max_turn_rate 0.5 rad/s (4 / 4, one walker fell) did not help: the defaults stay.
+  command flipped at the +-heading_limit clip and three fell). Physics walkers cannot stop in a crowd,
+  so the head-on crossing has body-radius overlaps the kinematic run avoids; they slow by stride and
+  cadence (``stride_kinds``: the walker's stride on, cadence floor ``stride_cadence_min`` 0.77, about
+  0.6 x the style's speed, walk_forward 0.85), which with the 2 m personal space cut the falls over seeds
+  0-2 from 14 to 4. A 45 deg heading limit, max_turn_rate 0.5 rad/s, personal_gain 2.5-3 or a faster
+  heading low pass did not help (seed 2: 4-6 fell).
 * Soldiers: the walker's speed command sets its cadence
   (sqrt(speed / v_ref)) and its desired speed together, so the two couplings become one speed
   command ``v_ref f s`` (cadence sqrt(f s), clipped to cadence_min .. cadence_max); the CPG's
@@ -171,6 +177,14 @@ class PhysicsLimits:
     style_start_ramp_s: float = 1.0  # ... over this [s] (done by hold_s: before the first turn)
     style_weight_quantum: float = 0.02  # emotion groups: contagion weights are sent in steps of this
     soldier_personal_space_m: float = 0.0  # soldiers: personal_space_m in the rank (0: off; slots 1.2 m apart)
+    emotion_personal_space_m: float = 2.0  # emotion groups: personal_space_m of the head-on groups
+    # kinds whose navigation slow-down shortens the steps too (the walker's stride, WalkerConfig.stride_*, on:
+    # cadence and step length each go with the square root of the speed), with a lower cadence floor; the
+    # others slow by cadence alone (lockstep's phase locking runs on the cadence: with the stride its order
+    # parameter fell 0.99 -> 0.96 and it no longer synchronised)
+    stride_kinds: tuple = ("emotion_groups",)
+    stride_cadence_min: float = 0.77  # ~0.6 x the style's speed, which bench speed walks
+    stride_cadence_min_styles: tuple = (("walk_forward", 0.85),)
     # speed 0 (stop and stand) where the kinematic characters wait: "auto" when the walker can stand
     # (``PhysicsWalker.can_stand``), "off": never (the cadence floor below), "on": always
     stop: str = "auto"
@@ -349,10 +363,13 @@ class PhysicsCrowd:
         # stronger one keeps them together when music or other characters pull Osc1 (physics limit)
         self.intra_k = max(float(cfg.model.intra_k), limits.intra_k_min)
         self.ref = CPGReference(style=base, styles=ref_styles, coupling_k=self.intra_k)
+        self.stride = cfg.kind in limits.stride_kinds
+        loops = dict(OUTER_LOOPS_OFF)  # the crowd compensates drift and sets the pace itself
+        if self.stride:
+            del loops["stride_exponent"]
         wc = WalkerConfig(max_turn_rate=limits.max_turn_rate, cpg_turn_styles=tuple(limits.turn_styles),
                           cpg_style_blend=limits.style_blend, turn_blend_rad=limits.turn_blend_rad,
-                          cpg_turn_blend_max=limits.turn_blend_max,
-                          **OUTER_LOOPS_OFF)  # the crowd compensates drift and sets cadence itself
+                          cpg_turn_blend_max=limits.turn_blend_max, **loops)
         start = np.asarray(start, dtype=float)
         self.n = n = len(start)
         self.yaw0 = np.asarray(yaw, dtype=float)
@@ -385,6 +402,8 @@ class PhysicsCrowd:
                               column_radius=column_radius)
         if cfg.kind == "soldiers":
             self.nav.personal_space = float(limits.soldier_personal_space_m)
+        elif cfg.kind == "emotion_groups":
+            self.nav.personal_space = float(limits.emotion_personal_space_m)
         self.dt = self.nav.dt
         self.rec = {"t": [], "pos": [], "yaw": [], "phase": [], "fell": [], "theta": [], "yaw_cmd": [], "speed_cmd": [],
                     "drift": [], "cadence": [], "styles_sent": [], "stopped": [], "speed_f": [], "touching": []}
@@ -399,9 +418,10 @@ class PhysicsCrowd:
                 for k, st in enumerate(self.ref.styles):
                     self.style_drift[j, k] = d0 if (st in limits.turn_styles or st == base) else calibrate(
                         st, base=base, blend=limits.style_blend, cadence=cad).drift_rad
-        mins = dict(limits.cadence_min_styles)  # per style minimum cadence (walk_forward falls below its nominal)
-        self.style_cadence_min = np.array([max(limits.cadence_min, mins.get(st, limits.cadence_min))
-                                           for st in self.ref.styles])  # (K,)
+        # per style minimum cadence (walk_forward falls below its nominal)
+        floor = limits.stride_cadence_min if self.stride else limits.cadence_min
+        mins = dict(limits.stride_cadence_min_styles if self.stride else limits.cadence_min_styles)
+        self.style_cadence_min = np.array([max(floor, mins.get(st, floor)) for st in self.ref.styles])  # (K,)
         self.drift = np.full(n, self.style_drift[0, self.ref.styles.index(base)])
         self.nav_time = 0.0
         self.cadence = np.ones(n)  # eigenfrequency factor last sent

@@ -165,6 +165,7 @@ def test_small_physics_folk_dance_stays_up_and_reports():
     assert m["realtime_factor"] > 0.0 and m["controller_share"] > 0.0
     w = tr["walker"]  # only actuators moved them
     assert np.all(w.data.qfrc_applied == 0.0) and np.all(w.data.xfrc_applied == 0.0) and w.model.neq == 0
+    assert w.config.stride_exponent == 0.0  # the dance's pace and slow-down go to the cadence alone
     assert tr["pos"].shape == (300, 4, 2) and tr["phase"].shape == (300, 4)
     # bodies collide in the scene; these partners (1.4 m) and couples (2 m) never touched
     assert m["body_contact"] is True and m["body_contacts"]["pairs_touched"] == 0
@@ -215,10 +216,13 @@ def test_small_physics_emotion_groups_stay_up_and_spread_styles():
     assert tr["styles_sent"][0][:, k].max() == 0.0  # everyone starts in walk
     np.testing.assert_allclose(tr["styles_sent"][-1][:, k], np.round(tr["eta"][-1] / 0.02) * 0.02, atol=1e-9)
     assert np.all(w.data.qfrc_applied == 0.0) and np.all(w.data.xfrc_applied == 0.0)
-    # walk_forward never below its nominal cadence
+    # emotion groups slow by stride and cadence (the walker's stride on), never below the kind's floors
+    lim = cp.PhysicsLimits()
+    assert "emotion_groups" in lim.stride_kinds and w.config.stride_exponent > 0.0
+    floors = dict(lim.stride_cadence_min_styles)
     W = w.straight_style_weights
-    assert np.all(tr["cadence"][-1] >= W @ np.array([cp.PhysicsLimits().cadence_min if s != "walk_forward" else 1.0
-                                                    for s in w.ref.styles]) - 1e-12)
+    assert np.all(tr["cadence"][-1] >= W @ np.array([floors.get(s, lim.stride_cadence_min) for s in w.ref.styles])
+                  - 1e-12)
 
 
 def test_small_physics_soldiers_couple_distance_to_speed_and_stay_up():
