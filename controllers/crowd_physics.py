@@ -178,6 +178,9 @@ class PhysicsLimits:
     style_weight_quantum: float = 0.02  # emotion groups: contagion weights are sent in steps of this
     soldier_personal_space_m: float = 0.0  # soldiers: personal_space_m in the rank (0: off; slots 1.2 m apart)
     emotion_personal_space_m: float = 2.0  # emotion groups: personal_space_m of the head-on groups
+    # an arrived character walking on keeps its personal space (emotion groups seed 2: two arrived walkers
+    # walked into each other and fell; with it 2 of 12 fell there instead of 4)
+    walk_on_avoid: bool = True
     # kinds whose navigation slow-down shortens the steps too (the walker's stride, WalkerConfig.stride_*, on:
     # cadence and step length each go with the square root of the speed), with a lower cadence floor; the
     # others slow by cadence alone (lockstep's phase locking runs on the cadence: with the stride its order
@@ -231,6 +234,8 @@ class PhysicsNav(World):
         self.turn_rate = np.zeros(n)
         self.vel = np.zeros((n, 2))
         self.active = np.ones(n, dtype=bool)
+        self.up = np.ones(n, dtype=bool)  # not fallen
+        self.walk_on_avoid = bool(limits.walk_on_avoid)
         self.arrival_time = np.full(n, np.inf)
         self.avoid_weight = float(nv.avoid_weight)
         self.max_neighbours = int(max_neighbours)
@@ -265,20 +270,28 @@ class PhysicsNav(World):
         self.vel = (1 - a) * self.vel + a * v  # the kinematic World's 0.5 s velocity low pass
         if standing is not None:
             self.active &= np.asarray(standing, dtype=bool)
+            self.up = np.asarray(standing, dtype=bool)
         idx, off, dist = self._neighbours()
         rate = self._heading_rate(goal, idx, off, dist)
+        # an arrived character that walks on (no standing walker) still keeps its personal space, by that
+        # push alone (no goal: turning back to a goal behind it flipped the heading command and fell walkers)
+        walk_on = ~self.active & self.up & self.walk_on_avoid
+        steer_on = self.active | walk_on
         if self.personal_space > 0 and dist.size:  # physics mode: side-by-side neighbours repel too
             bearing = nav.wrap(np.arctan2(off[..., 1], off[..., 0]) - self.phi[:, None])  # (n, K)
             push = np.clip(1.0 - dist / self.personal_space, 0.0, 1.0) * np.where(bearing > 0.0, -1.0, 1.0)
-            rate = rate + np.where(self.active, self.personal_gain * push.sum(1), 0.0)
+            push_rate = self.personal_gain * push.sum(1)
+            rate = np.where(self.active, rate + push_rate, np.where(walk_on, push_rate, rate))
+        elif walk_on.any():
+            rate = np.where(walk_on, 0.0, rate)
         away = nav.wrap(self.phi - self._blocker)
         if nv.turn_away:
             rate = rate + (1.0 - self._held) * self.navp.max_turn_rate * np.where(away > 0.0, 1.0, -1.0) * self.active
         self.phi = nav.wrap(self.phi + dt * rate)
         theta, turn_rate = nav.lowpass_heading(self.theta, self.phi, dt, self.lowpass_cycles * np.asarray(period),
                                                self.turn_rate_cap)
-        self.theta = np.where(self.active, theta, self.theta)
-        self.turn_rate = np.where(self.active, turn_rate, 0.0)
+        self.theta = np.where(steer_on, theta, self.theta)
+        self.turn_rate = np.where(steer_on, turn_rate, 0.0)
         s = self._speed_factor(nav.heading_vectors(self.theta), idx, off, dist)
         self._held = s
         self._tick += 1
