@@ -134,6 +134,24 @@ def test_hinge_blend_gives_the_other_styles_limit_cycle():
         w.set_straight_style([0.5, 0.6])
 
 
+def test_arrived_walkers_walking_on_keep_their_personal_space():
+    """Two arrived characters 1 m apart side by side, walking on (+x): with walk_on_avoid each is pushed away
+    from the other by the personal-space term alone (no goal); without it their headings stay."""
+    cfg = _cfg("folk_dance")
+    pos = np.array([[0.0, 0.0], [0.0, 1.0]])
+    yaw = np.zeros(2)
+    turned = {}
+    for on in (True, False):
+        lim = cp.PhysicsLimits(personal_space_m=2.0, personal_gain=1.5, walk_on_avoid=on)
+        pn = cp.PhysicsNav(cfg, pos, yaw, 0.02, lim)
+        pn.active[:] = False  # arrived
+        pn.update(pos, pos + [4.0, 0.0], np.ones(2), standing=np.ones(2, dtype=bool))
+        turned[on] = pn.phi.copy()
+    # the push: (1 - 1 m / 2 m) x 1.5 rad/s for 0.02 s, away from the neighbour (character 0 right, 1 left)
+    np.testing.assert_allclose(turned[True], [-0.015, 0.015], atol=1e-12)
+    np.testing.assert_array_equal(turned[False], yaw)
+
+
 def test_navigation_on_measured_positions_matches_the_heading_rate_function():
     cfg = _cfg("folk_dance", **{"nav.avoid_weight": 1.0})  # the file's 0.3 scales the others' repellers
     rng = np.random.default_rng(3)
