@@ -28,19 +28,20 @@ def _rows(path):
 def test_sigint_then_resume_ends_with_every_evaluation_once(tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "t.jsonl"
-    # the start point and four generations of 3; candidates near the shipped gains that walk their 12 s, so that
-    # the run is still going when the signal comes: the driver takes about 1.8 s to stop after SIGINT, and with
-    # 6 s rollouts (0.15-0.3 s each) the other 11 evaluations finished first and the run exited 0 (session 8;
-    # with sigma 0.3 and 2 s, candidates that fell at once let the whole run finish within a few ms)
+    # the start point and four generations of 3; candidates near the shipped gains that walk their 6 s, so that
+    # the run is still going when the signal comes (with sigma 0.3 and 2 s, candidates that fell at once let the
+    # whole run finish within a few ms of the second row)
     n = 13
-    seconds = 12.0
-    local = tuning.tune(tuning.Objective(balance.load_gains().to_dict(), tuning.RolloutSettings(seconds=seconds)),
-                        NAMES, evals=n, seed=3, sigma0=0.1, popsize=3, progress=False)
+    local = tuning.tune(tuning.Objective(balance.load_gains().to_dict(), tuning.RolloutSettings(seconds=6.0)), NAMES,
+                        evals=n, seed=3, sigma0=0.1, popsize=3, progress=False)
     cmd = [sys.executable, "-m", "synergait.cli", "tune", "--evals", str(n), "--popsize", "3", "--rng", "3",
-           "--sigma", "0.1", "--params", *NAMES, "--seconds", str(seconds), "--workers", "2", "--out", str(out),
+           "--sigma", "0.1", "--params", *NAMES, "--seconds", "6.0", "--workers", "2", "--out", str(out),
            "--no-progress", "--json"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path)
+    # the child gets SIGINT's default action whatever this process inherited: a suite started in the background
+    # (`cmd &`, nohup) ignores SIGINT, the child inherited that, ignored the signal and finished with exit 0
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if out.is_file() and len(out.read_text().splitlines()) >= 2:
