@@ -408,7 +408,7 @@ class TickInputs(NamedTuple):
     turn_rate: np.ndarray  # (n,) heading rate [rad/s]
     v_nom: np.ndarray  # (n,) the style's own speed x speed_scale [m/s]
     speed_gain: np.ndarray  # (n,) the placement's gain on the speed error [s] (ip_speed_gain or the speed loop's)
-    lateral_bias: np.ndarray  # (n,) the lateral drift correction [m] (controllers/steering.py, Steering.stride)
+    lateral_bias: np.ndarray  # (n,) the lateral drift correction [m] (controllers/steering.py, Steering.touch_down)
     liftoff: np.ndarray  # (n, 2) the stored lift-off point (heading frame, from the COM) [m]
     new_step: np.ndarray  # (n,) bool: a step began since the lift-off point was stored
     v_int: np.ndarray  # (n,) speed-error integral [m]

@@ -170,7 +170,7 @@ class WalkerConfig:
     stride_exponent: float = 0.5
     stride_min: float = 0.6
     stride_max: float = 1.4  # 1.5: one of 10 noisy 1.2x / 1.4x runs fell (init_noise 0.05, seeds 0-4)
-    # lateral drift correction (controllers/steering.py, Steering.stride): with the tuned step_width 0 a
+    # lateral drift correction (controllers/steering.py, Steering.touch_down): with the tuned step_width 0 a
     # sideways drift is an equilibrium of the capture-point placement (the walk style walked 38 deg off its
     # start heading, pelvis 29 deg off its travel). At each touch-down the COM's mean lateral velocity in the
     # heading frame over the last gait cycle, v_lat, sets a lateral offset kp x v_lat + ki x its integral
@@ -705,7 +705,7 @@ class PhysicsWalker:
                 progress = 0.0
                 self.switch_time[c] = self.t
                 if steer.lateral_drift_on and self.mode[c] == WALKING:  # a stop's steps: none (see below)
-                    bias = steer.stride(c, s_i, d.subtree_com[self._pelvis_ids[c], :2], self.t)
+                    bias = steer.touch_down(c, s_i, d.subtree_com[self._pelvis_ids[c], :2], self.t)
                     if bias is not None:
                         tick[c, tk.LAT_BIAS] = bias
                 self.q_switch[c] = qpos[self.idx[c].qpos]

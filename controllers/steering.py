@@ -25,7 +25,7 @@ asked to travel in. The travel speed (``travel_speed``: the displacement over ``
 / its duration) feeds the walker's speed loop.
 
 Lateral drift correction (straight gaits, with or without a command): the capture-point placement with
-no step width lets the body settle into a sideways drift. :meth:`stride`, called at each touch-down,
+no step width lets the body settle into a sideways drift. :meth:`touch_down`, called at each touch-down,
 measures the COM's mean lateral velocity in the heading frame over the last gait cycle (same foot to
 same foot, so the sway cancels at any cadence) and sets ``lat_bias``, a PI's lateral offset of the next
 outward steps (``lat_drift_kp``, ``lat_drift_ki``, clamped to +-``lat_drift_max``).
@@ -200,7 +200,7 @@ class Steering:
                 self._corr_any = bool(self.travel_corr.any())
         self.frame = self.yaw_cmd + self.travel_corr if self._corr_any else self.yaw_cmd
 
-    def stride(self, c: int, side: int, com_xy, t: float) -> float | None:
+    def touch_down(self, c: int, side: int, com_xy, t: float) -> float | None:
         """A touch-down of character ``c``'s foot ``side`` (0 left, 1 right) with its COM at ``com_xy`` [m] at
         time ``t`` [s]: the lateral drift correction's update. The COM displacement since the same foot's
         last touch-down (a whole gait cycle at whatever cadence: the sway cancels) gives the mean lateral

@@ -227,25 +227,25 @@ def test_speed_command_ramps_and_sets_stride_and_placement_gain():
 
 
 def test_lateral_drift_pi_at_touch_downs(walk_ref):
-    """Steering.stride: a same-foot touch-down a cycle later gives the mean lateral velocity in the heading
+    """Steering.touch_down: a same-foot touch-down a cycle later gives the mean lateral velocity in the heading
     frame; the bias is kp v + ki x its integral (half the cycle per step), clamped; none across a stop."""
     kp, ki, lim = 0.05, 0.2, 0.03
     st = _steering(walk_ref, lat_drift_kp=kp, lat_drift_ki=ki, lat_drift_max=lim)
     T = walk_ref.period_s
-    assert st.stride(0, 0, np.array([0.0, 0.0]), 1.0) is None  # the first touch-down of that foot: no cycle yet
-    bias = st.stride(0, 0, np.array([1.0, 0.2]), 1.0 + T)  # 0.2 m to the left over a cycle
+    assert st.touch_down(0, 0, np.array([0.0, 0.0]), 1.0) is None  # the first touch-down of that foot: no cycle yet
+    bias = st.touch_down(0, 0, np.array([1.0, 0.2]), 1.0 + T)  # 0.2 m to the left over a cycle
     v = 0.2 / T
     assert st.lateral_velocity[0] == pytest.approx(v)
     assert bias == pytest.approx(kp * v + ki * v * 0.5 * T)
     assert st.lat_bias[0] == bias and st.lat_bias[1] == 0.0
     for k in range(2, 40):  # a steady drift: the integral runs into the clamp
-        bias = st.stride(0, 0, np.array([float(k), 0.2 * k]), 1.0 + k * T)
+        bias = st.touch_down(0, 0, np.array([float(k), 0.2 * k]), 1.0 + k * T)
     assert bias == pytest.approx(lim)
-    assert st.stride(0, 0, np.array([50.0, 8.0]), 1.0 + 45 * T) is None  # 6 cycles since: a stop in between
+    assert st.touch_down(0, 0, np.array([50.0, 8.0]), 1.0 + 45 * T) is None  # 6 cycles since: a stop in between
     st = _steering(walk_ref, lat_drift_kp=kp, lat_drift_ki=ki)
     st.frame[:] = np.pi / 2  # heading +y: a drift toward -x is to the left
-    st.stride(1, 1, np.array([0.0, 0.0]), 1.0)
-    assert st.stride(1, 1, np.array([-0.2, 1.0]), 1.0 + T) > 0.0
+    st.touch_down(1, 1, np.array([0.0, 0.0]), 1.0)
+    assert st.touch_down(1, 1, np.array([-0.2, 1.0]), 1.0 + T) > 0.0
 
 
 def test_lateral_drift_is_off_for_turning_gaits():
@@ -257,8 +257,8 @@ def test_lateral_drift_is_off_for_turning_gaits():
         st = Steering(ref, capabilities(ref), WalkerConfig(), 1, DT)
         st.reset([0.0])
         assert st.straightness()[0] == straight
-        st.stride(0, 0, np.array([0.0, 0.0]), 1.0)
-        st.stride(0, 0, np.array([1.0, 0.3]), 1.0 + ref.period_s)
+        st.touch_down(0, 0, np.array([0.0, 0.0]), 1.0)
+        st.touch_down(0, 0, np.array([1.0, 0.3]), 1.0 + ref.period_s)
         assert (st.lat_bias[0] > 0.0) == bool(straight)
 
 
