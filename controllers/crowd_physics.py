@@ -275,15 +275,14 @@ class PhysicsNav(World):
         rate = self._heading_rate(goal, idx, off, dist)
         # an arrived character that walks on (no standing walker) still keeps its personal space, by that
         # push alone (no goal: turning back to a goal behind it flipped the heading command and fell walkers)
-        walk_on = ~self.active & self.up & self.walk_on_avoid
+        repel = bool(self.personal_space > 0 and dist.size)
+        walk_on = ~self.active & self.up & (self.walk_on_avoid and repel)
         steer_on = self.active | walk_on
-        if self.personal_space > 0 and dist.size:  # physics mode: side-by-side neighbours repel too
+        if repel:  # physics mode: side-by-side neighbours repel too
             bearing = nav.wrap(np.arctan2(off[..., 1], off[..., 0]) - self.phi[:, None])  # (n, K)
             push = np.clip(1.0 - dist / self.personal_space, 0.0, 1.0) * np.where(bearing > 0.0, -1.0, 1.0)
             push_rate = self.personal_gain * push.sum(1)
             rate = np.where(self.active, rate + push_rate, np.where(walk_on, push_rate, rate))
-        elif walk_on.any():
-            rate = np.where(walk_on, 0.0, rate)
         away = nav.wrap(self.phi - self._blocker)
         if nv.turn_away:
             rate = rate + (1.0 - self._held) * self.navp.max_turn_rate * np.where(away > 0.0, 1.0, -1.0) * self.active

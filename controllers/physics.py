@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import NamedTuple, Sequence
 
 import mujoco
@@ -70,6 +70,10 @@ from .timing import ControlPeriodError, substeps_per_tick  # noqa: F401  (re-exp
 
 SIDES = ("left", "right")
 GRAVITY = balance.GRAVITY
+
+
+class WalkerConfigError(ControllerError, ValueError):
+    """A WalkerConfig field that cannot be used (not finite, or negative where it must not be)."""
 
 
 class WalkerCommandError(ControllerError, ValueError):
@@ -182,6 +186,24 @@ class WalkerConfig:
     lat_drift_kp: float = 0.05  # [s]
     lat_drift_ki: float = 0.05  # [1]
     lat_drift_max: float = 0.05
+
+    def __post_init__(self) -> None:
+        """Every number finite; the feedback gains and clamps not negative (a negative clamp or gain turns a
+        correction into a push the wrong way). Raises WalkerConfigError naming the field."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                if not math.isfinite(v):
+                    raise WalkerConfigError(f"WalkerConfig.{f.name} = {v!r}: must be finite")
+                if f.name in NON_NEGATIVE_FIELDS and v < 0:
+                    raise WalkerConfigError(f"WalkerConfig.{f.name} = {v!r}: must not be negative")
+
+
+#: WalkerConfig fields that must not be negative (checked on construction)
+NON_NEGATIVE_FIELDS = frozenset({"travel_kp", "travel_ki", "travel_max", "travel_err_max", "turn_blend_travel",
+                                 "lat_drift_kp", "lat_drift_ki", "lat_drift_max", "speed_ramp_mps2",
+                                 "speed_loop_placement_gain", "stride_exponent", "heading_follow",
+                                 "heading_follow_commanded", "turn_rate_lag_s"})
 
 
 #: WalkerConfig fields that switch the command layer off: the outer loops (travel-direction and speed
@@ -452,7 +474,7 @@ class PhysicsWalker:
         """The kernel's lateral drift correction: the steering's for walking characters, none for the
         others (a stop's last steps land the feet side by side: with the correction 2 of 24 ``bench stop
         --stop-at`` moments fell standing)."""
-        self._tick[:, tk.LAT_BIAS] = np.where(self.mode == WALKING, self.steering.lat_bias, 0.0)
+        self._tick[:, tk.LAT_BIAS] = np.where(self.mode == WALKING, self.steering.lateral_bias, 0.0)
 
     def _foot_low(self, c: int, side: str) -> float:
         g = self.foot_geom[c][side]

@@ -27,7 +27,7 @@ asked to travel in. The travel speed (``travel_speed``: the displacement over ``
 Lateral drift correction (straight gaits, with or without a command): the capture-point placement with
 no step width lets the body settle into a sideways drift. :meth:`touch_down`, called at each touch-down,
 measures the COM's mean lateral velocity in the heading frame over the last gait cycle (same foot to
-same foot, so the sway cancels at any cadence) and sets ``lat_bias``, a PI's lateral offset of the next
+same foot, so the sway cancels at any cadence) and sets ``lateral_bias``, a PI's lateral offset of the next
 outward steps (``lat_drift_kp``, ``lat_drift_ki``, clamped to +-``lat_drift_max``).
 """
 
@@ -117,7 +117,7 @@ class Steering:
         self._rate_f = np.zeros(n)  # [rad/s] the heading's rate under a command, lagged by turn_rate_lag_s
         # lateral drift correction (WalkerConfig.lat_drift_*): the foot's lateral offset [m], its integral
         self.lateral_drift_on = bool(self.config.lat_drift_kp or self.config.lat_drift_ki)
-        self.lat_bias = np.zeros(n)
+        self.lateral_bias = np.zeros(n)
         self.lateral_velocity = np.zeros(n)  # [m/s] mean over the last gait cycle, heading frame, left > 0
         self._lat_int = np.zeros(n)  # [m] integral of lateral_velocity
         self._touchdown = np.full((n, 2, 4), np.nan)  # per foot: the COM x, y, time and frame at its last touch-down
@@ -205,7 +205,7 @@ class Steering:
         time ``t`` [s]: the lateral drift correction's update. The COM displacement since the same foot's
         last touch-down (a whole gait cycle at whatever cadence: the sway cancels) gives the mean lateral
         velocity in the heading frame (left > 0); a PI on it (``lat_drift_kp``, ``lat_drift_ki``, scaled by
-        :meth:`straightness`) sets ``lat_bias[c]``, the swing foot's lateral offset [m], so the body walks
+        :meth:`straightness`) sets ``lateral_bias[c]``, the swing foot's lateral offset [m], so the body walks
         where its frame points instead of drifting off it. Returns the new bias (None: no update)."""
         cfg = self.config
         prev = self._touchdown[c, side].copy()
@@ -224,7 +224,7 @@ class Steering:
             k = lim / cfg.lat_drift_ki
             self._lat_int[c] = min(max(self._lat_int[c] + straight * v_lat * 0.5 * span, -k), k)
         bias = straight * min(max(cfg.lat_drift_kp * v_lat + cfg.lat_drift_ki * self._lat_int[c], -lim), lim)
-        self.lat_bias[c] = bias
+        self.lateral_bias[c] = bias
         return bias
 
     def straightness(self) -> np.ndarray:

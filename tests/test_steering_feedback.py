@@ -237,7 +237,7 @@ def test_lateral_drift_pi_at_touch_downs(walk_ref):
     v = 0.2 / T
     assert st.lateral_velocity[0] == pytest.approx(v)
     assert bias == pytest.approx(kp * v + ki * v * 0.5 * T)
-    assert st.lat_bias[0] == bias and st.lat_bias[1] == 0.0
+    assert st.lateral_bias[0] == bias and st.lateral_bias[1] == 0.0
     for k in range(2, 40):  # a steady drift: the integral runs into the clamp
         bias = st.touch_down(0, 0, np.array([float(k), 0.2 * k]), 1.0 + k * T)
     assert bias == pytest.approx(lim)
@@ -259,7 +259,7 @@ def test_lateral_drift_is_off_for_turning_gaits():
         assert st.straightness()[0] == straight
         st.touch_down(0, 0, np.array([0.0, 0.0]), 1.0)
         st.touch_down(0, 0, np.array([1.0, 0.3]), 1.0 + ref.period_s)
-        assert (st.lat_bias[0] > 0.0) == bool(straight)
+        assert (st.lateral_bias[0] > 0.0) == bool(straight)
 
 
 def test_plain_walk_walks_its_start_heading():
@@ -274,3 +274,16 @@ def test_plain_walk_walks_its_start_heading():
         d = r.pelvis[0, -1, :2] - r.pelvis[0, 0, :2]
         out[name] = float(np.degrees(np.arctan2(d[1], d[0])))
     assert abs(out["on"]) < 8.0 and abs(out["off"]) > 20.0, out
+
+
+@pytest.mark.parametrize("field, value, why", [("lat_drift_max", -0.05, "must not be negative"),
+                                               ("travel_err_max", float("nan"), "must be finite"),
+                                               ("lat_drift_ki", float("inf"), "must be finite"),
+                                               ("travel_kp", -0.5, "must not be negative")])
+def test_walker_config_refuses_bad_values(field, value, why):
+    from synergait.controllers.physics import WalkerConfigError
+
+    with pytest.raises(WalkerConfigError, match=rf"WalkerConfig\.{field} = .*{why}"):
+        WalkerConfig(**{field: value})
+    with pytest.raises(WalkerConfigError):
+        dataclasses.replace(WalkerConfig(), **{field: value})
