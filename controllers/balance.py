@@ -107,6 +107,9 @@ class BalanceGains:
     # that lands on the step's end (then presses down): touch-down on the CPG's time
     swing_height_gain: float = 0.0
     swing_clearance: float = 0.08  # [m] top of the arc, at mid-step
+    # 0..1: the stance ankle's roll servo lets go of the reference's roll angle (1: it holds the angle the
+    # ankle has, a passive roll joint): a servo held to the clip's ankle roll pushes the COM sideways
+    stance_ankle_roll_free: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -131,7 +134,8 @@ _NONNEGATIVE = ("torso_kp_pitch", "torso_kd_pitch", "torso_kp_roll", "torso_kd_r
 _GAIN_BOUNDS = {**{n: {"minimum": 0} for n in _NONNEGATIVE},
                 "weight_support": {"minimum": 0, "maximum": 1}, "swing_foot_flat": {"minimum": 0, "maximum": 1},
                 "swing_yaw_world": {"minimum": 0, "maximum": 1}, "ip_placement": {"enum": [0, 1]},
-                "swing_knee_fade": {"minimum": 0, "maximum": 1}, "swing_clearance": {"minimum": 0, "maximum": 0.3}}
+                "swing_knee_fade": {"minimum": 0, "maximum": 1},
+                "stance_ankle_roll_free": {"minimum": 0, "maximum": 1}, "swing_clearance": {"minimum": 0, "maximum": 0.3}}
 
 
 def gains_schema() -> dict:
@@ -485,6 +489,9 @@ def control_arrays(g: BalanceGains, x: TickInputs, limbs: Limbs, kp, kv, mass: f
     tgt[rows[:, None], lsw] = np.where(b < 1.0, (1.0 - b) * x.q_switch[rows[:, None], lsw] + b * tgt[rows[:, None], lsw],
                                        tgt[rows[:, None], lsw])
     tgt[rows, limbs.ankle_y[st]] += g.stance_ankle_pitch
+    if g.stance_ankle_roll_free:
+        a_x = limbs.ankle_y[st] + 1
+        tgt[rows, a_x] += g.stance_ankle_roll_free * (x.q[rows, a_x] - tgt[rows, a_x])
     if g.swing_foot_flat:
         _, fp, fr = pelvis_angles(x.swing_foot_R)
         w_flat = g.swing_foot_flat * np.clip(x.progress, 0.0, 1.0)

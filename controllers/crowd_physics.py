@@ -202,6 +202,10 @@ class PhysicsLimits:
     # gait fell at every speed command of 0.6 v_ref and below; slower than that means stop
     walk_speed_floor: bool = True
     body_contact: bool = True  # contacts between the characters' bodies in the scene (mjcf.scene)
+    # BalanceGains.stance_ankle_roll_free in the crowd (None: the shipped gains'): 0, the stance ankle holds the
+    # clip's roll as when these limits were set (with the shipped 0.75, emotion_groups seeds 0-2: 1 / 4 / 0 of
+    # 12 fell, 9 / 13 / 1 overlaps, against 0 / 0 / 2 and 4 / 0 / 10; folk_dance: 0 fallen, 0 overlaps either way)
+    stance_ankle_roll_free: float | None = 0.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -315,18 +319,23 @@ class Calibration(NamedTuple):
 
 @functools.lru_cache(maxsize=8)
 def calibrate(style: str = "walk", seconds: float = 10.0, base: str = "walk", switch_s: float = 2.0,
-              blend: str = "hinges", cadence: float = 1.0) -> Calibration:
+              blend: str = "hinges", cadence: float = 1.0, stance_ankle_roll_free: float | None = None) -> Calibration:
     """One physics character walking straight ahead (heading 0) for ``seconds`` on the live CPG,
     starting in ``base`` at nominal cadence and switched to ``style`` and ``cadence`` at
     ``switch_s`` (a start straight into some styles falls); over the second half: the slope of its
     unwrapped gait phase [Hz] and the direction of its pelvis displacement [rad] (the walker walks
-    off its heading by a steady drift angle that depends on style and cadence). Cached."""
+    off its heading by a steady drift angle that depends on style and cadence). Cached.
+    ``stance_ankle_roll_free``: the crowd's value of that balance gain (None: the shipped gains')."""
+    from .balance import load_gains
     from .cpg_reference import CPGReference
 
     styles = tuple(dict.fromkeys([base, style]))
     # heading_follow 0: the crowd's characters walk under heading commands (no follow), so their drift is
     # measured the same way
-    w = PhysicsWalker(CPGReference(style=base, styles=styles), config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0,
+    gains = load_gains()
+    if stance_ankle_roll_free is not None:
+        gains = replace(gains, stance_ankle_roll_free=float(stance_ankle_roll_free))
+    w = PhysicsWalker(CPGReference(style=base, styles=styles), gains, config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0,
                                                                                 **OUTER_LOOPS_OFF))
     W = np.zeros(len(styles))
     W[styles.index(style)] = 1.0
@@ -388,7 +397,10 @@ class PhysicsCrowd:
         poses = [Pose(float(x), float(y), 0.88, float(a)) for (x, y), a in zip(start, self.yaw0)]
         phase01 = np.mod(np.asarray(phase0, dtype=float), TWO_PI) / TWO_PI
         self.phase0 = np.asarray(phase0, dtype=float)
-        self.walker = PhysicsWalker(self.ref, load_gains(), n_characters=n, poses=poses, config=wc,
+        gains = load_gains()
+        if limits.stance_ankle_roll_free is not None:
+            gains = replace(gains, stance_ankle_roll_free=float(limits.stance_ankle_roll_free))
+        self.walker = PhysicsWalker(self.ref, gains, n_characters=n, poses=poses, config=wc,
                                     seed=int(cfg.seed), phase0=np.mod(phase01, 1.0))
         from synergait.mjcf import scene as mj_scene
 
@@ -426,10 +438,12 @@ class PhysicsCrowd:
         self.style_drift = np.zeros((2, K))
         if limits.drift_compensation:
             for j, cad in enumerate((1.0, max(limits.cadence_max, 1.0))):
-                d0 = calibrate(base, base=base, blend=limits.style_blend, cadence=cad).drift_rad
+                d0 = calibrate(base, base=base, blend=limits.style_blend, cadence=cad,
+                               stance_ankle_roll_free=limits.stance_ankle_roll_free).drift_rad
                 for k, st in enumerate(self.ref.styles):
                     self.style_drift[j, k] = d0 if (st in limits.turn_styles or st == base) else calibrate(
-                        st, base=base, blend=limits.style_blend, cadence=cad).drift_rad
+                        st, base=base, blend=limits.style_blend, cadence=cad,
+                        stance_ankle_roll_free=limits.stance_ankle_roll_free).drift_rad
         # per style minimum cadence (walk_forward falls below its nominal)
         floor = limits.stride_cadence_min if self.stride else limits.cadence_min
         mins = dict(limits.stride_cadence_min_styles if self.stride else limits.cadence_min_styles)
@@ -493,7 +507,8 @@ class PhysicsCrowd:
     def gait_frequency(self) -> float:
         """The physics gait's frequency [rad/s] at nominal cadence (:func:`calibrate`; the contact
         resets make the body's cycle slower than the CPG's eigenfrequency)."""
-        return TWO_PI * calibrate(self.base, blend=self.limits.style_blend).gait_hz
+        return TWO_PI * calibrate(self.base, blend=self.limits.style_blend,
+                                  stance_ankle_roll_free=self.limits.stance_ankle_roll_free).gait_hz
 
     def standing(self) -> np.ndarray:
         return ~self.walker.fell

@@ -97,7 +97,10 @@ class StandingGains:
     ankle_kp_sag: float = 6.0  # [rad/m] (4.112 tuned before the standing branch: drift up to 0.09 m)
     ankle_kd_sag: float = 2.0  # [rad s/m] (1.849)
     ankle_kp_lat: float = 3.61
-    ankle_kd_lat: float = 1.029
+    # 1.029 tuned; 2.5 since the walking stance ankle lets go of the clip's roll (BalanceGains.stance_ankle_roll_free):
+    # the closing step then starts with more lateral sway and 1.029 let 3 of 24 stop moments drift 5.3-5.6 cm
+    # standing (2.0: 1 of 25, 3.0 / 3.5: 2 of 25)
+    ankle_kd_lat: float = 2.5
     ankle_max: float = 0.3287  # clamp of the ankle offset [rad]
     parallel: float = 1.0  # share of the lateral ankle offset also applied (opposite) to the support hips
     # hip strategy: pelvis pitch offset per metre of capture point beyond hip_reach [rad/m]; small: with

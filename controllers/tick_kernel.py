@@ -188,6 +188,9 @@ def balance_tick(gains, tick, q_ref, hinges, bodies, hip, leg, knee, ankle_y, ch
                 j = leg[w_i, k]
                 tgt[j] = (1.0 - beta) * q_switch[c, j] + beta * tgt[j]
         tgt[ankle_y[s_i]] += gains[G.stance_ankle_pitch]
+        if gains[G.stance_ankle_roll_free] != 0.0:  # balance.control_arrays: the stance ankle's roll let go
+            a_x = ankle_y[s_i] + 1
+            tgt[a_x] += gains[G.stance_ankle_roll_free] * (q[a_x] - tgt[a_x])
         if gains[G.swing_foot_flat] != 0.0:
             Rf = xmat[swing_foot]
             fp = -math.asin(_clamp(Rf[6], -1.0, 1.0))

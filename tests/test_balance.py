@@ -89,7 +89,7 @@ def _check_ticks(w: PhysicsWalker, ticks: int, start_ticks: int, lateral_bias=No
     ("walk_forward", None),  # the shipped gains (Cartesian placement)
     ("walk_forward", BalanceGains(ip_placement=0.0, swing_foot_flat=0.5, swing_yaw_world=0.3, stance_yaw_servo=0.5,
                  speed_ki=0.5, torso_yaw_max=30.0, turn_placement=1.0, step_speed_ff=0.3,
-                                  lean_speed=0.2)),
+                                  lean_speed=0.2, stance_ankle_roll_free=0.4)),
     # a turning clip (its heading turns at 0.42 rad/s): the curve's placement term, the pelvis frame
     ("turn_left0", BalanceGains(ip_placement=1.0, swing_pelvis_frame=1.0, turn_placement=1.0, swing_yaw_world=0.3)),  # SIMBICON offsets and every optional term
 ])
@@ -117,6 +117,32 @@ def test_fused_tick_moves_the_foot_outward_by_the_lateral_bias():
     sw = w.gains.step_width
     np.testing.assert_allclose(left_swing, [sw + 0.04, sw])  # the left foot goes further left, never inward
     np.testing.assert_allclose(right_swing, [-sw, -sw - 0.03])
+
+
+@pytest.mark.parametrize("free", [0.0, 0.5, 1.0])
+def test_stance_ankle_roll_lets_go_of_the_reference(free):
+    """``stance_ankle_roll_free``: the stance ankle's roll target moves from the reference's angle (0) to
+    the angle the ankle has (1, a passive roll joint); the swing ankle keeps the reference's."""
+    ref = ClipReference(mocap.shipped_clip("walk_forward"))
+    gains = balance.BalanceGains(ip_placement=1.0, stance_ankle_roll_free=free)
+    w = PhysicsWalker(ref, gains, seed=0)
+    for _ in range(30):
+        w.step()
+    st = int(w.stance[0])
+    a_x = w.limbs.ankle_y[st] + 1  # the stance ankle's roll hinge
+    sw_x = w.limbs.ankle_y[1 - st] + 1
+    pre = {"liftoff": w.liftoff.copy(), "v_int": w.v_int.copy(), "t_switch_seen": w.t_switch_seen.copy()}
+    q_before = w.data.qpos[w.idx[0].qpos].copy()
+    qrefs = w.control()
+    strike = np.array([ref.strike_phase[s] for s in SIDES])
+    progress = (w.phase - w.step_start) / ((strike[1 - w.stance] - strike[w.stance]) % 1.0)
+    x = _gather(w, pre, progress, qrefs)
+    out = balance.control_arrays(gains, x, w.limbs, w.kp, w.kv, w.mass, w.dt)
+    want = qrefs[0, a_x] + free * (q_before[a_x] - qrefs[0, a_x])
+    assert abs(qrefs[0, a_x] - q_before[a_x]) > 1e-3  # the two ends differ here
+    np.testing.assert_allclose(out.servo[0, a_x], want, atol=1e-12)
+    np.testing.assert_allclose(w.data.ctrl[w.idx[0].servo][a_x], want, atol=1e-9)
+    np.testing.assert_allclose(out.servo[0, sw_x], qrefs[0, sw_x], atol=1e-12)
 
 
 def test_fused_tick_equals_the_array_functions_on_the_live_cpg():

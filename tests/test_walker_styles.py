@@ -45,15 +45,22 @@ def test_turning_styles_walk_their_curve():
             turned[0] += (y - turned[1] + np.pi) % (2 * np.pi) - np.pi
             turned[1] = y
 
-        m = w.run(SECONDS, callback=count).metrics
+        r = w.run(SECONDS, callback=count)
+        m = r.metrics
         assert not m["fell"]
         own = ref.yaw_rate * SECONDS  # the style's clip turn over the run
-        # measured with the shipped gains over 6 s: the body turns 0.25-0.55 of the clip's turn, more than
-        # 1.3 rad (turn_left0 1.39 of 2.55 rad, turn_left1 2.06 of 4.72, turn_right0 -2.10 of -8.42,
-        # turn_right1 -1.73 of -4.49; open in issue 10)
+        # measured with the shipped gains over 6 s: the body turns 0.4-0.6 of the clip's turn, more than
+        # 1.5 rad (turn_left0 1.52 of 2.55 rad, turn_left1 2.78 of 4.72, turn_right0 -3.54 of -8.42,
+        # turn_right1 -2.22 of -4.49)
         assert 0.2 < turned[0] / own < 1.0 and abs(turned[0]) > 1.2
         assert abs(w.yaw_cmd[0] - turned[0]) < 0.4  # the heading frame stays with the body
-        assert m["distance_m"] < 0.95 * m["path_length_m"]  # a curve, not a straight line
+        # a curve, not a straight line: the direction of travel (pelvis displacement over a gait cycle) turns
+        # its way from the first cycle to the last: measured +0.56 / +1.01 / -1.20 / -0.75 rad (walk: -0.23;
+        # before the stance ankle let go of the clip's roll, turn_right0 +0.21)
+        k = int(round(ref.period_s / w.dt))
+        first, last = r.pelvis[0, k, :2] - r.pelvis[0, 0, :2], r.pelvis[0, -1, :2] - r.pelvis[0, -1 - k, :2]
+        travel_turn = float(np.angle(complex(*last) / complex(*first)))
+        assert travel_turn * np.sign(own) > 0.4, (style, travel_turn)
 
 
 def test_strike_phases_are_half_a_cycle_apart_for_every_style():
