@@ -150,11 +150,25 @@ class StandingGains:
     # frame, the foot boxes' extent) by more than recover_margin, a step of the foot that can catch it (the
     # rear one forward, the front one back, the outer one sideways) to where it lands on the capture point
     # (forward by its lead beyond capture_ok, within step_max; sideways out to recover_width_max from the
-    # stance foot); not within recover_wait_s of the double support's start (the landing's transient)
-    recover_margin: float = 0.02  # [m]
+    # stance foot); not within recover_wait_s of the double support's start (the landing's transient).
+    # A recovery step is quicker and lower than a closing step (recover_step_s, recover_lift), its foot path
+    # reaches the target early (recover_reach) and lands late (recover_min_fraction), beyond the capture point
+    # (recover_sag_extra): as a closing step it landed halfway to a diverging capture point and 18-20 N s
+    # forward fell after 4-5 steps. These nine by `python -m synergait.controllers.standing_tuning --evals 96
+    # --popsize 8 --sigma 0.15 --stops 5 7.3 10 --pushes 20 26 32 --drift-weight 2 --params recover_step_s
+    # recover_lift recover_sag_extra recover_reach recover_min_fraction recover_width_max recover_margin
+    # recover_lat_extra step_track --workers 2` (session 9, evaluation 92, docs/tuning/standing-gains-push1.json)
+    # from a hand-set start, step_track kept at 0.4759 (the run's 0.567 let one of 25 stop moments drift 6.6 cm):
+    # `bench push --standing` 16.9 / 17.8 / 26.3 / 26.3 N s -> 25.8 / 34.7 / 26.7 / 26.3 (fwd / back / left / right)
+    recover_margin: float = 0.0  # [m]
     recover_wait_s: float = 0.05  # [s]
-    recover_lat_extra: float = 0.05  # the sideways step lands this much beyond the capture point [m]
-    recover_width_max: float = 0.4  # [m]
+    recover_lat_extra: float = 0.0276  # the sideways step lands this much beyond the capture point [m]
+    recover_width_max: float = 0.4414  # [m]
+    recover_step_s: float = 0.2759  # duration of a recovery step's swing [s]
+    recover_lift: float = 0.6921  # a recovery step's swing knee flexion at mid-swing [rad]
+    recover_sag_extra: float = 0.0707  # a recovery step lands this much beyond the capture point, along the heading [m]
+    recover_reach: float = 0.595  # a recovery step's foot path reaches its target by this fraction of the swing
+    recover_min_fraction: float = 0.8906  # a recovery step's touch-down counts after this fraction of the swing
     # after a closing step the support knees go from step_support_knee to knee over this [s] (a jump
     # straightened the legs at once: the body popped up and unloaded its feet)
     knee_blend_s: float = 0.5
@@ -202,6 +216,7 @@ class StandInputs(NamedTuple):
     jac: np.ndarray  # (n, 2, 3, 7) translational Jacobian of each foot's ankle point, that leg's dofs
     knee: np.ndarray | None = None  # (n,) support knee bend (None: step_support_knee closing, else knee) [rad]
     pelvis_yaw: np.ndarray | None = None  # (n,) the support hips' pelvis yaw target (None: the heading) [rad]
+    lift: np.ndarray | None = None  # (n,) the swing knee's flexion at mid-swing (None: step_lift) [rad]
 
 
 def capture_point(e, v, h):
@@ -291,8 +306,9 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: f
             tgt[swing, hx] = q[swing, hx] + droll
             fyaw, fp, fr = pelvis_angles(x.feet_R[swing, s])
             tgt[swing, hz] = q[swing, hz] + wrap(x.heading[swing] - fyaw)
+            lift = g.step_lift if x.lift is None else x.lift[swing]
             tgt[swing, kn] = (g.knee + (g.step_reach_knee - g.knee) * smoothstep(2.0 * prog - 1.0)
-                              - g.step_lift * np.sin(np.pi * prog))
+                              - lift * np.sin(np.pi * prog))
             tgt[swing, ay] = q[swing, ay] - fp
             tgt[swing, ax] = q[swing, ax] - fr
             tgt[swing, az] = 0.0
@@ -373,6 +389,7 @@ class Standing:
         self.recover = np.zeros(n, dtype=bool)  # the present step is a recovery step
         self.knee_from = np.full(n, self.g.knee)  # support knee bend at the double support's start [rad]
         self.recoveries = np.zeros(n, dtype=int)  # recovery steps taken
+        self.step_dur = np.full(n, self.g.step_s)  # the present closing or recovery step's swing duration [s]
         self.yaw0 = np.zeros(n)  # pelvis yaw at the stop [rad]
         self.t_stop = np.full(n, -1e9)  # time of the stop (the closing step's start) [s]
         self.waited = np.zeros(n, dtype=int)  # steps a stopping character has walked on (begin_stop)
@@ -430,6 +447,7 @@ class Standing:
         self.kind[c] = CLOSING
         self.recover[c] = recover
         self.recoveries[c] += int(recover)
+        self.step_dur[c] = self.g.recover_step_s if recover else self.g.step_s
         self.swing[c] = sw
         self.t0[c] = self.w.t
         self.liftoff[c] = self._feet(c)[sw, :2]
@@ -450,7 +468,10 @@ class Standing:
         fwd = np.array([math.cos(h), math.sin(h)])
         xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - feet[st, 2]]))[0]
         rec = bool(self.recover[c])
-        lead = float(np.clip((xi - feet[st, :2]) @ fwd - g.capture_ok, -g.step_max if rec else 0.0, g.step_max))
+        ahead = (xi - feet[st, :2]) @ fwd - g.capture_ok
+        if rec:  # a recovery step lands beyond the capture point
+            ahead += math.copysign(g.recover_sag_extra, ahead)
+        lead = float(np.clip(ahead, -g.step_max if rec else 0.0, g.step_max))
         side = 1.0 if sw == 0 else -1.0
         width = g.stance_width
         if rec:  # sideways out to the capture point
@@ -569,9 +590,9 @@ class Standing:
             mode, kind = w.mode[c], self.kind[c]
             if kind == CLOSING:
                 sw = self.swing[c]
-                prog = (t - self.t0[c]) / g.step_s
+                prog = (t - self.t0[c]) / self.step_dur[c]
                 down = d.sensordata[w._touch_adr[c][("left", "right")[sw]]] > touch_n
-                if (down and prog > g.step_min_fraction) or prog > 1.5:
+                if (down and prog > (g.recover_min_fraction if self.recover[c] else g.step_min_fraction)) or prog > 1.5:
                     feet = self._feet(c)
                     h = self.heading_of(c)
                     stagger = (feet[sw, :2] - feet[1 - sw, :2]) @ np.array([math.cos(h), math.sin(h)])
@@ -654,6 +675,7 @@ class Standing:
         gc = np.empty((n, H))
         jac = np.empty((n, 2, 3, 7))
         knee = np.empty(n)
+        lift = np.where(self.recover[chars], g.recover_lift, g.step_lift)
         heading = np.array([self.heading_of(c) for c in chars])
         yaw_d = heading.copy()
         for k, c in enumerate(chars):
@@ -680,9 +702,11 @@ class Standing:
             if swing[k] >= 0:
                 st = 1 - swing[k]
                 support[k, st] = 1.0
-                p = (w.t - self.t0[c]) / g.step_s
+                p = (w.t - self.t0[c]) / self.step_dur[c]
                 prog[k] = p
-                sm = float(smoothstep(p))
+                # a recovery step's foot reaches its target by recover_reach of the swing (it may land from
+                # step_min_fraction on: a path still on its way landed short of the capture point)
+                sm = float(smoothstep(p / g.recover_reach if self.recover[c] else p))
                 want[k] = self.liftoff[c] + (self.target[c] - self.liftoff[c]) * sm
                 knee[k] = g.step_support_knee
             else:
@@ -694,7 +718,8 @@ class Standing:
             yaw_d[k] = self.yaw0[c] + wrap(h - self.yaw0[c]) * b
             com_target[k] = (1.0 - a) * feet[k, 0, :2] + a * feet[k, 1, :2] + lead * np.array([math.cos(h), math.sin(h)])
         return StandInputs(q, posture, R, com, comv, feet, feet_R, ankles, hips, heading, support, com_target,
-                           swing, want, self.target[chars].copy(), prog, axes, anchors, sub, gc, jac, knee, yaw_d)
+                           swing, want, self.target[chars].copy(), prog, axes, anchors, sub, gc, jac, knee, yaw_d,
+                           lift)
 
 
 __all__ = ["WALKING", "STOPPING", "STANDING", "STARTING", "MODE_NAMES", "DOUBLE", "CLOSING", "SHIFT",

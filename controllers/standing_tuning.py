@@ -8,6 +8,9 @@ One part per ``--stops`` time t: walk ``t`` s (the shipped walking gains), comma
 ``--stand`` s, walk on ``--restart`` s (:func:`standing.stop_and_restart`). Score per part: a fall
 costs 10 less the share of the standing time survived x 5; otherwise minus the standing drift / 0.05 m
 x ``--drift-weight`` (0.2), minus the stop time beyond 3 s, minus half the restart distance short of ``--restart-m``.
+``--pushes J ...``: one more part per impulse J [N s] and direction (forward, backward, left, right): the
+humanoid stands 1 s, a 0.2 s pelvis push (``bench push --standing``'s), 4 s to recover; a fall costs
+``--push-weight`` (2), scaled by the share of the 4 s survived.
 """
 
 from __future__ import annotations
@@ -32,8 +35,15 @@ SPACE: dict[str, tuple[float, float]] = {
     "step_track": (0.2, 1.0), "capture_ok": (-0.05, 0.1), "step_max": (0.2, 0.7), "stagger_max": (0.05, 0.3),
     "stop_sag": (0.5, 1.6), "stop_speed_scale": (0.0, 1.0), "close_speed": (0.03, 0.4), "shift_s": (0.2, 1.2),
     "hip_gain": (0.0, 2.0), "recover_margin": (0.0, 0.08), "recover_lat_extra": (0.0, 0.1),
-    "knee_blend_s": (0.1, 1.0),
+    "knee_blend_s": (0.1, 1.0), "recover_step_s": (0.2, 0.6), "recover_lift": (0.2, 1.0),
+    "recover_sag_extra": (0.0, 0.12), "recover_reach": (0.4, 1.0), "recover_min_fraction": (0.4, 0.95),
+    "recover_width_max": (0.25, 0.5),
 }
+
+#: [s] duration of a ``--pushes`` part's push (``bench push``'s; the library does not import the benchmarks)
+PUSH_S = 0.2
+#: Push directions of the ``--pushes`` parts (heading frame).
+PUSH_DIRECTIONS = {"forward": (1.0, 0.0), "backward": (-1.0, 0.0), "left": (0.0, 1.0), "right": (0.0, -1.0)}
 
 
 @dataclass(frozen=True)
@@ -45,6 +55,8 @@ class StopSettings:
     drift_weight: float = 0.2  # score lost per 0.05 m of standing drift
     clip: str = "walk"
     seeds: tuple = (0,)  # (the engine's row field; the rollouts are deterministic)
+    pushes: tuple = ()  # impulses [N s] pushed from standing, each in the four directions
+    push_weight: float = 2.0  # score lost by a fall after a push
 
 
 @dataclass(frozen=True)
@@ -59,9 +71,32 @@ class StopObjective(tuning.Objective):
         return replace(StandingGains(**self.start), **{k: float(v) for k, v in params.items()})
 
     def parts(self, params: dict | None = None) -> list[dict]:
-        return [{"stop": float(t)} for t in self.settings.stops]
+        return ([{"stop": float(t)} for t in self.settings.stops]
+                + [{"push": float(j), "direction": d} for j in self.settings.pushes for d in PUSH_DIRECTIONS])
+
+    def _push_part(self, params: dict, part: dict) -> Outcome:
+        from synergait.controllers.cpg_reference import make_reference
+        from synergait.controllers.physics import PhysicsWalker
+
+        walker = PhysicsWalker(make_reference("cpg", self.settings.clip), standing_gains=self.gains(params), seed=0,
+                               start="standing")
+        pel = walker.idx[0].body["pelvis"]
+        force = part["push"] / PUSH_S * np.array([*PUSH_DIRECTIONS[part["direction"]], 0.0])
+        t0, after = 1.0, 4.0
+
+        def push(wk):
+            wk.data.xfrc_applied[pel, :3] = force if t0 - 1e-9 <= wk.t < t0 + PUSH_S - 1e-9 else 0.0
+
+        r = walker.run(t0 + PUSH_S + after, callback=push)
+        fell = bool(r.fell[0])
+        survived = (float(r.fall_time[0]) - t0) / (PUSH_S + after) if fell else 1.0
+        score = -self.settings.push_weight * (1.0 - 0.5 * survived) if fell else 0.0
+        return Outcome(float(score), {"rollouts": [{"push": part["push"], "direction": part["direction"], "fell": fell,
+                                                    "recovery_steps": int(walker.standing.recoveries[0])}]})
 
     def run_part(self, params: dict, part: dict) -> Outcome:
+        if "push" in part:
+            return self._push_part(params, part)
         from synergait.controllers.cpg_reference import make_reference
         from synergait.controllers.physics import PhysicsWalker
 
@@ -86,6 +121,9 @@ def main(argv=None) -> int:
     p.add_argument("--restart", type=float, default=StopSettings.restart)
     p.add_argument("--drift-weight", type=float, default=StopSettings.drift_weight,
                    help="score lost per 0.05 m of standing drift (default %(default)s)")
+    p.add_argument("--pushes", nargs="*", type=float, default=[],
+                   help="impulses [N s] pushed from standing in four directions, one part each (default none)")
+    p.add_argument("--push-weight", type=float, default=StopSettings.push_weight)
     p.add_argument("--sigma", type=float, default=0.1)
     p.add_argument("--popsize", type=int, default=8)
     p.add_argument("--seed", type=int, default=1)
@@ -95,11 +133,14 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
-    for name, values in (("--stops", args.stops), ("--stand", [args.stand]), ("--restart", [args.restart])):
+    for name, values in (("--stops", args.stops), ("--stand", [args.stand]), ("--restart", [args.restart]),
+                         ("--pushes", args.pushes or [1.0])):
         if not all(np.isfinite(v) and v > 0 for v in values):
             p.error(f"argument {name}: every value must be a finite number of seconds > 0, got {values}")
     objective = StopObjective(asdict(StandingGains()), StopSettings(tuple(args.stops), args.stand, args.restart,
-                                                                         drift_weight=args.drift_weight),
+                                                                         drift_weight=args.drift_weight,
+                                                                         pushes=tuple(args.pushes),
+                                                                         push_weight=args.push_weight),
                               space=SPACE)
     results = ResultsFile(args.out + ".jsonl", resume=args.resume)
     try:

@@ -183,13 +183,24 @@ def test_a_larger_push_in_stance_is_caught_by_a_recovery_step(ref):
     pel = w.idx[0].body["pelvis"]
     w.run(1.0)
 
-    def push(wk):  # 18 N s forward over 0.2 s: beyond the ankle strategy (17 N s: none needed; 20 N s fell)
-        wk.data.xfrc_applied[pel, :3] = (90.0, 0.0, 0.0) if wk.t < 1.2 else 0.0
+    def push(wk):  # 24 N s forward over 0.2 s: beyond the ankle strategy (one or two recovery steps catch it;
+        # as closing steps, before session 9, 18 N s fell after four)
+        wk.data.xfrc_applied[pel, :3] = (120.0, 0.0, 0.0) if wk.t < 1.2 else 0.0
 
-    r = w.run(3.0, callback=push)
+    r = w.run(4.0, callback=push)
     assert not r.fell[0]
-    assert w.standing.recoveries[0] >= 1
+    assert 1 <= w.standing.recoveries[0] <= 3
     assert w.mode[0] == STANDING
+
+
+def test_bench_push_standing(capsys):
+    """``bench push --standing``: the humanoid pushed while standing; 30 N s backward is recovered (measured
+    34.7 N s by the full bisection; 17.8 before the recovery step of session 9)."""
+    assert cli.main(["bench", "push", "--standing", "--directions", "backward", "--before", "1", "--after", "4",
+                     "--max-impulse", "30", "--iterations", "1", "--workers", "0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["start"] == "standing" and out["walks_unpushed"] is True
+    assert out["max_impulse_Ns"] == {"backward": 30.0}
 
 
 def test_bench_stop_at_several_moments(capsys):
@@ -212,3 +223,19 @@ def test_standing_tuner_space_names_standing_gains():
     assert set(SPACE) <= names, set(SPACE) - names
     assert {"recover_margin", "recover_lat_extra", "knee_blend_s"} <= set(SPACE)
     assert all(lo < hi for lo, hi in SPACE.values())
+
+
+def test_standing_tuner_push_parts_score_falls():
+    """``--pushes``: four parts per impulse (one per direction); a push the humanoid stands through scores 0,
+    one it falls from loses up to ``push_weight``."""
+    from dataclasses import asdict
+
+    from synergait.controllers.standing_tuning import StopObjective, StopSettings
+
+    obj = StopObjective(asdict(StandingGains()), StopSettings(stops=(5.0,), pushes=(10.0, 80.0)))
+    parts = obj.parts()
+    assert len(parts) == 1 + 2 * 4 and sum("push" in p for p in parts) == 8
+    small = obj.run_part({}, {"push": 10.0, "direction": "left"})
+    big = obj.run_part({}, {"push": 80.0, "direction": "forward"})
+    assert small.score == 0.0 and small.metrics["rollouts"][0]["fell"] is False
+    assert big.metrics["rollouts"][0]["fell"] is True and -2.0 <= big.score <= -1.0

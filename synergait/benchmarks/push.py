@@ -1,6 +1,7 @@
 """``synergait bench push``: the largest pelvis push the physics walker recovers from, by direction.
 
-The character walks ``--before`` seconds, then a constant horizontal force acts on the pelvis for
+The character walks (``--standing``: stands, ``controllers/standing.py``: the ankle strategy in place, a
+recovery step beyond it) ``--before`` seconds, then a constant horizontal force acts on the pelvis for
 0.2 s (the benchmark's disturbance, applied through ``xfrc_applied``; the controller itself never
 touches the root), then it must stay up for ``--after`` seconds. The impulse [N s] is searched by
 bisection per direction (forward, backward, left, right in the heading frame). The unpushed walk
@@ -34,6 +35,8 @@ def add_arguments(p) -> None:
     p.add_argument("--max-impulse", type=ct.real(0.0, 10000.0, lo_open=True), default=100.0, help="search ceiling [N s]")
     p.add_argument("--iterations", type=ct.integer(1, 30), default=6, help="bisection steps per direction")
     p.add_argument("--directions", nargs="+", default=list(DIRECTIONS), choices=list(DIRECTIONS))
+    p.add_argument("--standing", action="store_true",
+                   help="push the humanoid standing still (started at rest on both feet) instead of walking")
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-direction results")
 
 
@@ -45,10 +48,10 @@ def check_args(args) -> None:
         read_gains_file(args.gains)
 
 
-def survives(ref, gains, impulse: float, direction, before: float, after: float) -> bool:
+def survives(ref, gains, impulse: float, direction, before: float, after: float, start: str = "walking") -> bool:
     from synergait.controllers.physics import PhysicsWalker
 
-    w = PhysicsWalker(ref, gains, seed=0)
+    w = PhysicsWalker(ref, gains, seed=0, start=start)
     pel = w.idx[0].body["pelvis"]
     force = impulse / PUSH_S
     ux, uy = direction
@@ -66,13 +69,13 @@ def survives(ref, gains, impulse: float, direction, before: float, after: float)
 
 
 def bisect(ref, gains, direction, before: float, after: float, max_impulse: float, iterations: int,
-           probes: list | None = None) -> float:
+           probes: list | None = None, start: str = "walking") -> float:
     """Largest recovered impulse [N s] in ``direction`` (heading frame), by bisection over [0, max_impulse];
     ``probes`` (a list) gets ``[impulse, survived]`` per rollout, appended in place."""
     probes = [] if probes is None else probes
 
     def ok(impulse):
-        probes.append([impulse, survives(ref, gains, impulse, direction, before, after)])
+        probes.append([impulse, survives(ref, gains, impulse, direction, before, after, start)])
         return probes[-1][1]
 
     if ok(max_impulse):
@@ -99,6 +102,7 @@ class Probe:
     after: float
     max_impulse: float
     iterations: int
+    start: str = "walking"
 
     def __call__(self, params, seed=None):
         from synergait.controllers.balance import BalanceGains
@@ -110,10 +114,10 @@ class Probe:
         gains = BalanceGains.from_dict(self.gains)
         name = params["direction"]
         if name is None:
-            return float(survives(_REFS[key], gains, 0.0, (1.0, 0.0), self.before, self.after)), {}
+            return float(survives(_REFS[key], gains, 0.0, (1.0, 0.0), self.before, self.after, self.start)), {}
         probes: list = []
         best = bisect(_REFS[key], gains, DIRECTIONS[name], self.before, self.after, self.max_impulse, self.iterations,
-                      probes)
+                      probes, self.start)
         return best, {"probes": probes}
 
 
@@ -123,12 +127,13 @@ _REFS: dict = {}  # per process (each Ray worker keeps its own)
 def run(args) -> dict:
     from synergait.controllers.balance import load_gains
 
+    start = "standing" if getattr(args, "standing", False) else "walking"
     probe = Probe(args.clip, args.reference, load_gains(args.gains).to_dict(), args.before, args.after,
-                  args.max_impulse, args.iterations)
+                  args.max_impulse, args.iterations, start)
     tasks = [sweeps.Task("unpushed", {"direction": None}, 0)] + \
         [sweeps.Task(name, {"direction": name}, 0) for name in args.directions]
     rows, info = sweeps.run_tasks(probe, tasks, args, desc="push")
-    out = {"clip": args.clip, "reference": args.reference, "push_s": PUSH_S, "before_s": args.before, "after_s": args.after,
+    out = {"clip": args.clip, "reference": args.reference, "start": start, "push_s": PUSH_S, "before_s": args.before, "after_s": args.after,
            "walks_unpushed": rows["unpushed"]["score"] == 1.0, "max_impulse_Ns": {}}
     for name in args.directions:
         out["max_impulse_Ns"][name] = rows[name]["score"] if out["walks_unpushed"] else 0.0
@@ -138,10 +143,10 @@ def run(args) -> dict:
 
 
 def format_text(r: dict) -> str:
-    lines = [f"push recovery ({r['clip']}; {r['push_s']} s push after {r['before_s']} s walking, "
+    lines = [f"push recovery ({r['clip']}; {r['push_s']} s push after {r['before_s']} s {r.get('start', 'walking')}, "
              f"{r['after_s']} s to recover)"]
     if not r["walks_unpushed"]:
-        lines.append("  the walker falls even without a push")
+        lines.append(f"  the walker falls even without a push ({r.get('start', 'walking')})")
     for k, v in r["max_impulse_Ns"].items():
         lines.append(f"  {k:9s} {v:6.1f} N s")
     return "\n".join(lines)
