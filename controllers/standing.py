@@ -704,8 +704,8 @@ class Standing:
                 support[k, st] = 1.0
                 p = (w.t - self.t0[c]) / self.step_dur[c]
                 prog[k] = p
-                # a recovery step's foot reaches its target by recover_reach of the swing (it may land from
-                # step_min_fraction on: a path still on its way landed short of the capture point)
+                # a recovery step's foot reaches its target by recover_reach of the swing, before it may land
+                # (recover_min_fraction): a path still on its way at touch-down landed short of the capture point
                 sm = float(smoothstep(p / g.recover_reach if self.recover[c] else p))
                 want[k] = self.liftoff[c] + (self.target[c] - self.liftoff[c]) * sm
                 knee[k] = g.step_support_knee
