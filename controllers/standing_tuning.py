@@ -133,10 +133,13 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
-    for name, values in (("--stops", args.stops), ("--stand", [args.stand]), ("--restart", [args.restart]),
-                         ("--pushes", args.pushes or [1.0])):
+    for name, values in (("--stops", args.stops), ("--stand", [args.stand]), ("--restart", [args.restart])):
         if not all(np.isfinite(v) and v > 0 for v in values):
             p.error(f"argument {name}: every value must be a finite number of seconds > 0, got {values}")
+    if not all(np.isfinite(v) and v > 0 for v in args.pushes):
+        p.error(f"argument --pushes: every value must be a finite impulse > 0 [N s], got {args.pushes}")
+    if not (np.isfinite(args.push_weight) and args.push_weight >= 0):
+        p.error(f"argument --push-weight: must be a finite number >= 0, got {args.push_weight}")
     objective = StopObjective(asdict(StandingGains()), StopSettings(tuple(args.stops), args.stand, args.restart,
                                                                          drift_weight=args.drift_weight,
                                                                          pushes=tuple(args.pushes),

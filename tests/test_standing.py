@@ -239,3 +239,15 @@ def test_standing_tuner_push_parts_score_falls():
     big = obj.run_part({}, {"push": 80.0, "direction": "forward"})
     assert small.score == 0.0 and small.metrics["rollouts"][0]["fell"] is False
     assert big.metrics["rollouts"][0]["fell"] is True and -2.0 <= big.score <= -1.0
+
+
+@pytest.mark.parametrize("argv, why", [(["--pushes", "-5"], "--pushes: every value must be a finite impulse"),
+                                       (["--pushes", "20", "--push-weight", "nan"], "--push-weight"),
+                                       (["--stops", "0"], "--stops: every value must be a finite number of seconds")])
+def test_standing_tuner_refuses_bad_arguments(argv, why, capsys, tmp_path):
+    from synergait.controllers import standing_tuning
+
+    with pytest.raises(SystemExit) as e:
+        standing_tuning.main(argv + ["--out", str(tmp_path / "s.json")])
+    assert e.value.code == 2 and why in capsys.readouterr().err
+    assert not (tmp_path / "s.json.jsonl").exists()  # refused before any evaluation
