@@ -317,6 +317,17 @@ class Calibration(NamedTuple):
     drift_rad: float  # walking direction (COM displacement) minus the commanded heading [rad]
 
 
+def crowd_gains(stance_ankle_roll_free: float | None):
+    """The shipped balance gains with the crowd's ``stance_ankle_roll_free`` (``PhysicsLimits``; None: as shipped):
+    the crowd's walkers and its drift calibration walk on the same gains."""
+    from .balance import load_gains
+
+    gains = load_gains()
+    if stance_ankle_roll_free is None:
+        return gains
+    return replace(gains, stance_ankle_roll_free=float(stance_ankle_roll_free))
+
+
 @functools.lru_cache(maxsize=8)
 def calibrate(style: str = "walk", seconds: float = 10.0, base: str = "walk", switch_s: float = 2.0,
               blend: str = "hinges", cadence: float = 1.0, stance_ankle_roll_free: float | None = None) -> Calibration:
@@ -325,17 +336,13 @@ def calibrate(style: str = "walk", seconds: float = 10.0, base: str = "walk", sw
     ``switch_s`` (a start straight into some styles falls); over the second half: the slope of its
     unwrapped gait phase [Hz] and the direction of its pelvis displacement [rad] (the walker walks
     off its heading by a steady drift angle that depends on style and cadence). Cached.
-    ``stance_ankle_roll_free``: the crowd's value of that balance gain (None: the shipped gains')."""
-    from .balance import load_gains
+    ``stance_ankle_roll_free``: the crowd's value of that balance gain (:func:`crowd_gains`)."""
     from .cpg_reference import CPGReference
 
     styles = tuple(dict.fromkeys([base, style]))
     # heading_follow 0: the crowd's characters walk under heading commands (no follow), so their drift is
     # measured the same way
-    gains = load_gains()
-    if stance_ankle_roll_free is not None:
-        gains = replace(gains, stance_ankle_roll_free=float(stance_ankle_roll_free))
-    w = PhysicsWalker(CPGReference(style=base, styles=styles), gains, config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0,
+    w = PhysicsWalker(CPGReference(style=base, styles=styles), crowd_gains(stance_ankle_roll_free), config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0,
                                                                                 **OUTER_LOOPS_OFF))
     W = np.zeros(len(styles))
     W[styles.index(style)] = 1.0
@@ -370,7 +377,6 @@ class PhysicsCrowd:
                  column_radius: float = 0.3, label: str = "", base: str = "walk", media: dict | None = None):
         from synergait.mjcf.scene import Pose
 
-        from .balance import load_gains
         from .cpg_reference import CPGReference
 
         self.cfg, self.limits, self.label = cfg, limits, label
@@ -397,10 +403,7 @@ class PhysicsCrowd:
         poses = [Pose(float(x), float(y), 0.88, float(a)) for (x, y), a in zip(start, self.yaw0)]
         phase01 = np.mod(np.asarray(phase0, dtype=float), TWO_PI) / TWO_PI
         self.phase0 = np.asarray(phase0, dtype=float)
-        gains = load_gains()
-        if limits.stance_ankle_roll_free is not None:
-            gains = replace(gains, stance_ankle_roll_free=float(limits.stance_ankle_roll_free))
-        self.walker = PhysicsWalker(self.ref, gains, n_characters=n, poses=poses, config=wc,
+        self.walker = PhysicsWalker(self.ref, crowd_gains(limits.stance_ankle_roll_free), n_characters=n, poses=poses, config=wc,
                                     seed=int(cfg.seed), phase0=np.mod(phase01, 1.0))
         from synergait.mjcf import scene as mj_scene
 

@@ -389,7 +389,6 @@ class Standing:
         self.recover = np.zeros(n, dtype=bool)  # the present step is a recovery step
         self.knee_from = np.full(n, self.g.knee)  # support knee bend at the double support's start [rad]
         self.recoveries = np.zeros(n, dtype=int)  # recovery steps taken
-        self.step_dur = np.full(n, self.g.step_s)  # the present closing or recovery step's swing duration [s]
         self.yaw0 = np.zeros(n)  # pelvis yaw at the stop [rad]
         self.t_stop = np.full(n, -1e9)  # time of the stop (the closing step's start) [s]
         self.waited = np.zeros(n, dtype=int)  # steps a stopping character has walked on (begin_stop)
@@ -447,13 +446,16 @@ class Standing:
         self.kind[c] = CLOSING
         self.recover[c] = recover
         self.recoveries[c] += int(recover)
-        self.step_dur[c] = self.g.recover_step_s if recover else self.g.step_s
         self.swing[c] = sw
         self.t0[c] = self.w.t
         self.liftoff[c] = self._feet(c)[sw, :2]
         self.share0[c] = self.share1[c] = float(1 - sw)
         self.lead0[c] = self.lead1[c] = 0.0
         self._aim(c)
+
+    def _swing_s(self, c: int) -> float:
+        """Duration [s] of character ``c``'s present closing or recovery step's swing."""
+        return self.g.recover_step_s if self.recover[c] else self.g.step_s
 
     def _aim(self, c: int) -> None:
         """The closing step's target: beside the stance foot, ahead by the capture point's lead beyond
@@ -590,7 +592,7 @@ class Standing:
             mode, kind = w.mode[c], self.kind[c]
             if kind == CLOSING:
                 sw = self.swing[c]
-                prog = (t - self.t0[c]) / self.step_dur[c]
+                prog = (t - self.t0[c]) / self._swing_s(c)
                 down = d.sensordata[w._touch_adr[c][("left", "right")[sw]]] > touch_n
                 if (down and prog > (g.recover_min_fraction if self.recover[c] else g.step_min_fraction)) or prog > 1.5:
                     feet = self._feet(c)
@@ -702,7 +704,7 @@ class Standing:
             if swing[k] >= 0:
                 st = 1 - swing[k]
                 support[k, st] = 1.0
-                p = (w.t - self.t0[c]) / self.step_dur[c]
+                p = (w.t - self.t0[c]) / self._swing_s(c)
                 prog[k] = p
                 # a recovery step's foot reaches its target by recover_reach of the swing, before it may land
                 # (recover_min_fraction): a path still on its way at touch-down landed short of the capture point

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from synergait.controllers import tuning
+from synergait.controllers.pushes import DIRECTIONS, PUSH_S, push_rollout
 from synergait.controllers.standing import StandingGains, stop_and_restart
 from synergait.controllers.sweeps import Outcome, ResultsFile, make_backend
 
@@ -40,10 +41,6 @@ SPACE: dict[str, tuple[float, float]] = {
     "recover_width_max": (0.25, 0.5),
 }
 
-#: [s] duration of a ``--pushes`` part's push (``bench push``'s; the library does not import the benchmarks)
-PUSH_S = 0.2
-#: Push directions of the ``--pushes`` parts (heading frame).
-PUSH_DIRECTIONS = {"forward": (1.0, 0.0), "backward": (-1.0, 0.0), "left": (0.0, 1.0), "right": (0.0, -1.0)}
 
 
 @dataclass(frozen=True)
@@ -72,7 +69,7 @@ class StopObjective(tuning.Objective):
 
     def parts(self, params: dict | None = None) -> list[dict]:
         return ([{"stop": float(t)} for t in self.settings.stops]
-                + [{"push": float(j), "direction": d} for j in self.settings.pushes for d in PUSH_DIRECTIONS])
+                + [{"push": float(j), "direction": d} for j in self.settings.pushes for d in DIRECTIONS])
 
     def _push_part(self, params: dict, part: dict) -> Outcome:
         from synergait.controllers.cpg_reference import make_reference
@@ -80,14 +77,8 @@ class StopObjective(tuning.Objective):
 
         walker = PhysicsWalker(make_reference("cpg", self.settings.clip), standing_gains=self.gains(params), seed=0,
                                start="standing")
-        pel = walker.idx[0].body["pelvis"]
-        force = part["push"] / PUSH_S * np.array([*PUSH_DIRECTIONS[part["direction"]], 0.0])
         t0, after = 1.0, 4.0
-
-        def push(wk):
-            wk.data.xfrc_applied[pel, :3] = force if t0 - 1e-9 <= wk.t < t0 + PUSH_S - 1e-9 else 0.0
-
-        r = walker.run(t0 + PUSH_S + after, callback=push)
+        r = push_rollout(walker, part["push"], DIRECTIONS[part["direction"]], t0, after)
         fell = bool(r.fell[0])
         survived = (float(r.fall_time[0]) - t0) / (PUSH_S + after) if fell else 1.0
         score = -self.settings.push_weight * (1.0 - 0.5 * survived) if fell else 0.0

@@ -14,15 +14,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from synergait import cli_types as ct
 from synergait.controllers import sweeps
+from synergait.controllers.pushes import DIRECTIONS, PUSH_S  # the disturbance, shared with the standing tuner
 
 NAME = "push"
 HELP = "largest recovered pelvis impulse (0.2 s push) per direction"
-DIRECTIONS = {"forward": (1.0, 0.0), "backward": (-1.0, 0.0), "left": (0.0, 1.0), "right": (0.0, -1.0)}
-PUSH_S = 0.2
 
 
 def add_arguments(p) -> None:
@@ -50,21 +47,9 @@ def check_args(args) -> None:
 
 def survives(ref, gains, impulse: float, direction, before: float, after: float, start: str = "walking") -> bool:
     from synergait.controllers.physics import PhysicsWalker
+    from synergait.controllers.pushes import push_rollout
 
-    w = PhysicsWalker(ref, gains, seed=0, start=start)
-    pel = w.idx[0].body["pelvis"]
-    force = impulse / PUSH_S
-    ux, uy = direction
-    c, s = np.cos(w.yaw_cmd[0]), np.sin(w.yaw_cmd[0])
-    f_world = force * np.array([c * ux - s * uy, s * ux + c * uy, 0.0])
-    t0, t1 = before, before + PUSH_S
-
-    def push(wk):
-        # force for the ticks whose start lies in [t0, t1)
-        nxt = wk.t
-        wk.data.xfrc_applied[pel, :3] = f_world if t0 - 1e-9 <= nxt < t1 - 1e-9 else 0.0
-
-    r = w.run(before + PUSH_S + after, callback=push)
+    r = push_rollout(PhysicsWalker(ref, gains, seed=0, start=start), impulse, direction, before, after)
     return not bool(r.fell[0])
 
 
