@@ -237,6 +237,7 @@ class SynergyCPG:
         self._coupled = np.zeros(self.n_osc)
         self._coupled[:self.Jp] = 1.0
         self.state = np.zeros((n, self.n_osc, 2))
+        self._sigma_of = None  # the w0 array scaled_state's Sigma was computed for
         self._update_morph()
         ph = np.zeros(n) if phase0 is None else np.broadcast_to(np.asarray(phase0, dtype=float), (n,))
         self.reset_phase(np.ones(n, dtype=bool), ph)
@@ -358,11 +359,13 @@ class SynergyCPG:
 
     def scaled_state(self) -> np.ndarray:
         """z = Sigma y of the periodic oscillators (n_chars, J_p, 2); unit circle on the limit cycle."""
-        m = self.maps
-        sigma = np.empty((self.n_chars, 1, 2))
-        sigma[:, 0, 0] = 1.0 / m.amp_y
-        np.divide(-(m.w0_ref / m.amp_v), self.w0, out=sigma[:, 0, 1])
-        return self.state[:, :self.Jp] * sigma
+        if self._sigma_of is not self.w0:  # w0 is replaced, never written in place (_update_morph)
+            m = self.maps
+            sigma = np.empty((self.n_chars, 1, 2))
+            sigma[:, 0, 0] = 1.0 / m.amp_y
+            np.divide(-(m.w0_ref / m.amp_v), self.w0, out=sigma[:, 0, 1])
+            self._sigma_z, self._sigma_of = sigma, self.w0
+        return self.state[:, :self.Jp] * self._sigma_z
 
     @property
     def oscillator_phases(self) -> np.ndarray:
@@ -397,10 +400,14 @@ class SynergyCPG:
         selected character) by the fraction ``gain`` of the wrapped phase error, keeping each
         oscillator's radius (gain 1: a phase reset that keeps amplitudes; smaller: entrainment)."""
         idx = self._chars(mask)
-        ph = np.broadcast_to(np.asarray(phase, dtype=float), (len(idx),))
-        d = gain * wrap(ph - self.phase[idx])  # (n_sel,)
+        ph = np.asarray(phase, dtype=float)
+        if ph.shape != idx.shape:
+            ph = np.broadcast_to(ph, idx.shape)
+        z_all = self.scaled_state()  # once for the phase and the rotation (the walker's touch-down path)
+        now = np.mod(np.arctan2(z_all[idx, 0, 1], z_all[idx, 0, 0]), TWO_PI)  # self.phase[idx]
+        d = gain * wrap(ph - now)  # (n_sel,)
         s_y, s_v = self._sigma()
-        z = self.scaled_state()[idx]  # (n_sel, Jp, 2)
+        z = z_all[idx]  # (n_sel, Jp, 2)
         c, s_ = np.cos(d)[:, None], np.sin(d)[:, None]
         zx, zy = c * z[..., 0] - s_ * z[..., 1], s_ * z[..., 0] + c * z[..., 1]
         self.state[idx, :self.Jp, 0] = zx / s_y[idx, None]
@@ -413,7 +420,14 @@ class SynergyCPG:
 
     # -- the tick ------------------------------------------------------------------------------
 
+    def _morph_inputs(self) -> bytes:
+        """The inputs of :meth:`_update_morph` as one byte string (callers also write the arrays in
+        place, so a copy is compared, not a flag)."""
+        return b"".join((self.style_weights.tobytes(), self.amplitude.tobytes(), self.speed.tobytes(),
+                         self.omega_offset.tobytes()))
+
     def _update_morph(self) -> None:
+        self._morph_seen = self._morph_inputs()
         D, Jp, K = self._D, self.Jp, len(self.style_names)
         flat = np.matmul(self.style_weights, self._morph_flat, out=self._morph_buf)  # (n, D + 2 D Jp)
         self.m = flat[:, :D]
@@ -445,7 +459,8 @@ class SynergyCPG:
 
     def step(self) -> np.ndarray:
         """Advance one tick (dt): morph, oscillators (RK4), maps, synthesis. Returns angles (n_chars, D) [rad]."""
-        self._update_morph()
+        if self._morph_inputs() != self._morph_seen:  # unchanged inputs give the same morph: skip its ~15 calls
+            self._update_morph()
         h = self.dt / self.substeps
         for _ in range(self.substeps):
             if self.has_one_shot:

@@ -176,17 +176,20 @@ class CPGReference(GaitReference):
 
     def sample(self, phase):
         """(q_ref, qd_ref) on the CPG's limit cycle at ``phase`` in [0, 1) (linear interpolation)."""
+        i, f = self._grid_cell(phase)
+        return self._q[i] * (1 - f) + self._q[i + 1] * f, self._qd[i] * (1 - f) + self._qd[i + 1] * f
+
+    def _grid_cell(self, phase):
+        """Cell index and fraction (..., 1) of ``phase`` on the limit-cycle tables' grid."""
         p = np.mod(np.asarray(phase, dtype=float), 1.0) * self._grid_n
         i = np.minimum(p.astype(int), self._grid_n - 1)
-        f = (p - i)[..., None]
-        q = self._q[i] * (1 - f) + self._q[i + 1] * f
-        qd = self._qd[i] * (1 - f) + self._qd[i + 1] * f
-        return q, qd
+        return i, (p - i)[..., None]
 
     def _own_sample(self, phase):
         """The CPG's own limit cycle at ``phase`` (before any home blend; the live CPG's states)."""
-        if self.home is None:
-            return self.sample(phase)[0]
+        if self.home is None:  # sample()'s q without its qd (the touch-down path)
+            i, f = self._grid_cell(phase)
+            return self._q[i] * (1 - f) + self._q[i + 1] * f
         return table_lookup(self._q_own, phase)
 
     def features(self, phase: float) -> np.ndarray:

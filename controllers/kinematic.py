@@ -22,6 +22,7 @@ not include the root's rotation).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,6 +88,12 @@ class HingeLayout:
     rev_out: np.ndarray  # (n_rev,) its hinge column
     n_hinges: int
 
+    @functools.cached_property
+    def gather(self) -> np.ndarray:
+        """(H,) position of each hinge in the concatenation (y hinges, x hinges, z hinges, revolute)."""
+        order = np.concatenate((self.sph_out[:, 0], self.sph_out[:, 1], self.sph_out[:, 2], self.rev_out))
+        return np.argsort(order)
+
     @classmethod
     def build(cls, joints=mocap.SKELETON) -> "HingeLayout":
         sc, so, rc, ro = [], [], [], []
@@ -119,7 +126,7 @@ def rotvec_to_euler_yxz(x: np.ndarray, y: np.ndarray, z: np.ndarray):
     A = np.sin(t) / t
     s = np.sin(0.5 * t) / t
     B = 2.0 * s * s
-    b = np.arcsin(np.clip(A * x - B * (y * z), -1.0, 1.0))  # -R[1, 2]
+    b = np.arcsin(np.minimum(np.maximum(A * x - B * (y * z), -1.0), 1.0))  # -R[1, 2]; np.clip costs 2x
     a = np.arctan2(A * y + B * (x * z), 1.0 - B * (xx + yy))  # R[0, 2], R[2, 2]
     c = np.arctan2(A * z + B * (x * y), 1.0 - B * (xx + zz))  # R[1, 0], R[1, 1]
     return a, b, c
@@ -132,15 +139,10 @@ def channels_to_hinges_fast(angles: np.ndarray, layout: HingeLayout = _DEFAULT_L
     unwrapping along any axis: rows are characters, not time).
     """
     angles = np.asarray(angles, dtype=float)
-    out = np.empty(angles.shape[:-1] + (layout.n_hinges,))
     v = angles[..., layout.sph_cols]  # (..., n_sph, 3)
     a, b, c = rotvec_to_euler_yxz(v[..., 0], v[..., 1], v[..., 2])
-    so = layout.sph_out
-    out[..., so[:, 0]] = a
-    out[..., so[:, 1]] = b
-    out[..., so[:, 2]] = c
-    out[..., layout.rev_out] = angles[..., layout.rev_cols]
-    return out
+    # one concatenation and one gather instead of four scattered writes (the CPG's per-step cost)
+    return np.concatenate((a, b, c, angles[..., layout.rev_cols]), axis=-1)[..., layout.gather]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -568,6 +568,8 @@ class PhysicsWalker:
 
     def _ramp_speed(self, dt: float) -> None:
         """speed_cmd one outer step (dt [s]) toward speed_target at ``WalkerConfig.speed_ramp_mps2``."""
+        if not (self.speed_target != self.speed_cmd).any():  # the usual case: nothing to ramp
+            return
         gap = np.where(self.mode == WALKING, self.speed_target - self.speed_cmd, 0.0)  # a stopping one keeps its pace
         if not gap.any():
             return
@@ -669,13 +671,14 @@ class PhysicsWalker:
         if steer.due():  # the outer loops (slow): every config.outer_every ticks
             self.standing.observe(cfg.outer_every * self.dt)  # the direction of travel a stop stands in
             self._ramp_speed(cfg.outer_every * self.dt)
-            self._speed_gain = self.placement_speed_gain
             speed_loop = self.speed_loop_on and self._speed_commanded.any()
+            if speed_loop:  # else every character has ip_speed_gain, set by set_command / reset
+                self._speed_gain = self.placement_speed_gain
             steer.track(d.subtree_com[self._pelvis_ids, :2], self.mode == WALKING,
                         estimate=steer.commanded or speed_loop)
             if speed_loop:
                 self._speed_loop(steer.travel_speed)
-        standing = self.mode.any()  # some character is not walking: the standing controller's transitions
+        standing = np.count_nonzero(self.mode) > 0  # a character not walking: the standing transitions
         if standing:
             self.standing.transitions(np.flatnonzero(self.mode >= STANDING))
         if self._cadence is None:  # the desired speed changed: cadence = sqrt(speed / reference speed)
@@ -708,22 +711,25 @@ class PhysicsWalker:
                 continue
             s_i = int(self.stance[c])
             st, sw = SIDES[s_i], SIDES[1 - s_i]
-            # ---- phase: advance, reset at swing-foot touch-down
+            # ---- phase: advance, reset at swing-foot touch-down (Python floats: the same IEEE
+            # arithmetic as numpy scalars at a fraction of their cost; written back below)
+            phase = float(self.phase[c])
             if live:
-                self.phase[c] += (phase_live[c] - self.phase[c] + 0.5) % 1.0 - 0.5
+                phase += (float(phase_live[c]) - phase + 0.5) % 1.0 - 0.5
             else:
-                self.phase[c] += self.dt / period * self._cadence[c]
+                phase += self.dt / period * float(self._cadence[c])
             half = (ref.strike_phase[sw] - ref.strike_phase[st]) % 1.0
-            progress = (self.phase[c] - self.step_start[c]) / half
+            progress = (phase - float(self.step_start[c])) / half
+            self.phase[c] = phase
             if sensordata[self._touch_adr[c][sw]] > cfg.contact_force_N and progress > cfg.min_step_fraction:
                 s_i = 1 - s_i
                 self.stance[c] = s_i
                 st, sw = sw, st
                 target = ref.strike_phase[st]
-                self.phase[c] = target + round(self.phase[c] - target)
-                self.step_start[c] = self.phase[c]
+                phase = target + round(phase - target)
+                self.phase[c] = self.step_start[c] = phase
                 if live:
-                    ref.reset_phase(np.array([c]), self.phase[c] % 1.0)
+                    ref.reset_phase(np.array([c]), phase % 1.0)
                 progress = 0.0
                 self.switch_time[c] = self.t
                 if steer.lateral_drift_on and self.mode[c] == WALKING:  # a stop's steps: none (see below)
@@ -732,10 +738,11 @@ class PhysicsWalker:
                         tick[c, tk.LAT_BIAS] = bias
                 self.q_switch[c] = qpos[self.idx[c].qpos]
             elif progress > cfg.max_step_fraction:
-                self.phase[c] = self.step_start[c] + cfg.max_step_fraction * half
+                phase = float(self.step_start[c]) + cfg.max_step_fraction * half
+                self.phase[c] = phase
                 if live:  # hold the CPG's targets too while waiting for touch-down
                     ref.hold(c)
-            phi = self.phase[c] % 1.0
+            phi = phase % 1.0
             if feat is not None:
                 row = feat(phi)
                 q_ref = row[:H]

@@ -226,6 +226,32 @@ def test_scalar_integration_of_few_characters_equals_the_array_path(model, monke
     assert np.ptp(sa[:, -1, 0]) > 0.1  # the one-shot character moved, the others did not
 
 
+def test_morph_inputs_written_in_place_between_steps_take_effect(model):
+    """step() skips the morph when its inputs are unchanged; callers (the crowd's world) also write
+    style_weights / speed / amplitude / omega_offset in place, and those writes must still count:
+    the same trajectory as a CPG whose morph is recomputed every step."""
+    def run(skip):
+        cpg = SynergyCPG(model, None, 2, 0.02, styles=("a", "b"), style="a", phase0=[0.0, 2.0])
+        out = []
+        for k in range(60):
+            if k == 10:
+                cpg.style_weights[1] = (0.4, 0.6)
+            if k == 20:
+                cpg.speed[0] = 1.2
+            if k == 30:
+                cpg.amplitude[:] = 0.8
+            if k == 40:
+                cpg.omega_offset[1] = 0.3
+            if not skip:
+                cpg._morph_seen = b""  # never equal: the morph is recomputed
+            out.append(cpg.step().copy())
+        return np.array(out), cpg.w0.copy()
+
+    (a, w_a), (b, w_b) = run(True), run(False)
+    assert np.array_equal(a, b) and np.array_equal(w_a, w_b)
+    assert np.abs(a[15] - a[5]).max() > 1e-3  # the writes changed the pose
+
+
 def test_style_phase_shift_delays_the_whole_style_pattern(model):
     """A style shifted by d cycles plays at CPG phase p what the unshifted style plays at p - d."""
     phases = np.linspace(0.0, 2 * np.pi, 9, endpoint=False)
