@@ -217,13 +217,14 @@ class ClipReference(GaitReference):
         """Everything the controller reads per tick in one lookup (scalar ``phase``): a row
         ``[q_ref (H), pitch, roll, yaw, com_off_left (2), com_off_right (2), com_vel (2)]``."""
         tab = self._features
+        if getattr(self, "_features_step_of", None) is not tab:  # the rows' differences, once per table
+            self._features_step, self._features_step_of = np.diff(tab, axis=0), tab
         n = tab.shape[0] - 1
         p = (phase % 1.0) * n
         i = int(p)
         if i >= n:
             i = n - 1
-        f = p - i
-        return tab[i] + f * (tab[i + 1] - tab[i])
+        return tab[i] + (p - i) * self._features_step[i]
 
     def root_tilt(self, phase):
         t = table_lookup(self._tilt, phase)

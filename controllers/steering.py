@@ -85,6 +85,7 @@ class Steering:
             self.ref.set_weights(base)
         rate = float(self.caps.yaw_rate)
         self._style_rate = np.full(n, rate)
+        self._follow_of = None  # the style rates _follow_step was computed for
         self._turning = rate != 0.0 or (self.styles is not None and bool(self.styles["rates"].any()))
         self._rate_stale = self.styles is not None  # the style blend's turn rate is due
         self._still = rate == 0.0
@@ -154,10 +155,13 @@ class Steering:
         else:  # only a turning style's heading follows its body; a straight style keeps its direction
             if not self._turning or self._still or not self.config.heading_follow:
                 return
-            follow = self.config.heading_follow * (self._style_rate != 0.0)
-        self.yaw_cmd += follow * self.dt * wrap(body_yaw - self.yaw_cmd)
-        if not self.commanded:
+            if self._follow_of is not self._style_rate:  # (the rate array is replaced, never written in place)
+                self._follow_step = self.config.heading_follow * (self._style_rate != 0.0) * self.dt
+                self._follow_of = self._style_rate
+            self.yaw_cmd += self._follow_step * wrap(body_yaw - self.yaw_cmd)
             self.yaw_target[:] = self.yaw_cmd
+            return
+        self.yaw_cmd += follow * self.dt * wrap(body_yaw - self.yaw_cmd)  # the target stays the command
 
     def track(self, com_xy: np.ndarray, walking: np.ndarray, estimate: bool = True) -> None:
         """One update (every ``outer_every`` ticks) of the travel estimate and (under a heading command) its PI on the heading frame.
