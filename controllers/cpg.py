@@ -33,7 +33,7 @@ from synergait.learning.oscillators import point_attractor_field, vdp_field
 from synergait.learning.primitive_maps import PrimitiveMaps, maps_from_extras
 from synergait.learning.synergy_model import SynergyModel
 
-from . import kinematic
+from . import cpg_kernel, kinematic
 from .maps import LineTable, PolarTable, svr_predict
 from .errors import ControllerError
 
@@ -543,14 +543,14 @@ class SynergyCPG:
     def _synthesize(self) -> np.ndarray:
         z = self.scaled_state()  # (n, Jp, 2)
         if self.evaluator == "table":
-            f = self._lookup_table(z)  # (n, Jp, D), a work buffer
+            x = self._synthesize_table(z)  # (n, D), a new array each tick
         else:
             c, s_ = np.cos(self.phi), np.sin(self.phi)  # (n, Jp, D)
             zx, zy = z[:, :, None, 0], z[:, :, None, 1]
             rot = np.stack([c * zx - s_ * zy, s_ * zx + c * zy], axis=-1)  # (n, Jp, D, 2)
             f = np.stack([svr_predict(self.maps.periodic[j], rot[:, j]) for j in range(self.Jp)], axis=1)
-        np.multiply(self.w, f, out=f)
-        x = self.m + f.sum(axis=1)  # (n, D), a new array each tick
+            np.multiply(self.w, f, out=f)
+            x = self.m + f.sum(axis=1)  # (n, D)
         yo = self.state[:, self.Jp, 0] if self.has_one_shot else None
         if yo is not None and yo.any():  # a point attractor at rest (y = 0) adds nothing
             if self.evaluator == "table":
@@ -563,8 +563,20 @@ class SynergyCPG:
                 x += (fo - self._f_os0)[:, None] * self._w_os[None, :]
         return x
 
+    def _synthesize_table(self, z: np.ndarray) -> np.ndarray:
+        """``m + sum_j w_j f_j(Rot(phi_j) z_j)`` (n, D) by the polar table: the oscillators' radii and
+        angles in numpy, the lookup and the weighted sum compiled (controllers/cpg_kernel.py; equal to
+        ``m + (w * _lookup_table(z)).sum(1)``, the numpy specification, bit for bit)."""
+        tab = self._table
+        M = tab.n_theta
+        r = np.sqrt(z[..., 0] ** 2 + z[..., 1] ** 2)  # (n, Jp)
+        thu = np.arctan2(z[..., 1], z[..., 0]) * (M / TWO_PI) + self._angle_offset  # (n, Jp), > 0 after phi
+        return cpg_kernel.lookup_synthesize(r, thu, self.phi_units, self._cells, M, tab.n_r, tab.r_max,
+                                            (tab.n_r - 1) / tab.r_max, self.w, self.m)
+
     def _lookup_table(self, z: np.ndarray) -> np.ndarray:
-        """f_j(Rot(phi_cij) z_cj) for all (c, i, j) by bilinear lookup in the polar table.
+        """f_j(Rot(phi_cij) z_cj) for all (c, i, j) by bilinear lookup in the polar table: the numpy
+        specification of the compiled :meth:`_synthesize_table` (tests/test_cpg.py holds them equal).
 
         The table stores per cell the value and its angular increment as one complex number
         (real, imag), so each of the two radial rows needs one gather. Work buffers of shape

@@ -22,13 +22,14 @@ not include the root's rotation).
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from synergait.angles import wrap
 from synergait.learning import mocap
+
+from . import cpg_kernel
 
 # ---------------------------------------------------------------------------------------------
 # rotations (vectorised)
@@ -88,12 +89,6 @@ class HingeLayout:
     rev_out: np.ndarray  # (n_rev,) its hinge column
     n_hinges: int
 
-    @functools.cached_property
-    def gather(self) -> np.ndarray:
-        """(H,) position of each hinge in the concatenation (y hinges, x hinges, z hinges, revolute)."""
-        order = np.concatenate((self.sph_out[:, 0], self.sph_out[:, 1], self.sph_out[:, 2], self.rev_out))
-        return np.argsort(order)
-
     @classmethod
     def build(cls, joints=mocap.SKELETON) -> "HingeLayout":
         sc, so, rc, ro = [], [], [], []
@@ -126,7 +121,7 @@ def rotvec_to_euler_yxz(x: np.ndarray, y: np.ndarray, z: np.ndarray):
     A = np.sin(t) / t
     s = np.sin(0.5 * t) / t
     B = 2.0 * s * s
-    b = np.arcsin(np.minimum(np.maximum(A * x - B * (y * z), -1.0), 1.0))  # -R[1, 2]; np.clip costs 2x
+    b = np.arcsin(np.clip(A * x - B * (y * z), -1.0, 1.0))  # -R[1, 2]
     a = np.arctan2(A * y + B * (x * z), 1.0 - B * (xx + yy))  # R[0, 2], R[2, 2]
     c = np.arctan2(A * z + B * (x * y), 1.0 - B * (xx + zz))  # R[1, 0], R[1, 1]
     return a, b, c
@@ -135,14 +130,18 @@ def rotvec_to_euler_yxz(x: np.ndarray, y: np.ndarray, z: np.ndarray):
 def channels_to_hinges_fast(angles: np.ndarray, layout: HingeLayout = _DEFAULT_LAYOUT) -> np.ndarray:
     """Axis-angle channels (..., D) -> hinge angles (..., H) [rad], :data:`mocap.HINGES` order.
 
-    Vectorised numpy version of :func:`mocap.channels_to_hinges` for one pose per row (no
-    unwrapping along any axis: rows are characters, not time).
+    :func:`mocap.channels_to_hinges` for one pose per row (no unwrapping along any axis: rows are
+    characters, not time), the CPG's per-step conversion: :func:`rotvec_to_euler_yxz`'s arithmetic
+    compiled (controllers/cpg_kernel.py), its sin / arcsin / arctan2 as numpy calls, so the result
+    equals the numpy expressions bit for bit at a fraction of their call overhead.
     """
     angles = np.asarray(angles, dtype=float)
-    v = angles[..., layout.sph_cols]  # (..., n_sph, 3)
-    a, b, c = rotvec_to_euler_yxz(v[..., 0], v[..., 1], v[..., 2])
-    # one concatenation and one gather instead of four scattered writes (the CPG's per-step cost)
-    return np.concatenate((a, b, c, angles[..., layout.rev_cols]), axis=-1)[..., layout.gather]
+    rows = np.ascontiguousarray(angles.reshape(-1, angles.shape[-1]))
+    t = cpg_kernel.rotvec_angles(rows, layout.sph_cols)
+    arg, num, den = cpg_kernel.rotvec_euler_arguments(rows, layout.sph_cols, t, np.sin(t))
+    out = cpg_kernel.hinges_from_euler(rows, np.arcsin(arg), np.arctan2(num, den), layout.sph_out,
+                                       layout.rev_cols, layout.rev_out, layout.n_hinges)
+    return out.reshape(angles.shape[:-1] + (layout.n_hinges,))
 
 
 # ---------------------------------------------------------------------------------------------

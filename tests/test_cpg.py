@@ -226,6 +226,21 @@ def test_scalar_integration_of_few_characters_equals_the_array_path(model, monke
     assert np.ptp(sa[:, -1, 0]) > 0.1  # the one-shot character moved, the others did not
 
 
+@pytest.mark.parametrize("n", [1, 3, 16])
+def test_compiled_table_synthesis_equals_the_numpy_lookup_bit_for_bit(model, n):
+    """The table evaluator's lookup and weighted sum run compiled (controllers/cpg_kernel.py); they must
+    equal the numpy specification ``m + (w * _lookup_table(z)).sum(1)`` exactly, also for morphed
+    styles, scaled amplitudes and states off the limit cycle (the rollouts are chaotic)."""
+    rng = np.random.default_rng(n)
+    cpg = SynergyCPG(model, None, n, 0.02, styles=("a", "b"), phase0=rng.uniform(0, 6.28, n))
+    cpg.set_style_weights(np.stack([1 - (w := rng.uniform(-0.5, 1.5, n)), w], axis=1))
+    cpg.set_amplitude(rng.uniform(0.5, 1.2, n))
+    cpg.state[:, :cpg.Jp] *= rng.uniform(0.0, 2.5, (n, cpg.Jp, 1))  # radii inside and past the table's
+    z = cpg.scaled_state()
+    want = cpg.m + (cpg.w * cpg._lookup_table(z)).sum(axis=1)
+    assert np.array_equal(cpg._synthesize_table(z), want)
+
+
 def test_morph_inputs_written_in_place_between_steps_take_effect(model):
     """step() skips the morph when its inputs are unchanged; callers (the crowd's world) also write
     style_weights / speed / amplitude / omega_offset in place, and those writes must still count:

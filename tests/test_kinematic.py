@@ -101,3 +101,25 @@ def test_direct_rotvec_to_euler_equals_the_matrix_path_also_near_zero():
     got = np.stack(K.rotvec_to_euler_yxz(v[:, 0], v[:, 1], v[:, 2]), axis=-1)
     assert np.abs(got - want).max() < 1e-9
     assert np.all(np.isfinite(got)) and np.abs(got[-1]).max() == 0.0
+
+
+@pytest.mark.parametrize("rows", [1, 3, 16, 200])
+def test_compiled_hinge_conversion_equals_the_numpy_expressions_bit_for_bit(rows):
+    """channels_to_hinges_fast compiles rotvec_to_euler_yxz's arithmetic around numpy's sin / arcsin /
+    arctan2: its hinges must equal the numpy expressions exactly (the physics rollouts are chaotic, so
+    a last-bit difference would change every one), near the zero rotation and for NaN too."""
+    rng = np.random.default_rng(rows)
+    poses = rng.normal(scale=0.8, size=(rows, len(mocap.CHANNELS)))
+    poses[0, :3] = 1e-9 * rng.normal(size=3)  # a rotation at the 1e-12 floor
+    if rows > 3:
+        poses[1, 3:6] = 0.0
+        poses[2, 6] = np.nan
+    L = K.HingeLayout.build()
+    v = poses[:, L.sph_cols]
+    a, b, c = K.rotvec_to_euler_yxz(v[..., 0], v[..., 1], v[..., 2])
+    want = np.empty((rows, L.n_hinges))
+    want[:, L.sph_out[:, 0]], want[:, L.sph_out[:, 1]], want[:, L.sph_out[:, 2]] = a, b, c
+    want[:, L.rev_out] = poses[:, L.rev_cols]
+    got = K.channels_to_hinges_fast(poses)
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.array_equal(K.channels_to_hinges_fast(poses[0]), want[0], equal_nan=True)  # one pose (D,)
