@@ -118,7 +118,8 @@ def main(argv=None) -> int:
     p.add_argument("--sigma", type=float, default=0.1)
     p.add_argument("--popsize", type=int, default=8)
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--params", nargs="+", default=list(SPACE))
+    p.add_argument("--params", nargs="+", choices=list(SPACE), default=list(SPACE), metavar="NAME",
+                   help="standing gains to tune (default: all tunable: %(choices)s)")
     p.add_argument("--workers", type=int, default=0, help="Ray workers (0: every rollout in this process)")
     p.add_argument("--resume", action="store_true", help="continue OUT.jsonl: skip the evaluations it holds")
     p.add_argument("--no-progress", action="store_true")

@@ -184,7 +184,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--start", default=None, help="gains JSON to start from (default: shipped)")
     p.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE", help="start overrides")
-    p.add_argument("--params", nargs="+", default=list(SPACE))
+    p.add_argument("--params", nargs="+", choices=list(SPACE), default=list(SPACE), metavar="NAME",
+                   help="balance gains to tune (default: all tunable: %(choices)s)")
     p.add_argument("--workers", type=int, default=0, help="Ray workers (0: every rollout in this process)")
     p.add_argument("--address", default=None, help="join a running Ray cluster instead of starting one")
     p.add_argument("--resume", action="store_true", help="continue OUT.jsonl: skip the evaluations it holds")

@@ -243,7 +243,8 @@ def test_standing_tuner_push_parts_score_falls():
 
 @pytest.mark.parametrize("argv, why", [(["--pushes", "-5"], "--pushes: every value must be a finite impulse"),
                                        (["--pushes", "20", "--push-weight", "nan"], "--push-weight"),
-                                       (["--stops", "0"], "--stops: every value must be a finite number of seconds")])
+                                       (["--stops", "0"], "--stops: every value must be a finite number of seconds"),
+                                       (["--params", "recover_wait_s"], "invalid choice: 'recover_wait_s'")])
 def test_standing_tuner_refuses_bad_arguments(argv, why, capsys, tmp_path):
     from synergait.controllers import standing_tuning
 

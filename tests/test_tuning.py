@@ -197,3 +197,12 @@ def test_walker_tuning_refuses_a_bad_crab_weight(weight, capsys, tmp_path):
     with pytest.raises(SystemExit) as e:
         walker_tuning.main(["--crab-weight", weight, "--out", str(tmp_path / "w.json")])
     assert e.value.code == 2 and "--crab-weight" in capsys.readouterr().err
+
+
+def test_walker_tuner_refuses_an_unknown_gain_before_any_evaluation(capsys, tmp_path):
+    from synergait.controllers import walker_tuning
+
+    with pytest.raises(SystemExit) as e:
+        walker_tuning.main(["--evals", "1", "--params", "bogus", "--out", str(tmp_path / "w.json")])
+    assert e.value.code == 2 and "invalid choice: 'bogus'" in capsys.readouterr().err
+    assert not (tmp_path / "w.json.jsonl").exists()
