@@ -270,3 +270,19 @@ def warm_up() -> None:
                  f((1, 9)), f((1, 3)), f(1), f(1), f((1, 3)), f((1, 3)), f((1, 3)), f((1, 3)), f((0, 3, 1)), f(1),
                  f(0), f((0, 2)), f(0), f(0), f((0, 1)))
     _warm = True
+
+
+@njit(cache=True)
+def turning_heading_step(yaw_cmd, yaw_target, style_rate, dt, follow_step, body_yaw):
+    """One tick of an uncommanded turning style's heading (controllers/steering.py, ``Steering._advance``):
+    along the style's own turn, then toward the pelvis's yaw by ``follow_step`` (heading_follow x dt),
+    in place on yaw_cmd and yaw_target (n,). The numpy path's expressions in its order (its ~14 calls on
+    one-element arrays cost the turning styles a tenth of the control time)."""
+    for c in range(yaw_cmd.shape[0]):
+        y = yaw_cmd[c] + style_rate[c] * dt
+        r = (body_yaw[c] - y + math.pi) % (2.0 * math.pi) - math.pi  # angles.wrap
+        if r >= math.pi:
+            r = r - 2.0 * math.pi
+        y = y + follow_step[c] * r
+        yaw_cmd[c] = y
+        yaw_target[c] = y

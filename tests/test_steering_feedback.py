@@ -287,3 +287,23 @@ def test_walker_config_refuses_bad_values(field, value, why):
         WalkerConfig(**{field: value})
     with pytest.raises(WalkerConfigError):
         dataclasses.replace(WalkerConfig(), **{field: value})
+
+
+def test_compiled_turning_heading_step_equals_the_numpy_expressions():
+    """An uncommanded turning style's heading tick runs compiled (tick_kernel.turning_heading_step); it must
+    equal the numpy path (yaw += rate dt, then yaw += follow dt * wrap(body - yaw)) bit for bit, at the wrap's
+    boundaries too."""
+    from synergait.angles import wrap
+    from synergait.controllers import tick_kernel
+
+    rng = np.random.default_rng(4)
+    n = 64
+    yaw = rng.uniform(-7.0, 7.0, n)
+    body = yaw + rng.uniform(-4.0, 4.0, n)
+    body[:4] = yaw[:4] + np.array([np.pi, -np.pi, 3 * np.pi, 0.0])
+    rate, follow = rng.uniform(-0.8, 0.8, n), rng.uniform(0.0, 0.05, n)
+    want = yaw + rate * 0.01
+    want = want + follow * wrap(body - want)
+    got, target = yaw.copy(), np.zeros(n)
+    tick_kernel.turning_heading_step(got, target, rate, 0.01, follow, body)
+    assert np.array_equal(got, want) and np.array_equal(target, want)
