@@ -181,6 +181,10 @@ class PhysicsLimits:
     # an arrived character walking on keeps its personal space (emotion groups seed 2: two arrived walkers
     # walked into each other and fell; with it 2 of 12 fell there instead of 4)
     walk_on_avoid: bool = True
+    # [1/s] ... and turns back toward the heading it arrived with at this rate per radian: with the push alone its
+    # heading random-walked until walkers converged (emotion_groups seed 0: 4 overlaps 5-10 s after arrival; with
+    # 0.5 / 1.0 / 1.5 / 3.0: 2 / 1 / 1 / 1, seeds 1 and 2, folk_dance, lockstep, soldiers, father_son unchanged)
+    walk_on_restore: float = 1.5
     # kinds whose navigation slow-down shortens the steps too (the walker's stride, WalkerConfig.stride_*, on:
     # cadence and step length each go with the square root of the speed), with a lower cadence floor; the
     # others slow by cadence alone (lockstep's phase locking runs on the cadence: with the stride its order
@@ -255,6 +259,8 @@ class PhysicsNav(World):
         self.personal_space = float(limits.personal_space_m)
         self.lowpass_cycles = float(limits.heading_lowpass_cycles)
         self.personal_gain = float(limits.personal_gain)
+        self.walk_on_restore = float(limits.walk_on_restore)
+        self._arrival_heading = self.phi.copy()  # walking heading at arrival (walk_on_restore)
         self.t = 0.0
 
     @property
@@ -286,6 +292,9 @@ class PhysicsNav(World):
             bearing = nav.wrap(np.arctan2(off[..., 1], off[..., 0]) - self.phi[:, None])  # (n, K)
             push = np.clip(1.0 - dist / self.personal_space, 0.0, 1.0) * np.where(bearing > 0.0, -1.0, 1.0)
             push_rate = self.personal_gain * push.sum(1)
+            if self.walk_on_restore:  # a walker walking on holds the heading it arrived with
+                push_rate = np.where(walk_on, push_rate + self.walk_on_restore * nav.wrap(self._arrival_heading
+                                                                                         - self.phi), push_rate)
             rate = np.where(self.active, rate + push_rate, np.where(walk_on, push_rate, rate))
         away = nav.wrap(self.phi - self._blocker)
         if nv.turn_away:
@@ -303,6 +312,7 @@ class PhysicsNav(World):
         dist_g = np.hypot(d[:, 0], d[:, 1])
         behind = (np.einsum("nk,nk->n", d, nav.heading_vectors(self.theta)) < 0.0) & (dist_g < self.arrive_behind)
         arrived = self.active & ((dist_g < nv.arrive_radius) | behind)
+        self._arrival_heading = np.where(arrived, self.theta, self._arrival_heading)
         self.arrival_time = np.where(arrived, self.t, self.arrival_time)
         self.active = self.active & ~arrived
         return s

@@ -152,6 +152,25 @@ def test_arrived_walkers_walking_on_keep_their_personal_space():
     np.testing.assert_array_equal(turned[False], yaw)
 
 
+def test_an_arrived_walker_walking_on_turns_back_to_its_arrival_heading():
+    """Pushed off the heading it arrived with (no neighbour in its personal space), a walker walking on turns
+    back at walk_on_restore per radian; with 0 its heading drifts wherever the pushes left it."""
+    cfg = _cfg("folk_dance")
+    pos = np.array([[0.0, 0.0], [0.0, 10.0]])
+    goal = pos + [0.2, 0.0]  # within the arrival radius: both arrive at the first update, heading 0
+    phi = {}
+    for restore in (1.5, 0.0):
+        lim = cp.PhysicsLimits(personal_space_m=2.0, walk_on_restore=restore)
+        pn = cp.PhysicsNav(cfg, pos, np.zeros(2), 0.02, lim)
+        pn.update(pos, goal, np.ones(2), standing=np.ones(2, dtype=bool))
+        assert not pn.active.any()
+        pn.phi[0] = 0.5  # pushed off by a neighbour that has gone
+        pn.update(pos, goal, np.ones(2), standing=np.ones(2, dtype=bool))
+        phi[restore] = pn.phi[0]
+    assert phi[1.5] == pytest.approx(0.5 - 1.5 * 0.5 * 0.02, abs=1e-12)
+    assert phi[0.0] == 0.5
+
+
 def test_navigation_on_measured_positions_matches_the_heading_rate_function():
     cfg = _cfg("folk_dance", **{"nav.avoid_weight": 1.0})  # the file's 0.3 scales the others' repellers
     rng = np.random.default_rng(3)
