@@ -146,34 +146,31 @@ class Steering:
         own turn when there is no command; then, for characters walking a turning style without a
         command, toward the pelvis's yaw ``body_yaw`` (n,) [rad] at ``config.heading_follow`` [1/s] (the
         heading frame stays with the body; under a command at ``heading_follow_commanded``)."""
-        if (body_yaw is not None and not self.commanded and self._turning and not self._rate_stale
-                and not self._still and self.config.heading_follow):  # the turning styles' tick, compiled
-            self._follow_gain()
-            tick_kernel.turning_heading_step(self.yaw_cmd, self.yaw_target, self._style_rate, self.dt,
-                                             self._follow_step, body_yaw)
-            return
-        self._command_step()
-        if body_yaw is None:
-            return
         if self.commanded:
+            self._steer()
             follow = self.config.heading_follow_commanded
-            if not follow:
-                return
-        else:  # only a turning style's heading follows its body; a straight style keeps its direction
-            if not self._turning or self._still or not self.config.heading_follow:
-                return
-            self._follow_gain()
-            self.yaw_cmd += self._follow_step * wrap(body_yaw - self.yaw_cmd)
+            if body_yaw is not None and follow:
+                self.yaw_cmd += follow * self.dt * wrap(body_yaw - self.yaw_cmd)  # the target stays the command
+            return
+        if not self._turning:  # a straight style keeps its direction
+            return
+        if self._rate_stale:  # the straight styles changed: their blend's turn rate
+            self._style_rate = self.straight_w @ self.styles["rates"]
+            self._rate_stale = False
+            self.turn_rate = self._style_rate
+            self._still = not self._style_rate.any()
+        if self._still:
+            return
+        if body_yaw is None or not self.config.heading_follow:
+            self.yaw_cmd += self._style_rate * self.dt
             self.yaw_target[:] = self.yaw_cmd
             return
-        self.yaw_cmd += follow * self.dt * wrap(body_yaw - self.yaw_cmd)  # the target stays the command
-
-    def _follow_gain(self) -> None:
-        """heading_follow x dt per character (0 for a straight style), kept until the style rates change
-        (the rate array is replaced, never written in place)."""
-        if self._follow_of is not self._style_rate:
-            self._follow_step = self.config.heading_follow * (self._style_rate != 0.0) * self.dt
-            self._follow_of = self._style_rate
+        if self._follow_of is not self._style_rate:  # heading_follow x dt, 0 for a straight style (the rate
+            self._follow_step = self.config.heading_follow * (self._style_rate != 0.0) * self.dt  # array is
+            self._follow_of = self._style_rate  # replaced, never written in place)
+        # along the style's turn, then toward the body (compiled: the numpy path cost ~14 calls a tick)
+        tick_kernel.turning_heading_step(self.yaw_cmd, self.yaw_target, self._style_rate, self.dt, self._follow_step,
+                                         body_yaw)
 
     def track(self, com_xy: np.ndarray, walking: np.ndarray, estimate: bool = True) -> None:
         """One update (every ``outer_every`` ticks) of the travel estimate and (under a heading command) its PI on the heading frame.
@@ -253,19 +250,6 @@ class Steering:
         if self.commanded:
             straight = straight * (1.0 - np.abs(self.turn_blend))
         return straight
-
-    def _command_step(self) -> None:
-        if self.commanded:
-            self._steer()
-        elif self._turning:
-            if self._rate_stale:  # the straight styles changed: their blend's turn rate
-                self._style_rate = self.straight_w @ self.styles["rates"]
-                self._rate_stale = False
-                self.turn_rate = self._style_rate
-                self._still = not self._style_rate.any()
-            if not self._still:
-                self.yaw_cmd += self._style_rate * self.dt
-                self.yaw_target[:] = self.yaw_cmd
 
     def _steer(self) -> None:
         err = wrap(self.yaw_target - self.yaw_cmd)  # (n,)
