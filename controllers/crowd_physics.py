@@ -118,7 +118,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -139,6 +139,10 @@ SUPPORTED_KINDS = ("folk_dance", "lockstep", "emotion_groups", "soldiers", "foll
 class PhysicsCrowdError(ControllerError, ValueError):
     """A scenario that physics mode cannot run; the message names the scenario, its kind and the
     kinds physics mode supports."""
+
+
+class PhysicsLimitsError(ControllerError, ValueError):
+    """A PhysicsLimits field out of its range; the message names the field and its value."""
 
 
 class ViewerError(ControllerError, RuntimeError):
@@ -210,6 +214,28 @@ class PhysicsLimits:
     # clip's roll as when these limits were set (with the shipped 0.75, emotion_groups seeds 0-2: 1 / 4 / 0 of
     # 12 fell, 9 / 13 / 1 overlaps, against 0 / 0 / 2 and 4 / 0 / 10; folk_dance: 0 fallen, 0 overlaps either way)
     stance_ankle_roll_free: float | None = 0.0
+
+    def __post_init__(self) -> None:
+        """Every number finite; the rates, gains, distances and times of :data:`NON_NEGATIVE_LIMITS` not
+        negative (a negative gain turns a correction into a push the wrong way); stance_ankle_roll_free in
+        [0, 1]. Raises PhysicsLimitsError naming the field."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                if not math.isfinite(v):
+                    raise PhysicsLimitsError(f"PhysicsLimits.{f.name} = {v!r}: must be finite")
+                if f.name in NON_NEGATIVE_LIMITS and v < 0:
+                    raise PhysicsLimitsError(f"PhysicsLimits.{f.name} = {v!r}: must not be negative")
+        r = self.stance_ankle_roll_free
+        if r is not None and not 0.0 <= r <= 1.0:
+            raise PhysicsLimitsError(f"PhysicsLimits.stance_ankle_roll_free = {r!r}: expected a number in [0, 1]")
+
+
+#: PhysicsLimits fields that must not be negative (checked on construction)
+NON_NEGATIVE_LIMITS = frozenset({"hold_s", "max_turn_rate", "heading_lowpass_cycles", "turn_blend_rad", "turn_blend_max",
+                                 "heading_limit", "cadence_tau_s", "drive_gain_max", "personal_space_m", "personal_gain",
+                                 "arrive_behind_m", "walk_on_restore", "emotion_personal_space_m", "speed_rise_s",
+                                 "stop_after_s", "restart_hold_s", "style_start_s", "style_start_ramp_s"})
 
 
 # ---------------------------------------------------------------------------------------------

@@ -5,7 +5,9 @@ turn styles, style blends, the physics folk dance, lock-step, emotion-group and 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
+import re
 
 import numpy as np
 import pytest
@@ -412,3 +414,12 @@ def test_crowd_seeds_passes_the_stop_limit(capsys, tmp_path):
     rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
     m = [row["metrics"] for row in rows if "metrics" in row][0]
     assert m["physics_limits"]["stop"] == "on" and m["stops"]["speed_zero"] is True
+
+
+@pytest.mark.parametrize("field, value, why", [("walk_on_restore", -1.0, "must not be negative"),
+                                               ("personal_gain", float("nan"), "must be finite"),
+                                               ("stance_ankle_roll_free", 1.5, "expected a number in [0, 1]")])
+def test_physics_limits_refuse_bad_values_by_name(field, value, why):
+    assert cp.NON_NEGATIVE_LIMITS <= {f.name for f in dataclasses.fields(cp.PhysicsLimits)}
+    with pytest.raises(cp.PhysicsLimitsError, match=f"PhysicsLimits.{field} = .*{re.escape(why)}"):
+        cp.PhysicsLimits(**{field: value})
