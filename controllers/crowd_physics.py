@@ -118,7 +118,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -130,7 +130,7 @@ from . import navigation as nav
 from . import scenarios as sc
 from .contraction import check as _check
 from .physics import OUTER_LOOPS_OFF, PhysicsWalker, WalkerConfig
-from .errors import ControllerError
+from .errors import ControllerError, check_config_numbers
 from .scenarios.world import World
 
 SUPPORTED_KINDS = ("folk_dance", "lockstep", "emotion_groups", "soldiers", "following")
@@ -219,13 +219,7 @@ class PhysicsLimits:
         """Every number finite; the rates, gains, distances and times of :data:`NON_NEGATIVE_LIMITS` not
         negative (a negative gain turns a correction into a push the wrong way); stance_ankle_roll_free in
         [0, 1]. Raises PhysicsLimitsError naming the field."""
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, (int, float)) and not isinstance(v, bool):
-                if not math.isfinite(v):
-                    raise PhysicsLimitsError(f"PhysicsLimits.{f.name} = {v!r}: must be finite")
-                if f.name in NON_NEGATIVE_LIMITS and v < 0:
-                    raise PhysicsLimitsError(f"PhysicsLimits.{f.name} = {v!r}: must not be negative")
+        check_config_numbers(self, NON_NEGATIVE_LIMITS, PhysicsLimitsError)
         r = self.stance_ankle_roll_free
         if r is not None and not 0.0 <= r <= 1.0:
             raise PhysicsLimitsError(f"PhysicsLimits.stance_ankle_roll_free = {r!r}: expected a number in [0, 1]")

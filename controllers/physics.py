@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
 import mujoco
@@ -65,7 +65,7 @@ from synergait.controllers.steering import Steering
 from synergait.mjcf import gains as gain_table
 from synergait.mjcf.scene import Pose, build_scene, character_indices
 from . import tick_kernel as tk
-from .errors import ControllerError
+from .errors import ControllerError, check_config_numbers
 from .timing import ControlPeriodError, substeps_per_tick  # noqa: F401  (re-exported: the walker's errors)
 
 SIDES = ("left", "right")
@@ -190,13 +190,7 @@ class WalkerConfig:
     def __post_init__(self) -> None:
         """Every number finite; the feedback gains and clamps not negative (a negative clamp or gain turns a
         correction into a push the wrong way). Raises WalkerConfigError naming the field."""
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, (int, float)) and not isinstance(v, bool):
-                if not math.isfinite(v):
-                    raise WalkerConfigError(f"WalkerConfig.{f.name} = {v!r}: must be finite")
-                if f.name in NON_NEGATIVE_FIELDS and v < 0:
-                    raise WalkerConfigError(f"WalkerConfig.{f.name} = {v!r}: must not be negative")
+        check_config_numbers(self, NON_NEGATIVE_FIELDS, WalkerConfigError)
 
 
 #: WalkerConfig fields that must not be negative (checked on construction)
