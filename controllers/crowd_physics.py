@@ -9,6 +9,10 @@ contacts filtered by contype / conaffinity codes, :mod:`synergait.mjcf.scene`; n
 character); the metrics say so (``body_contact``) and report the touches (``body_contacts``: pairs
 that touched, time in contact, deepest penetration, sampled every navigation tick). The navigation
 still keeps the characters apart and the metrics count body-radius overlaps (``collisions``).
+A scenario's columns stand in the scene as cylinders (videos and the viewer show them); with
+``PhysicsLimits.column_bodies`` (``crowd --column-bodies``) the characters collide with them and
+``body_contacts`` reports who touched one, else they are seen but not felt and ``column_collisions``
+counts the walkers that walked through one.
 
 Speed (``stop``): with a walker that can stand (:func:`walker_can_stand`: its ``can_stand``;
 ``stop = "auto"``, or ``"on"``) the navigation's speed factor s goes to the speed command,
@@ -40,10 +44,12 @@ below was found by a run that fell without it (the numbers are the defaults):
 * ``hold_s`` 2 s: walked straight at the nominal pace, no heading command (a turn in the start
   transient fells the walker).
 * ``drift_compensation``: the physics walker walks off its commanded heading by a steady drift
-  angle (left, about 19 deg for walk at nominal cadence, more at higher cadence, about 5 deg for
-  walk_forward); :func:`calibrate` measures it per style at cadence 1 and ``cadence_max`` with a
+  angle; :func:`calibrate` measures it per style at cadence 1 and ``cadence_max`` with a
   short one-character rollout (cached), and the command is ``theta - drift`` (blended by the style
   weights, interpolated in cadence). An online estimate was unstable (it took turn lag for drift).
+  With the walker's lateral drift PI kept (``lateral_drift_kinds``) the drifts are small (walk +0.3 /
+  +1.3 deg at cadence 1 / 1.1, walk_forward -6.5 / -7.6 deg); without it (lockstep) walk travels 38 deg
+  left of its heading with the pelvis turned only 10 deg: a 28 deg crab.
 * ``max_turn_rate`` 0.35 rad/s (the files: 1.2), ``heading_limit`` 30 deg off the scenario's
   direction of travel, ``heading_lowpass_cycles`` 0.4 (the kinematic low pass of one step cycle
   plus the walker's own lag overshot lane changes into the partner), ``lookahead_min_m`` 4 m (the
@@ -210,10 +216,21 @@ class PhysicsLimits:
     # gait fell at every speed command of 0.6 v_ref and below; slower than that means stop
     walk_speed_floor: bool = True
     body_contact: bool = True  # contacts between the characters' bodies in the scene (mjcf.scene)
+    # the scenario's columns stand in the scene as cylinders (seen in videos and the viewer); with column_bodies the
+    # characters collide with them. Off: emotion_groups seeds 0-2 with it 0 / 3 / 4 of 12 fell (0 / 0 / 2 without):
+    # group b's middle rank starts on the middle column's line, 3 m before it, and walks straight for hold_s
+    column_bodies: bool = False
     # BalanceGains.stance_ankle_roll_free in the crowd (None: the shipped gains'): 0, the stance ankle holds the
     # clip's roll as when these limits were set (with the shipped 0.75, emotion_groups seeds 0-2: 1 / 4 / 0 of
     # 12 fell, 9 / 13 / 1 overlaps, against 0 / 0 / 2 and 4 / 0 / 10; folk_dance: 0 fallen, 0 overlaps either way)
     stance_ankle_roll_free: float | None = 0.0
+    # kinds whose walkers keep the walker's lateral drift PI (WalkerConfig.lat_drift_*; the crowd's other outer loops
+    # stay off): without it the walk style crabs 28 deg (travel 38 deg left of the commanded heading, the pelvis
+    # 10 deg), which the drift compensation turned into a heading offset; with it 1-2 deg (a lone walker, 12 s). Over
+    # emotion_groups seeds 0-7 (50 s) 13 fell and 36 overlaps against 15 and 56; folk_dance seeds 0-5 0 fallen, 0
+    # overlaps either way; soldiers' along-track error 0.18 m against 0.55. Not lockstep: seed 0 lost a walker
+    # (order parameter 0.91 against 0.99)
+    lateral_drift_kinds: tuple = ("folk_dance", "emotion_groups", "soldiers", "following")
 
     def __post_init__(self) -> None:
         """Every number finite; the rates, gains, distances and times of :data:`NON_NEGATIVE_LIMITS` not
@@ -358,9 +375,17 @@ def crowd_gains(stance_ankle_roll_free: float | None):
     return replace(gains, stance_ankle_roll_free=float(stance_ankle_roll_free))
 
 
-@functools.lru_cache(maxsize=8)
+def crowd_loops(lateral_drift_loop: bool, stride: bool = False) -> dict:
+    """The walker's outer loops the crowd switches off (it compensates drift and sets the pace itself):
+    :data:`OUTER_LOOPS_OFF` less the lateral drift PI (``lateral_drift_loop``) and the stride (``stride``)."""
+    keep = (("lat_drift_kp", "lat_drift_ki") if lateral_drift_loop else ()) + (("stride_exponent",) if stride else ())
+    return {k: v for k, v in OUTER_LOOPS_OFF.items() if k not in keep}
+
+
+@functools.lru_cache(maxsize=16)
 def calibrate(style: str = "walk", seconds: float = 10.0, base: str = "walk", switch_s: float = 2.0,
-              blend: str = "hinges", cadence: float = 1.0, stance_ankle_roll_free: float | None = None) -> Calibration:
+              blend: str = "hinges", cadence: float = 1.0, stance_ankle_roll_free: float | None = None,
+              lateral_drift_loop: bool = False) -> Calibration:
     """One physics character walking straight ahead (heading 0) for ``seconds`` on the live CPG,
     starting in ``base`` at nominal cadence and switched to ``style`` and ``cadence`` at
     ``switch_s`` (a start straight into some styles falls); over the second half: the slope of its
@@ -372,8 +397,8 @@ def calibrate(style: str = "walk", seconds: float = 10.0, base: str = "walk", sw
     styles = tuple(dict.fromkeys([base, style]))
     # heading_follow 0: the crowd's characters walk under heading commands (no follow), so their drift is
     # measured the same way
-    w = PhysicsWalker(CPGReference(style=base, styles=styles), crowd_gains(stance_ankle_roll_free), config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0,
-                                                                                **OUTER_LOOPS_OFF))
+    w = PhysicsWalker(CPGReference(style=base, styles=styles), crowd_gains(stance_ankle_roll_free),
+                      config=WalkerConfig(cpg_style_blend=blend, heading_follow=0.0, **crowd_loops(lateral_drift_loop)))
     W = np.zeros(len(styles))
     W[styles.index(style)] = 1.0
     k_switch = int(round(switch_s / w.dt))
@@ -421,9 +446,8 @@ class PhysicsCrowd:
         self.intra_k = max(float(cfg.model.intra_k), limits.intra_k_min)
         self.ref = CPGReference(style=base, styles=ref_styles, coupling_k=self.intra_k)
         self.stride = cfg.kind in limits.stride_kinds
-        loops = dict(OUTER_LOOPS_OFF)  # the crowd compensates drift and sets the pace itself
-        if self.stride:
-            del loops["stride_exponent"]
+        self.lateral_drift = cfg.kind in limits.lateral_drift_kinds
+        loops = crowd_loops(self.lateral_drift, self.stride)
         wc = WalkerConfig(max_turn_rate=limits.max_turn_rate, cpg_turn_styles=tuple(limits.turn_styles),
                           cpg_style_blend=limits.style_blend, turn_blend_rad=limits.turn_blend_rad,
                           cpg_turn_blend_max=limits.turn_blend_max, **loops)
@@ -433,14 +457,21 @@ class PhysicsCrowd:
         poses = [Pose(float(x), float(y), 0.88, float(a)) for (x, y), a in zip(start, self.yaw0)]
         phase01 = np.mod(np.asarray(phase0, dtype=float), TWO_PI) / TWO_PI
         self.phase0 = np.asarray(phase0, dtype=float)
-        self.walker = PhysicsWalker(self.ref, crowd_gains(limits.stance_ankle_roll_free), n_characters=n, poses=poses, config=wc,
-                                    seed=int(cfg.seed), phase0=np.mod(phase01, 1.0))
         from synergait.mjcf import scene as mj_scene
 
+        cols = np.zeros((0, 2)) if columns is None else np.asarray(columns, dtype=float).reshape(-1, 2)
+        # the scenario's columns stand in the scene: the characters collide with them (mjcf.scene)
+        self.walker = PhysicsWalker(self.ref, crowd_gains(limits.stance_ankle_roll_free), n_characters=n, poses=poses, config=wc,
+                                    seed=int(cfg.seed), phase0=np.mod(phase01, 1.0),
+                                    columns=np.c_[cols, np.full(len(cols), float(column_radius))])
+        if not limits.column_bodies:
+            mj_scene.set_column_contact(self.walker.model, False)
         self._mj_scene = mj_scene
         if not limits.body_contact:  # the earlier scene: bodies pass through each other
             mj_scene.set_character_contact(self.walker.model, self.walker.prefixes, False)
         self._owner = mj_scene.character_of_geom(self.walker.model, self.walker.prefixes)
+        self._column_geoms = mj_scene.column_geoms(self.walker.model)
+        self._column_contact = bool(limits.column_bodies and len(self._column_geoms))
         self.body_contact = bool(limits.body_contact and n > 1 and _characters_collide(self.walker.model, self._owner))
         if limits.stop not in ("auto", "on", "off"):
             raise PhysicsCrowdError(f"scenario {cfg.name!r}: physics limit stop = {limits.stop!r}: "
@@ -472,11 +503,13 @@ class PhysicsCrowd:
         if limits.drift_compensation:
             for j, cad in enumerate((1.0, max(limits.cadence_max, 1.0))):
                 d0 = calibrate(base, base=base, blend=limits.style_blend, cadence=cad,
-                               stance_ankle_roll_free=limits.stance_ankle_roll_free).drift_rad
+                               stance_ankle_roll_free=limits.stance_ankle_roll_free,
+                               lateral_drift_loop=self.lateral_drift).drift_rad
                 for k, st in enumerate(self.ref.styles):
                     self.style_drift[j, k] = d0 if (st in limits.turn_styles or st == base) else calibrate(
                         st, base=base, blend=limits.style_blend, cadence=cad,
-                        stance_ankle_roll_free=limits.stance_ankle_roll_free).drift_rad
+                        stance_ankle_roll_free=limits.stance_ankle_roll_free,
+                        lateral_drift_loop=self.lateral_drift).drift_rad
         # per style minimum cadence (walk_forward falls below its nominal)
         floor = limits.stride_cadence_min if self.stride else limits.cadence_min
         mins = dict(limits.stride_cadence_min_styles if self.stride else limits.cadence_min_styles)
@@ -541,7 +574,8 @@ class PhysicsCrowd:
         """The physics gait's frequency [rad/s] at nominal cadence (:func:`calibrate`; the contact
         resets make the body's cycle slower than the CPG's eigenfrequency)."""
         return TWO_PI * calibrate(self.base, blend=self.limits.style_blend,
-                                  stance_ankle_roll_free=self.limits.stance_ankle_roll_free).gait_hz
+                                  stance_ankle_roll_free=self.limits.stance_ankle_roll_free,
+                                  lateral_drift_loop=self.lateral_drift).gait_hz
 
     def standing(self) -> np.ndarray:
         return ~self.walker.fell
@@ -712,6 +746,12 @@ class PhysicsCrowd:
                 t.setdefault("first_standing_s", self.walker.t)
                 t["min_dist_standing"] = min(t.get("min_dist_standing", np.inf), float(dist[up].min()))
         self.rec["touching"].append(touching)
+        if self._column_contact:
+            hit = self._mj_scene.column_contacts(self.walker.data, self._owner, self._column_geoms)
+            if len(hit):
+                t["column_ticks"] = t.get("column_ticks", 0) + 1
+                t.setdefault("column_characters", set()).update(hit.tolist())
+                t.setdefault("first_column_s", self.walker.t)
 
     def record(self) -> None:
         r = self.rec
@@ -754,7 +794,7 @@ class PhysicsCrowd:
                 if k % every == 0:
                     t0 = time.perf_counter()
                     tick(self)
-                    if self.body_contact:
+                    if self.body_contact or self._column_contact:
                         self.check_contacts()
                     self.nav_time += time.perf_counter() - t0
                 t_tick = time.perf_counter()
@@ -831,7 +871,12 @@ class PhysicsCrowd:
                 "first_contact_standing_s": t.get("first_standing_s"),  # both characters still up
                 "max_penetration_m": pen(t["min_dist"]),
                 "max_penetration_standing_m": pen(t.get("min_dist_standing", np.inf)),
-                "checked_every_s": self.nav.dt}
+                "checked_every_s": self.nav.dt,
+                # the scenario's columns as bodies in the scene (PhysicsLimits.column_bodies)
+                "column_bodies": bool(self.limits.column_bodies and len(self._column_geoms)),
+                "characters_touching_columns": len(t.get("column_characters", ())),
+                "column_contact_time_s": float(t.get("column_ticks", 0) * self.nav.dt),
+                "first_column_contact_s": t.get("first_column_s")}
 
     def _stopped_time(self, T) -> float:
         """Mean time per character commanded speed 0 [s]."""

@@ -249,7 +249,7 @@ class PhysicsWalker:
     def __init__(self, reference: GaitReference, gains: BalanceGains | None = None, n_characters: int = 1,
                  poses: Sequence[Pose] | None = None, config: WalkerConfig = WalkerConfig(),
                  seed: int | None = 0, init_noise: float = 0.0, phase0=None,
-                 standing_gains: StandingGains | None = None, start: str = "walking"):
+                 standing_gains: StandingGains | None = None, start: str = "walking", columns=None):
         if start not in ("walking", "standing"):
             raise ControllerError(f"PhysicsWalker start={start!r}: expected 'walking' or 'standing'")
         self.start = start
@@ -262,7 +262,7 @@ class PhysicsWalker:
         if poses is None:
             poses = [Pose(0.0, 1.5 * i, 0.88, 0.0) for i in range(n_characters)]
         self.poses = [Pose(*p) for p in poses]
-        self.model, self.prefixes = build_scene(n_characters, self.poses, timestep=config.timestep)
+        self.model, self.prefixes = build_scene(n_characters, self.poses, timestep=config.timestep, columns=columns)
         self.data = mujoco.MjData(self.model)
         self.rng = np.random.default_rng(seed)
         self.init_noise = init_noise

@@ -14,6 +14,10 @@ The codes are distinct for up to 2^30 - 1 characters (not 32: a bit per characte
 MuJoCo's broadphase (sweep and prune on body bounding boxes, filtered by the bodies' OR-ed
 contype / conaffinity) keeps far-apart characters out of the narrow phase. ``contact=False``
 builds the earlier scene: characters touch the floor only.
+
+Columns (``columns``: static cylinders standing on the floor, a crowd scenario's obstacles) are world
+geoms with the floor's codes (contype = conaffinity = 1): every character's geoms collide with them
+through bit 0, as with the floor, and they do not collide with the floor or each other (world geoms).
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ HUMANOID_XML = Path(__file__).with_name("humanoid.xml")
 ROOT_BODY = "pelvis"
 CODE_BITS = 30  # bits 1..30 of contype / conaffinity carry the character codes (bit 0: the floor)
 MAX_CONTACT_CHARACTERS = (1 << CODE_BITS) - 1
+COLUMN_HEIGHT = 3.0  # [m] (the kinematic renderer's columns: synergait.render)
+COLUMN_RGBA = (0.8, 0.75, 0.65, 1.0)
 
 
 class SceneError(MjcfError):
@@ -80,11 +86,24 @@ def _floor_spec(template: mujoco.MjSpec) -> mujoco.MjSpec:
     return spec
 
 
+def _check_columns(columns, where) -> np.ndarray:
+    cols = np.asarray(columns if columns is not None else np.zeros((0, 3)), dtype=float)
+    if cols.size == 0:
+        return np.zeros((0, 3))
+    if cols.ndim != 2 or cols.shape[1] != 3:
+        raise SceneError(f"{where}: columns must be (x, y, radius) rows, got shape {cols.shape}")
+    if not np.all(np.isfinite(cols)) or np.any(cols[:, 2] <= 0.0):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(cols), axis=1) | ~(cols[:, 2] > 0.0))[0])
+        raise SceneError(f"{where}: column {bad} {tuple(cols[bad])}: expected finite x, y and a radius > 0 [m]")
+    return cols
+
+
 def build_spec(n_characters: int = 1, poses: Sequence[Pose] | None = None,
                model_path: str | Path = HUMANOID_XML, timestep: float | None = None,
-               contact: bool = True) -> mujoco.MjSpec:
+               contact: bool = True, columns=None) -> mujoco.MjSpec:
     """An ``MjSpec`` of a floor and ``n_characters`` humanoids (prefixes ``c0/``, ``c1/``, ...);
-    ``contact``: characters collide with each other (:func:`contact_bits`), else the floor only."""
+    ``contact``: characters collide with each other (:func:`contact_bits`), else the floor only;
+    ``columns``: (m, 3) rows (x, y, radius) [m] of static cylinders the characters collide with."""
     if n_characters < 1:
         raise SceneError(f"{model_path}: n_characters must be >= 1, got {n_characters}")
     if poses is None:
@@ -95,10 +114,15 @@ def build_spec(n_characters: int = 1, poses: Sequence[Pose] | None = None,
     for i, p in enumerate(poses):
         if not np.all(np.isfinite(p)):
             raise SceneError(f"{model_path}: character {i}: pose {tuple(p)} is not finite")
+    cols = _check_columns(columns, model_path)
     template = mujoco.MjSpec.from_file(str(model_path))
     if timestep is not None:
         template.option.timestep = float(timestep)
     scene = _floor_spec(template)
+    for k, (x, y, r) in enumerate(cols):
+        scene.worldbody.add_geom(name=f"column{k}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                                 size=[float(r), COLUMN_HEIGHT / 2.0, 0.0], pos=[float(x), float(y), COLUMN_HEIGHT / 2.0],
+                                 rgba=list(COLUMN_RGBA), contype=1, conaffinity=1, friction=[0.5, 0.005, 0.0001])
     for i, p in enumerate(poses):
         child = mujoco.MjSpec.from_file(str(model_path))
         child.option.timestep = template.option.timestep
@@ -118,10 +142,10 @@ def build_spec(n_characters: int = 1, poses: Sequence[Pose] | None = None,
 
 def build_scene(n_characters: int = 1, poses: Sequence[Pose] | None = None,
                 model_path: str | Path = HUMANOID_XML, timestep: float | None = None,
-                contact: bool = True) -> tuple[mujoco.MjModel, tuple[str, ...]]:
-    """Compile a floor + ``n_characters`` humanoids (``contact``: with contacts between them).
-    Returns (model, character prefixes)."""
-    spec = build_spec(n_characters, poses, model_path, timestep, contact)
+                contact: bool = True, columns=None) -> tuple[mujoco.MjModel, tuple[str, ...]]:
+    """Compile a floor + ``n_characters`` humanoids (``contact``: with contacts between them) and
+    the static ``columns`` (x, y, radius) [m]. Returns (model, character prefixes)."""
+    spec = build_spec(n_characters, poses, model_path, timestep, contact, columns)
     try:
         model = spec.compile()
     except ValueError as exc:
@@ -221,3 +245,30 @@ def character_contacts(model: mujoco.MjModel, data: mujoco.MjData, owner: np.nda
     sel = (a >= 0) & (b >= 0) & (a != b)
     pairs = np.sort(np.stack([a[sel], b[sel]], 1), axis=1)
     return pairs, data.contact.dist[:n][sel].copy()
+
+
+def column_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Geom ids of the scene's columns (named ``column<k>`` by :func:`build_spec`)."""
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(model.ngeom)]
+    return np.array([g for g, nm in enumerate(names) if nm.startswith("column")], dtype=np.int64)
+
+
+def column_contacts(data: mujoco.MjData, owner: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """The characters (sorted, unique) whose geoms touch a column now; columns: :func:`column_geoms`."""
+    n = data.ncon
+    if n == 0 or len(columns) == 0:
+        return np.zeros(0, dtype=np.int64)
+    geom = data.contact.geom[:n]
+    col = np.isin(geom, columns)
+    hit = col[:, 0] ^ col[:, 1]
+    other = np.where(col[:, 0], geom[:, 1], geom[:, 0])[hit]
+    who = owner[other]
+    return np.unique(who[who >= 0])
+
+
+def set_column_contact(model: mujoco.MjModel, contact: bool) -> None:
+    """Columns that characters collide with (the floor's codes, :func:`build_spec`) or that they pass
+    through (no codes: seen, not felt), in place in a compiled scene."""
+    g = column_geoms(model)
+    model.geom_contype[g] = model.geom_conaffinity[g] = 1 if contact else 0
+

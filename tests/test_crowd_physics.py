@@ -339,6 +339,53 @@ def test_without_contact_the_same_walkers_pass_through_each_other():
     assert min(gap) < -1.0  # walked through each other and on
 
 
+def test_a_walker_walking_into_a_column_is_stopped_by_it_and_passes_a_column_switched_off():
+    """A column in the scene (mjcf.scene) is a body: the walker's geoms touch it and its pelvis stays
+    in front of it; switched off (seen, not felt) the same walker walks through."""
+    from synergait.mjcf import scene
+
+    ref = CPGReference(styles=("walk",))
+    out = {}
+    for contact in (True, False):
+        w = PhysicsWalker(ref, n_characters=1, poses=[Pose(0.0, 0.0, 0.88, 0.0)], columns=[(1.3, 0.0, 0.3)])
+        scene.set_column_contact(w.model, contact)
+        owner = scene.character_of_geom(w.model, w.prefixes)
+        cols = scene.column_geoms(w.model)
+        seen = {"touch": 0, "x": []}
+
+        def cb(wk):
+            seen["touch"] += len(scene.column_contacts(wk.data, owner, cols))
+            seen["x"].append(float(wk.pelvis_pos()[0, 0]))
+
+        w.run(3.0, callback=cb)
+        out[contact] = seen
+        assert np.all(w.data.xfrc_applied == 0.0) and np.all(w.data.qfrc_applied == 0.0)
+    # the pelvis stays in front of the column's surface (measured 0.93 m, first touch at 0.57 s)
+    assert out[True]["touch"] > 0 and max(out[True]["x"]) < 1.3 - 0.3
+    assert out[False]["touch"] == 0 and max(out[False]["x"]) > 1.6  # through it and on
+
+
+def test_physics_crowd_scene_shows_the_scenario_columns_and_collides_with_them_when_asked():
+    from dataclasses import replace
+
+    from synergait.mjcf import scene
+
+    cfg = _cfg("emotion_groups")
+    start = np.array([[0.0, 0.0], [6.0, 0.0]])
+    for bodies in (False, True):
+        lim = replace(cp.PhysicsLimits(), column_bodies=bodies)
+        crowd = cp.PhysicsCrowd(cfg, start, np.array([0.0, np.pi]), np.zeros(2), ["walk"], lim,
+                                columns=np.array(cfg.columns.positions), column_radius=cfg.columns.radius)
+        m = crowd.walker.model
+        g = scene.column_geoms(m)
+        assert len(g) == len(cfg.columns.positions)
+        np.testing.assert_allclose(m.geom_pos[g, :2], cfg.columns.positions)
+        np.testing.assert_allclose(m.geom_size[g, 0], cfg.columns.radius)
+        assert np.all(m.geom_contype[g] == int(bodies)) and np.all(m.geom_conaffinity[g] == int(bodies))
+        report = crowd._contact_report()
+        assert report["column_bodies"] is bodies and report["characters_touching_columns"] == 0
+
+
 def _pair_crowd(gap, stop, hold_s=0.0):
     """Two physics characters head-on ``gap`` m apart (emotion groups' navigation settings)."""
     from dataclasses import replace
@@ -399,6 +446,22 @@ def test_crowd_json_says_the_bodies_collide(capsys):
     assert m["body_contact"] is True and m["characters"] == 16
     assert set(m["body_contacts"]) >= {"pairs_touched", "contact_time_s", "max_penetration_m", "first_contact_s"}
     assert m["stops"]["speed_zero"] is cp.walker_can_stand(PhysicsWalker(CPGReference(styles=("walk",))))
+
+
+def test_crowd_column_bodies_reach_the_physics_scene_and_need_physics(capsys):
+    import json
+
+    from synergait.commands import crowd
+    from synergait.errors import UsageError
+
+    assert _cli(["emotion_groups", "--physics", "--column-bodies", "--json", "--seconds", "0.5"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["physics_limits"]["column_bodies"] is True and m["body_contacts"]["column_bodies"] is True
+    assert m["body_contacts"]["characters_touching_columns"] == 0  # nobody near a column in 0.5 s
+    parser = argparse.ArgumentParser()
+    crowd.register(parser.add_subparsers())
+    with pytest.raises(UsageError, match="--column-bodies needs --physics"):
+        crowd.check_args(parser.parse_args(["crowd", "emotion_groups", "--column-bodies"]))
 
 
 def test_crowd_seeds_passes_the_stop_limit(capsys, tmp_path):

@@ -198,3 +198,36 @@ def test_scene_characters_touch_each_other_but_not_themselves():
     assert {tuple(p) for p in scene.character_contacts(m, d, owner)[0]} == {(0, 1)}
     one, _ = scene.build_scene(1)  # a lone character keeps the humanoid's bits
     assert set(one.geom_contype[1:]) == {1} and set(one.geom_conaffinity[1:]) == {0}
+
+
+def test_scene_columns_stand_on_the_floor_and_collide_with_characters_unless_switched_off():
+    poses = [scene.Pose(0.0, 0.0), scene.Pose(3.0, 0.0)]
+    m, pf = scene.build_scene(2, poses, columns=[(0.25, 0.0, 0.3), (3.0, 4.0, 0.5)])  # column 0 inside c0's body
+    cols = scene.column_geoms(m)
+    assert [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in cols] == ["column0", "column1"]
+    np.testing.assert_allclose(m.geom_size[cols[1], :2], [0.5, scene.COLUMN_HEIGHT / 2.0])
+    np.testing.assert_allclose(m.geom_pos[cols[1]], [3.0, 4.0, scene.COLUMN_HEIGHT / 2.0])
+    owner = scene.character_of_geom(m, pf)
+    assert np.all(owner[cols] == -1)  # world geoms, no character's
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    np.testing.assert_array_equal(scene.column_contacts(d, owner, cols), [0])  # c0 only; c1 is 3 m away
+    g = d.contact.geom[:d.ncon]
+    assert not np.any(np.isin(g[:, 0], cols) & np.isin(g[:, 1], cols))
+    assert not np.any(np.isin(g, cols).any(1) & (g == 0).any(1))  # no column-floor contact
+    scene.set_column_contact(m, False)  # seen, not felt
+    mujoco.mj_forward(m, d)
+    assert len(scene.column_contacts(d, owner, cols)) == 0
+    scene.set_column_contact(m, True)
+    mujoco.mj_forward(m, d)
+    np.testing.assert_array_equal(scene.column_contacts(d, owner, cols), [0])
+    none, _ = scene.build_scene(1)
+    assert len(scene.column_geoms(none)) == 0
+
+
+@pytest.mark.parametrize("columns, match", [([(0.0, 0.0)], r"columns must be \(x, y, radius\) rows, got shape \(1, 2\)"),
+                                            ([(0.0, 0.0, 0.3), (1.0, float("nan"), 0.3)], "column 1 .*finite"),
+                                            ([(0.0, 0.0, 0.0)], r"column 0 .*radius > 0")])
+def test_scene_refuses_bad_columns(columns, match):
+    with pytest.raises(scene.SceneError, match=match):
+        scene.build_scene(1, columns=columns)

@@ -14,7 +14,9 @@ with columns, else None), ``min_separation_m`` (smallest over the seeds), ``body
 other seeds' runs on the same cores) and ``passed`` (all four: fallen 0, collisions 0, body contact,
 real-time factor >= 1); ``per_seed`` holds each seed's figures. ``--stop`` sets the physics limit
 ``PhysicsLimits.stop`` (``auto``: speed 0 where the kinematic characters wait when the walker can stand;
-``on``: always; ``off``: never), reported as ``stop``.
+``on``: always; ``off``: never), reported as ``stop``; ``--column-bodies`` makes the scenario's columns
+bodies the characters collide with (``PhysicsLimits.column_bodies``; default: in the scene, seen but not
+felt), reported as ``column_bodies`` and per seed as ``characters_touching_columns``.
 Engine options as for every sweep: ``--workers`` (Ray, default this machine's CPUs; 0 in this
 process), ``--address``, ``--out FILE.jsonl`` and ``--resume``.
 """
@@ -40,6 +42,8 @@ def add_arguments(p) -> None:
     p.add_argument("--seconds", type=ct.seconds(0.5), default=10.0, help="duration of each run [s] (default: %(default)s)")
     p.add_argument("--stop", choices=("auto", "on", "off"), default="auto",
                    help="physics limit stop: speed 0 where the kinematic characters wait (default: %(default)s)")
+    p.add_argument("--column-bodies", action="store_true",
+                   help="the scenario's columns are bodies the characters collide with (default: seen, not felt)")
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-seed runs")
 
 
@@ -66,6 +70,7 @@ class CrowdRun:
     scenario: str
     seconds: float
     stop: str = "auto"
+    column_bodies: bool = False
 
     def __call__(self, params, seed):
         from synergait.controllers import crowd_physics
@@ -74,7 +79,7 @@ class CrowdRun:
         from dataclasses import replace
 
         cfg = sc.load_scenario(self.scenario).changed(seed=int(seed))
-        limits = replace(crowd_physics.PhysicsLimits(), stop=self.stop)
+        limits = replace(crowd_physics.PhysicsLimits(), stop=self.stop, column_bodies=self.column_bodies)
         m = crowd_physics.run_crowd(cfg, seconds=self.seconds, progress=False, limits=limits)
         standing = 1.0 - m["fallen"] / max(m["characters"], 1)
         out = _untimed(m)
@@ -93,9 +98,11 @@ def run(args) -> dict:
     from synergait.controllers import scenarios as sc
 
     cfg = sc.load_scenario(args.scenario)
-    tasks = [sweeps.Task(int(s), {"scenario": cfg.name, "seconds": args.seconds, "stop": args.stop}, int(s))
+    column_bodies = bool(getattr(args, "column_bodies", False))
+    tasks = [sweeps.Task(int(s), {"scenario": cfg.name, "seconds": args.seconds, "stop": args.stop,
+                                  "column_bodies": column_bodies}, int(s))
              for s in args.seeds]
-    rows, info = sweeps.run_tasks(CrowdRun(str(args.scenario), float(args.seconds), args.stop), tasks, args,
+    rows, info = sweeps.run_tasks(CrowdRun(str(args.scenario), float(args.seconds), args.stop, column_bodies), tasks, args,
                                   desc=f"crowd {cfg.name}")
     per_seed = {}
     for s, r in zip(args.seeds, rows.values()):
@@ -105,6 +112,7 @@ def run(args) -> dict:
                             "collisions": m.get("collisions"), "min_separation_m": m.get("min_separation_m"),
                             "column_collisions": m.get("column_collisions"), "body_contact": m.get("body_contact"),
                             "body_pairs_touched": (m.get("body_contacts") or {}).get("pairs_touched"),
+                            "characters_touching_columns": (m.get("body_contacts") or {}).get("characters_touching_columns"),
                             "realtime_factor": timing.get("realtime_factor"),
                             "cpu_realtime_factor": timing.get("cpu_realtime_factor"),
                             "controller_share": timing.get("controller_share"), "wall_s": r["wall_s"]}
@@ -115,7 +123,8 @@ def run(args) -> dict:
         v = [p[key] for p in P if p[key] is not None]
         return f(v) if v else None
 
-    out = {"scenario": cfg.name, "kind": cfg.kind, "seconds": args.seconds, "stop": args.stop, "seeds": list(args.seeds),
+    out = {"scenario": cfg.name, "kind": cfg.kind, "seconds": args.seconds, "stop": args.stop,
+           "column_bodies": column_bodies, "seeds": list(args.seeds),
            "characters": next(iter(rows.values()))["metrics"]["characters"],
            "all_standing_runs": int(sum(r["metrics"]["all_standing"] for r in rows.values())),
            "standing_fraction_mean": float(scores.mean()), "standing_fraction_min": float(scores.min()),

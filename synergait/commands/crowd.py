@@ -42,6 +42,9 @@ def register(sub) -> None:
     p.add_argument("--size", type=ct.size(1920, 1080), default=None, help="video size WxH (default: 640x360)")
     p.add_argument("--viewer", action="store_true", help="show the run in the interactive MuJoCo viewer")
     p.add_argument("--physics", action="store_true", help="physics characters instead of kinematic ones")
+    p.add_argument("--column-bodies", action="store_true",
+                   help="physics: the scenario's columns are bodies the characters collide with "
+                        "(default: in the scene, seen but not felt)")
     p.set_defaults(func=run, check=check_args)
 
 
@@ -58,13 +61,15 @@ def check_args(args) -> None:
 
     if args.list:
         given = [f"--{n}" for n in ("seconds", "video", "fps", "size") if getattr(args, n) is not None]
-        given += [f"--{n}" for n in ("viewer", "physics") if getattr(args, n)]
+        given += [f"--{n.replace('_', '-')}" for n in ("viewer", "physics", "column_bodies") if getattr(args, n)]
         if args.scenario or given:
             raise UsageError(f"--list takes no scenario or run options (got {', '.join(given) or args.scenario})")
         return
     if not args.scenario:
         raise UsageError("a SCENARIO is required (see --list)")
     refuse_together(args, "viewer", "video")
+    if args.column_bodies and not args.physics:
+        raise UsageError("--column-bodies needs --physics (kinematic characters have no bodies)")
     for name in ("fps", "size"):
         if getattr(args, name) is not None and not args.video:
             raise UsageError(f"--{name} needs --video")
@@ -121,9 +126,12 @@ def run(args) -> int:
         from synergait.controllers import crowd_physics as cp
         from synergait.render import parse_size
 
+        from dataclasses import replace
+
+        limits = replace(cp.PhysicsLimits(), column_bodies=bool(getattr(args, "column_bodies", False)))
         try:
             metrics = cp.run_crowd(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video,
-                                   progress=True, fps=args.fps, size=parse_size(args.size))
+                                   progress=True, fps=args.fps, size=parse_size(args.size), limits=limits)
         except (cp.PhysicsCrowdError, cp.ViewerError) as exc:
             print(f"synergait crowd: error: {exc}", file=sys.stderr)
             return 2
