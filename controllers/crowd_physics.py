@@ -217,8 +217,9 @@ class PhysicsLimits:
     walk_speed_floor: bool = True
     body_contact: bool = True  # contacts between the characters' bodies in the scene (mjcf.scene)
     # the scenario's columns stand in the scene as cylinders (seen in videos and the viewer); with column_bodies the
-    # characters collide with them. Off: emotion_groups seeds 0-2 with it 0 / 3 / 4 of 12 fell (0 / 0 / 2 without):
-    # group b's middle rank starts on the middle column's line, 3 m before it, and walks straight for hold_s
+    # characters collide with them. Off: emotion_groups seeds 0-2 with it 1 / 2 / 4 of 12 fell (2 / 0 / 0 without),
+    # 5 walkers touched a column on each seed (group b's middle rank starts on the middle column's line, 3 m
+    # before it, and walks straight for hold_s)
     column_bodies: bool = False
     # BalanceGains.stance_ankle_roll_free in the crowd (None: the shipped gains'): 0, the stance ankle holds the
     # clip's roll as when these limits were set (with the shipped 0.75, emotion_groups seeds 0-2: 1 / 4 / 0 of
@@ -460,7 +461,7 @@ class PhysicsCrowd:
         from synergait.mjcf import scene as mj_scene
 
         cols = np.zeros((0, 2)) if columns is None else np.asarray(columns, dtype=float).reshape(-1, 2)
-        # the scenario's columns stand in the scene: the characters collide with them (mjcf.scene)
+        # the scenario's columns stand in the scene (mjcf.scene); bodies the characters collide with if column_bodies
         self.walker = PhysicsWalker(self.ref, crowd_gains(limits.stance_ankle_roll_free), n_characters=n, poses=poses, config=wc,
                                     seed=int(cfg.seed), phase0=np.mod(phase01, 1.0),
                                     columns=np.c_[cols, np.full(len(cols), float(column_radius))])

@@ -384,6 +384,24 @@ def test_physics_crowd_scene_shows_the_scenario_columns_and_collides_with_them_w
         assert np.all(m.geom_contype[g] == int(bodies)) and np.all(m.geom_conaffinity[g] == int(bodies))
         report = crowd._contact_report()
         assert report["column_bodies"] is bodies and report["characters_touching_columns"] == 0
+        # emotion groups keep the walker's lateral drift PI (PhysicsLimits.lateral_drift_kinds), not its travel PI
+        assert crowd.walker.config.lat_drift_kp > 0.0 and crowd.walker.config.travel_kp == 0.0
+
+
+def test_the_lateral_drift_loop_takes_the_crowd_walkers_crab_away_and_is_kept_where_the_limits_say():
+    """A lone crowd walker (the crowd's outer loops off) walks far off its heading with its pelvis turned
+    little (a crab); with the walker's lateral drift PI kept it walks close to its heading."""
+    import math
+
+    crab = cp.calibrate("walk", stance_ankle_roll_free=0.0).drift_rad
+    kept = cp.calibrate("walk", stance_ankle_roll_free=0.0, lateral_drift_loop=True).drift_rad
+    assert abs(math.degrees(crab)) > 20.0  # measured 38 deg
+    assert abs(math.degrees(kept)) < 5.0  # measured 0.3 deg
+    lim = cp.PhysicsLimits()
+    assert cp.crowd_loops(True)["travel_kp"] == 0.0 and "lat_drift_kp" not in cp.crowd_loops(True)
+    assert cp.crowd_loops(False)["lat_drift_kp"] == 0.0
+    for kind, keeps in (("emotion_groups", True), ("folk_dance", True), ("lockstep", False)):
+        assert (kind in lim.lateral_drift_kinds) is keeps
 
 
 def _pair_crowd(gap, stop, hold_s=0.0):
