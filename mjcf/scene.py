@@ -248,9 +248,10 @@ def character_contacts(model: mujoco.MjModel, data: mujoco.MjData, owner: np.nda
 
 
 def column_geoms(model: mujoco.MjModel) -> np.ndarray:
-    """Geom ids of the scene's columns (named ``column<k>`` by :func:`build_spec`)."""
+    """Geom ids of the scene's columns (world geoms named ``column<k>`` by :func:`build_spec`)."""
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(model.ngeom)]
-    return np.array([g for g, nm in enumerate(names) if nm.startswith("column")], dtype=np.int64)
+    return np.array([g for g, nm in enumerate(names)
+                     if model.geom_bodyid[g] == 0 and nm.startswith("column") and nm[6:].isdigit()], dtype=np.int64)
 
 
 def column_contacts(data: mujoco.MjData, owner: np.ndarray, columns: np.ndarray) -> np.ndarray:
