@@ -874,7 +874,7 @@ class PhysicsCrowd:
                 "max_penetration_standing_m": pen(t.get("min_dist_standing", np.inf)),
                 "checked_every_s": self.nav.dt,
                 # the scenario's columns as bodies in the scene (PhysicsLimits.column_bodies)
-                "column_bodies": bool(self.limits.column_bodies and len(self._column_geoms)),
+                "column_bodies": self._column_contact,
                 "characters_touching_columns": len(t.get("column_characters", ())),
                 "column_contact_time_s": float(t.get("column_ticks", 0) * self.nav.dt),
                 "first_column_contact_s": t.get("first_column_s")}

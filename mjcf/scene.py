@@ -92,9 +92,10 @@ def _check_columns(columns, where) -> np.ndarray:
         return np.zeros((0, 3))
     if cols.ndim != 2 or cols.shape[1] != 3:
         raise SceneError(f"{where}: columns must be (x, y, radius) rows, got shape {cols.shape}")
-    if not np.all(np.isfinite(cols)) or np.any(cols[:, 2] <= 0.0):
-        bad = int(np.flatnonzero(~np.all(np.isfinite(cols), axis=1) | ~(cols[:, 2] > 0.0))[0])
-        raise SceneError(f"{where}: column {bad} {tuple(cols[bad])}: expected finite x, y and a radius > 0 [m]")
+    ok = np.all(np.isfinite(cols), axis=1) & (cols[:, 2] > 0.0)
+    if not ok.all():
+        bad = int(np.flatnonzero(~ok)[0])
+        raise SceneError(f"{where}: column {bad} {tuple(float(v) for v in cols[bad])}: expected finite x, y and a radius > 0 [m]")
     return cols
 
 
