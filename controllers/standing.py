@@ -26,8 +26,18 @@ The walker (:class:`synergait.controllers.physics.PhysicsWalker`) keeps one mode
 * Recovery step: in double support, a capture point beyond the feet's support rectangle by
   ``recover_margin`` starts a step of the foot that can catch it (rear foot forward, front foot back,
   outer foot sideways) onto it (:meth:`Standing._recovery_foot`), then double support again.
+* Turning on the spot: a standing character with a heading command (``set_command(yaw=...)``, the steering's
+  target) more than ``turn_deadband`` off its standing heading turns by pairs of steps: the standing heading
+  turns by at most ``turn_step``, the centre-of-mass target moves onto the foot away from the turn over
+  ``turn_shift_s`` (until the capture point is within ``turn_over_m`` of it, at most ``turn_shift_max_s``),
+  the foot on the turn's side steps to beside it in the new frame with its toe along the new heading, the
+  weight moves onto it the same way and the other foot closes up; the pelvis yaw follows over
+  ``turn_yaw_blend_s``, the swing hip's yaw offset clamped to ``turn_swing_yaw_max`` (unclamped, the swing
+  foot's turn twisted the support foot on the floor and the character spun). About 0.3 rad in 2.4 s.
+  Without a heading command nothing turns (``bench stop`` is unchanged); ``turn_step`` 0 switches it off.
 * ``set_command(speed>0)`` from standing (settled: ``start_settle_s`` into double support and slower
-  than ``close_speed``) -> ``STARTING`` (:data:`SHIFT`): the centre-of-mass target
+  than ``close_speed``; not within a turning pair; the commanded heading within ``turn_start_max`` of the
+  standing heading, else it turns on the spot first) -> ``STARTING`` (:data:`SHIFT`): the centre-of-mass target
   moves over the first stance foot (and ``start_lead_m`` ahead of it) over ``start_shift_s``, the
   weight shift of gait initiation; then the walking tick takes over with that foot in stance, its
   phase at the foot's strike (the first step of the other foot).
@@ -183,6 +193,23 @@ class StandingGains:
     # walker walks one more step, at most close_wait_steps of them (then it closes wherever it is)
     close_xi_max: float = 0.085  # [m]
     close_wait_steps: int = 3
+    # turning on the spot: a standing character whose commanded heading (the walker's steering target) lies more
+    # than turn_deadband from its standing heading turns by pairs of steps, the foot on the turn's side first,
+    # each pair by at most turn_step [rad]; the pelvis yaw follows over turn_yaw_blend_s [s]. 0: never turns
+    turn_step: float = 0.3
+    turn_deadband: float = 0.15
+    # a walk command sets off at once when the commanded heading is within turn_start_max [rad] of the standing
+    # heading (the walking gait turns the rest); beyond, the character turns on the spot first
+    turn_start_max: float = 0.5
+    turn_yaw_blend_s: float = 0.6
+    # before each turning step the centre-of-mass target moves onto the stance foot over turn_shift_s [s]; the foot
+    # lifts once the capture point is within turn_over_m [m] of the stance foot's centre (or turn_shift_max_s [s] on)
+    turn_shift_s: float = 0.4
+    turn_over_m: float = 0.04
+    turn_shift_max_s: float = 1.0
+    # clamp of a turning step's swing hip yaw servo offset [rad]: unclamped, the swing foot's turn twisted the
+    # support foot on the floor
+    turn_swing_yaw_max: float = 0.08
     # after the closing step the centre-of-mass target goes to the capture point, held within the feet
     # (Standing._rest_point; 0.5 and 0: the feet's middle)
     rest_share_min: float = 0.25
@@ -217,6 +244,7 @@ class StandInputs(NamedTuple):
     knee: np.ndarray | None = None  # (n,) support knee bend (None: step_support_knee closing, else knee) [rad]
     pelvis_yaw: np.ndarray | None = None  # (n,) the support hips' pelvis yaw target (None: the heading) [rad]
     lift: np.ndarray | None = None  # (n,) the swing knee's flexion at mid-swing (None: step_lift) [rad]
+    swing_yaw_max: np.ndarray | None = None  # (n,) clamp of the swing hip's yaw servo offset (None: none) [rad]
 
 
 def capture_point(e, v, h):
@@ -305,7 +333,10 @@ def stand_control(g: StandingGains, x: StandInputs, limbs, mass: float, thigh: f
             tgt[swing, hy] = q[swing, hy] - dpitch
             tgt[swing, hx] = q[swing, hx] + droll
             fyaw, fp, fr = pelvis_angles(x.feet_R[swing, s])
-            tgt[swing, hz] = q[swing, hz] + wrap(x.heading[swing] - fyaw)
+            dyaw = wrap(x.heading[swing] - fyaw)
+            if x.swing_yaw_max is not None:
+                dyaw = np.clip(dyaw, -x.swing_yaw_max[swing], x.swing_yaw_max[swing])
+            tgt[swing, hz] = q[swing, hz] + dyaw
             lift = g.step_lift if x.lift is None else x.lift[swing]
             tgt[swing, kn] = (g.knee + (g.step_reach_knee - g.knee) * smoothstep(2.0 * prog - 1.0)
                               - lift * np.sin(np.pi * prog))
@@ -394,12 +425,16 @@ class Standing:
         self.waited = np.zeros(n, dtype=int)  # steps a stopping character has walked on (begin_stop)
         self.vel_lp = np.zeros((n, 2))  # centre-of-mass velocity low-passed over travel_tau_s (observe) [m/s]
         self.heading = np.full(n, np.nan)  # the standing frame's heading, fixed at the stop [rad] (nan: walking)
+        self.turn_left = np.zeros(n, dtype=int)  # the turning pair's stage: 3 shift, 2 first step, 1 second; 0 none
+        self.turns = np.zeros(n, dtype=int)  # turning pairs taken
+        self.yaw_blend = np.full(n, self.g.yaw_blend_s)  # [s] the pelvis yaw's blend to the heading now
 
     # ------------------------------------------------------------------ transitions
     def share(self, c: int) -> tuple[float, float]:
         """(right foot's share of the COM target, its forward lead [m]) of character ``c`` now."""
         g, t = self.g, self.w.t
-        span = g.start_shift_s if self.w.mode[c] == STARTING else g.shift_s
+        span = (g.start_shift_s if self.w.mode[c] == STARTING else
+                g.turn_shift_s if self.turn_left[c] in (1, 3) else g.shift_s)
         a = float(smoothstep((t - self.t0[c]) / max(span, 1e-6)))
         return self.share0[c] + (self.share1[c] - self.share0[c]) * a, self.lead0[c] + (self.lead1[c] - self.lead0[c]) * a
 
@@ -438,6 +473,8 @@ class Standing:
         R = self.w.data.xmat[self.w.idx[c].body["pelvis"]]
         self.yaw0[c] = math.atan2(R[3], R[0])
         self.t_stop[c] = self.w.t
+        self.yaw_blend[c] = self.g.yaw_blend_s
+        self.turn_left[c] = 0
         self._begin_closing(c, 1 - int(self.w.stance[c]))
 
     def _begin_closing(self, c: int, sw: int, recover: bool = False) -> None:
@@ -452,6 +489,47 @@ class Standing:
         self.share0[c] = self.share1[c] = float(1 - sw)
         self.lead0[c] = self.lead1[c] = 0.0
         self._aim(c)
+
+    def _turn_error(self, c: int) -> float:
+        """The commanded heading (the walker's steering target, when it has one) less character ``c``'s
+        standing heading [rad]; 0 without a heading command."""
+        steer = getattr(self.w, "steering", None)
+        if steer is None or not steer.commanded:
+            return 0.0
+        return float(wrap(steer.yaw_target[c] - self.heading[c]))
+
+    def _begin_turn(self, c: int, err: float) -> None:
+        """A pair of turning steps of character ``c`` by ``err`` [rad] clamped to ``turn_step``: the standing
+        heading turns now, the foot on the turn's side steps first (beside the other in the new frame, its toe
+        along the new heading), then the other closes up; the pelvis yaw follows over ``turn_yaw_blend_s``."""
+        g = self.g
+        R = self.w.data.xmat[self.w.idx[c].body["pelvis"]]
+        self.yaw0[c] = math.atan2(R[3], R[0])
+        self.heading[c] = float(wrap(self.heading[c] + float(np.clip(err, -g.turn_step, g.turn_step))))
+        self.t_stop[c] = self.w.t
+        self.yaw_blend[c] = g.turn_yaw_blend_s
+        self.turn_left[c] = 3
+        self.turns[c] += 1
+        a, lead = self.share(c)  # the weight onto the foot away from the turn first
+        self.kind[c] = DOUBLE
+        self.t0[c] = self.w.t
+        self.share0[c], self.lead0[c] = a, lead
+        self.share1[c], self.lead1[c] = (1.0 if err > 0.0 else 0.0), 0.0
+
+    def _shifted(self, c: int, foot: int) -> bool:
+        """Character ``c``'s weight shift onto ``foot`` (0 left, 1 right) of a turning pair is done: ``turn_shift_s``
+        passed and its capture point within ``turn_over_m`` of that foot's centre, or ``turn_shift_max_s`` passed."""
+        g, w, d = self.g, self.w, self.w.data
+        dt = w.t - self.t0[c]
+        if dt < g.turn_shift_s:
+            return False
+        if dt >= g.turn_shift_max_s:
+            return True
+        pel = w.idx[c].body["pelvis"]
+        f = self._feet(c)[foot]
+        com, comv = d.subtree_com[pel], d.subtree_linvel[pel]
+        xi = capture_point(com[None, :2], comv[None, :2], np.array([com[2] - f[2]]))[0]
+        return float(np.hypot(*(xi - f[:2]))) <= g.turn_over_m
 
     def _swing_s(self, c: int) -> float:
         """Duration [s] of character ``c``'s present closing or recovery step's swing."""
@@ -606,6 +684,11 @@ class Standing:
                     # staggered: the weight onto the front foot, then the rear foot closes up
                     self.again[c] = abs(stagger) > g.stagger_max
                     front = sw if stagger > 0 else 1 - sw
+                    if self.turn_left[c] == 2:  # the first step of a turn: the weight onto it, the other foot follows
+                        self.again[c], front = True, sw
+                        self.turn_left[c] = 1
+                    else:
+                        self.turn_left[c] = 0
                     self.share0[c], self.share1[c] = float(1 - sw), float(front)
                     self.lead0[c] = self.lead1[c] = 0.0
                     if not self.again[c]:  # the centre of mass comes to rest where its capture point is
@@ -616,12 +699,25 @@ class Standing:
             elif kind == DOUBLE and t - self.t0[c] >= g.recover_wait_s and (rf := self._recovery_foot(c)) >= 0:
                 self.again[c] = False
                 self._begin_closing(c, rf, recover=True)
+            elif kind == DOUBLE and self.turn_left[c] == 1 and self.again[c]:
+                if self._shifted(c, int(round(self.share1[c]))):  # the turn's second step, once over the first
+                    self.again[c] = False
+                    self._begin_closing(c, 1 - int(round(self.share1[c])))
+            elif kind == DOUBLE and self.turn_left[c] == 3:
+                if self._shifted(c, int(round(self.share1[c]))):  # the turn's first step, once over the other foot
+                    self.turn_left[c] = 2
+                    self._begin_closing(c, 1 - int(round(self.share1[c])))
             elif kind == DOUBLE and self.again[c] and t - self.t0[c] >= g.shift_s and self._slow(c):
                 self.again[c] = False
                 self._begin_closing(c, 1 - int(round(self.share1[c])))
-            elif (mode == STANDING and self.walk[c] and not self.again[c] and t - self.t0[c] >= g.start_settle_s
-                  and self._slow(c)):  # sets off once settled (a start straight out of a closing step fell)
-                self._begin_start(c)
+            elif (mode == STANDING and self.walk[c] and not self.again[c] and not self.turn_left[c]
+                  and t - self.t0[c] >= g.start_settle_s and self._slow(c)
+                  and abs(self._turn_error(c)) <= g.turn_start_max):
+                self._begin_start(c)  # sets off once settled (a start straight out of a closing step fell)
+            elif (mode == STANDING and kind == DOUBLE and not self.again[c] and not self.turn_left[c]
+                  and g.turn_step > 0.0 and t - self.t0[c] >= g.shift_s and self._slow(c)
+                  and abs(err := self._turn_error(c)) > (g.turn_start_max if self.walk[c] else g.turn_deadband)):
+                self._begin_turn(c, err)
             elif mode == STARTING and not self.walk[c]:
                 a, lead = self.share(c)
                 self.kind[c] = DOUBLE
@@ -716,12 +812,12 @@ class Standing:
                 b = float(smoothstep((w.t - self.t0[c]) / max(g.knee_blend_s, 1e-6)))
                 knee[k] = self.knee_from[c] + (g.knee - self.knee_from[c]) * b
             h = heading[k]
-            b = float(smoothstep((w.t - self.t_stop[c]) / max(g.yaw_blend_s, 1e-6)))
+            b = float(smoothstep((w.t - self.t_stop[c]) / max(self.yaw_blend[c], 1e-6)))
             yaw_d[k] = self.yaw0[c] + wrap(h - self.yaw0[c]) * b
             com_target[k] = (1.0 - a) * feet[k, 0, :2] + a * feet[k, 1, :2] + lead * np.array([math.cos(h), math.sin(h)])
         return StandInputs(q, posture, R, com, comv, feet, feet_R, ankles, hips, heading, support, com_target,
                            swing, want, self.target[chars].copy(), prog, axes, anchors, sub, gc, jac, knee, yaw_d,
-                           lift)
+                           lift, np.where(self.turn_left[chars] > 0, g.turn_swing_yaw_max, np.inf))
 
 
 __all__ = ["WALKING", "STOPPING", "STANDING", "STARTING", "MODE_NAMES", "DOUBLE", "CLOSING", "SHIFT",

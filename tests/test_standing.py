@@ -252,3 +252,80 @@ def test_standing_tuner_refuses_bad_arguments(argv, why, capsys, tmp_path):
         standing_tuning.main(argv + ["--out", str(tmp_path / "s.json")])
     assert e.value.code == 2 and why in capsys.readouterr().err
     assert not (tmp_path / "s.json.jsonl").exists()  # refused before any evaluation
+
+
+def _yaw_error_deg(w, target):
+    return abs(np.degrees(np.angle(np.exp(1j * (w.pelvis_yaw()[0] - target)))))
+
+
+@pytest.mark.parametrize("turn_deg", [90.0, -90.0])
+def test_a_standing_character_turns_on_the_spot_to_a_commanded_heading(ref, turn_deg):
+    w = PhysicsWalker(ref, start="standing")
+    w.run(0.5)
+    start = w.pelvis_pos()[0, :2].copy()
+    target = w.standing.heading[0] + np.radians(turn_deg)
+    w.set_command(yaw=target)  # no speed: it stays standing and turns by pairs of steps (about 2.4 s a pair)
+    r = w.run(14.0)
+    assert not r.fell[0]
+    assert w.mode[0] == STANDING
+    assert w.standing.turns[0] >= 5  # at most turn_step (0.3 rad) a pair: 1.57 rad takes 5 or more
+    assert w.standing.recoveries[0] == 0
+    assert _yaw_error_deg(w, target) < 10.0
+    assert abs(np.degrees(np.angle(np.exp(1j * (w.standing.heading[0] - target))))) < 9.0  # within turn_deadband
+    assert np.linalg.norm(w.pelvis_pos()[0, :2] - start) < 0.3  # on the spot
+    assert all(_touch(w))
+
+
+def test_after_a_stop_a_walk_command_far_off_the_heading_turns_first_then_walks_along_it(ref):
+    w = PhysicsWalker(ref)
+    w.run(5.0)
+    w.set_command(speed=0.0)
+    w.run(3.0)
+    assert w.mode[0] == STANDING and w.standing.turns[0] == 0  # no heading command: no turn
+    target = w.standing.heading[0] - np.radians(60.0)
+    w.set_command(yaw=target, speed=w.caps.speed_mps)  # beyond turn_start_max: turns on the spot first
+    w.run(2.0)
+    assert w.mode[0] == STANDING and w.standing.turns[0] >= 1
+    r = w.run(8.0)
+    assert not r.fell[0]
+    assert w.mode[0] == WALKING
+    travel = r.pelvis[0, -1, :2] - r.pelvis[0, -301, :2]  # the last 3 s
+    assert np.linalg.norm(travel) > 2.0
+    assert abs(np.degrees(np.angle(np.exp(1j * (np.arctan2(travel[1], travel[0]) - target))))) < 12.0
+
+
+def test_a_walk_command_near_the_standing_heading_sets_off_without_turning(ref):
+    w = PhysicsWalker(ref, start="standing")
+    w.run(0.5)
+    w.set_command(yaw=w.standing.heading[0] + 0.3, speed=w.caps.speed_mps)  # within turn_start_max (0.5 rad)
+    r = w.run(3.0)
+    assert not r.fell[0]
+    assert w.standing.turns[0] == 0
+    assert w.mode[0] == WALKING
+
+
+def test_turning_on_the_spot_can_be_switched_off(ref):
+    w = PhysicsWalker(ref, start="standing", standing_gains=StandingGains(turn_step=0.0))
+    w.run(0.5)
+    h = w.standing.heading[0]
+    w.set_command(yaw=h + 1.0)
+    r = w.run(3.0)
+    assert not r.fell[0]
+    assert w.standing.turns[0] == 0 and w.standing.heading[0] == h
+
+
+def test_bench_turn(capsys):
+    assert cli.main(["bench", "turn", "--turns", "30", "-30", "--turn-time", "6", "--walk", "3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_turns"] == 2 and [t["turn_deg"] for t in out["turns"]] == [30.0, -30.0]
+    for t in out["turns"]:
+        assert not t["fell"] and t["step_pairs"] >= 1 and abs(t["yaw_error_deg"]) <= 10.0
+        assert t["turn_time_s"] is not None and t["turn_travel_m"] < 0.2 and t["walk_distance_m"] > 1.0
+        assert abs(t["walk_direction_error_deg"]) < 15.0
+    assert out["turned"] == out["stayed_up"] == 2 and out["passed"] is True
+
+
+@pytest.mark.parametrize("argv", [["--turns", "200"], ["--turns", "nan"], ["--tolerance", "0"], ["--turn-time", "-1"]])
+def test_bench_turn_refuses_bad_arguments(argv, capsys):
+    assert cli.main(["bench", "turn", *argv]) == 2
+    assert argv[0] in capsys.readouterr().err
