@@ -27,8 +27,10 @@ The walker (:class:`synergait.controllers.physics.PhysicsWalker`) keeps one mode
   ``recover_margin`` starts a step of the foot that can catch it (rear foot forward, front foot back,
   outer foot sideways) onto it (:meth:`Standing._recovery_foot`), then double support again.
 * Turning on the spot: a standing character with a heading command (``set_command(yaw=...)``, the steering's
-  target) more than ``turn_deadband`` off its standing heading turns by pairs of steps: the standing heading
-  turns by at most ``turn_step``, the centre-of-mass target moves onto the foot away from the turn over
+  target) more than ``turn_deadband`` off its standing heading turns by pairs of steps, each pair once its centre
+  of mass is slower than ``turn_rest_speed`` (with ``close_speed``'s 0.18 m/s 2 of 51 turns commanded within a
+  second of a stop fell in the crowd's walker configuration, 1 with it): the standing heading turns by at most
+  ``turn_step``, the centre-of-mass target moves onto the foot away from the turn over
   ``turn_shift_s`` (until the capture point is within ``turn_over_m`` of it, at most ``turn_shift_max_s``),
   the foot on the turn's side steps to beside it in the new frame with its toe along the new heading, the
   weight moves onto it the same way and the other foot closes up; the pelvis yaw follows over
@@ -202,6 +204,7 @@ class StandingGains:
     # heading (the walking gait turns the rest); beyond, the character turns on the spot first
     turn_start_max: float = 0.5
     turn_yaw_blend_s: float = 0.6
+    turn_rest_speed: float = 0.06  # a turning pair starts once the centre of mass is slower than this [m/s]
     # before each turning step the centre-of-mass target moves onto the stance foot over turn_shift_s [s]; the foot
     # lifts once the capture point is within turn_over_m [m] of the stance foot's centre (or turn_shift_max_s [s] on)
     turn_shift_s: float = 0.4
@@ -651,10 +654,11 @@ class Standing:
         m.actuator_biasprm[idx.servo, 2] = -w.kv
         w._servo_stance[c] = -1
 
-    def _slow(self, c: int) -> bool:
-        """The centre of mass of character ``c`` moves slower than ``close_speed`` (a closing step may start)."""
+    def _slow(self, c: int, speed: float | None = None) -> bool:
+        """The centre of mass of character ``c`` moves slower than ``speed`` [m/s] (default ``close_speed``: a closing
+        step may start)."""
         v = self.w.data.subtree_linvel[self.w.idx[c].body["pelvis"]]
-        return math.hypot(v[0], v[1]) < self.g.close_speed
+        return math.hypot(v[0], v[1]) < (self.g.close_speed if speed is None else speed)
 
     def _feet(self, c: int) -> np.ndarray:
         d, fg = self.w.data, self.w.foot_geom[c]
@@ -715,7 +719,7 @@ class Standing:
                   and abs(self._turn_error(c)) <= g.turn_start_max):
                 self._begin_start(c)  # sets off once settled (a start straight out of a closing step fell)
             elif (mode == STANDING and kind == DOUBLE and not self.again[c] and not self.turn_left[c]
-                  and g.turn_step > 0.0 and t - self.t0[c] >= g.shift_s and self._slow(c)
+                  and g.turn_step > 0.0 and t - self.t0[c] >= g.shift_s and self._slow(c, g.turn_rest_speed)
                   and abs(err := self._turn_error(c)) > (g.turn_start_max if self.walk[c] else g.turn_deadband)):
                 self._begin_turn(c, err)
             elif mode == STARTING and not self.walk[c]:
