@@ -87,12 +87,23 @@ import mujoco
 import numpy as np
 
 from .balance import GRAVITY, gravity_compensation, pelvis_angles, smoothstep, to_heading, wrap
+from .errors import ControllerError, check_config_numbers
 
 #: per-character modes of the walker
 WALKING, STOPPING, STANDING, STARTING = 0, 1, 2, 3
 MODE_NAMES = ("walking", "stopping", "standing", "starting")
 #: phases of the standing controller (STANDING: CLOSING then DOUBLE; STARTING: SHIFT)
 DOUBLE, CLOSING, SHIFT = 0, 1, 2
+
+
+class StandingGainsError(ControllerError, ValueError):
+    """A StandingGains field that cannot be used; the message names it."""
+
+
+#: StandingGains fields that must not be negative (a negative turn step or deadband turns the wrong way or never ends)
+NON_NEGATIVE_TURN_GAINS = frozenset({"turn_step", "turn_deadband", "turn_start_max", "turn_yaw_blend_s",
+                                     "turn_rest_speed", "turn_shift_s", "turn_over_m", "turn_shift_max_s",
+                                     "turn_swing_yaw_max"})
 
 
 @dataclass(frozen=True)
@@ -218,6 +229,10 @@ class StandingGains:
     rest_share_min: float = 0.25
     rest_lead_max: float = 0.05  # [m]
     rest_capture: float = 0.0  # the rest point: the centre of mass (0) ... its capture point (1)
+
+    def __post_init__(self) -> None:
+        """Every number finite, the turning gains not negative; else StandingGainsError naming the field."""
+        check_config_numbers(self, NON_NEGATIVE_TURN_GAINS, StandingGainsError)
 
 
 class StandInputs(NamedTuple):
@@ -825,8 +840,8 @@ class Standing:
 
 
 __all__ = ["WALKING", "STOPPING", "STANDING", "STARTING", "MODE_NAMES", "DOUBLE", "CLOSING", "SHIFT",
-           "StandingGains", "StandInputs", "capture_point", "stand_control", "stand_pose", "side_by_side",
-           "settled", "Standing"]
+           "StandingGains", "StandingGainsError", "StandInputs", "capture_point", "stand_control", "stand_pose",
+           "side_by_side", "settled", "Standing"]
 
 
 #: [m/s] pelvis speed below which a stopped walker counts as at rest

@@ -329,3 +329,13 @@ def test_bench_turn(capsys):
 def test_bench_turn_refuses_bad_arguments(argv, capsys):
     assert cli.main(["bench", "turn", *argv]) == 2
     assert argv[0] in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("field, value", [("turn_step", -0.1), ("turn_deadband", -1.0), ("turn_shift_max_s", -1.0),
+                                          ("step_s", float("nan")), ("turn_over_m", float("inf"))])
+def test_standing_gains_refuse_bad_numbers(field, value):
+    from synergait.controllers.standing import StandingGainsError
+
+    with pytest.raises(StandingGainsError, match=field):
+        StandingGains(**{field: value})
+    assert issubclass(StandingGainsError, ControllerError)
