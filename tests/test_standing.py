@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from synergait import cli
+from synergait.angles import wrap
 
 from synergait.controllers.standing import stop_and_restart
 from synergait.controllers.cpg_reference import make_reference
@@ -254,8 +255,13 @@ def test_standing_tuner_refuses_bad_arguments(argv, why, capsys, tmp_path):
     assert not (tmp_path / "s.json.jsonl").exists()  # refused before any evaluation
 
 
+def _off_deg(a, target):
+    """|a - target| wrapped, in degrees."""
+    return abs(np.degrees(wrap(float(a) - float(target))))
+
+
 def _yaw_error_deg(w, target):
-    return abs(np.degrees(np.angle(np.exp(1j * (w.pelvis_yaw()[0] - target)))))
+    return _off_deg(w.pelvis_yaw()[0], target)
 
 
 @pytest.mark.parametrize("turn_deg", [90.0, -90.0])
@@ -271,7 +277,7 @@ def test_a_standing_character_turns_on_the_spot_to_a_commanded_heading(ref, turn
     assert w.standing.turns[0] >= 5  # at most turn_step (0.3 rad) a pair: 1.57 rad takes 5 or more
     assert w.standing.recoveries[0] == 0
     assert _yaw_error_deg(w, target) < 10.0
-    assert abs(np.degrees(np.angle(np.exp(1j * (w.standing.heading[0] - target))))) < 9.0  # within turn_deadband
+    assert _off_deg(w.standing.heading[0], target) < 9.0  # within turn_deadband
     assert np.linalg.norm(w.pelvis_pos()[0, :2] - start) < 0.3  # on the spot
     assert all(_touch(w))
 
@@ -291,7 +297,7 @@ def test_after_a_stop_a_walk_command_far_off_the_heading_turns_first_then_walks_
     assert w.mode[0] == WALKING
     travel = r.pelvis[0, -1, :2] - r.pelvis[0, -301, :2]  # the last 3 s
     assert np.linalg.norm(travel) > 2.0
-    assert abs(np.degrees(np.angle(np.exp(1j * (np.arctan2(travel[1], travel[0]) - target))))) < 12.0
+    assert _off_deg(np.arctan2(travel[1], travel[0]), target) < 12.0
 
 
 def test_a_walk_command_near_the_standing_heading_sets_off_without_turning(ref):

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 from synergait import cli_types as ct
+from synergait.angles import wrap
 
 NAME = "turn"
 HELP = "stand, turn on the spot to commanded headings (+-45, +-90, 180 deg), walk off: turn time and error"
@@ -36,20 +37,21 @@ def add_arguments(p) -> None:
 
 
 def _angle_deg(a: float) -> float:
-    return math.degrees(math.remainder(a, 2.0 * math.pi))
+    return math.degrees(wrap(float(a)))
 
 
 def turn_and_walk(walker, turn_deg: float, settle_s: float, turn_s: float, walk_s: float, tolerance_deg: float) -> dict:
     """One rollout of the module docstring on ``walker`` (one character, started standing)."""
     import numpy as np
 
-    dt = walker.dt
-    walker.run(settle_s) if settle_s > 0 else None
+    if settle_s > 0:
+        walker.run(settle_s)
     target = float(walker.standing.heading[0]) + math.radians(turn_deg)
     p0 = walker.pelvis_pos()[0, :2].copy()
+    t_cmd = walker.t
     walker.set_command(yaw=target)
     within_since = None
-    for k in range(int(round(turn_s / dt))):
+    for _ in range(int(round(turn_s / walker.dt))):
         walker.step()
         if walker.fell[0]:
             break
@@ -57,7 +59,6 @@ def turn_and_walk(walker, turn_deg: float, settle_s: float, turn_s: float, walk_
             within_since = walker.t if within_since is None else within_since
         else:
             within_since = None
-    t_cmd = settle_s
     out = {"turn_deg": turn_deg, "fell": bool(walker.fell[0]), "fall_time_s": None,
            "turn_time_s": None if within_since is None else round(within_since - t_cmd, 2),
            "yaw_error_deg": round(_angle_deg(float(walker.pelvis_yaw()[0]) - target), 2),
