@@ -376,6 +376,16 @@ def crowd_gains(stance_ankle_roll_free: float | None):
     return replace(gains, stance_ankle_roll_free=float(stance_ankle_roll_free))
 
 
+def crowd_walker_config(limits: PhysicsLimits, kind: str) -> WalkerConfig:
+    """The walker configuration of a physics crowd of scenario kind ``kind``: the limits' turn rate, turn styles
+    and blend, and the outer loops of :func:`crowd_loops` (the lateral drift PI for ``lateral_drift_kinds``, the
+    stride for ``stride_kinds``)."""
+    loops = crowd_loops(kind in limits.lateral_drift_kinds, kind in limits.stride_kinds)
+    return WalkerConfig(max_turn_rate=limits.max_turn_rate, cpg_turn_styles=tuple(limits.turn_styles),
+                        cpg_style_blend=limits.style_blend, turn_blend_rad=limits.turn_blend_rad,
+                        cpg_turn_blend_max=limits.turn_blend_max, **loops)
+
+
 def crowd_loops(lateral_drift_loop: bool, stride: bool = False) -> dict:
     """The walker's outer loops the crowd switches off (it compensates drift and sets the pace itself):
     :data:`OUTER_LOOPS_OFF` less the lateral drift PI (``lateral_drift_loop``) and the stride (``stride``)."""
@@ -448,10 +458,7 @@ class PhysicsCrowd:
         self.ref = CPGReference(style=base, styles=ref_styles, coupling_k=self.intra_k)
         self.stride = cfg.kind in limits.stride_kinds
         self.lateral_drift = cfg.kind in limits.lateral_drift_kinds
-        loops = crowd_loops(self.lateral_drift, self.stride)
-        wc = WalkerConfig(max_turn_rate=limits.max_turn_rate, cpg_turn_styles=tuple(limits.turn_styles),
-                          cpg_style_blend=limits.style_blend, turn_blend_rad=limits.turn_blend_rad,
-                          cpg_turn_blend_max=limits.turn_blend_max, **loops)
+        wc = crowd_walker_config(limits, cfg.kind)
         start = np.asarray(start, dtype=float)
         self.n = n = len(start)
         self.yaw0 = np.asarray(yaw, dtype=float)

@@ -357,6 +357,8 @@ class PhysicsWalker:
         self._speed_int = np.zeros(self.n)
         self._speed_raw = np.zeros(self.n)  # s before its quantisation
         self._speed_commanded = np.zeros(self.n, dtype=bool)  # set_command gave these a speed
+        # a stop commanded within StandingGains.stop_min_walk_s of a restart's first step: taken once it has passed
+        self._stop_pending = np.zeros(self.n, dtype=bool)
         self._cadence = None  # from speed_cmd at the first tick
         self.stride = np.ones(self.n)  # factor on the live CPG's amplitude under a speed command (_set_stride)
         self._cadence_sent = False
@@ -511,7 +513,10 @@ class PhysicsWalker:
             jump = ~stop & ((self.mode != WALKING) | (self.config.speed_ramp_mps2 <= 0.0))
             self.speed_cmd[jump] = s[jump]
             self._speed_commanded[~stop] = True
-            self.mode[stop & (self.mode == WALKING)] = STOPPING
+            walking = stop & (self.mode == WALKING)
+            early = walking & (self.t - self.standing.walk_since < self.standing.g.stop_min_walk_s)
+            self._stop_pending = early | (self._stop_pending & stop)  # a go cancels a pending stop
+            self.mode[walking & ~early] = STOPPING
             self.mode[~stop & (self.mode == STOPPING)] = WALKING
             self.standing.request(~stop)
             self._cadence = None  # recomputed at the next tick
@@ -672,6 +677,13 @@ class PhysicsWalker:
                         estimate=steer.commanded or speed_loop)
             if speed_loop:
                 self._speed_loop(steer.travel_speed)
+        if self._stop_pending.any():  # a stop waiting for a restart's first steps (walked as WALKING: the lateral
+            # drift correction stays on; without it the crowd's walker veered at 0.6 m/s and fell)
+            due = self._stop_pending & (self.t - self.standing.walk_since >= self.standing.g.stop_min_walk_s)
+            if due.any():
+                self._stop_pending &= ~due
+                self.mode[due & (self.mode == WALKING)] = STOPPING
+                self._lateral_bias_by_mode()
         standing = np.count_nonzero(self.mode) > 0  # a character not walking: the standing transitions
         if standing:
             self.standing.transitions(np.flatnonzero(self.mode >= STANDING))

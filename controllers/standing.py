@@ -36,13 +36,19 @@ The walker (:class:`synergait.controllers.physics.PhysicsWalker`) keeps one mode
   weight moves onto it the same way and the other foot closes up; the pelvis yaw follows over
   ``turn_yaw_blend_s``, the swing hip's yaw offset clamped to ``turn_swing_yaw_max`` (unclamped, the swing
   foot's turn twisted the support foot on the floor and the character spun). About 0.3 rad in 2.4 s.
+  The first pair after any other step (a stop's closing step, a recovery step, a pair cut short) waits until
+  ``turn_settle_s`` into the double support; the next pairs of a turn follow at ``turn_shift_s``.
   Without a heading command nothing turns (``bench stop`` is unchanged); ``turn_step`` 0 switches it off.
 * ``set_command(speed>0)`` from standing (settled: ``start_settle_s`` into double support and slower
   than ``close_speed``; not within a turning pair; the commanded heading within ``turn_start_max`` of the
   standing heading, else it turns on the spot first) -> ``STARTING`` (:data:`SHIFT`): the centre-of-mass target
   moves over the first stance foot (and ``start_lead_m`` ahead of it) over ``start_shift_s``, the
   weight shift of gait initiation; then the walking tick takes over with that foot in stance, its
-  phase at the foot's strike (the first step of the other foot).
+  phase at the foot's strike (the first step of the other foot). A stop commanded within ``stop_min_walk_s``
+  of that first step is held until that time has passed (the walker walks on in ``WALKING``, with its lateral
+  drift correction; ``PhysicsWalker.set_command``).
+  Both waits are for commands that come and go, as a crowd or an animator gives them (``bench stop_go``:
+  random stop / go schedules with heading changes; without them 20 of 32 fell, with them 6).
 
 Balance law (:func:`stand_control`, array functions over characters ``(n, ...)``):
 
@@ -100,10 +106,11 @@ class StandingGainsError(ControllerError, ValueError):
     """A StandingGains field that cannot be used; the message names it."""
 
 
-#: StandingGains fields that must not be negative (a negative turn step or deadband turns the wrong way or never ends)
-NON_NEGATIVE_TURN_GAINS = frozenset({"turn_step", "turn_deadband", "turn_start_max", "turn_yaw_blend_s",
-                                     "turn_rest_speed", "turn_shift_s", "turn_over_m", "turn_shift_max_s",
-                                     "turn_swing_yaw_max"})
+#: StandingGains fields that must not be negative (a negative turn step or deadband turns the wrong way or never
+#: ends; a negative wait is no wait and reads as a mistake)
+NON_NEGATIVE_GAINS = frozenset({"turn_step", "turn_deadband", "turn_start_max", "turn_yaw_blend_s",
+                                "turn_rest_speed", "turn_shift_s", "turn_over_m", "turn_shift_max_s",
+                                "turn_swing_yaw_max", "turn_settle_s", "stop_min_walk_s"})
 
 
 @dataclass(frozen=True)
@@ -224,6 +231,15 @@ class StandingGains:
     # clamp of a turning step's swing hip yaw servo offset [rad]: unclamped, the swing foot's turn twisted the
     # support foot on the floor
     turn_swing_yaw_max: float = 0.08
+    # the first turning pair after any other step (the stop's closing step, a recovery step) waits this long into
+    # the double support [s]: a pair begun 0.4 s after a stop landed its first foot short of the floor and the
+    # weight moved onto it (`bench stop_go` seeds 0-31, with stop_min_walk_s: 0 s 7 of 32 fell, the crowd's
+    # walker 4; 2 s 6 and 2)
+    turn_settle_s: float = 2.0
+    # a stop commanded within this long of gait initiation's first step [s] is held until it has passed (a stop
+    # in the first steps of a walk started from standing fell into recovery steps; `bench stop_go` seeds 0-15,
+    # with turn_settle_s: 0 / 1.5 / 2.5 / 3.5 s: 7 / 3 / 4 / 4 of 16 fell, the crowd's walker - / 4 / 1 / -)
+    stop_min_walk_s: float = 2.5
     # after the closing step the centre-of-mass target goes to the capture point, held within the feet
     # (Standing._rest_point; 0.5 and 0: the feet's middle)
     rest_share_min: float = 0.25
@@ -232,7 +248,7 @@ class StandingGains:
 
     def __post_init__(self) -> None:
         """Every number finite, the turning gains not negative; else StandingGainsError naming the field."""
-        check_config_numbers(self, NON_NEGATIVE_TURN_GAINS, StandingGainsError)
+        check_config_numbers(self, NON_NEGATIVE_GAINS, StandingGainsError)
 
 
 class StandInputs(NamedTuple):
@@ -445,6 +461,8 @@ class Standing:
         self.heading = np.full(n, np.nan)  # the standing frame's heading, fixed at the stop [rad] (nan: walking)
         self.turn_left = np.zeros(n, dtype=int)  # the turning pair's stage: 3 shift, 2 first step, 1 second; 0 none
         self.turns = np.zeros(n, dtype=int)  # turning pairs taken
+        self.turn_chain = np.zeros(n, dtype=bool)  # the last step that landed ended a turning pair
+        self.walk_since = np.full(n, -np.inf)  # when each character last set off from standing [s]
         self.yaw_blend = np.full(n, self.g.yaw_blend_s)  # [s] the pelvis yaw's blend to the heading now
 
     # ------------------------------------------------------------------ transitions
@@ -533,6 +551,12 @@ class Standing:
         self.t0[c] = self.w.t
         self.share0[c], self.lead0[c] = a, lead
         self.share1[c], self.lead1[c] = (1.0 if err > 0.0 else 0.0), 0.0
+
+    def _turn_wait(self, c: int) -> float:
+        """How long into the double support character ``c``'s next turning pair waits [s]: ``shift_s`` after the
+        last pair's second step, at least ``turn_settle_s`` after any other step."""
+        g = self.g
+        return g.shift_s if self.turn_chain[c] else max(g.shift_s, g.turn_settle_s)
 
     def _shifted(self, c: int, foot: int) -> bool:
         """Character ``c``'s weight shift onto ``foot`` (0 left, 1 right) of a turning pair is done: ``turn_shift_s``
@@ -698,7 +722,7 @@ class Standing:
                     self.kind[c] = DOUBLE
                     self.t0[c] = t
                     self.swing[c] = -1
-                    self.recover[c] = False
+                    was_recovery, self.recover[c] = bool(self.recover[c]), False
                     self.knee_from[c] = g.step_support_knee
                     # staggered: the weight onto the front foot, then the rear foot closes up
                     self.again[c] = abs(stagger) > g.stagger_max
@@ -706,7 +730,8 @@ class Standing:
                     if self.turn_left[c] == 2:  # the first step of a turn: the weight onto it, the other foot follows
                         self.again[c], front = True, sw
                         self.turn_left[c] = 1
-                    else:
+                    else:  # a pair's second step lets the next pair follow at once; any other step settles first
+                        self.turn_chain[c] = self.turn_left[c] == 1 and not was_recovery
                         self.turn_left[c] = 0
                     self.share0[c], self.share1[c] = float(1 - sw), float(front)
                     self.lead0[c] = self.lead1[c] = 0.0
@@ -734,7 +759,7 @@ class Standing:
                   and abs(self._turn_error(c)) <= g.turn_start_max):
                 self._begin_start(c)  # sets off once settled (a start straight out of a closing step fell)
             elif (mode == STANDING and kind == DOUBLE and not self.again[c] and not self.turn_left[c]
-                  and g.turn_step > 0.0 and t - self.t0[c] >= g.shift_s and self._slow(c, g.turn_rest_speed)
+                  and g.turn_step > 0.0 and t - self.t0[c] >= self._turn_wait(c) and self._slow(c, g.turn_rest_speed)
                   and abs(err := self._turn_error(c)) > (g.turn_start_max if self.walk[c] else g.turn_deadband)):
                 self._begin_turn(c, err)
             elif mode == STARTING and not self.walk[c]:
@@ -748,6 +773,7 @@ class Standing:
                 if self.live:
                     w.ref.cpg.set_amplitude(w.stride[c], np.array([c]))
                 self.heading[c] = np.nan
+                self.walk_since[c] = t
                 w._resume_walking(c, int(g.start_foot))
 
     def tick(self, chars, q_live=None) -> np.ndarray:

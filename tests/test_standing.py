@@ -4,6 +4,7 @@ The stop test runs the scenario of ``synergait bench stop`` (walk 10 s, speed 0,
 about 5 s of wall time) and asserts the issue's bounds.
 """
 
+import dataclasses
 import json
 
 import numpy as np
@@ -270,8 +271,10 @@ def test_a_standing_character_turns_on_the_spot_to_a_commanded_heading(ref, turn
     w.run(0.5)
     start = w.pelvis_pos()[0, :2].copy()
     target = w.standing.heading[0] + np.radians(turn_deg)
-    w.set_command(yaw=target)  # no speed: it stays standing and turns by pairs of steps (about 2.4 s a pair)
-    r = w.run(14.0)
+    # no speed: it stays standing and turns by pairs of steps (about 2.4 s a pair), the first once it has stood
+    # turn_settle_s (2 s)
+    w.set_command(yaw=target)
+    r = w.run(16.0)
     assert not r.fell[0]
     assert w.mode[0] == STANDING
     assert w.standing.turns[0] >= 5  # at most turn_step (0.3 rad) a pair: 1.57 rad takes 5 or more
@@ -321,7 +324,7 @@ def test_turning_on_the_spot_can_be_switched_off(ref):
 
 
 def test_bench_turn(capsys):
-    assert cli.main(["bench", "turn", "--turns", "30", "-30", "--turn-time", "6", "--walk", "3", "--json"]) == 0
+    assert cli.main(["bench", "turn", "--turns", "30", "-30", "--turn-time", "8", "--walk", "4", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["n_turns"] == 2 and [t["turn_deg"] for t in out["turns"]] == [30.0, -30.0]
     for t in out["turns"]:
@@ -345,3 +348,97 @@ def test_standing_gains_refuse_bad_numbers(field, value):
     with pytest.raises(StandingGainsError, match=field):
         StandingGains(**{field: value})
     assert issubclass(StandingGainsError, ControllerError)
+
+
+def test_a_stop_in_the_first_steps_of_a_walk_waits_for_stop_min_walk_s(ref):
+    w = PhysicsWalker(ref, start="standing")
+    w.run(1.0)
+    w.set_command(speed=w.caps.speed_mps)
+    while w.mode[0] != WALKING:  # gait initiation: the weight shift, then the walking tick
+        w.step()
+    t_walk = w.t
+    assert abs(w.standing.walk_since[0] - t_walk) <= 1.5 * w.dt
+    w.run(0.5)
+    w.set_command(speed=0.0)  # 0.5 s into the walk: the walker walks on to stop_min_walk_s (2.5 s)
+    assert w.mode[0] == WALKING  # held: it walks on as walking (lateral drift correction on), not stopping
+    closed = None
+    for _ in range(int(6.0 / w.dt)):
+        w.step()
+        if closed is None and w.mode[0] == STANDING:
+            closed = w.t
+    assert not w.fell[0]
+    assert closed is not None and closed - t_walk >= w.standing.g.stop_min_walk_s
+    assert closed - t_walk < w.standing.g.stop_min_walk_s + 1.5  # then at the next touch-downs
+    assert w.mode[0] == STANDING and all(_touch(w))
+
+
+def test_a_go_command_cancels_a_held_stop(ref):
+    w = PhysicsWalker(ref, start="standing")
+    w.run(1.0)
+    w.set_command(speed=w.caps.speed_mps)
+    while w.mode[0] != WALKING:
+        w.step()
+    w.run(0.5)
+    w.set_command(speed=0.0)  # held (within stop_min_walk_s of the first step) ...
+    w.run(0.5)
+    w.set_command(speed=w.caps.speed_mps)  # ... and called off before it is taken
+    modes = set()
+    for _ in range(int(4.0 / w.dt)):
+        w.step()
+        modes.add(int(w.mode[0]))
+    assert not w.fell[0] and modes == {WALKING}
+
+
+def test_the_first_turning_pair_after_a_stop_waits_turn_settle_s(ref):
+    w = PhysicsWalker(ref)
+    w.run(5.0)
+    w.set_command(speed=0.0)
+    while w.mode[0] != STANDING or w.standing.swing[0] >= 0:  # until the closing step has landed
+        w.step()
+    landed = w.t
+    w.set_command(yaw=w.standing.heading[0] + 0.6)  # beyond the deadband: turns on the spot
+    first = None
+    for _ in range(int(5.0 / w.dt)):
+        w.step()
+        if first is None and w.standing.turns[0] > 0:
+            first = w.t
+    assert not w.fell[0]
+    assert first is not None and first - landed >= w.standing.g.turn_settle_s - w.dt
+    assert w.standing.turn_chain[0] or w.standing.turn_left[0] > 0  # the pairs that follow chain on
+
+
+def test_bench_stop_go_keys_and_a_schedule_the_waits_keep_up(capsys):
+    """Schedule 2 felled the walker before turn_settle_s / stop_min_walk_s (bench stop_go: 12 of 16 schedules
+    fell, now 2); the next test runs it without them."""
+    assert cli.main(["bench", "stop_go", "--schedules", "1", "--seed", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    row = out["rollouts"][0]
+    assert out["n_rollouts"] == 1 and out["walker"] == "shipped" and out["realtime_factor"] > 0
+    assert set(row) >= {"schedule", "fell", "fall_time_s", "commands", "turn_pairs", "recovery_steps", "last_commands"}
+    assert row["schedule"] == 2 and row["commands"] >= 6
+    assert row["fell"] is False and out["fallen"] == 0 and out["passed"] is True
+
+
+def test_without_the_waits_the_same_schedule_falls():
+    import math
+
+    from synergait.benchmarks import stop_go
+
+    from synergait.controllers.balance import load_gains
+
+    no_waits = dataclasses.replace(StandingGains(), turn_settle_s=0.0, stop_min_walk_s=0.0)
+    w = PhysicsWalker(make_reference("cpg", "walk"), load_gains(), seed=0, standing_gains=no_waits)
+    row = stop_go.stop_go(w, 30.0, np.random.default_rng(2), math.radians(29.0))
+    assert row["fell"] is True
+
+
+@pytest.mark.parametrize("argv, why", [(["--styles", "walk=1"], "--walker crowd"),
+                                       (["--walker", "crowd", "--styles", "walk:1"], "must be NAME=VALUE"),
+                                       (["--walker", "crowd", "--styles", "walk=-1"], "must not be negative"),
+                                       (["--walker", "crowd", "--styles", "walk=0"], "sum to 0"),
+                                       (["--walker", "crowd", "--styles", "hop=1"], "unknown style 'hop'"),
+                                       (["--heading-change", "nan"], "--heading-change"),
+                                       (["--schedules", "0"], "--schedules")])
+def test_bench_stop_go_refuses_bad_arguments(argv, why, capsys):
+    assert cli.main(["bench", "stop_go", "--seconds", "5", *argv]) == 2
+    assert why in capsys.readouterr().err

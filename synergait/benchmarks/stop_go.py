@@ -1,0 +1,157 @@
+"""``synergait bench stop_go``: a physics walker under random stop / go commands, as a crowd or an animator gives them.
+
+One rollout per schedule (``--schedules``, 16; schedule ``k`` draws from a generator seeded ``--seed + k``): the
+walker walks 4-5 s, then alternates a stop (``set_command(speed=0)``) held 0.3-3 s and a go held 0.5-4 s; each go
+turns the heading by up to +-``--heading-change`` deg (29) from the last and asks for 0.6-1.0 of the style's speed,
+for ``--seconds`` s (30) in all. A go can come in the middle of a stop's last steps or of a turn on the spot, a
+stop in a gait initiation's first steps: the transitions a lone stop (``bench stop``) never shows.
+
+``--walker crowd`` walks the physics crowd's walker (``PhysicsLimits``: its outer loops, turn styles and stride,
+emotion_groups' configuration), ``--styles`` blends straight styles (``walk=0.5 walk_forward=0.5``, crowd walker
+only) as the crowd's style contagion does.
+
+Keys per schedule (``rollouts``): ``schedule``, ``fell``, ``fall_time_s``, ``commands`` (stop and go commands
+given), ``turn_pairs`` (turning pairs on the spot), ``recovery_steps``, ``last_commands`` (the last four
+``[time_s, "stop"|"go"]`` before the end or the fall). ``fallen`` counts the rollouts that fell; ``passed``:
+none did. ``realtime_factor``: simulated over wall time, all rollouts.
+"""
+
+from __future__ import annotations
+
+import math
+
+from synergait import cli_types as ct
+
+NAME = "stop_go"
+HELP = "random stop / go commands with heading changes (16 schedules of 30 s): rollouts that fell"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--schedules", type=ct.integer(1, 10000), default=16, help="rollouts (default %(default)s)")
+    p.add_argument("--seed", type=ct.integer(0, 2**31 - 1), default=0, help="first schedule's seed (default %(default)s)")
+    p.add_argument("--seconds", type=ct.seconds(5.0), default=30.0, help="length of each rollout [s]")
+    p.add_argument("--heading-change", type=ct.real(0.0, 90.0), default=29.0,
+                   help="largest heading change at a go command [deg] (default %(default)s)")
+    p.add_argument("--clip", type=ct.clip(), default="walk", help="walking style (a model style or a looping clip file)")
+    p.add_argument("--walker", choices=("shipped", "crowd"), default="shipped",
+                   help="the shipped walker or the physics crowd's walker configuration")
+    p.add_argument("--styles", type=ct.assignment(), nargs="+", default=None, metavar="STYLE=W",
+                   help="straight style weights of the crowd walker, e.g. walk=0.5 walk_forward=0.5")
+
+
+def _style_weights(pairs) -> dict:
+    """``--styles`` (``STYLE=W`` strings, numbers checked by the option's type) as {style: weight}."""
+    from synergait.errors import UsageError
+
+    out = {}
+    for pair in pairs:
+        name, _, w = pair.partition("=")
+        if float(w) < 0.0:
+            raise UsageError(f"--styles {pair}: a weight must not be negative")
+        out[name] = out.get(name, 0.0) + float(w)
+    if sum(out.values()) <= 0.0:
+        raise UsageError(f"--styles {' '.join(pairs)}: the weights sum to 0")
+    return out
+
+
+def check_args(args) -> None:
+    from synergait.errors import UsageError
+
+    if args.styles is not None:
+        if args.walker != "crowd":
+            raise UsageError("--styles blends the crowd walker's straight styles: give --walker crowd")
+        _style_weights(args.styles)
+
+
+def make_walker(args):
+    """The walker of one rollout (one character, walking)."""
+    import numpy as np
+
+    from synergait.controllers.cpg_reference import CPGReference, make_reference
+    from synergait.controllers.physics import PhysicsWalker
+
+    if args.walker == "shipped":
+        from synergait.controllers.balance import load_gains
+
+        return PhysicsWalker(make_reference("cpg", args.clip), load_gains(), seed=0)
+    from synergait.controllers.crowd_physics import PhysicsLimits, crowd_gains, crowd_walker_config
+    from synergait.errors import UsageError
+
+    from synergait.controllers.cpg import CPGError
+
+    lim = PhysicsLimits()
+    weights = _style_weights(args.styles) if args.styles else {args.clip: 1.0}
+    straight = list(dict.fromkeys([args.clip] + list(weights)))
+    try:
+        ref = CPGReference(style=args.clip, styles=tuple(dict.fromkeys(straight + list(lim.turn_styles))),
+                           coupling_k=lim.intra_k_min)
+    except CPGError as exc:  # a style name of --styles the model does not have
+        raise UsageError(f"--styles {' '.join(args.styles)}: {exc}") from None
+    w = PhysicsWalker(ref, crowd_gains(lim.stance_ankle_roll_free), seed=0,
+                      config=crowd_walker_config(lim, "emotion_groups"))
+    if args.styles:
+        total = sum(weights.values())
+        w.set_straight_style(np.array([weights.get(s, 0.0) / total for s in ref.styles]))
+    return w
+
+
+def stop_go(walker, seconds: float, rng, heading_change_rad: float) -> dict:
+    """One rollout of the module docstring on ``walker`` (one character, walking); ``rng`` draws the schedule."""
+    speed = float(walker.caps.speed_mps)
+    yaw = float(walker.pelvis_yaw()[0])
+    t_next = 4.0 + float(rng.uniform(0.0, 1.0))
+    stopped = False
+    commands = []
+    while walker.t < seconds and not walker.fell[0]:
+        if walker.t >= t_next:
+            stopped = not stopped
+            if stopped:
+                walker.set_command(speed=0.0)
+                t_next = walker.t + float(rng.uniform(0.3, 3.0))
+            else:
+                yaw += float(rng.uniform(-heading_change_rad, heading_change_rad))
+                walker.set_command(yaw=yaw, speed=speed * float(rng.uniform(0.6, 1.0)))
+                t_next = walker.t + float(rng.uniform(0.5, 4.0))
+            commands.append([round(walker.t, 2), "stop" if stopped else "go"])
+        walker.step()
+    fell = bool(walker.fell[0])
+    return {"fell": fell, "fall_time_s": round(float(walker.fall_time[0]), 2) if fell else None,
+            "commands": len(commands), "turn_pairs": int(walker.standing.turns[0]),
+            "recovery_steps": int(walker.standing.recoveries[0]), "last_commands": commands[-4:]}
+
+
+def run(args) -> dict:
+    import sys
+    import time
+
+    import numpy as np
+
+    rows, sim = [], 0.0
+    t0 = time.perf_counter()
+    for k in range(args.schedules):
+        w = make_walker(args)
+        row = {"schedule": args.seed + k}
+        row.update(stop_go(w, args.seconds, np.random.default_rng(args.seed + k), math.radians(args.heading_change)))
+        rows.append(row)
+        sim += w.t
+        state = f"FELL at {row['fall_time_s']:.2f} s" if row["fell"] else "up"
+        print(f"[stop_go] schedule {k + 1}/{args.schedules}: {state}", file=sys.stderr, flush=True)
+    wall = time.perf_counter() - t0
+    fallen = sum(r["fell"] for r in rows)
+    styles = None if args.styles is None else _style_weights(args.styles)
+    return {"clip": args.clip, "walker": args.walker, "styles": styles, "seconds": args.seconds,
+            "heading_change_deg": args.heading_change, "seed": args.seed, "rollouts": rows,
+            "n_rollouts": len(rows), "fallen": fallen, "passed": fallen == 0,
+            "realtime_factor": round(sim / max(wall, 1e-9), 2)}
+
+
+def format_text(r: dict) -> str:
+    blend = "" if not r["styles"] else ", styles " + " ".join(f"{k}={v:g}" for k, v in r["styles"].items())
+    lines = [f"stop / go ({r['clip']}, {r['walker']} walker{blend}; "
+             f"{r['n_rollouts']} schedules of {r['seconds']:g} s): {r['fallen']} fell: "
+             f"{'PASSED' if r['passed'] else 'FAILED'}"]
+    for row in r["rollouts"]:
+        state = f"FELL at {row['fall_time_s']:.2f} s" if row["fell"] else "up"
+        lines.append(f"  schedule {row['schedule']}: {state} ({row['commands']} commands, {row['turn_pairs']} "
+                     f"turning pairs, {row['recovery_steps']} recovery steps)")
+    return "\n".join(lines)
