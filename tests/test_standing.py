@@ -438,7 +438,17 @@ def test_without_the_waits_the_same_schedule_falls():
                                        (["--walker", "crowd", "--styles", "walk=0"], "sum to 0"),
                                        (["--walker", "crowd", "--styles", "hop=1"], "unknown style 'hop'"),
                                        (["--heading-change", "nan"], "--heading-change"),
-                                       (["--schedules", "0"], "--schedules")])
+                                       (["--schedules", "0"], "--schedules"),
+                                       (["--video", "sg.mp4"], "--video renders one rollout"),
+                                       (["--schedules", "1", "--fps", "10"], "--fps / --size need --video")])
 def test_bench_stop_go_refuses_bad_arguments(argv, why, capsys):
     assert cli.main(["bench", "stop_go", "--seconds", "5", *argv]) == 2
     assert why in capsys.readouterr().err
+
+
+def test_bench_stop_go_renders_one_schedule(tmp_path, capsys):
+    out = tmp_path / "stop_go.mp4"
+    assert cli.main(["bench", "stop_go", "--schedules", "1", "--seconds", "6", "--video", str(out), "--size", "64x48",
+                     "--fps", "10", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["video"] == str(out)
+    assert out.stat().st_size > 1000

@@ -13,7 +13,8 @@ only) as the crowd's style contagion does.
 Keys per schedule (``rollouts``): ``schedule``, ``fell``, ``fall_time_s``, ``commands`` (stop and go commands
 given), ``turn_pairs`` (turning pairs on the spot), ``recovery_steps``, ``last_commands`` (the last four
 ``[time_s, "stop"|"go"]`` before the end or the fall). ``fallen`` counts the rollouts that fell; ``passed``:
-none did. ``realtime_factor``: simulated over wall time, all rollouts.
+none did. ``realtime_factor``: simulated over wall time, all rollouts. ``--video FILE.mp4`` (with ``--schedules
+1``) renders the rollout (tracking camera), to see what a fall looks like: ``--seed K`` picks the schedule.
 """
 
 from __future__ import annotations
@@ -37,6 +38,10 @@ def add_arguments(p) -> None:
                    help="the shipped walker or the physics crowd's walker configuration")
     p.add_argument("--styles", type=ct.assignment(), nargs="+", default=None, metavar="STYLE=W",
                    help="straight style weights of the crowd walker, e.g. walk=0.5 walk_forward=0.5")
+    p.add_argument("--video", type=ct.output_file(".mp4"), default=None,
+                   help="render the rollout to this MP4 file (with --schedules 1)")
+    p.add_argument("--fps", type=ct.integer(5, 240), default=30, help="video frame rate (default %(default)s)")
+    p.add_argument("--size", type=ct.size(640, 480), default="480x360", help="video WIDTHxHEIGHT (default %(default)s)")
 
 
 def _style_weights(pairs) -> dict:
@@ -57,6 +62,10 @@ def _style_weights(pairs) -> dict:
 def check_args(args) -> None:
     from synergait.errors import UsageError
 
+    if args.video is None and (args.fps != 30 or args.size != "480x360"):
+        raise UsageError("--fps / --size need --video")
+    if args.video and args.schedules != 1:
+        raise UsageError("--video renders one rollout: give --schedules 1 (--seed picks it)")
     if args.styles is not None:
         if args.walker != "crowd":
             raise UsageError("--styles blends the crowd walker's straight styles: give --walker crowd")
@@ -95,8 +104,9 @@ def make_walker(args):
     return w
 
 
-def stop_go(walker, seconds: float, rng, heading_change_rad: float) -> dict:
-    """One rollout of the module docstring on ``walker`` (one character, walking); ``rng`` draws the schedule."""
+def stop_go(walker, seconds: float, rng, heading_change_rad: float, callback=None) -> dict:
+    """One rollout of the module docstring on ``walker`` (one character, walking); ``rng`` draws the schedule;
+    ``callback(walker)`` after every tick."""
     speed = float(walker.caps.speed_mps)
     yaw = float(walker.pelvis_yaw()[0])
     t_next = 4.0 + float(rng.uniform(0.0, 1.0))
@@ -114,6 +124,8 @@ def stop_go(walker, seconds: float, rng, heading_change_rad: float) -> dict:
                 t_next = walker.t + float(rng.uniform(0.5, 4.0))
             commands.append([round(walker.t, 2), "stop" if stopped else "go"])
         walker.step()
+        if callback is not None:
+            callback(walker)
     fell = bool(walker.fell[0])
     return {"fell": fell, "fall_time_s": round(float(walker.fall_time[0]), 2) if fell else None,
             "commands": len(commands), "turn_pairs": int(walker.standing.turns[0]),
@@ -126,12 +138,32 @@ def run(args) -> dict:
 
     import numpy as np
 
+    if args.video:  # before mujoco is imported: the GL backend is chosen at import
+        from synergait.render import ensure_backend, ensure_ffmpeg
+
+        ensure_backend()
+        ensure_ffmpeg()
     rows, sim = [], 0.0
     t0 = time.perf_counter()
     for k in range(args.schedules):
         w = make_walker(args)
         row = {"schedule": args.seed + k}
-        row.update(stop_go(w, args.seconds, np.random.default_rng(args.seed + k), math.radians(args.heading_change)))
+        draw = (args.seconds, np.random.default_rng(args.seed + k), math.radians(args.heading_change))
+        if args.video:
+            from synergait.render import FrameRenderer, VideoWriter, parse_size
+
+            size = parse_size(args.size)
+            every = max(1, int(round(1.0 / (args.fps * w.dt))))
+            with VideoWriter(args.video, size, args.fps) as video, \
+                    FrameRenderer(w.model, w.data, w.idx[0].body["pelvis"], size) as frames:
+                def frame(wk):
+                    if wk.ticks % every == 0:
+                        video.send(frames.render())
+
+                row.update(stop_go(w, *draw, callback=frame))
+            print(f"wrote {args.video}", file=sys.stderr)
+        else:
+            row.update(stop_go(w, *draw))
         rows.append(row)
         sim += w.t
         state = f"FELL at {row['fall_time_s']:.2f} s" if row["fell"] else "up"
@@ -142,7 +174,7 @@ def run(args) -> dict:
     return {"clip": args.clip, "walker": args.walker, "styles": styles, "seconds": args.seconds,
             "heading_change_deg": args.heading_change, "seed": args.seed, "rollouts": rows,
             "n_rollouts": len(rows), "fallen": fallen, "passed": fallen == 0,
-            "realtime_factor": round(sim / max(wall, 1e-9), 2)}
+            "realtime_factor": round(sim / max(wall, 1e-9), 2), **({"video": args.video} if args.video else {})}
 
 
 def format_text(r: dict) -> str:
