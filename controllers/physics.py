@@ -497,7 +497,8 @@ class PhysicsWalker:
         character's speed ramps to the command (``config.speed_ramp_mps2``); the speed scales the cadence
         by ``sqrt(speed / reference speed)`` (per character), the live CPG's stride (``config.stride_*``) and
         the desired speed of the balance feedback; a speed at or below ``StandingGains.stop_speed_mps``
-        stops the character.
+        stops the character (within ``StandingGains.stop_min_walk_s`` of a restart's first step the stop is
+        held, the character walking on, until that time has passed; a speed command before then calls it off).
         WalkerCommandError for a non-finite heading or speed, a negative speed or a wrong shape.
         """
         yaw_a = None if yaw is None else self._command_array("yaw", yaw)

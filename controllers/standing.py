@@ -37,7 +37,7 @@ The walker (:class:`synergait.controllers.physics.PhysicsWalker`) keeps one mode
   ``turn_yaw_blend_s``, the swing hip's yaw offset clamped to ``turn_swing_yaw_max`` (unclamped, the swing
   foot's turn twisted the support foot on the floor and the character spun). About 0.3 rad in 2.4 s.
   The first pair after any other step (a stop's closing step, a recovery step, a pair cut short) waits until
-  ``turn_settle_s`` into the double support; the next pairs of a turn follow at ``turn_shift_s``.
+  ``turn_settle_s`` into the double support; the next pairs of a turn follow at ``shift_s`` as before.
   Without a heading command nothing turns (``bench stop`` is unchanged); ``turn_step`` 0 switches it off.
 * ``set_command(speed>0)`` from standing (settled: ``start_settle_s`` into double support and slower
   than ``close_speed``; not within a turning pair; the commanded heading within ``turn_start_max`` of the
@@ -247,7 +247,8 @@ class StandingGains:
     rest_capture: float = 0.0  # the rest point: the centre of mass (0) ... its capture point (1)
 
     def __post_init__(self) -> None:
-        """Every number finite, the turning gains not negative; else StandingGainsError naming the field."""
+        """Every number finite, the turning gains and the waits not negative; else StandingGainsError naming the
+        field."""
         check_config_numbers(self, NON_NEGATIVE_GAINS, StandingGainsError)
 
 
