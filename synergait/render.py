@@ -15,6 +15,7 @@ written, so a failure never leaves a broken video behind.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import subprocess
@@ -247,6 +248,21 @@ class FrameRenderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def walker_video(walker, path, size_text: str, fps: int, character: int = 0):
+    """A tracking-camera MP4 of one physics walker's ``character`` at ``path``: yields the callback to call with
+    the walker after every tick (it renders every ``1 / (fps dt)``-th tick)."""
+    size = parse_size(size_text)
+    every = max(1, int(round(1.0 / (fps * walker.dt))))
+    with VideoWriter(path, size, fps) as video, \
+            FrameRenderer(walker.model, walker.data, walker.idx[character].body["pelvis"], size) as frames:
+        def frame(wk):
+            if wk.ticks % every == 0:
+                video.send(frames.render())
+
+        yield frame
 
 
 def parse_size(text: str) -> tuple[int, int]:

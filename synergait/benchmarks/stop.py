@@ -136,16 +136,9 @@ def run(args) -> dict:
     walker = PhysicsWalker(ref, gains, seed=0)
     t0 = time.perf_counter()
     if args.video:
-        from synergait.render import FrameRenderer, VideoWriter, parse_size
+        from synergait.render import walker_video
 
-        size = parse_size(args.size)
-        every = max(1, int(round(1.0 / (args.fps * walker.dt))))
-        with VideoWriter(args.video, size, args.fps) as video, \
-                FrameRenderer(walker.model, walker.data, walker.idx[0].body["pelvis"], size) as frames:
-            def frame(wk):
-                if wk.ticks % every == 0:
-                    video.send(frames.render())
-
+        with walker_video(walker, args.video, args.size, args.fps) as frame:
             out = stop_and_restart(walker, args.walk, args.stand, args.restart, callback=frame)
         print(f"wrote {args.video}", file=sys.stderr)
         out["video"] = args.video

@@ -150,16 +150,9 @@ def run(args) -> dict:
         row = {"schedule": args.seed + k}
         draw = (args.seconds, np.random.default_rng(args.seed + k), math.radians(args.heading_change))
         if args.video:
-            from synergait.render import FrameRenderer, VideoWriter, parse_size
+            from synergait.render import walker_video
 
-            size = parse_size(args.size)
-            every = max(1, int(round(1.0 / (args.fps * w.dt))))
-            with VideoWriter(args.video, size, args.fps) as video, \
-                    FrameRenderer(w.model, w.data, w.idx[0].body["pelvis"], size) as frames:
-                def frame(wk):
-                    if wk.ticks % every == 0:
-                        video.send(frames.render())
-
+            with walker_video(w, args.video, args.size, args.fps) as frame:
                 row.update(stop_go(w, *draw, callback=frame))
             print(f"wrote {args.video}", file=sys.stderr)
         else:
