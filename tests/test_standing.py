@@ -452,3 +452,23 @@ def test_bench_stop_go_renders_one_schedule(tmp_path, capsys):
                      "--fps", "10", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["video"] == str(out)
     assert out.stat().st_size > 1000
+
+
+def test_bench_stop_go_video_of_a_fall_goes_on_after_it_and_keeps_the_fall_keys(tmp_path, capsys):
+    """Schedule 8 falls at 12.87 s; the video runs 1.5 s further, the keys stay those at the fall."""
+    import re
+    import subprocess
+
+    from synergait.benchmarks.stop_go import FALL_VIDEO_S
+    from synergait.render import ensure_ffmpeg
+
+    argv = ["bench", "stop_go", "--schedules", "1", "--seed", "8", "--seconds", "14", "--json"]
+    assert cli.main(argv) == 0
+    plain = json.loads(capsys.readouterr().out)["rollouts"][0]
+    out = tmp_path / "fall.mp4"
+    assert cli.main(argv + ["--video", str(out), "--size", "64x48", "--fps", "10"]) == 0
+    filmed = json.loads(capsys.readouterr().out)["rollouts"][0]
+    assert plain["fell"] is True and filmed == plain
+    probe = subprocess.run([ensure_ffmpeg().get_ffmpeg_exe(), "-i", str(out)], capture_output=True, text=True).stderr
+    _, m, sec = re.search(r"Duration: (\d+):(\d+):([\d.]+)", probe).groups()
+    assert float(sec) + 60 * int(m) == pytest.approx(plain["fall_time_s"] + FALL_VIDEO_S, abs=0.3)

@@ -14,7 +14,8 @@ Keys per schedule (``rollouts``): ``schedule``, ``fell``, ``fall_time_s``, ``com
 given), ``turn_pairs`` (turning pairs on the spot), ``recovery_steps``, ``last_commands`` (the last four
 ``[time_s, "stop"|"go"]`` before the end or the fall). ``fallen`` counts the rollouts that fell; ``passed``:
 none did. ``realtime_factor``: simulated over wall time, all rollouts. ``--video FILE.mp4`` (with ``--schedules
-1``) renders the rollout (tracking camera), to see what a fall looks like: ``--seed K`` picks the schedule.
+1``) renders the rollout (tracking camera; 1.5 s on after a fall), to see what a fall looks like: ``--seed K``
+picks the schedule.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from synergait import cli_types as ct
 
 NAME = "stop_go"
 HELP = "random stop / go commands with heading changes (16 schedules of 30 s): rollouts that fell"
+#: [s] a video goes on this long after a fall
+FALL_VIDEO_S = 1.5
 
 
 def add_arguments(p) -> None:
@@ -127,9 +130,14 @@ def stop_go(walker, seconds: float, rng, heading_change_rad: float, callback=Non
         if callback is not None:
             callback(walker)
     fell = bool(walker.fell[0])
-    return {"fell": fell, "fall_time_s": round(float(walker.fall_time[0]), 2) if fell else None,
-            "commands": len(commands), "turn_pairs": int(walker.standing.turns[0]),
-            "recovery_steps": int(walker.standing.recoveries[0]), "last_commands": commands[-4:]}
+    out = {"fell": fell, "fall_time_s": round(float(walker.fall_time[0]), 2) if fell else None,
+           "commands": len(commands), "turn_pairs": int(walker.standing.turns[0]),
+           "recovery_steps": int(walker.standing.recoveries[0]), "last_commands": commands[-4:]}
+    if fell and callback is not None:  # a video shows the fall to its end (the keys are those at the fall)
+        for _ in range(int(round(FALL_VIDEO_S / walker.dt))):
+            walker.step()
+            callback(walker)
+    return out
 
 
 def run(args) -> dict:
