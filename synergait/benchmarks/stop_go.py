@@ -86,10 +86,9 @@ def make_walker(args):
         from synergait.controllers.balance import load_gains
 
         return PhysicsWalker(make_reference("cpg", args.clip), load_gains(), seed=0)
+    from synergait.controllers.cpg import CPGError
     from synergait.controllers.crowd_physics import PhysicsLimits, crowd_gains, crowd_walker_config
     from synergait.errors import UsageError
-
-    from synergait.controllers.cpg import CPGError
 
     lim = PhysicsLimits()
     weights = _style_weights(args.styles) if args.styles else {args.clip: 1.0}
@@ -97,8 +96,9 @@ def make_walker(args):
     try:
         ref = CPGReference(style=args.clip, styles=tuple(dict.fromkeys(straight + list(lim.turn_styles))),
                            coupling_k=lim.intra_k_min)
-    except CPGError as exc:  # a style name of --styles the model does not have
-        raise UsageError(f"--styles {' '.join(args.styles)}: {exc}") from None
+    except CPGError as exc:  # a style name of --styles (or --clip) the model does not have
+        option = f"--styles {' '.join(args.styles)}" if args.styles else f"--clip {args.clip}"
+        raise UsageError(f"{option}: {exc}") from None
     w = PhysicsWalker(ref, crowd_gains(lim.stance_ankle_roll_free), seed=0,
                       config=crowd_walker_config(lim, "emotion_groups"))
     if args.styles:
