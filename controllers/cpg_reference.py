@@ -19,6 +19,7 @@ from synergait.angles import TWO_PI, wrap
 from synergait.learning import mocap
 from synergait.learning.synergy_model import SynergyModel
 
+from . import kinematic
 from .cpg import SynergyCPG
 from .reference import ClipReference, GaitReference, GaitReferenceError, table_lookup, strike_alignment
 
@@ -109,8 +110,8 @@ class CPGReference(GaitReference):
                                  f"pelvis attitude and strike phases (shipped gaits: {', '.join(mocap.SHIPPED_GAITS)})")
         self.strike_phase = dict(self._clip_ref.strike_phase)
         self.clip_period_s = float(self._clip_ref.period_s)  # the clip's own cycle [s] (period_s: the style's)
-        self.speed_mps = float(self._clip_ref.speed_mps)
-        self.path_speed_mps = float(self._clip_ref.path_speed_mps)
+        self.clip_speed_mps = self.speed_mps = float(self._clip_ref.speed_mps)
+        self.clip_path_speed_mps = self.path_speed_mps = float(self._clip_ref.path_speed_mps)
         self.yaw_rate = float(self._clip_ref.yaw_rate)  # heading rate of the style [rad/s]
         self._style_rates: dict = {}
         self.style_phase_shift = strike_alignment(self.strike_phase, style, self.styles) if align_strikes else {}
@@ -157,6 +158,15 @@ class CPGReference(GaitReference):
         self._features = (1.0 - weight) * self._features + weight * table_lookup(other._features, fgrid - shift)
         self.home, self.home_weight = home, weight
         self._home_ref, self._home_shift = other, float(shift)
+        # the speeds the blended motion carries, as root_velocity blends them: the walker's speed commands,
+        # stride and cadence scale from these (the clip's own, 1.6-3.6 m/s for a run, is out of its reach)
+        self.speed_mps = (1.0 - weight) * self.clip_speed_mps + weight * other.speed_mps
+        self.path_speed_mps = (1.0 - weight) * self.clip_path_speed_mps + weight * other.path_speed_mps
+        # the home style's amplitude-0 pose (its means), near its unwrapped table: the live blend scales the
+        # home cycle about it by the CPG's amplitude, so that a stride or a stop's fade moves the whole target
+        rest = kinematic.channels_to_hinges_fast(np.asarray(self.model.style(home).means, dtype=float)[None])[0]
+        centre = hq.mean(axis=0)
+        self._q_home_rest = centre + wrap(rest - centre)
 
     def style_reference(self, name: str) -> "CPGReference":
         """This model's CPG reference of another morphable style (its limit-cycle table; for the
@@ -278,10 +288,15 @@ class CPGReference(GaitReference):
         else:
             f = k / every
             q, qd, p = self._qa + f * self._dq, self._qd_live, (self._pa + f * self._dp) % 1.0
-        if self.home is not None:  # hinge-space blend with the home style's cycle at the same phase
-            a = self.home_weight
-            q = (1.0 - a) * q + a * table_lookup(self._q_home, p)
-            qd = (1.0 - a) * qd + a * table_lookup(self._qd_home, p)
+        if self.home is not None:  # hinge-space blend with the home style's cycle at the same phase, at the
+            a = self.home_weight  # CPG's amplitude about its rest pose (a faded stop stands still)
+            hq, hqd = table_lookup(self._q_home, p), table_lookup(self._qd_home, p)
+            amp = self.cpg.amplitude
+            if (amp != 1.0).any():
+                rest = self._q_home_rest
+                hq, hqd = rest + amp[:, None] * (hq - rest), amp[:, None] * hqd
+            q = (1.0 - a) * q + a * hq
+            qd = (1.0 - a) * qd + a * hqd
         if self._any_held:  # frozen characters keep the pose and phase they were held at
             held = self._held
             q, qd, p = q.copy(), qd.copy(), p.copy()
@@ -385,19 +400,29 @@ def clip_file_reference(path, mapping=None, cycle=None, retarget: str = "feet", 
     return walker_reference(model, name, clip, clip_share)
 
 
+def _gait_clip(clip: str) -> mocap.Clip:
+    """A shipped clip or a clip file; a BVH file as ``play --physics --clip FILE.bvh`` reads it by default
+    (its best gait loop, legs retargeted so the feet touch where the performer's do)."""
+    if not str(clip).lower().endswith(".bvh"):
+        return mocap.load_clip(clip)
+    from synergait.learning.clips import resolve_clip
+
+    return resolve_clip(clip, gait=True, retarget="feet")
+
+
 def make_reference(kind: str, clip: str = "walk", clip_share: float | None = None) -> GaitReference:
     """The physics walker's gait reference by kind: ``"clip"`` (the clip's phase-indexed spline; a
     shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style; a looping clip
-    file that is not a style of the shipped model is refitted into its sources first, and walked as a
+    file (DeepMimic or BVH, :func:`_gait_clip`) that is not a style of the shipped model is refitted into its sources first, and walked as a
     CPG style with the clip's speed, cadence (clamped to ``REFIT_PERIOD_S``) and turn rate,
     :func:`walker_reference`)."""
     if kind == "cpg":
         model = load_default_model()
         if clip in model.styles and model.styles[clip].periodic:
             return CPGReference(model=model, style=clip)
-        c = mocap.load_clip(clip)
+        c = _gait_clip(clip)
         model, name, _ = refit_style(c, model)
         return walker_reference(model, name, c, clip_share)
     if kind == "clip":
-        return ClipReference(mocap.load_clip(clip))
+        return ClipReference(_gait_clip(clip))
     raise GaitReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")

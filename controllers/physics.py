@@ -153,6 +153,11 @@ class WalkerConfig:
     # [1/s] largest rate of change of s (a restart from standing accelerates through the first windows:
     # without a limit s jumped to its maximum and the walker fell 3 s after the restart)
     speed_loop_rate: float = 0.5
+    # [s] after a restart's first step the loop waits this long (it holds its correction at 0): the body is
+    # still gathering speed when the travel window first fills, the loop read that as a slow walk and drove s
+    # to +0.68 (the shipped walk overshot to 1.3 m/s, a refitted Mixamo walk fell 4 s after its restart).
+    # bench stop_go, seeds 0 / 16 / 32: 0 s (and 1.25): 4 + 2 + 2 of 48 fell, 2 s: 2 + 0 + 1, 2.5 s: 2 + 1 + 1
+    speed_loop_restart_hold_s: float = 2.0
     # share of a negative correction (slowing down) that goes to the cadence, the rest to the balance feedback
     # only (0.6x fell when the whole correction slowed the cadence: at s -0.35 after 9 s); a positive one
     # goes to the cadence in full
@@ -197,7 +202,8 @@ class WalkerConfig:
 NON_NEGATIVE_FIELDS = frozenset({"travel_kp", "travel_ki", "travel_max", "travel_err_max", "turn_blend_travel",
                                  "lat_drift_kp", "lat_drift_ki", "lat_drift_max", "speed_ramp_mps2",
                                  "speed_loop_placement_gain", "stride_exponent", "heading_follow",
-                                 "heading_follow_commanded", "turn_rate_lag_s"})
+                                 "heading_follow_commanded", "turn_rate_lag_s",
+                                 "speed_loop_restart_hold_s"})
 
 
 #: WalkerConfig fields that switch the command layer off: the outer loops (travel-direction and speed
@@ -311,6 +317,13 @@ class PhysicsWalker:
         self.controller_time = 0.0
         self.physics_time = 0.0
         self.caps = capabilities(reference)  # the reference's optional capabilities, checked once
+        # the balance feedback's desired speed per m/s of the speed command: 1, but a refitted style's feedback
+        # is asked for the clip's own speed (its plain walk was tuned on it: jog 2.8 m/s, walked at 1.1) until a
+        # speed loop tracks the travel or a stop brakes, while commands, stride and cadence scale from the speed
+        # its blended motion carries (cpg_reference.CPGReference.speed_mps). Asked for 1.3 m/s from the start,
+        # the refitted jog and run fell in 0.5 s; asked for 2.8 m/s inside the speed loop (placement gain 5x the
+        # plain walk's), every commanded jog and run fell within 1.3 s; braking from 2.8 m/s, 4 of 8 jog stops fell
+        self._feedback_speed = float(getattr(reference, "clip_speed_mps", self.caps.speed_mps)) / self.caps.speed_mps
         self.steering = Steering(reference, self.caps, config, self.n, self.dt)
         # per character: WALKING / STOPPING (the walking tick) or STANDING / STARTING (controllers/standing.py)
         self.mode = np.zeros(self.n, dtype=int)
@@ -590,6 +603,7 @@ class PhysicsWalker:
                 self.speed_corr = np.where(walking, self.speed_corr, 0.0)
                 self._cadence = None
         on = self._speed_commanded & walking & np.isfinite(v_travel)
+        on &= self.t - self.standing.walk_since >= cfg.speed_loop_restart_hold_s
         if not on.any():
             return
         cmd = np.maximum(self.speed_cmd, 0.05)
@@ -705,7 +719,7 @@ class PhysicsWalker:
         live = self.caps.live
         hinge_blend = steer.styles is not None and steer.styles["hinges"] and feat is not None
         yaw_cmd, turn_rate = steer.frame, steer.turn_rate  # the heading frame: the command + travel feedback
-        v_nom = self.caps.speed_mps * g.speed_scale  # the style's own speed
+        v_nom = self.caps.speed_mps * self._feedback_speed * g.speed_scale  # the style's own speed
         if live:  # one CPG tick for every character; its phase is the gait phase, reset at contact
             if not self._cadence_sent:
                 ref.set_speed(self._cadence)
@@ -775,9 +789,15 @@ class PhysicsWalker:
             mujoco.mj_jac(m, d, self._jac[c], None, xpos[foot], foot)
         tick[:, tk.YAW_CMD] = yaw_cmd
         tick[:, tk.TURN_RATE] = turn_rate
-        tick[:, tk.V_DES] = self.speed_des * g.speed_scale
         tick[:, tk.STOP_SAG] = 0.0
-        tick[:, tk.SPEED_GAIN] = self._speed_gain
+        if self._feedback_speed == 1.0:
+            tick[:, tk.V_DES] = self.speed_des * g.speed_scale
+            tick[:, tk.SPEED_GAIN] = self._speed_gain
+        else:  # the speed loop's actuators act once it measures the travel (till then a plain walk's feedback);
+            # a stop's steps brake from the speed walked, not the clip's
+            tracking = (self.in_speed_loop & np.isfinite(self.steering.travel_speed)) | (self.mode == STOPPING)
+            tick[:, tk.V_DES] = self.speed_des * (np.where(tracking, 1.0, self._feedback_speed) * g.speed_scale)
+            tick[:, tk.SPEED_GAIN] = np.where(tracking, self._speed_gain, g.ip_speed_gain)
         if standing:  # a stopping character's last step brakes and lands on the capture point
             stopping = self.mode == STOPPING
             tick[stopping, tk.V_DES] *= self.standing.g.stop_speed_scale

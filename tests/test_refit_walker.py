@@ -144,3 +144,69 @@ def test_play_reports_the_clip_share_and_refuses_it_for_a_shipped_style(capsys):
     assert refit["period_s"] == pytest.approx(REFIT_PERIOD_S[1]) and refit["clip_period_s"] > REFIT_PERIOD_S[1]
     assert cli.main(["play", "--physics", "--clip", "walk", "--clip-share", "0.4", "--seconds", "0.5"]) == 2
     assert "--clip-share is for a clip file" in capsys.readouterr().err
+
+
+def test_a_faded_refitted_style_stands_still(zombie):
+    """At the CPG's amplitude 0 (a stop's fade) the blended targets hold still: the home style's cycle
+    is scaled about its own means like the refitted style's (before, the home's 83 % kept swinging and a
+    standing BVH walker swayed 0.13 m); at amplitude 1 the blend is the table's."""
+    ref = zombie
+    ref.begin(1, 0.01, ref.start_phase)
+    ref.cpg.set_amplitude(0.0)
+    poses = np.array([ref.advance()[0][0] for _ in range(150)])  # 1.5 s, the oscillators running
+    assert np.ptp(poses[20:], axis=0).max() < 1e-6
+    from synergait.controllers import kinematic
+    from synergait.angles import wrap
+
+    means = ref.model.style(REFIT_HOME_STYLE).means
+    rest = kinematic.channels_to_hinges_fast(np.asarray(means, dtype=float)[None])[0]  # the home's amplitude-0 pose
+    a = ref.home_weight
+    home_part = (poses[-1] - (1 - a) * ref.cpg.hinge_targets()[0]) / a
+    np.testing.assert_allclose(wrap(home_part - rest), 0.0, atol=1e-6)
+
+
+def test_a_refitted_style_is_commanded_at_the_speed_its_blend_carries(zombie):
+    """A refitted style's ``speed_mps`` (what speed commands, stride and cadence scale from) blends the
+    clip's speed with the home style's at the home weight, as its root velocity does; ``clip_speed_mps``
+    stays the clip's. The walker's feedback keeps the clip's speed in a plain walk (unchanged gait)."""
+    ref = zombie
+    home = CPGReference(model=ref.model, style=REFIT_HOME_STYLE, styles=(REFIT_HOME_STYLE,))
+    clip = mocap.load_clip(DATA / "clips" / "zombie_walk.txt")
+    a = ref.home_weight
+    assert ref.clip_speed_mps == pytest.approx(ref._clip_ref.speed_mps)
+    assert ref.speed_mps == pytest.approx((1 - a) * ref.clip_speed_mps + a * home.speed_mps)
+    assert ref.clip_speed_mps < 0.75 < ref.speed_mps  # the zombie clip's 0.69 m/s; the blend 0.93
+    w = PhysicsWalker(ref, balance.load_gains(), seed=0)
+    assert w.caps.speed_mps == pytest.approx(ref.speed_mps)
+    assert w._feedback_speed * w.caps.speed_mps == pytest.approx(ref.clip_speed_mps)
+    assert clip.loops
+
+
+@pytest.mark.parametrize("name", ["bandai_walk_normal_001.bvh", "mixamo_beta_walking.bvh"])
+def test_bench_stop_takes_a_bvh_clip_and_stands_still(name, capsys):
+    """``bench stop --clip FILE.bvh`` refits the file as ``play --physics`` does (it was an error), stops
+    within the bounds, stands still (the Bandai walk swayed 0.135 m) and walks off again (the Mixamo walk fell
+    4.5 s after its restart)."""
+    import json
+
+    from synergait import cli
+
+    assert cli.main(["bench", "stop", "--clip", str(DATA / "bvh" / name), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["passed"], r
+    assert r["standing_drift_m"] <= 0.05 and r["restart_distance_m"] >= 5.0
+
+
+@pytest.mark.parametrize("start", [["--speed-ratio", "1.0"], ["--start", "standing"]])
+def test_a_refitted_jog_takes_a_speed_command(start, capsys):
+    """Commanded at the speed its blend carries (1.3 m/s), from walking or from standing, the refitted jog
+    walks on: commanded at its clip's 2.8 m/s with the speed loop's placement gain it fell in 1.1 s, and from
+    standing in 2.2 s."""
+    import json
+
+    from synergait import cli
+
+    assert cli.main(["play", "--physics", "--clip", str(DATA / "clips" / "jog.txt"), *start, "--seconds", "6",
+                     "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert not m["fell"] and m["path_speed_mps"] > 0.8

@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from synergait import cli
+from synergait import cli, render
 from synergait.angles import wrap
 
 from synergait.controllers.standing import stop_and_restart
@@ -408,14 +408,15 @@ def test_the_first_turning_pair_after_a_stop_waits_turn_settle_s(ref):
 
 
 def test_bench_stop_go_keys_and_a_schedule_the_waits_keep_up(capsys):
-    """Schedule 2 felled the walker before turn_settle_s / stop_min_walk_s (bench stop_go: 12 of 16 schedules
-    fell, now 2); the next test runs it without them."""
-    assert cli.main(["bench", "stop_go", "--schedules", "1", "--seed", "2", "--json"]) == 0
+    """Schedule 1 fells the walker without turn_settle_s / stop_min_walk_s (bench stop_go seeds 0-15: 12
+    schedules fell before the waits and the speed loop's restart hold, 8 with the hold alone, 2 with both);
+    the next test runs it without the waits."""
+    assert cli.main(["bench", "stop_go", "--schedules", "1", "--seed", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     row = out["rollouts"][0]
     assert out["n_rollouts"] == 1 and out["walker"] == "shipped" and out["realtime_factor"] > 0
     assert set(row) >= {"schedule", "fell", "fall_time_s", "commands", "turn_pairs", "recovery_steps", "last_commands"}
-    assert row["schedule"] == 2 and row["commands"] >= 6
+    assert row["schedule"] == 1 and row["commands"] >= 6
     assert row["fell"] is False and out["fallen"] == 0 and out["passed"] is True
 
 
@@ -428,7 +429,7 @@ def test_without_the_waits_the_same_schedule_falls():
 
     no_waits = dataclasses.replace(StandingGains(), turn_settle_s=0.0, stop_min_walk_s=0.0)
     w = PhysicsWalker(make_reference("cpg", "walk"), load_gains(), seed=0, standing_gains=no_waits)
-    row = stop_go.stop_go(w, 30.0, np.random.default_rng(2), math.radians(29.0))
+    row = stop_go.stop_go(w, 30.0, np.random.default_rng(1), math.radians(29.0))
     assert row["fell"] is True
 
 
@@ -446,6 +447,7 @@ def test_bench_stop_go_refuses_bad_arguments(argv, why, capsys):
     assert why in capsys.readouterr().err
 
 
+@pytest.mark.skipif(render.choose_backend() is None, reason="no offscreen OpenGL backend here (apt-get install libosmesa6)")
 def test_bench_stop_go_renders_one_schedule(tmp_path, capsys):
     out = tmp_path / "stop_go.mp4"
     assert cli.main(["bench", "stop_go", "--schedules", "1", "--seconds", "6", "--video", str(out), "--size", "64x48",
@@ -454,15 +456,16 @@ def test_bench_stop_go_renders_one_schedule(tmp_path, capsys):
     assert out.stat().st_size > 1000
 
 
+@pytest.mark.skipif(render.choose_backend() is None, reason="no offscreen OpenGL backend here (apt-get install libosmesa6)")
 def test_bench_stop_go_video_of_a_fall_goes_on_after_it_and_keeps_the_fall_keys(tmp_path, capsys):
-    """Schedule 8 falls at 12.87 s; the video runs 1.5 s further, the keys stay those at the fall."""
+    """Schedule 12 falls at 17.65 s; the video runs 1.5 s further, the keys stay those at the fall."""
     import re
     import subprocess
 
     from synergait.benchmarks.stop_go import FALL_VIDEO_S
     from synergait.render import ensure_ffmpeg
 
-    argv = ["bench", "stop_go", "--schedules", "1", "--seed", "8", "--seconds", "14", "--json"]
+    argv = ["bench", "stop_go", "--schedules", "1", "--seed", "12", "--seconds", "19", "--json"]
     assert cli.main(argv) == 0
     plain = json.loads(capsys.readouterr().out)["rollouts"][0]
     out = tmp_path / "fall.mp4"

@@ -167,6 +167,23 @@ def test_speed_loop_is_rate_limited_and_ends_at_a_stop(walk_ref):
     assert w.speed_des[0] == w.speed_cmd[0]
 
 
+def test_speed_loop_waits_after_a_restart(walk_ref):
+    """For ``speed_loop_restart_hold_s`` after a restart's first step the loop holds its correction at 0
+    (the body is still gathering speed when the travel window fills); after that it tracks again."""
+    cfg = dataclasses.replace(WalkerConfig(), speed_loop_rate=0.0, outer_every=1)
+    w = PhysicsWalker(walk_ref, config=cfg, seed=0)
+    v0 = walk_ref.speed_mps
+    w.set_command(speed=v0)
+    w.standing.walk_since[0] = w.t - 0.5 * cfg.speed_loop_restart_hold_s  # set off half the hold ago
+    w._speed_loop(np.array([0.5 * v0]))
+    assert w.speed_corr[0] == 0.0 and w._speed_int[0] == 0.0
+    w.standing.walk_since[0] = w.t - cfg.speed_loop_restart_hold_s
+    w._speed_loop(np.array([0.5 * v0]))
+    assert w.speed_corr[0] > 0.0
+    with pytest.raises(ValueError, match="speed_loop_restart_hold_s"):
+        WalkerConfig(speed_loop_restart_hold_s=-1.0)
+
+
 def test_outer_loops_walk_the_commanded_direction_and_speed():
     """A short physics walk at 1.0x with heading 0 commanded: with the outer loops (the defaults) the body
     travels nearer the commanded direction and speed than with them off (OUTER_LOOPS_OFF): measured

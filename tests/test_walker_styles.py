@@ -76,9 +76,10 @@ def test_a_clip_file_outside_the_model_becomes_a_cpg_style_with_the_clips_timing
     ref = make_reference("cpg", str(path))
     assert isinstance(ref, CPGReference) and ref.style == "zombie_walk"
     assert "zombie_walk" in ref.model.styles and "zombie_walk" not in CPGReference().model.styles
-    # the clip's cadence, clamped to the walker's range (zombie_walk's 1.68 s cycle -> 1.4 s), its speed
+    # the clip's cadence, clamped to the walker's range (zombie_walk's 1.68 s cycle -> 1.4 s), its speed (the
+    # speed commands scale from, speed_mps, blends it with the home style's: tests/test_refit_walker.py)
     assert ref.period_s == pytest.approx(min(clip.duration, REFIT_PERIOD_S[1]))
-    assert ref.speed_mps == pytest.approx(clip.mean_speed)
+    assert ref.clip_speed_mps == pytest.approx(clip.mean_speed)
     # the CPG's own limit cycle reproduces the clip's hinge angles (refit into the model's fixed sources)
     q_clip = ClipReference(clip).sample(np.arange(64) / 64)[0]
     q_cpg = ref._own_sample(np.arange(64) / 64)

@@ -33,7 +33,9 @@ def run(args) -> dict:
         ref = clip_file_reference(path)
         m = PhysicsWalker(ref, gains, seed=0).run(args.seconds).metrics
         runs.append({"clip": str(path), "fell": m["fell"], "fall_time_s": m["fall_time_s"],
-                     "path_speed_mps": m["path_speed_mps"], "clip_speed_mps": m["reference_speed_mps"],
+                     "path_speed_mps": m["path_speed_mps"],
+                     "clip_speed_mps": getattr(ref, "clip_path_speed_mps", m["reference_speed_mps"]),
+                     "reference_speed_mps": m["reference_speed_mps"],
                      "clip_period_s": getattr(ref, "clip_period_s", ref.period_s), "period_s": ref.period_s,
                      "home_weight": getattr(ref, "home_weight", 0.0)})
     return {"seconds": args.seconds, "runs": runs, "falls": sum(r["fell"] for r in runs)}
