@@ -20,7 +20,8 @@ STYLES = ("walk", "walk_forward", "turn_left0", "turn_left1", "turn_right0", "tu
 def add_arguments(p) -> None:
     from synergait import cli_types as ct
 
-    p.add_argument("--styles", nargs="+", type=ct.clip(), default=list(STYLES))
+    p.add_argument("--styles", nargs="+", choices=STYLES, default=list(STYLES), metavar="STYLE",
+                   help=f"looping styles of the shipped model to morph between ({', '.join(STYLES)}: all by default)")
     p.add_argument("--weights", nargs="+", type=ct.real(0.0, 1.0), default=[0.25, 0.5, 0.75])
     p.add_argument("--seconds", type=ct.seconds(0.5), default=20.0)
     p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
