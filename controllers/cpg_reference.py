@@ -400,7 +400,7 @@ def clip_file_reference(path, mapping=None, cycle=None, retarget: str = "feet", 
     return walker_reference(model, name, clip, clip_share)
 
 
-def _gait_clip(clip: str) -> mocap.Clip:
+def _walker_clip(clip: str) -> mocap.Clip:
     """A shipped clip or a clip file; a BVH file as ``play --physics --clip FILE.bvh`` reads it by default
     (its best gait loop, legs retargeted so the feet touch where the performer's do)."""
     if not str(clip).lower().endswith(".bvh"):
@@ -413,16 +413,17 @@ def _gait_clip(clip: str) -> mocap.Clip:
 def make_reference(kind: str, clip: str = "walk", clip_share: float | None = None) -> GaitReference:
     """The physics walker's gait reference by kind: ``"clip"`` (the clip's phase-indexed spline; a
     shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style; a looping clip
-    file (DeepMimic or BVH, :func:`_gait_clip`) that is not a style of the shipped model is refitted into its sources first, and walked as a
-    CPG style with the clip's speed, cadence (clamped to ``REFIT_PERIOD_S``) and turn rate,
-    :func:`walker_reference`)."""
+    file (DeepMimic or BVH, :func:`_walker_clip`) that is not a style of the shipped model is refitted into
+    its sources first, and walked as a CPG style with the clip's cadence (clamped to ``REFIT_PERIOD_S``)
+    and turn rate, :func:`walker_reference`; commanded at the speed of its blend with the home style,
+    ``CPGReference.speed_mps``)."""
     if kind == "cpg":
         model = load_default_model()
         if clip in model.styles and model.styles[clip].periodic:
             return CPGReference(model=model, style=clip)
-        c = _gait_clip(clip)
+        c = _walker_clip(clip)
         model, name, _ = refit_style(c, model)
         return walker_reference(model, name, c, clip_share)
     if kind == "clip":
-        return ClipReference(_gait_clip(clip))
+        return ClipReference(_walker_clip(clip))
     raise GaitReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")

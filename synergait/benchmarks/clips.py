@@ -4,7 +4,8 @@ Each file (DeepMimic JSON ``.txt`` or BVH) is refitted into the shipped model's 
 CPG style exactly as ``synergait play --physics --clip PATH`` does (controllers/cpg_reference.py
 ``walker_reference``: cycle clamped to ``REFIT_PERIOD_S``, hinge-space blend with the shipped walk, start
 after the right foot's strike) for ``--seconds`` (30). Keys: ``runs`` (list of {"clip", "fell",
-"fall_time_s", "path_speed_mps", "clip_speed_mps", "clip_period_s", "period_s", "home_weight"}), ``falls``.
+"fall_time_s", "path_speed_mps", "clip_speed_mps", "reference_speed_mps" (the refitted blend's path speed,
+which speed commands scale from), "clip_period_s", "period_s", "home_weight"}), ``falls``.
 """
 
 from __future__ import annotations
