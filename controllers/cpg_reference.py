@@ -389,41 +389,37 @@ def refit_home_weight(clip_period_s: float, period_s: float) -> float:
 
 def clip_file_reference(path, mapping=None, cycle=None, retarget: str = "feet", clip_share: float | None = None) -> CPGReference:
     """The walker's CPG reference for a looping clip file as ``synergait play --physics --clip PATH``
-    builds it: a BVH gait through :func:`synergait.learning.clips.resolve_clip` (``mapping``, ``cycle``,
-    ``retarget`` as the CLI's options), any other file through :func:`make_reference`."""
-    if not str(path).lower().endswith(".bvh"):
-        return make_reference("cpg", str(path), clip_share=clip_share)
-    from synergait.learning.clips import resolve_clip
-
-    clip = resolve_clip(path, mapping=mapping, cycle=cycle, gait=True, retarget=retarget)
-    model, name, _ = refit_style(clip)
-    return walker_reference(model, name, clip, clip_share)
+    builds it (``mapping``, ``cycle``, ``retarget`` as the CLI's options for a BVH file): :func:`make_reference`."""
+    return make_reference("cpg", str(path), clip_share=clip_share, mapping=mapping, cycle=cycle, retarget=retarget)
 
 
-def _walker_clip(clip: str) -> mocap.Clip:
-    """A shipped clip or a clip file; a BVH file as ``play --physics --clip FILE.bvh`` reads it by default
-    (its best gait loop, legs retargeted so the feet touch where the performer's do)."""
+def _walker_clip(clip: str, mapping=None, cycle: str | None = None, retarget: str = "feet") -> mocap.Clip:
+    """A shipped clip or a clip file; a BVH file as ``play --physics --clip FILE.bvh`` reads it (``mapping``,
+    ``cycle``, ``retarget`` as its options: by default the best gait loop, legs retargeted so the feet touch
+    where the performer's do)."""
     if not str(clip).lower().endswith(".bvh"):
         return mocap.load_clip(clip)
     from synergait.learning.clips import resolve_clip
 
-    return resolve_clip(clip, gait=True, retarget="feet")
+    return resolve_clip(clip, mapping=mapping, cycle=cycle, gait=True, retarget=retarget)
 
 
-def make_reference(kind: str, clip: str = "walk", clip_share: float | None = None) -> GaitReference:
+def make_reference(kind: str, clip: str = "walk", clip_share: float | None = None, *, mapping=None,
+                   cycle: str | None = None, retarget: str = "feet") -> GaitReference:
     """The physics walker's gait reference by kind: ``"clip"`` (the clip's phase-indexed spline; a
     shipped name or a file) or ``"cpg"`` (the live synergy CPG in that clip's style; a looping clip
     file (DeepMimic or BVH, :func:`_walker_clip`) that is not a style of the shipped model is refitted into
     its sources first, and walked as a CPG style with the clip's cadence (clamped to ``REFIT_PERIOD_S``)
     and turn rate, :func:`walker_reference`; commanded at the speed of its blend with the home style,
-    ``CPGReference.speed_mps``)."""
+    ``CPGReference.speed_mps``). ``mapping``, ``cycle``, ``retarget``: how a BVH file is read
+    (:func:`_walker_clip`)."""
     if kind == "cpg":
         model = load_default_model()
         if clip in model.styles and model.styles[clip].periodic:
             return CPGReference(model=model, style=clip)
-        c = _walker_clip(clip)
+        c = _walker_clip(clip, mapping, cycle, retarget)
         model, name, _ = refit_style(c, model)
         return walker_reference(model, name, c, clip_share)
     if kind == "clip":
-        return ClipReference(_walker_clip(clip))
+        return ClipReference(_walker_clip(clip, mapping, cycle, retarget))
     raise GaitReferenceError(f"reference kind {kind!r}: expected 'clip' or 'cpg'")

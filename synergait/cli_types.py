@@ -386,6 +386,34 @@ def cycle_spec() -> ArgType:
     return _named(parse, "cycle")
 
 
+def add_bvh_clip_options(p: argparse.ArgumentParser) -> None:
+    """``--mapping``, ``--cycle`` and ``--retarget``: how a BVH ``--clip`` is read (the commands that walk a
+    clip file; :func:`bvh_clip_options` collects them, :func:`check_bvh_clip_options` refuses them for others)."""
+    p.add_argument("--mapping", type=input_file("mapping file", text=True), default=None, metavar="FILE.toml",
+                   help="joint mapping for BVH rigs that are not recognised (default: detect the rig)")
+    p.add_argument("--cycle", type=cycle_spec(), default=None, metavar="SPEC",
+                   help="which part of a BVH clip is the gait: auto (default for gaits), auto:N, START:END "
+                        "(frames or seconds, 1.2s:2.3s), none")
+    p.add_argument("--retarget", choices=("feet", "angles"), default="feet",
+                   help="BVH clips: legs solved from where the feet touch the ground (feet, default) or every "
+                        "joint's rotation copied (angles)")
+
+
+def bvh_clip_options(args: argparse.Namespace) -> dict:
+    """The BVH reading options of :func:`add_bvh_clip_options` as keyword arguments."""
+    return {"mapping": args.mapping, "cycle": args.cycle, "retarget": args.retarget}
+
+
+def check_bvh_clip_options(args: argparse.Namespace, clip_option: str = "clip") -> None:
+    """UsageError if ``--mapping`` or ``--cycle`` is given while ``--clip`` is not a BVH file."""
+    clip = getattr(args, clip_option, None)
+    if clip is not None and str(clip).lower().endswith(".bvh"):
+        return
+    for name in ("mapping", "cycle"):
+        if getattr(args, name, None) is not None:
+            raise UsageError(f"{_opt(name)} is for a BVH {_opt(clip_option)} (got {_opt(clip_option)} {clip})")
+
+
 def retype(parser: argparse.ArgumentParser, **types: ArgType) -> None:
     """Give existing options of ``parser`` a type (``retype(p, evals=integer(1))`` for ``--evals``):
     for options that a library module adds to the parser without the CLI's types."""

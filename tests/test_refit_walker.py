@@ -210,3 +210,19 @@ def test_a_refitted_jog_takes_a_speed_command(start, capsys):
                      "--json"]) == 0
     m = json.loads(capsys.readouterr().out)
     assert not m["fell"] and m["path_speed_mps"] > 0.8
+
+
+@pytest.mark.parametrize("bench", ["stop", "turn", "stop_go", "speed", "push"])
+def test_benches_read_a_bvh_clip_with_the_play_options(bench, tmp_path, capsys):
+    """Every bench that walks a ``--clip`` takes ``play``'s BVH options (``--mapping``, ``--cycle``,
+    ``--retarget``): a mapping file reaches the BVH reader (its error names the file's bad key), and the
+    options without a BVH clip are refused."""
+    from synergait import cli
+
+    bad = tmp_path / "rig.toml"
+    bad.write_text('[mapping]\nchset = "Chest"\n')
+    assert cli.main(["bench", bench, "--clip", str(DATA / "bvh" / "bandai_walk_normal_001.bvh"),
+                     "--mapping", str(bad)]) == 1
+    assert "key 'chset' is not one of our joints" in capsys.readouterr().err
+    assert cli.main(["bench", bench, "--cycle", "auto:2"]) == 2
+    assert "--cycle is for a BVH --clip (got --clip walk)" in capsys.readouterr().err

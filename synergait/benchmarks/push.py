@@ -24,6 +24,7 @@ HELP = "largest recovered pelvis impulse (0.2 s push) per direction"
 
 def add_arguments(p) -> None:
     p.add_argument("--clip", type=ct.clip(), default="walk")
+    ct.add_bvh_clip_options(p)
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait targets: the live synergy CPG (default) or the clip spline")
     p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None, help="balance gains JSON (default: shipped)")
@@ -38,7 +39,9 @@ def add_arguments(p) -> None:
 
 
 def check_args(args) -> None:
-    """A bad gains file is reported before any rollout (GainsFileError names the file and key)."""
+    """A bad gains file is reported before any rollout (GainsFileError names the file and key); --mapping /
+    --cycle need a BVH --clip."""
+    ct.check_bvh_clip_options(args)
     if args.gains:
         from synergait.controllers.balance import read_gains_file
 
@@ -88,14 +91,18 @@ class Probe:
     max_impulse: float
     iterations: int
     start: str = "walking"
+    bvh_options: tuple = ()  # (name, value) pairs of make_reference's BVH reading options
+
+    def reference_key(self) -> tuple:
+        return self.reference, self.clip, self.bvh_options
 
     def __call__(self, params, seed=None):
         from synergait.controllers.balance import BalanceGains
         from synergait.controllers.cpg_reference import make_reference
 
-        key = (self.reference, self.clip)
+        key = self.reference_key()
         if key not in _REFS:
-            _REFS[key] = make_reference(self.reference, self.clip)
+            _REFS[key] = make_reference(self.reference, self.clip, **dict(self.bvh_options))
         gains = BalanceGains.from_dict(self.gains)
         name = params["direction"]
         if name is None:
@@ -111,10 +118,13 @@ _REFS: dict = {}  # per process (each Ray worker keeps its own)
 
 def run(args) -> dict:
     from synergait.controllers.balance import load_gains
+    from synergait.controllers.cpg_reference import make_reference
 
     start = "standing" if getattr(args, "standing", False) else "walking"
     probe = Probe(args.clip, args.reference, load_gains(args.gains).to_dict(), args.before, args.after,
-                  args.max_impulse, args.iterations, start)
+                  args.max_impulse, args.iterations, start, tuple(ct.bvh_clip_options(args).items()))
+    # built here first: a clip the walker cannot use is one clear error before any worker starts
+    _REFS[probe.reference_key()] = make_reference(args.reference, args.clip, **ct.bvh_clip_options(args))
     tasks = [sweeps.Task("unpushed", {"direction": None}, 0)] + \
         [sweeps.Task(name, {"direction": name}, 0) for name in args.directions]
     rows, info = sweeps.run_tasks(probe, tasks, args, desc="push")

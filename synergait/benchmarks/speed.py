@@ -21,6 +21,7 @@ def add_arguments(p) -> None:
     from synergait import cli_types as ct
 
     p.add_argument("--clip", type=ct.clip(), default="walk", help="starting style (a model style or a looping clip file)")
+    ct.add_bvh_clip_options(p)
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg")
     p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
                    help="balance gains JSON (default: shipped)")
@@ -30,9 +31,12 @@ def add_arguments(p) -> None:
 
 
 def check_args(args) -> None:
-    """The window lies inside the run; a bad gains file is reported before any rollout."""
+    """The window lies inside the run; a bad gains file is reported before any rollout; --mapping / --cycle
+    need a BVH --clip."""
+    from synergait import cli_types as ct
     from synergait.errors import UsageError
 
+    ct.check_bvh_clip_options(args)
     if args.window > args.seconds:
         raise UsageError(f"--window {args.window} s is longer than --seconds {args.seconds} s")
     if args.gains:
@@ -49,11 +53,12 @@ def path_speed(pelvis: np.ndarray, dt: float, window: float) -> float:
 
 
 def run(args) -> dict:
+    from synergait import cli_types as ct
     from synergait.controllers.balance import load_gains
     from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import PhysicsWalker
 
-    ref = make_reference(args.reference, args.clip)
+    ref = make_reference(args.reference, args.clip, **ct.bvh_clip_options(args))
     gains = load_gains(args.gains)
     out = {"clip": args.clip, "reference": args.reference, "reference_speed_mps": float(ref.speed_mps),
            "seconds": args.seconds, "window_s": args.window, "ratios": {}}

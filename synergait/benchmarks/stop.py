@@ -33,6 +33,7 @@ REQUIRED = {"stop_time_s": 3.0, "standing_drift_m": 0.05, "restart_distance_m": 
 
 def add_arguments(p) -> None:
     p.add_argument("--clip", type=ct.clip(), default="walk", help="walking style (a model style or a looping clip file)")
+    ct.add_bvh_clip_options(p)
     p.add_argument("--reference", choices=("clip", "cpg"), default="cpg",
                    help="gait targets: the live synergy CPG (default) or the clip spline")
     p.add_argument("--gains", type=ct.input_file("balance gains file", text=True), default=None,
@@ -48,8 +49,11 @@ def add_arguments(p) -> None:
 
 
 def check_args(args) -> None:
-    """A bad gains file is reported before any rollout; --fps / --size need --video."""
+    """A bad gains file is reported before any rollout; --fps / --size need --video; --mapping / --cycle a BVH
+    --clip."""
     from synergait.errors import UsageError
+
+    ct.check_bvh_clip_options(args)
 
     if args.video is None and (args.fps != 30 or args.size != "480x360"):
         raise UsageError("--fps / --size need --video")
@@ -117,7 +121,7 @@ def run(args) -> dict:
     from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import PhysicsWalker
 
-    ref, gains = make_reference(args.reference, args.clip), load_gains(args.gains)
+    ref, gains = make_reference(args.reference, args.clip, **ct.bvh_clip_options(args)), load_gains(args.gains)
     if args.stop_at:
         t0 = time.perf_counter()
         walkers = []

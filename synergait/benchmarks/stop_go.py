@@ -37,6 +37,7 @@ def add_arguments(p) -> None:
     p.add_argument("--heading-change", type=ct.real(0.0, 90.0), default=29.0,
                    help="largest heading change at a go command [deg] (default %(default)s)")
     p.add_argument("--clip", type=ct.clip(), default="walk", help="walking style (a model style or a looping clip file)")
+    ct.add_bvh_clip_options(p)
     p.add_argument("--walker", choices=("shipped", "crowd"), default="shipped",
                    help="the shipped walker or the physics crowd's walker configuration")
     p.add_argument("--styles", type=ct.assignment(), nargs="+", default=None, metavar="STYLE=W",
@@ -65,6 +66,8 @@ def _style_weights(pairs) -> dict:
 def check_args(args) -> None:
     from synergait.errors import UsageError
 
+    ct.check_bvh_clip_options(args)
+
     if args.video is None and (args.fps != 30 or args.size != "480x360"):
         raise UsageError("--fps / --size need --video")
     if args.video and args.schedules != 1:
@@ -85,7 +88,7 @@ def make_walker(args):
     if args.walker == "shipped":
         from synergait.controllers.balance import load_gains
 
-        return PhysicsWalker(make_reference("cpg", args.clip), load_gains(), seed=0)
+        return PhysicsWalker(make_reference("cpg", args.clip, **ct.bvh_clip_options(args)), load_gains(), seed=0)
     from synergait.controllers.cpg import CPGError
     from synergait.controllers.crowd_physics import PhysicsLimits, crowd_gains, crowd_walker_config
     from synergait.errors import UsageError

@@ -30,10 +30,16 @@ def add_arguments(p) -> None:
     p.add_argument("--turns", type=ct.real(-180.0, 180.0), nargs="+", default=[45.0, -45.0, 90.0, -90.0, 180.0],
                    metavar="DEG", help="heading changes [deg], left > 0 (default %(default)s)")
     p.add_argument("--clip", type=ct.clip(), default="walk", help="walking style (a model style or a looping clip file)")
+    ct.add_bvh_clip_options(p)
     p.add_argument("--settle", type=ct.seconds(0.0), default=1.0, help="standing time before the heading command [s]")
     p.add_argument("--turn-time", type=ct.seconds(1.0), default=30.0, help="time to turn before the walk command [s]")
     p.add_argument("--walk", type=ct.seconds(1.0), default=6.0, help="walking time after the turn [s]")
     p.add_argument("--tolerance", type=ct.real(0.5, 90.0), default=10.0, help="yaw error that counts as turned [deg]")
+
+
+def check_args(args) -> None:
+    """--mapping / --cycle need a BVH --clip."""
+    ct.check_bvh_clip_options(args)
 
 
 def _angle_deg(a: float) -> float:
@@ -87,7 +93,7 @@ def run(args) -> dict:
     from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import PhysicsWalker
 
-    ref, gains = make_reference("cpg", args.clip), load_gains()
+    ref, gains = make_reference("cpg", args.clip, **ct.bvh_clip_options(args)), load_gains()
     rows, sim = [], 0.0
     t0 = time.perf_counter()
     for deg in args.turns:

@@ -32,14 +32,7 @@ def register(sub) -> None:
     p.add_argument("--clip", type=ct.clip(), default=None,
                    help="looping clip for the gait reference (default walk): a style of the model or a looping clip "
                         "file (DeepMimic JSON, BVH), refitted into the model's sources as a new CPG style")
-    p.add_argument("--mapping", type=ct.input_file("mapping file", text=True), default=None, metavar="FILE.toml",
-                   help="joint mapping for BVH rigs that are not recognised (default: detect the rig)")
-    p.add_argument("--cycle", type=ct.cycle_spec(), default=None, metavar="SPEC",
-                   help="which part of a BVH clip is the gait: auto (default for gaits), auto:N, START:END "
-                        "(frames or seconds, 1.2s:2.3s), none")
-    p.add_argument("--retarget", choices=("feet", "angles"), default="feet",
-                   help="BVH clips: legs solved from where the feet touch the ground (feet, default) or every "
-                        "joint's rotation copied (angles)")
+    ct.add_bvh_clip_options(p)
     p.add_argument("--bvh", type=ct.output_file(".bvh"), default=None, metavar="OUT.bvh",
                    help="write the generated motion as BVH on our skeleton (one file per character)")
     p.add_argument("--reference", choices=("clip", "cpg", "pattern"), default=None,
