@@ -5,7 +5,6 @@ clip and a BVH walk stay up and move."""
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -24,10 +23,7 @@ SECONDS = 12.0
 
 
 def _bvh_reference(path):
-    from synergait.commands import play
-
-    args = argparse.Namespace(clip=str(path), mapping=None, cycle=None, retarget="feet", reference=None)
-    return play._file_reference(args)
+    return make_reference("cpg", str(path))
 
 
 @pytest.fixture(scope="module")

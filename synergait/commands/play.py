@@ -129,6 +129,7 @@ def _fill_defaults(args) -> None:
 
 
 def _walker(args):
+    from synergait import cli_types as ct
     from synergait.controllers.balance import load_gains
     from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import PhysicsWalker
@@ -136,9 +137,8 @@ def _walker(args):
     if args.reference == "pattern":
         raise SystemExit("synergait: error: --reference pattern is for --robot servo_biped")
     share = getattr(args, "clip_share", None)
-    ref = _file_reference(args) if _is_bvh(args.clip) else (
-        make_reference("cpg", args.clip, clip_share=share) if (args.reference or "cpg") == "cpg"
-        else make_reference(args.reference, args.clip))
+    kind = args.reference or "cpg"
+    ref = make_reference(kind, args.clip, clip_share=share if kind == "cpg" else None, **ct.bvh_clip_options(args))
     if share is not None and not _refitted(ref):
         from synergait.errors import UsageError
 
@@ -177,17 +177,6 @@ def _bvh_style(args):
     clip = _gait_clip(args)
     model, name, _, _ = with_style(load_default_model(), clip)
     return model, name, clip
-
-
-def _file_reference(args):
-    """The walker's reference for a BVH gait: its spline (--reference clip) or the CPG in its refitted style."""
-    from synergait.controllers.cpg_reference import walker_reference
-    from synergait.controllers.reference import ClipReference
-
-    if (args.reference or "cpg") == "clip":
-        return ClipReference(_gait_clip(args))
-    model, name, clip = _bvh_style(args)
-    return walker_reference(model, name, clip, getattr(args, "clip_share", None))
 
 
 def _export(args, frames, dt) -> list[str]:
