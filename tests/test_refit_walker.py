@@ -178,16 +178,17 @@ def test_a_refitted_style_is_commanded_at_the_speed_its_blend_carries(zombie):
     assert clip.loops
 
 
-@pytest.mark.parametrize("name", ["bandai_walk_normal_001.bvh", "mixamo_beta_walking.bvh"])
-def test_bench_stop_takes_a_bvh_clip_and_stands_still(name, capsys):
-    """``bench stop --clip FILE.bvh`` refits the file as ``play --physics`` does (it was an error), stops
+@pytest.mark.parametrize("name", ["bvh/bandai_walk_normal_001.bvh", "bvh/mixamo_beta_walking.bvh", "clips/jog.txt"])
+def test_bench_stop_takes_an_outside_clip_and_stands_still(name, capsys):
+    """``bench stop --clip FILE`` refits the file as ``play --physics`` does (a BVH file was an error), stops
     within the bounds, stands still (the Bandai walk swayed 0.135 m) and walks off again (the Mixamo walk fell
-    4.5 s after its restart)."""
+    4.5 s after its restart); the jog's stop brakes from the speed it walks (braking from its clip's 2.8 m/s
+    it fell in its stop)."""
     import json
 
     from synergait import cli
 
-    assert cli.main(["bench", "stop", "--clip", str(DATA / "bvh" / name), "--json"]) == 0
+    assert cli.main(["bench", "stop", "--clip", str(DATA / name), "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["passed"], r
     assert r["standing_drift_m"] <= 0.05 and r["restart_distance_m"] >= 5.0
