@@ -411,7 +411,8 @@ def check_bvh_clip_options(args: argparse.Namespace, clip_option: str = "clip") 
         return
     for name in ("mapping", "cycle"):
         if getattr(args, name, None) is not None:
-            raise UsageError(f"{_opt(name)} is for a BVH {_opt(clip_option)} (got {_opt(clip_option)} {clip})")
+            shown = clip if clip is not None else "walk, the default"
+            raise UsageError(f"{_opt(name)} is for a BVH {_opt(clip_option)} (got {_opt(clip_option)} {shown})")
 
 
 def retype(parser: argparse.ArgumentParser, **types: ArgType) -> None:

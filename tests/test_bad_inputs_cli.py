@@ -96,6 +96,8 @@ USAGE_CASES = [
     (["bench", "tune_scaling", "--sigma", "0"], "argument --sigma: must be a finite number in (0, 10], got '0'"),
     (["bench", "push", "--workers", "x"], "argument --workers: must be an integer"),
     (["bench", "morph", "--styles", "walk", "punch"], "argument --styles: invalid choice: 'punch'"),
+    (["play", "--physics", "--cycle", "auto", "--seconds", "1"],
+     "--cycle is for a BVH --clip (got --clip walk, the default)"),
     (["bench", "convergence", "--out", "no/such/dir/c.jsonl"], "argument --out: cannot write"),
     (["bench", "controller", "--characters", "0"], "argument --characters: must be an integer in [1, 100000], got '0'"),
     (["bench", "controller", "--characters", "10", "-3"], "argument --characters: must be an integer"),

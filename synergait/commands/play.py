@@ -83,11 +83,11 @@ _DEFAULTS = {"start": "walking", "clip": "walk", "robot": "humanoid", "init_nois
 def check_args(args) -> None:
     """Refuse options that exclude each other or that the chosen mode would ignore; then fill the
     defaults of the options left out (UsageError names the options)."""
-    from synergait.cli_types import refuse_together
+    from synergait import cli_types as ct
     from synergait.errors import UsageError
 
-    refuse_together(args, "viewer", "video")
-    refuse_together(args, "physics", "kinematic")
+    ct.refuse_together(args, "viewer", "video")
+    ct.refuse_together(args, "physics", "kinematic")
     biped = args.robot == "servo_biped"
     mode = ("servo biped physics" if biped else "physics") if args.physics else (
         "--kinematic" if args.kinematic else "clip playback")
@@ -103,6 +103,7 @@ def check_args(args) -> None:
                  "start", "clip_share", "speed_ratio"):
         if getattr(args, name) is not None and name not in used:
             raise UsageError(f"--{name.replace('_', '-')} has no effect in {mode} mode")
+    ct.check_bvh_clip_options(args)
     if args.reference == "pattern" and not biped:
         raise UsageError("--reference pattern is for --robot servo_biped")
     if args.reference == "clip" and biped:
