@@ -387,12 +387,6 @@ def refit_home_weight(clip_period_s: float, period_s: float) -> float:
     return 1.0 - (1.0 - REFIT_HOME_WEIGHT) * min(f, 1.0 / f)
 
 
-def clip_file_reference(path, mapping=None, cycle=None, retarget: str = "feet", clip_share: float | None = None) -> CPGReference:
-    """The walker's CPG reference for a looping clip file as ``synergait play --physics --clip PATH``
-    builds it (``mapping``, ``cycle``, ``retarget`` as the CLI's options for a BVH file): :func:`make_reference`."""
-    return make_reference("cpg", str(path), clip_share=clip_share, mapping=mapping, cycle=cycle, retarget=retarget)
-
-
 def _walker_clip(clip: str, mapping=None, cycle: str | None = None, retarget: str = "feet") -> mocap.Clip:
     """A shipped clip or a clip file; a BVH file as ``play --physics --clip FILE.bvh`` reads it (``mapping``,
     ``cycle``, ``retarget`` as its options: by default the best gait loop, legs retargeted so the feet touch

@@ -25,13 +25,13 @@ def add_arguments(p) -> None:
 
 def run(args) -> dict:
     from synergait.controllers.balance import load_gains
-    from synergait.controllers.cpg_reference import clip_file_reference
+    from synergait.controllers.cpg_reference import make_reference
     from synergait.controllers.physics import PhysicsWalker
 
     gains = load_gains(args.gains)
     runs = []
     for path in args.clips:
-        ref = clip_file_reference(path)
+        ref = make_reference("cpg", str(path))
         m = PhysicsWalker(ref, gains, seed=0).run(args.seconds).metrics
         runs.append({"clip": str(path), "fell": m["fell"], "fall_time_s": m["fall_time_s"],
                      "path_speed_mps": m["path_speed_mps"],

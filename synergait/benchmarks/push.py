@@ -121,10 +121,11 @@ def run(args) -> dict:
     from synergait.controllers.cpg_reference import make_reference
 
     start = "standing" if getattr(args, "standing", False) else "walking"
+    bvh = ct.bvh_clip_options(args)
     probe = Probe(args.clip, args.reference, load_gains(args.gains).to_dict(), args.before, args.after,
-                  args.max_impulse, args.iterations, start, tuple(ct.bvh_clip_options(args).items()))
+                  args.max_impulse, args.iterations, start, tuple(bvh.items()))
     # built here first: a clip the walker cannot use is one clear error before any worker starts
-    _REFS[probe.reference_key()] = make_reference(args.reference, args.clip, **ct.bvh_clip_options(args))
+    _REFS[probe.reference_key()] = make_reference(args.reference, args.clip, **bvh)
     tasks = [sweeps.Task("unpushed", {"direction": None}, 0)] + \
         [sweeps.Task(name, {"direction": name}, 0) for name in args.directions]
     rows, info = sweeps.run_tasks(probe, tasks, args, desc="push")
