@@ -7,7 +7,8 @@ move only through their actuators: nothing is applied to any free joint, nothing
 the scene has no equality constraints. The characters' bodies collide with each other (MuJoCo
 contacts filtered by contype / conaffinity codes, :mod:`synergait.mjcf.scene`; never within one
 character); the metrics say so (``body_contact``) and report the touches (``body_contacts``: pairs
-that touched, time in contact, deepest penetration, sampled every navigation tick). The navigation
+that touched, time in contact, deepest penetration, sampled every navigation tick) and what each fall
+followed (``fall_causes``: a touch by a character still up, a fallen body walked into, or no touch). The navigation
 still keeps the characters apart and the metrics count body-radius overlaps (``collisions``).
 A scenario's columns stand in the scene as cylinders (videos and the viewer show them); with
 ``PhysicsLimits.column_bodies`` (``crowd --column-bodies``) the characters collide with them and
@@ -242,6 +243,11 @@ class PhysicsLimits:
         if r is not None and not 0.0 <= r <= 1.0:
             raise PhysicsLimitsError(f"PhysicsLimits.stance_ankle_roll_free = {r!r}: expected a number in [0, 1]")
 
+
+#: [s] a fall counts as caused by a touch when the character touched another within this before it fell:
+#: in emotion_groups the falls came 1-2.5 s after the first touch (a walker that a body pushes off its gait
+#: takes a step or two to go down), and touches longer before were walked off
+FALL_TOUCH_WINDOW_S = 2.5
 
 #: PhysicsLimits fields that must not be negative (checked on construction)
 NON_NEGATIVE_LIMITS = frozenset({"hold_s", "max_turn_rate", "heading_lowpass_cycles", "turn_blend_rad", "turn_blend_max",
@@ -492,6 +498,7 @@ class PhysicsCrowd:
         self._yaw_stop = self.yaw0.copy()  # heading held while stopped [rad]
         self._go_time = np.full(n, -np.inf)  # when each character last set off from a stop [s]
         self._touch = {"ticks": 0, "pairs": set(), "min_dist": np.inf, "checks": 0}
+        self._touch_log = []  # (t, (k, 2) character pairs touching, (k, 2) fell flags of each) at every touch check
         self.start = start
         self.v_ref = float(self.ref.speed_mps)
         self.nav = PhysicsNav(cfg, start, self.yaw0, limits.nav_every * self.walker.dt, limits, columns=columns,
@@ -746,6 +753,7 @@ class PhysicsCrowd:
         if len(pairs):
             t["ticks"] += 1
             t["pairs"].update(map(tuple, pairs.tolist()))
+            self._touch_log.append((self.walker.t, pairs, self.walker.fell[pairs]))
             t["min_dist"] = min(t["min_dist"], float(dist.min()))
             t.setdefault("first_s", self.walker.t)
             touching[pairs.ravel()] = True
@@ -840,6 +848,7 @@ class PhysicsCrowd:
             "fallen": int(fell.sum()),
             "fell": [bool(f) for f in fell],
             "fall_time_s": [None if not f else float(t) for f, t in zip(fell, w.fall_time)],
+            "fall_causes": self._fall_causes(),
             "distance_m": float(dist.mean()),
             "distance_min_m": float(dist.min()),
             "realtime_factor": float(w.t / max(wall, 1e-9)),
@@ -885,6 +894,30 @@ class PhysicsCrowd:
                 "characters_touching_columns": len(t.get("column_characters", ())),
                 "column_contact_time_s": float(t.get("column_ticks", 0) * self.nav.dt),
                 "first_column_contact_s": t.get("first_column_s")}
+
+    def _fall_causes(self) -> list[dict]:
+        """Per fallen character (by fall time): what touched it in the :data:`FALL_TOUCH_WINDOW_S` before
+        its fall, from the contacts checked every navigation tick. ``cause``: ``"touch"`` (a character still
+        standing touched it: ``touched_by``), ``"fallen_body"`` (it walked into characters already down
+        only: ``fallen_bodies``), ``"no_touch"`` (nothing touched it: its own gait under the crowd's
+        commands), or ``None`` without body contact (nothing was checked)."""
+        w = self.walker
+        out = []
+        for c in np.flatnonzero(w.fell)[np.argsort(w.fall_time[w.fell])]:
+            tf = float(w.fall_time[c])
+            up, down = set(), set()
+            for t, pairs, fell in self._touch_log:
+                if not tf - FALL_TOUCH_WINDOW_S <= t <= tf:
+                    continue
+                for (a, b), (fa, fb) in zip(pairs.tolist(), fell.tolist()):
+                    if c not in (a, b) or (fa if a == c else fb):  # not c, or c already down
+                        continue
+                    other, other_down = (b, fb) if a == c else (a, fa)
+                    (down if other_down else up).add(int(other))
+            cause = None if not self.body_contact else "touch" if up else "fallen_body" if down else "no_touch"
+            out.append({"character": int(c), "time_s": tf, "cause": cause, "touched_by": sorted(up),
+                        "fallen_bodies": sorted(down - up)})
+        return out
 
     def _stopped_time(self, T) -> float:
         """Mean time per character commanded speed 0 [s]."""

@@ -210,6 +210,28 @@ def test_small_physics_folk_dance_stays_up_and_reports():
     assert m["body_contact"] is True and m["body_contacts"]["pairs_touched"] == 0
     assert m["body_contacts"]["first_contact_s"] is None and tr["touching"].shape == (300, 4)
     assert not tr["touching"].any()
+    assert m["fall_causes"] == []  # nobody fell
+
+
+def test_fall_causes_tell_touches_fallen_bodies_and_own_falls_apart():
+    """Each fall's cause from the contacts logged before it: a standing character's touch within the window,
+    only characters already down, or nothing (a touch longer ago than the window does not count)."""
+    from types import SimpleNamespace
+
+    win = cp.FALL_TOUCH_WINDOW_S
+    fell = np.array([True, True, True, False, True])
+    fall_time = np.array([10.0, 11.0, 20.0, np.inf, 30.0])
+    log = [(9.0, np.array([[0, 3]]), np.array([[False, False]])),  # 3 (standing) touches 0 a second before its fall
+           (10.5, np.array([[0, 1]]), np.array([[True, False]])),  # 1 walks into 0, already down
+           (20.0 - win - 0.5, np.array([[2, 3]]), np.array([[False, False]])),  # before 2's window
+           (30.2, np.array([[3, 4]]), np.array([[False, True]]))]  # 4 already down when touched
+    crowd = SimpleNamespace(walker=SimpleNamespace(fell=fell, fall_time=fall_time), _touch_log=log, body_contact=True)
+    causes = cp.PhysicsCrowd._fall_causes(crowd)
+    assert [f["character"] for f in causes] == [0, 1, 2, 4]  # by fall time
+    assert [f["cause"] for f in causes] == ["touch", "fallen_body", "no_touch", "no_touch"]
+    assert causes[0]["touched_by"] == [3] and causes[1]["fallen_bodies"] == [0] and causes[1]["touched_by"] == []
+    crowd.body_contact = False  # nothing was checked: no cause claimed
+    assert all(f["cause"] is None for f in cp.PhysicsCrowd._fall_causes(crowd))
 
 
 def test_small_physics_lockstep_is_certified_and_stays_up():

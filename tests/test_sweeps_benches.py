@@ -82,3 +82,6 @@ def test_crowd_seeds_on_ray_equal_one_process(ray_up, capsys, tmp_path):
     r = rows(tmp_path / "l.jsonl")
     assert r[0]["metrics"]["fell"] != [] and r[0]["seed"] == 0 and r[1]["seed"] == 1
     assert r[0]["metrics"]["order_parameter_initial"] != r[1]["metrics"]["order_parameter_initial"]  # seeds differ
+    fallen = sum(v["fallen"] for v in local["per_seed"].values())
+    assert sum(local["fall_causes"].values()) == fallen  # every fall has one cause
+    assert all(sum(v["fall_causes"].values()) == v["fallen"] for v in local["per_seed"].values())

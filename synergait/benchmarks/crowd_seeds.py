@@ -10,7 +10,8 @@ many runs kept everybody up, the mean and worst standing fraction, and the issue
 ``fallen_max``, ``collisions_max`` (body-radius overlaps), ``column_collisions_max`` (scenarios
 with columns, else None), ``min_separation_m`` (smallest over the seeds), ``body_contact_all``
 (every run had contacts between the characters' bodies), ``body_pairs_touched_max``,
-``realtime_factor_min`` (worst seed; run ``--workers 0`` for timings that are not shared with
+``fall_causes`` (how many falls over the seeds came after a touch by a standing character, after
+walking into a fallen one, or without any touch; per seed too), ``realtime_factor_min`` (worst seed; run ``--workers 0`` for timings that are not shared with
 other seeds' runs on the same cores) and ``passed`` (all four: fallen 0, collisions 0, body contact,
 real-time factor >= 1); ``per_seed`` holds each seed's figures. ``--stop`` sets the physics limit
 ``PhysicsLimits.stop`` (``auto``: speed 0 where the kinematic characters wait when the walker can stand;
@@ -33,6 +34,8 @@ from synergait import cli_types as ct
 
 NAME = "crowd_seeds"
 HELP = "a physics crowd scenario over several start seeds (one Ray task per seed): who stays standing"
+#: the causes run_crowd gives a fall (``fall_causes``), counted per seed and over the seeds
+FALL_CAUSES = ("touch", "fallen_body", "no_touch")
 TIMING_KEYS = ("wall_s", "realtime_factor", "cpu_realtime_factor", "controller_share", "navigation_share")
 
 
@@ -113,6 +116,7 @@ def run(args) -> dict:
                             "column_collisions": m.get("column_collisions"), "body_contact": m.get("body_contact"),
                             "body_pairs_touched": (m.get("body_contacts") or {}).get("pairs_touched"),
                             "characters_touching_columns": (m.get("body_contacts") or {}).get("characters_touching_columns"),
+                            "fall_causes": _cause_counts(m.get("fall_causes") or []),
                             "realtime_factor": timing.get("realtime_factor"),
                             "cpu_realtime_factor": timing.get("cpu_realtime_factor"),
                             "controller_share": timing.get("controller_share"), "wall_s": r["wall_s"]}
@@ -133,6 +137,7 @@ def run(args) -> dict:
            "min_separation_m": worst("min_separation_m", min),
            "body_contact_all": bool(all(p["body_contact"] for p in P)),
            "body_pairs_touched_max": worst("body_pairs_touched", max),
+           "fall_causes": {k: sum(p["fall_causes"].get(k, 0) for p in P) for k in FALL_CAUSES},
            "realtime_factor_min": worst("realtime_factor", min),
            "cpu_realtime_factor_min": worst("cpu_realtime_factor", min),
            "per_seed": per_seed, "sweep": info}
@@ -140,6 +145,12 @@ def run(args) -> dict:
     out["passed"] = bool(out["fallen_max"] == 0 and not out["collisions_max"] and not out["column_collisions_max"]
                          and out["body_contact_all"] and rtf is not None and rtf >= 1.0)
     return out
+
+
+def _cause_counts(causes: list[dict]) -> dict:
+    """How many of a run's falls (``fall_causes`` of :func:`~synergait.controllers.crowd_physics.run_crowd`)
+    had each cause."""
+    return {k: sum(1 for f in causes if f["cause"] == k) for k in FALL_CAUSES}
 
 
 def format_text(r: dict) -> str:
@@ -150,4 +161,7 @@ def format_text(r: dict) -> str:
         lines.append(f"  seed {s:>4}: standing {v['standing_fraction']:.2f} ({v['fallen']} fell), "
                      f"distance {v['distance_m']:.2f} m, {v['collisions']} overlaps, body contact "
                      f"{v['body_contact']}, real-time factor {v['realtime_factor'] or 0:.2f}, {v['wall_s']:.1f} s")
+    c = r.get("fall_causes") or {}
+    if any(c.values()):
+        lines.append("  falls: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in c.items()))
     return "\n".join(lines)

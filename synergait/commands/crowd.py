@@ -9,7 +9,8 @@ navigation (:func:`synergait.controllers.crowd_physics.run_crowd`; kinds ``folk_
 "line"), ``lockstep``, ``emotion_groups``, ``soldiers`` and ``following``; ``pca_vs_sources`` and the
 folk dance's return route are kinematic only). Every JSON reports ``"model": {"method", "sources",
 "file"}``. Physics mode prints progress on stderr; its metrics add per-character falls,
-``all_standing``, the real-time factor and the physics-mode command limits.
+``all_standing``, ``fall_causes`` (for each fall: touched by a standing character, walked into a fallen
+one, or no touch at all), the real-time factor and the physics-mode command limits.
 
 Options: ``--seconds S`` (override the duration), ``--json``, ``--video out.mp4`` (offscreen MuJoCo
 rendering on the GL backend :func:`synergait.render.ensure_backend` finds: the kinematic skeletons,
@@ -88,11 +89,19 @@ def _print_text(m: dict) -> None:
     for k, v in m.items():
         if k in ("scenario", "kind"):
             continue
-        if isinstance(v, float):
+        if k == "fall_causes":
+            v = "; ".join(_fall_text(f) for f in v) or "none"
+        elif isinstance(v, float):
             v = f"{v:.4g}"
         elif isinstance(v, dict):
             v = ", ".join(f"{a}={b:.4g}" if isinstance(b, float) else f"{a}={b}" for a, b in v.items())
         print(f"  {k}: {v}")
+
+
+def _fall_text(f: dict) -> str:
+    who = {"touch": f" by {', '.join(map(str, f['touched_by']))}",
+           "fallen_body": f" (into {', '.join(map(str, f['fallen_bodies']))})"}.get(f["cause"], "")
+    return f"character {f['character']} at {f['time_s']:.2f} s: {f['cause']}{who}"
 
 
 def run(args) -> int:
