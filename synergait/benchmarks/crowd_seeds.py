@@ -11,9 +11,10 @@ many runs kept everybody up, the mean and worst standing fraction, and the issue
 with columns, else None), ``min_separation_m`` (smallest over the seeds), ``body_contact_all``
 (every run had contacts between the characters' bodies), ``body_pairs_touched_max``,
 ``fall_causes`` (how many falls over the seeds came after a touch by a standing character, after
-walking into a fallen one, or without any touch; per seed too), ``realtime_factor_min`` (worst seed; run ``--workers 0`` for timings that are not shared with
-other seeds' runs on the same cores) and ``passed`` (all four: fallen 0, collisions 0, body contact,
-real-time factor >= 1); ``per_seed`` holds each seed's figures. ``--stop`` sets the physics limit
+walking into a fallen one, or without any touch; per seed too), ``realtime_factor_min`` (worst seed; run
+``--workers 0`` for timings that are not shared with other seeds' runs on the same cores) and ``passed`` (fallen 0,
+collisions 0, no walker through a column in scenarios with columns, body contact, real-time factor >= 1 on every
+seed); ``per_seed`` holds each seed's figures. ``--stop`` sets the physics limit
 ``PhysicsLimits.stop`` (``auto``: speed 0 where the kinematic characters wait when the walker can stand;
 ``on``: always; ``off``: never), reported as ``stop``; ``--column-bodies`` makes the scenario's columns
 bodies the characters collide with (``PhysicsLimits.column_bodies``; default: in the scene, seen but not
