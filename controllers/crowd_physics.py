@@ -495,9 +495,11 @@ class PhysicsCrowd:
         self.speed_f = np.ones(n)  # the navigation's speed factor (falls at once, rises low-passed): stop / go
         self._walk_f = np.ones(n)  # ... low-passed over cadence_tau_s: the walking speed's factor
         self._yaw_sent = self.yaw0.copy()  # heading command last sent [rad]
+        self._speed_sent = np.full(n, np.nan)  # speed command last sent [m/s] (nan: none yet)
         self._yaw_stop = self.yaw0.copy()  # heading held while stopped [rad]
         self._go_time = np.full(n, -np.inf)  # when each character last set off from a stop [s]
         self._touch = {"ticks": 0, "pairs": set(), "min_dist": np.inf, "checks": 0}
+        self._cpg_driven = False  # music or Osc1 coupling acted on the CPG (replay_alone cannot replay it)
         self._touch_log = []  # (t, (k, 2) character pairs touching, (k, 2) fell flags of each) at every touch check
         self.start = start
         self.v_ref = float(self.ref.speed_mps)
@@ -509,7 +511,8 @@ class PhysicsCrowd:
             self.nav.personal_space = float(limits.emotion_personal_space_m)
         self.dt = self.nav.dt
         self.rec = {"t": [], "pos": [], "yaw": [], "phase": [], "fell": [], "theta": [], "yaw_cmd": [], "speed_cmd": [],
-                    "drift": [], "cadence": [], "styles_sent": [], "stopped": [], "speed_f": [], "touching": []}
+                    "drift": [], "cadence": [], "styles_sent": [], "stopped": [], "speed_f": [], "touching": [],
+                    "yaw_sent": [], "speed_sent": []}
         # walking-direction drift per character [rad]: the calibrated drifts of its straight styles,
         # blended by their weights; the heading command is theta minus it
         # (2, K): drift of each pure style at cadence 1 and at cadence_max [rad] (turn styles: the base's)
@@ -630,6 +633,7 @@ class PhysicsCrowd:
         self._wanted = self._mixture(weights, names)
 
     def set_drive(self, phase_fn, gain) -> None:
+        self._cpg_driven |= phase_fn is not None
         self.ref.cpg.set_drive(phase_fn, gain)
 
     def set_coupling(self, graph, context: str = "", check: bool = True):
@@ -646,6 +650,7 @@ class PhysicsCrowd:
         sc_ = self.limits.coupling_scale
         self.ref.cpg.set_coupling(cpl.from_adjacency(sc_ * G, name=graph.name) if sc_ > 0 and G.any() else None,
                                   check=False)
+        self._cpg_driven |= bool(sc_ > 0 and G.any())
         self._freq_graph = G if G.any() else None
         self._coupling_report = {"osc1_scale": sc_, "frequency_gain": self.limits.phase_freq_gain,
                                  "graph": getattr(graph, "name", None)}
@@ -726,6 +731,7 @@ class PhysicsCrowd:
             self.drift = d1 + f * (d2 - d1)
         if w.t < lim.hold_s:
             cad = self.cadence = np.ones(self.n)
+            self._yaw_sent, self._speed_sent = self.yaw0.copy(), np.full(self.n, self.v_ref)
             w.set_command(yaw=self.yaw0, speed=self.v_ref)  # no turn at all in the start transient
             self.nav.theta = np.where(self.nav.active, self.yaw0, self.nav.theta)
         else:
@@ -741,6 +747,7 @@ class PhysicsCrowd:
                 speed = np.where(self.stopped, 0.0, np.maximum(speed * self._walk_f, floor))
                 yaw = np.where(self.stopped | (w.t - self._go_time < lim.restart_hold_s), self._yaw_stop, yaw)
             self._yaw_sent = yaw
+            self._speed_sent = np.broadcast_to(np.asarray(speed, dtype=float), (self.n,)).copy()
             w.set_command(yaw=yaw, speed=speed)
         return cad
 
@@ -782,6 +789,8 @@ class PhysicsCrowd:
         r["drift"].append(self.drift.copy())
         r["cadence"].append(self.cadence.copy())
         r["styles_sent"].append(self.walker.straight_style_weights.copy())
+        r["yaw_sent"].append(np.array(self._yaw_sent, dtype=float))  # the commands as sent (replay_alone)
+        r["speed_sent"].append(self._speed_sent.copy())
         r["stopped"].append(self.stopped.copy())
         r["speed_f"].append(self.speed_f.copy())
 
@@ -1017,6 +1026,66 @@ _NO_PHYSICS = {"pca_vs_sources": ("; the shipped 4-source synergy model drives e
                                    "a kinematic measurement")}
 
 
+def replay_alone(crowd: PhysicsCrowd, character: int) -> dict:
+    """Walk one character of a finished physics crowd run alone: a lone walker of the crowd's configuration
+    (reference styles, intra-character coupling, gains, walker configuration, start pose, phase and seed) given
+    the heading, speed and straight-style commands that character was sent, at the times it was sent them.
+    Whether a crowd character's fall is its own gait's under those commands or the crowd's doing (a touch, a
+    body walked into): up to its first touch the lone walker walks the crowd character's path (MuJoCo steps
+    every character on its own while none touch), so ``alone_fall_s`` equal to ``crowd_fall_s`` with no touch
+    before it is the walker's fall. Scenarios that drive the CPG itself (the folk dance's music, Osc1 coupling)
+    and felt columns are not replayed: :class:`PhysicsCrowdError`. Returns ``character``, ``crowd_fall_s``,
+    ``alone_fall_s`` (None: stayed up), ``first_touch_s`` (its first contact with another character, None:
+    none), ``seconds`` and ``path_deviation_m`` (largest pelvis distance between the two up to the first touch,
+    its fall or the end)."""
+    from synergait.mjcf.scene import Pose
+
+    from .cpg_reference import CPGReference
+
+    lim, cfg = crowd.limits, crowd.cfg
+    if not 0 <= int(character) < crowd.n:
+        raise PhysicsCrowdError(f"replay_alone: character {character!r}: the crowd has characters 0..{crowd.n - 1}")
+    c = int(character)
+    if crowd._cpg_driven:
+        raise PhysicsCrowdError(f"replay_alone: scenario {cfg.name!r} drives the CPG itself (music or Osc1 coupling): "
+                                f"its commands alone do not replay it")
+    if crowd._column_contact:
+        raise PhysicsCrowdError(f"replay_alone: scenario {cfg.name!r} ran with felt columns (column_bodies)")
+    r = crowd.rec
+    T, yaw, speed, styles = (np.array(r[k]) for k in ("t", "yaw_sent", "speed_sent", "styles_sent"))
+    pos = np.array(r["pos"])[:, c]
+    ref = CPGReference(style=crowd.base, styles=crowd.ref.styles, coupling_k=crowd.intra_k)
+    (x, y), a = crowd.start[c], float(crowd.yaw0[c])
+    walker = PhysicsWalker(ref, crowd_gains(lim.stance_ankle_roll_free), poses=[Pose(float(x), float(y), 0.88, a)],
+                           config=crowd_walker_config(lim, cfg.kind), seed=int(cfg.seed),
+                           phase0=np.array([np.mod(crowd.phase0[c], TWO_PI) / TWO_PI]))
+    k = 0
+    sent = walker.straight_style_weights[0].copy()
+    alone = np.zeros((len(T), 2))
+
+    def send(wk):  # the commands recorded at this time (before the crowd stepped from it)
+        nonlocal k, sent
+        while k < len(T) and T[k] <= wk.t + 1e-9:
+            if np.any(np.abs(styles[k, c] - sent) > 1e-12):
+                sent = styles[k, c].copy()
+                wk.set_straight_style(sent[None], np.array([0]))
+            wk.set_command(yaw=float(yaw[k, c]), speed=None if np.isnan(speed[k, c]) else float(speed[k, c]))
+            alone[k] = wk.pelvis_pos()[0, :2]
+            k += 1
+
+    send(walker)
+    walker.run(float(crowd.walker.t), stop_on_fall=False, callback=send)
+    touch = np.array(r["touching"])[:, c] if r["touching"] else np.zeros(len(T), bool)
+    first = int(np.argmax(touch)) if touch.any() else len(T)
+    cf = crowd.walker.fall_time[c]
+    upto = min(first, int(np.searchsorted(T, cf, side="right")))  # a fallen body is touched unchecked
+    dev = np.hypot(*(alone[:upto] - pos[:upto]).T) if upto else np.zeros(1)
+    return {"character": c, "crowd_fall_s": float(cf) if crowd.walker.fell[c] else None,
+            "alone_fall_s": float(walker.fall_time[0]) if walker.fell[0] else None,
+            "first_touch_s": float(T[first]) if first < len(T) else None, "seconds": float(crowd.walker.t),
+            "path_deviation_m": float(dev.max())}
+
+
 def physics_backend(cfg, limits: PhysicsLimits, progress=False, video=None, viewer=False, fps=30, size=(640, 360)):
     """The factory ``make(start, yaw, phase0, styles, columns=None, column_radius=0.3, media=True,
     label="")`` of physics crowds (:class:`PhysicsCrowd`); ``media`` False: no video / viewer / progress."""
@@ -1031,7 +1100,7 @@ def physics_backend(cfg, limits: PhysicsLimits, progress=False, video=None, view
 
 def run_crowd(cfg, seconds: float | None = None, viewer: bool = False, video=None, progress: bool = True,
               limits: PhysicsLimits | None = None, rng: np.random.Generator | None = None,
-              fps: int = 30, size=(640, 360), trace: dict | None = None) -> dict:
+              fps: int = 30, size=(640, 360), trace: dict | None = None, replay: int | None = None) -> dict:
     """Run a scenario (name, path or validated config) with MuJoCo physics characters: the
     scenario module of its kind (:data:`synergait.controllers.scenarios.KINDS`) on :class:`PhysicsCrowd`.
 
@@ -1041,7 +1110,10 @@ def run_crowd(cfg, seconds: float | None = None, viewer: bool = False, video=Non
     10 %; limits: :class:`PhysicsLimits`; rng: randomness (default ``default_rng(seed)`` of the file,
     drawn as the kinematic scenario draws it); trace: a dict filled in place with the recorded arrays
     per navigation update (``t`` (T,), ``pos`` (T, n, 2), ``phase`` (T, n) [rad], ``fell``, ``theta``,
-    ``cadence``, ``styles_sent`` ..., the scenario's own records) and the ``walker``. Returns a
+    ``cadence``, ``styles_sent`` ..., the scenario's own records), the ``walker`` and the ``crowd``; replay:
+    a character walked alone afterwards on its recorded commands (:func:`replay_alone`, under ``replay_alone``
+    in the metrics; a scenario it cannot replay gives ``{"character", "error"}`` there, the run's metrics kept;
+    a character the scenario does not have is refused before the run). Returns a
     JSON-ready dict of metrics. Raises :class:`PhysicsCrowdError` for kinds physics mode does not run."""
     cfg = sc.load_scenario(cfg) if isinstance(cfg, (str, os.PathLike)) else cfg
     kind = cfg.kind
@@ -1059,8 +1131,21 @@ def run_crowd(cfg, seconds: float | None = None, viewer: bool = False, video=Non
     limits = PhysicsLimits() if limits is None else limits
     rng = np.random.default_rng(cfg.seed) if rng is None else rng
     make = physics_backend(cfg, limits, progress, video, viewer, fps, size)
+    if replay is not None:
+        make_crowd = make
+
+        def make(start, *a, **k):
+            if not 0 <= int(replay) < len(start):
+                raise PhysicsCrowdError(f"scenario {cfg.name!r}: replay character {replay}: it has characters "
+                                        f"0..{len(start) - 1}")
+            return make_crowd(start, *a, **k)
     m, tr = sc.KINDS[kind].run(cfg, make, rng, seconds)
     be = tr.pop("backend")
+    if replay is not None:
+        try:
+            m["replay_alone"] = replay_alone(be, int(replay))
+        except PhysicsCrowdError as exc:
+            m["replay_alone"] = {"character": int(replay), "error": str(exc)}
     from .cpg_reference import load_default_model
 
     m["scenario"] = cfg.name
@@ -1071,4 +1156,5 @@ def run_crowd(cfg, seconds: float | None = None, viewer: bool = False, video=Non
     if trace is not None:
         trace.update(tr)
         trace["walker"] = be.walker
+        trace["crowd"] = be
     return m

@@ -526,3 +526,50 @@ def test_physics_limits_refuse_bad_values_by_name(field, value, why):
     assert cp.NON_NEGATIVE_LIMITS <= {f.name for f in dataclasses.fields(cp.PhysicsLimits)}
     with pytest.raises(cp.PhysicsLimitsError, match=f"PhysicsLimits.{field} = .*{re.escape(why)}"):
         cp.PhysicsLimits(**{field: value})
+
+
+def test_replay_alone_walks_an_untouched_character_as_in_the_crowd():
+    """A crowd character's recorded commands (heading, speed, straight styles) walk a lone walker of the crowd's
+    configuration along the same pelvis path while nobody touches it: MuJoCo steps the characters independently,
+    so a lone replay tells a walker's own fall from the crowd's doing. Scenarios that drive the CPG (music) are
+    refused, as are characters the crowd does not have."""
+    cfg = _cfg("emotion_groups", **{"groups.per_group": 2, "groups.per_row": 2})
+    tr = {}
+    cp.run_crowd(cfg, seconds=5.0, progress=False, trace=tr)
+    turned = np.ptp(tr["yaw_sent"][:, 1])  # the navigation steered it after the 2 s hold
+    r = cp.replay_alone(tr["crowd"], 1)
+    assert r["character"] == 1 and r["seconds"] == pytest.approx(5.0)
+    assert r["crowd_fall_s"] is None and r["alone_fall_s"] is None and r["first_touch_s"] is None
+    assert r["path_deviation_m"] < 1e-6 and turned > 0.05  # measured 3e-14 m, 0.22 rad
+    with pytest.raises(cp.PhysicsCrowdError, match="characters 0..3"):
+        cp.replay_alone(tr["crowd"], 4)
+    dance = {}
+    cp.run_crowd(_cfg("folk_dance", **{"dance.couples": 1}), seconds=0.2, progress=False, trace=dance)
+    with pytest.raises(cp.PhysicsCrowdError, match="drives the CPG"):
+        cp.replay_alone(dance["crowd"], 0)
+
+
+def test_crowd_replay_alone_from_the_cli(capsys):
+    """``crowd --physics --replay-alone K`` adds the replay to the metrics; a character the scenario lacks is
+    refused before the run (exit 2), a scenario it cannot replay keeps the run's metrics with the reason, and
+    without --physics the option is refused."""
+    import json
+
+    from synergait.commands import crowd
+    from synergait.errors import UsageError
+
+    assert _cli(["emotion_groups", "--physics", "--json", "--seconds", "3", "--replay-alone", "4"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    r = m["replay_alone"]
+    assert r["character"] == 4 and r["alone_fall_s"] is None and r["path_deviation_m"] < 1e-6
+    assert _cli(["emotion_groups", "--physics", "--seconds", "0.5", "--replay-alone", "12"]) == 2
+    assert "it has characters 0..11" in capsys.readouterr().err
+    assert _cli(["folk_dance", "--physics", "--json", "--seconds", "0.2", "--replay-alone", "0"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert "drives the CPG" in m["replay_alone"]["error"] and m["fallen"] == 0 and "corridor_order_parameter" in m
+    parser = argparse.ArgumentParser()
+    crowd.register(parser.add_subparsers())
+    with pytest.raises(UsageError, match="--replay-alone needs --physics"):
+        crowd.check_args(parser.parse_args(["crowd", "emotion_groups", "--replay-alone", "1"]))
+    with pytest.raises(UsageError, match="--list takes no scenario or run options"):
+        crowd.check_args(parser.parse_args(["crowd", "--list", "--replay-alone", "1"]))

@@ -15,7 +15,8 @@ one, or no touch at all), the real-time factor and the physics-mode command limi
 Options: ``--seconds S`` (override the duration), ``--json``, ``--video out.mp4`` (offscreen MuJoCo
 rendering on the GL backend :func:`synergait.render.ensure_backend` finds: the kinematic skeletons,
 or the physics scene with ``--physics``), ``--viewer`` (interactive MuJoCo viewer; needs a display), ``--physics``,
-``--list`` (shipped scenarios).
+``--list`` (shipped scenarios), ``--replay-alone K`` (physics: character K walked alone afterwards on the commands
+it was sent, :func:`synergait.controllers.crowd_physics.replay_alone`).
 Exit codes: 0 ok, 1 bad scenario file, 2 mode not available (no display for ``--viewer``, a kind
 without a physics mode, no offscreen GL / ffmpeg for ``--video``).
 """
@@ -46,6 +47,9 @@ def register(sub) -> None:
     p.add_argument("--column-bodies", action="store_true",
                    help="physics: the scenario's columns are bodies the characters collide with "
                         "(default: in the scene, seen but not felt)")
+    p.add_argument("--replay-alone", type=ct.integer(0, 100000), default=None, metavar="K",
+                   help="physics: afterwards walk character K alone on the commands it was sent (was its fall its "
+                        "own gait's or the crowd's doing?); reported under replay_alone")
     p.set_defaults(func=run, check=check_args)
 
 
@@ -63,6 +67,7 @@ def check_args(args) -> None:
     if args.list:
         given = [f"--{n}" for n in ("seconds", "video", "fps", "size") if getattr(args, n) is not None]
         given += [f"--{n.replace('_', '-')}" for n in ("viewer", "physics", "column_bodies") if getattr(args, n)]
+        given += ["--replay-alone"] if getattr(args, "replay_alone", None) is not None else []
         if args.scenario or given:
             raise UsageError(f"--list takes no scenario or run options (got {', '.join(given) or args.scenario})")
         return
@@ -71,6 +76,8 @@ def check_args(args) -> None:
     refuse_together(args, "viewer", "video")
     if args.column_bodies and not args.physics:
         raise UsageError("--column-bodies needs --physics (kinematic characters have no bodies)")
+    if getattr(args, "replay_alone", None) is not None and not args.physics:
+        raise UsageError("--replay-alone needs --physics (it replays a physics character's commands)")
     for name in ("fps", "size"):
         if getattr(args, name) is not None and not args.video:
             raise UsageError(f"--{name} needs --video")
@@ -140,7 +147,8 @@ def run(args) -> int:
         limits = replace(cp.PhysicsLimits(), column_bodies=bool(getattr(args, "column_bodies", False)))
         try:
             metrics = cp.run_crowd(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video,
-                                   progress=True, fps=args.fps, size=parse_size(args.size), limits=limits)
+                                   progress=True, fps=args.fps, size=parse_size(args.size), limits=limits,
+                                   replay=getattr(args, "replay_alone", None))
         except (cp.PhysicsCrowdError, cp.ViewerError) as exc:
             print(f"synergait crowd: error: {exc}", file=sys.stderr)
             return 2
