@@ -447,10 +447,6 @@ class PhysicsCrowd:
 
     def __init__(self, cfg, start, yaw, phase0, styles, limits: PhysicsLimits, columns=None,
                  column_radius: float = 0.3, label: str = "", base: str = "walk", media: dict | None = None):
-        from synergait.mjcf.scene import Pose
-
-        from .cpg_reference import CPGReference
-
         self.cfg, self.limits, self.label = cfg, limits, label
         self.media = media or {}
         self.base = base
@@ -461,23 +457,20 @@ class PhysicsCrowd:
         # the oscillators of one character follow its Osc1 through the intra-character coupling: a
         # stronger one keeps them together when music or other characters pull Osc1 (physics limit)
         self.intra_k = max(float(cfg.model.intra_k), limits.intra_k_min)
-        self.ref = CPGReference(style=base, styles=ref_styles, coupling_k=self.intra_k)
+        self.ref_styles = ref_styles
         self.stride = cfg.kind in limits.stride_kinds
         self.lateral_drift = cfg.kind in limits.lateral_drift_kinds
-        wc = crowd_walker_config(limits, cfg.kind)
         start = np.asarray(start, dtype=float)
+        self.start = start
         self.n = n = len(start)
         self.yaw0 = np.asarray(yaw, dtype=float)
-        poses = [Pose(float(x), float(y), 0.88, float(a)) for (x, y), a in zip(start, self.yaw0)]
-        phase01 = np.mod(np.asarray(phase0, dtype=float), TWO_PI) / TWO_PI
         self.phase0 = np.asarray(phase0, dtype=float)
         from synergait.mjcf import scene as mj_scene
 
         cols = np.zeros((0, 2)) if columns is None else np.asarray(columns, dtype=float).reshape(-1, 2)
         # the scenario's columns stand in the scene (mjcf.scene); bodies the characters collide with if column_bodies
-        self.walker = PhysicsWalker(self.ref, crowd_gains(limits.stance_ankle_roll_free), n_characters=n, poses=poses, config=wc,
-                                    seed=int(cfg.seed), phase0=np.mod(phase01, 1.0),
-                                    columns=np.c_[cols, np.full(len(cols), float(column_radius))])
+        self.walker = self.new_walker(np.arange(n), columns=np.c_[cols, np.full(len(cols), float(column_radius))])
+        self.ref = self.walker.ref
         if not limits.column_bodies:
             mj_scene.set_column_contact(self.walker.model, False)
         self._mj_scene = mj_scene
@@ -501,7 +494,6 @@ class PhysicsCrowd:
         self._touch = {"ticks": 0, "pairs": set(), "min_dist": np.inf, "checks": 0}
         self._cpg_driven = False  # music or Osc1 coupling acted on the CPG (replay_alone cannot replay it)
         self._touch_log = []  # (t, (k, 2) character pairs touching, (k, 2) fell flags of each) at every touch check
-        self.start = start
         self.v_ref = float(self.ref.speed_mps)
         self.nav = PhysicsNav(cfg, start, self.yaw0, limits.nav_every * self.walker.dt, limits, columns=columns,
                               column_radius=column_radius)
@@ -548,6 +540,21 @@ class PhysicsCrowd:
         self._wanted = self._mixture(np.ones((n, 1)), [styles[0] if styles else base])  # straight mixture wanted
         self._sent = None
         self._ramp_sent = -1.0
+
+    def new_walker(self, chars, columns=None) -> PhysicsWalker:
+        """A walker of this crowd's configuration, with its own CPG reference (the crowd's styles and
+        intra-character coupling, gains, walker configuration, the file's seed) for characters ``chars`` (their start
+        poses and phases): the crowd's walker, and :func:`replay_alone`'s lone one."""
+        from synergait.mjcf.scene import Pose
+
+        from .cpg_reference import CPGReference
+
+        chars = np.asarray(chars, dtype=np.int64)
+        ref = CPGReference(style=self.base, styles=self.ref_styles, coupling_k=self.intra_k)
+        poses = [Pose(float(x), float(y), 0.88, float(a)) for (x, y), a in zip(self.start[chars], self.yaw0[chars])]
+        return PhysicsWalker(ref, crowd_gains(self.limits.stance_ankle_roll_free), n_characters=len(chars),
+                             poses=poses, config=crowd_walker_config(self.limits, self.cfg.kind), seed=int(self.cfg.seed),
+                             phase0=np.mod(self.phase0[chars], TWO_PI) / TWO_PI, columns=columns)
 
     # -- backend protocol ------------------------------------------------------------------------
 
@@ -1038,11 +1045,7 @@ def replay_alone(crowd: PhysicsCrowd, character: int) -> dict:
     ``alone_fall_s`` (None: stayed up), ``first_touch_s`` (its first contact with another character, None:
     none), ``seconds`` and ``path_deviation_m`` (largest pelvis distance between the two up to the first touch,
     its fall or the end)."""
-    from synergait.mjcf.scene import Pose
-
-    from .cpg_reference import CPGReference
-
-    lim, cfg = crowd.limits, crowd.cfg
+    cfg = crowd.cfg
     if not 0 <= int(character) < crowd.n:
         raise PhysicsCrowdError(f"replay_alone: character {character!r}: the crowd has characters 0..{crowd.n - 1}")
     c = int(character)
@@ -1054,11 +1057,7 @@ def replay_alone(crowd: PhysicsCrowd, character: int) -> dict:
     r = crowd.rec
     T, yaw, speed, styles = (np.array(r[k]) for k in ("t", "yaw_sent", "speed_sent", "styles_sent"))
     pos = np.array(r["pos"])[:, c]
-    ref = CPGReference(style=crowd.base, styles=crowd.ref.styles, coupling_k=crowd.intra_k)
-    (x, y), a = crowd.start[c], float(crowd.yaw0[c])
-    walker = PhysicsWalker(ref, crowd_gains(lim.stance_ankle_roll_free), poses=[Pose(float(x), float(y), 0.88, a)],
-                           config=crowd_walker_config(lim, cfg.kind), seed=int(cfg.seed),
-                           phase0=np.array([np.mod(crowd.phase0[c], TWO_PI) / TWO_PI]))
+    walker = crowd.new_walker([c])
     k = 0
     sent = walker.straight_style_weights[0].copy()
     alone = np.zeros((len(T), 2))
