@@ -159,7 +159,8 @@ class ViewerError(ControllerError, RuntimeError):
 @dataclass(frozen=True)
 class PhysicsLimits:
     """Command limits of physics mode (see the module docstring for why each is there).
-    Angles [rad], rates [rad/s], times [s], distances [m]; cadences are eigenfrequency factors."""
+    Angles [rad], rates [rad/s], times [s], distances [m]; cadences are eigenfrequency factors.
+    From a command line: ``crowd --physics --limit NAME=VALUE ...`` (:func:`limits_from_text`)."""
 
     hold_s: float = 2.0
     max_turn_rate: float = 0.35
@@ -242,6 +243,99 @@ class PhysicsLimits:
         r = self.stance_ankle_roll_free
         if r is not None and not 0.0 <= r <= 1.0:
             raise PhysicsLimitsError(f"PhysicsLimits.stance_ankle_roll_free = {r!r}: expected a number in [0, 1]")
+        if self.stop not in STOP_MODES:
+            raise PhysicsLimitsError(f"PhysicsLimits.stop = {self.stop!r}: expected one of {', '.join(STOP_MODES)}")
+        if isinstance(self.nav_every, bool) or not isinstance(self.nav_every, int) or self.nav_every < 1:
+            raise PhysicsLimitsError(f"PhysicsLimits.nav_every = {self.nav_every!r}: expected a whole number >= 1 "
+                                     f"(control ticks per navigation update)")
+
+
+#: PhysicsLimits.stop: speed 0 where the kinematic characters wait when the walker can stand / always / never
+STOP_MODES = ("auto", "on", "off")
+
+_TRUE, _FALSE = ("true", "on", "yes", "1"), ("false", "off", "no", "0")
+
+
+def limits_from_text(values: dict, base: PhysicsLimits | None = None, source: str = "--limit") -> PhysicsLimits:
+    """``base`` (default: the defaults) with the fields named in ``values`` (NAME -> text, as typed on a
+    command line) set, each read by its field's kind: numbers (finite; whole numbers for ``nav_every``),
+    booleans (true / false, on / off, yes / no, 1 / 0), text, ``none`` for an optional number, comma-separated
+    names for the tuples of names (``turn_styles``, ``stride_kinds``, ``lateral_drift_kinds``), and
+    ``STYLE:NUMBER`` items for the per-style cadence floors. Raises PhysicsLimitsError naming ``source``, the
+    field and what it expected (unknown fields with the nearest name); the limits' own checks follow."""
+    import difflib
+    from dataclasses import fields
+
+    base = PhysicsLimits() if base is None else base
+    kinds = {f.name: f for f in fields(PhysicsLimits)}
+    out = {}
+    for name, text in values.items():
+        if name not in kinds:
+            hint = difflib.get_close_matches(name, kinds, 1)
+            raise PhysicsLimitsError(f"{source} {name}: not a physics limit" + (f" (did you mean {hint[0]!r}?)" if hint
+                                     else f"; the limits: {', '.join(kinds)}"))
+        out[name] = _limit_value(name, str(text).strip(), getattr(base, name), "None" in str(kinds[name].type),
+                                 f"{source} {name}={text}")
+    try:
+        return replace(base, **out)
+    except PhysicsLimitsError as exc:
+        raise PhysicsLimitsError(f"{source}: {exc}") from None
+
+
+def limit_pairs(pairs, dedicated=(), source: str = "--limit") -> dict:
+    """``(NAME, text)`` pairs (a command line's ``--limit NAME=VALUE ...``) as a dict, checked: PhysicsLimitsError for
+    a name given twice, one of ``dedicated`` (fields with an option of their own, named in the message) and
+    whatever :func:`limits_from_text` refuses."""
+    names = [n for n, _ in pairs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise PhysicsLimitsError(f"{source} names {', '.join(twice)} more than once")
+    for n in names:
+        if n in dedicated:
+            raise PhysicsLimitsError(f"{source} {n}: use --{n.replace('_', '-')}")
+    values = dict(pairs)
+    limits_from_text(values, source=source)
+    return values
+
+
+def _limit_value(name: str, text: str, default, optional: bool, where: str):
+    """One field's value read from ``text`` by the kind of its ``default`` (see :func:`limits_from_text`)."""
+    low = text.lower()
+    if optional and low == "none":
+        return None
+    if isinstance(default, bool):
+        if low in _TRUE or low in _FALSE:
+            return low in _TRUE
+        raise PhysicsLimitsError(f"{where}: expected true or false")
+    if isinstance(default, int):
+        try:
+            return int(text)
+        except ValueError:
+            raise PhysicsLimitsError(f"{where}: expected a whole number") from None
+    if isinstance(default, float):
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not math.isfinite(v):
+            raise PhysicsLimitsError(f"{where}: expected a finite number" + (" or none" if optional else ""))
+        return v
+    if isinstance(default, tuple):
+        items = [t.strip() for t in text.split(",") if t.strip()]
+        if default and isinstance(default[0], tuple):  # (style, number) pairs
+            pairs = []
+            for item in items:
+                style, sep, num = item.partition(":")
+                try:
+                    v = float(num) if sep and style.strip() else math.nan
+                except ValueError:
+                    v = math.nan
+                if not math.isfinite(v):
+                    raise PhysicsLimitsError(f"{where}: expected STYLE:NUMBER items separated by commas, got {item!r}")
+                pairs.append((style.strip(), v))
+            return tuple(pairs)
+        return tuple(items)
+    return text
 
 
 #: [s] a fall counts as caused by a touch when the character touched another within this before it fell:
@@ -480,9 +574,6 @@ class PhysicsCrowd:
         self._column_geoms = mj_scene.column_geoms(self.walker.model)
         self._column_contact = bool(limits.column_bodies and len(self._column_geoms))
         self.body_contact = bool(limits.body_contact and n > 1 and _characters_collide(self.walker.model, self._owner))
-        if limits.stop not in ("auto", "on", "off"):
-            raise PhysicsCrowdError(f"scenario {cfg.name!r}: physics limit stop = {limits.stop!r}: "
-                                    f"expected 'auto', 'on' or 'off'")
         self.stops = limits.stop == "on" or (limits.stop == "auto" and walker_can_stand(self.walker))
         self.stopped = np.zeros(n, dtype=bool)  # commanded speed 0 now
         self.speed_f = np.ones(n)  # the navigation's speed factor (falls at once, rises low-passed): stop / go

@@ -368,6 +368,17 @@ def assignment(keys: Iterable[str] | None = None) -> ArgType:
     return _named(parse, "assignment")
 
 
+def name_value() -> ArgType:
+    """``NAME=VALUE`` with a non-empty NAME and VALUE (any text: the command reads it by NAME's kind)."""
+    def parse(value: str) -> tuple[str, str]:
+        name, sep, text = value.partition("=")
+        if not sep or not name.strip() or not text.strip():
+            raise argparse.ArgumentTypeError(f"must be NAME=VALUE, got {value!r}")
+        return name.strip(), text.strip()
+
+    return _named(parse, "name_value")
+
+
 def cycle_spec() -> ArgType:
     """A BVH ``--cycle`` SPEC (auto, auto:N, none, START:END in frames or seconds), checked by the
     parser of :mod:`synergait.learning.cycles`."""

@@ -166,6 +166,10 @@ def test_cli_types_bounds_and_messages():
     from synergait import cli_types as ct
 
     assert ct.seconds()("2.5") == 2.5 and ct.integer(1, 3)("3") == 3 and ct.size(640, 480)(" 320 X 240 ") == "320x240"
+    assert ct.name_value()(" stop = on ") == ("stop", "on") and ct.name_value()("a=b=c") == ("a", "b=c")
+    for bad in ("stop", "=on", "stop=", " = "):
+        with pytest.raises(argparse.ArgumentTypeError, match="must be NAME=VALUE"):
+            ct.name_value()(bad)
     assert ct.parse_size("640x360") == (640, 360)
     for fn, text, msg in [(ct.positive_float, "0", "must be a finite number > 0, got '0'"),
                           (ct.nonneg_int, "-1", "must be an integer >= 0, got '-1'"),

@@ -474,7 +474,7 @@ def test_without_a_standing_walker_the_speed_command_keeps_the_cadence_floor():
     off.step(start[::-1] + [[5.0, 0.0], [-5.0, 0.0]])
     floor = off.v_ref * off.limits.cadence_min ** 2
     assert np.all(off.walker.speed_cmd >= floor - 1e-12) and not off.stopped.any()
-    with pytest.raises(cp.PhysicsCrowdError, match="physics limit stop = 'sometimes'"):
+    with pytest.raises(cp.PhysicsLimitsError, match="PhysicsLimits.stop = 'sometimes': expected one of auto, on, off"):
         _pair_crowd(0.9, "sometimes")
 
 
@@ -573,3 +573,66 @@ def test_crowd_replay_alone_from_the_cli(capsys):
         crowd.check_args(parser.parse_args(["crowd", "emotion_groups", "--replay-alone", "1"]))
     with pytest.raises(UsageError, match="--list takes no scenario or run options"):
         crowd.check_args(parser.parse_args(["crowd", "--list", "--replay-alone", "1"]))
+
+
+def test_limits_from_text_reads_each_field_by_its_kind():
+    """``--limit NAME=VALUE`` text becomes the field's kind; what a limit refuses is named with the option."""
+    lim = cp.limits_from_text({"heading_limit": "0.6", "nav_every": "3", "body_contact": "off", "stop": "on",
+                               "stance_ankle_roll_free": "none", "stride_kinds": "emotion_groups, soldiers",
+                               "cadence_min_styles": "walk_forward:0.95,walk:0.9"})
+    assert lim.heading_limit == 0.6 and lim.nav_every == 3 and lim.body_contact is False and lim.stop == "on"
+    assert lim.stance_ankle_roll_free is None and lim.stride_kinds == ("emotion_groups", "soldiers")
+    assert lim.cadence_min_styles == (("walk_forward", 0.95), ("walk", 0.9))
+    assert cp.limits_from_text({}) == cp.PhysicsLimits()
+    base = cp.PhysicsLimits(column_bodies=True)
+    assert cp.limits_from_text({"hold_s": "1"}, base).column_bodies is True  # on top of the base given
+    for values, why in [({"hold_ss": "1"}, "--limit hold_ss: not a physics limit (did you mean 'hold_s'?)"),
+                        ({"hold_s": "x"}, "--limit hold_s=x: expected a finite number"),
+                        ({"hold_s": "nan"}, "--limit hold_s=nan: expected a finite number"),
+                        ({"stance_ankle_roll_free": "inf"}, "expected a finite number or none"),
+                        ({"hold_s": "-1"}, "--limit: PhysicsLimits.hold_s = -1.0: must not be negative"),
+                        ({"nav_every": "0"}, "PhysicsLimits.nav_every = 0: expected a whole number >= 1"),
+                        ({"nav_every": "1.5"}, "--limit nav_every=1.5: expected a whole number"),
+                        ({"body_contact": "maybe"}, "--limit body_contact=maybe: expected true or false"),
+                        ({"stop": "sometimes"}, "PhysicsLimits.stop = 'sometimes': expected one of auto, on, off"),
+                        ({"cadence_min_styles": "walk=0.9"}, "expected STYLE:NUMBER items"),
+                        ({"stance_ankle_roll_free": "2"}, "expected a number in \\[0, 1\\]")]:
+        with pytest.raises(cp.PhysicsLimitsError, match=re.escape(why) if "\\[" not in why else why):
+            cp.limits_from_text(values)
+
+
+def test_crowd_limit_option_sets_physics_limits_and_refuses_bad_ones(capsys, tmp_path):
+    """``crowd --physics --limit ...`` runs with the limits set (body contact off reaches the scene) and reports
+    them; a bad name or value, a name given twice, a field with its own option, or no --physics: exit 2 before
+    any run. ``bench crowd_seeds --limit`` reports the fields it set and keeps them in each task's parameters."""
+    import json
+
+    from synergait import cli
+    from synergait.commands import crowd
+    from synergait.errors import UsageError
+
+    assert _cli(["soldiers", "--physics", "--json", "--seconds", "0.5", "--limit", "body_contact=off",
+                 "heading_limit=0.7"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["body_contact"] is False and m["physics_limits"]["heading_limit"] == 0.7
+    parser = argparse.ArgumentParser()
+    crowd.register(parser.add_subparsers())
+    for argv, why in [(["--limit", "hold_s=1"], "--limit needs --physics"),
+                      (["--physics", "--limit", "hold_ss=1"], "not a physics limit"),
+                      (["--physics", "--limit", "hold_s=1", "hold_s=2"], "--limit names hold_s more than once"),
+                      (["--physics", "--limit", "column_bodies=on"], "--limit column_bodies: use --column-bodies")]:
+        with pytest.raises(UsageError, match=re.escape(why)):
+            crowd.check_args(parser.parse_args(["crowd", "soldiers"] + argv))
+    with pytest.raises(SystemExit):  # argparse: not NAME=VALUE
+        parser.parse_args(["crowd", "soldiers", "--physics", "--limit", "hold_s"])
+    assert cli.main(["bench", "crowd_seeds", "--scenario", "soldiers", "--seeds", "0", "--seconds", "0.5",
+                     "--workers", "0", "--limit", "stop=on"]) == 2
+    assert "--limit stop: use --stop" in capsys.readouterr().err
+    assert cli.main(["bench", "crowd_seeds", "--scenario", "soldiers", "--seeds", "0", "--seconds", "0.5",
+                     "--workers", "0", "--limit", "heading_limit=0.7", "nav_every=3", "--json", "--no-progress",
+                     "--out", str(tmp_path / "runs.jsonl")]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["limits"] == {"heading_limit": 0.7, "nav_every": 3}
+    row = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines() if '"metrics"' in line][0]
+    assert row["params"]["limits"] == {"heading_limit": "0.7", "nav_every": "3"}
+    assert row["metrics"]["physics_limits"]["heading_limit"] == 0.7 and row["metrics"]["physics_limits"]["nav_every"] == 3

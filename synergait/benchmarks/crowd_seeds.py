@@ -18,7 +18,9 @@ seed); ``per_seed`` holds each seed's figures. ``--stop`` sets the physics limit
 ``PhysicsLimits.stop`` (``auto``: speed 0 where the kinematic characters wait when the walker can stand;
 ``on``: always; ``off``: never), reported as ``stop``; ``--column-bodies`` makes the scenario's columns
 bodies the characters collide with (``PhysicsLimits.column_bodies``; default: in the scene, seen but not
-felt), reported as ``column_bodies`` and per seed as ``characters_touching_columns``.
+felt), reported as ``column_bodies`` and per seed as ``characters_touching_columns``; ``--limit NAME=VALUE ...`` sets
+any other physics limit (:func:`~synergait.controllers.crowd_physics.limits_from_text`), reported as ``limits`` (the
+fields set, as read) and part of each task's parameters (a resumed file must have run with the same).
 Engine options as for every sweep: ``--workers`` (Ray, default this machine's CPUs; 0 in this
 process), ``--address``, ``--out FILE.jsonl`` and ``--resume``.
 """
@@ -48,6 +50,8 @@ def add_arguments(p) -> None:
                    help="physics limit stop: speed 0 where the kinematic characters wait (default: %(default)s)")
     p.add_argument("--column-bodies", action="store_true",
                    help="the scenario's columns are bodies the characters collide with (default: seen, not felt)")
+    p.add_argument("--limit", type=ct.name_value(), nargs="+", default=None, metavar="NAME=VALUE",
+                   help="set physics limits (PhysicsLimits fields, e.g. heading_limit=0.6); reported as limits")
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-seed runs")
 
 
@@ -64,6 +68,21 @@ def check_args(args) -> None:
     sweeps.check_arguments(args)
     if len(set(args.seeds)) != len(args.seeds):
         raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
+    _limit_texts(args)
+
+
+def _limit_texts(args) -> dict:
+    """--limit's NAME -> text, checked (UsageError); --stop and --column-bodies have their own options."""
+    from synergait.errors import UsageError
+
+    if not getattr(args, "limit", None):
+        return {}
+    from synergait.controllers import crowd_physics
+
+    try:
+        return crowd_physics.limit_pairs(args.limit, dedicated=("stop", "column_bodies"))
+    except crowd_physics.PhysicsLimitsError as exc:
+        raise UsageError(str(exc)) from None
 
 
 @dataclass(frozen=True)
@@ -75,6 +94,7 @@ class CrowdRun:
     seconds: float
     stop: str = "auto"
     column_bodies: bool = False
+    limits: tuple = ()  # (name, text) pairs of --limit
 
     def __call__(self, params, seed):
         from synergait.controllers import crowd_physics
@@ -83,7 +103,8 @@ class CrowdRun:
         from dataclasses import replace
 
         cfg = sc.load_scenario(self.scenario).changed(seed=int(seed))
-        limits = replace(crowd_physics.PhysicsLimits(), stop=self.stop, column_bodies=self.column_bodies)
+        limits = crowd_physics.limits_from_text(dict(self.limits), replace(
+            crowd_physics.PhysicsLimits(), stop=self.stop, column_bodies=self.column_bodies))
         m = crowd_physics.run_crowd(cfg, seconds=self.seconds, progress=False, limits=limits)
         standing = 1.0 - m["fallen"] / max(m["characters"], 1)
         out = _untimed(m)
@@ -101,13 +122,21 @@ def _untimed(m):
 def run(args) -> dict:
     from synergait.controllers import scenarios as sc
 
+    from dataclasses import asdict
+
+    from synergait.controllers import crowd_physics
+
     cfg = sc.load_scenario(args.scenario)
     column_bodies = bool(getattr(args, "column_bodies", False))
-    tasks = [sweeps.Task(int(s), {"scenario": cfg.name, "seconds": args.seconds, "stop": args.stop,
-                                  "column_bodies": column_bodies}, int(s))
-             for s in args.seeds]
-    rows, info = sweeps.run_tasks(CrowdRun(str(args.scenario), float(args.seconds), args.stop, column_bodies), tasks, args,
-                                  desc=f"crowd {cfg.name}")
+    texts = _limit_texts(args)
+    params = {"scenario": cfg.name, "seconds": args.seconds, "stop": args.stop, "column_bodies": column_bodies}
+    if texts:  # only then: rows of files written before --limit existed still resume
+        params["limits"] = texts
+    tasks = [sweeps.Task(int(s), dict(params), int(s)) for s in args.seeds]
+    task_fn = CrowdRun(str(args.scenario), float(args.seconds), args.stop, column_bodies, tuple(texts.items()))
+    rows, info = sweeps.run_tasks(task_fn, tasks, args, desc=f"crowd {cfg.name}")
+    limits = asdict(crowd_physics.limits_from_text(texts))
+    limits = {k: (list(limits[k]) if isinstance(limits[k], tuple) else limits[k]) for k in texts}
     per_seed = {}
     for s, r in zip(args.seeds, rows.values()):
         m = r["metrics"]
@@ -129,7 +158,7 @@ def run(args) -> dict:
         return f(v) if v else None
 
     out = {"scenario": cfg.name, "kind": cfg.kind, "seconds": args.seconds, "stop": args.stop,
-           "column_bodies": column_bodies, "seeds": list(args.seeds),
+           "column_bodies": column_bodies, "limits": limits, "seeds": list(args.seeds),
            "characters": next(iter(rows.values()))["metrics"]["characters"],
            "all_standing_runs": int(sum(r["metrics"]["all_standing"] for r in rows.values())),
            "standing_fraction_mean": float(scores.mean()), "standing_fraction_min": float(scores.min()),
@@ -158,6 +187,8 @@ def format_text(r: dict) -> str:
     lines = [f"{r['scenario']} ({r['kind']}, {r['characters']} physics characters, {r['seconds']} s) over "
              f"{len(r['seeds'])} seeds on {r['sweep']['backend']}: everybody up in {r['all_standing_runs']} runs, "
              f"standing fraction mean {r['standing_fraction_mean']:.2f}, worst {r['standing_fraction_min']:.2f}"]
+    if r.get("limits"):
+        lines.append("  limits: " + ", ".join(f"{k}={v}" for k, v in r["limits"].items()))
     for s, v in r["per_seed"].items():
         lines.append(f"  seed {s:>4}: standing {v['standing_fraction']:.2f} ({v['fallen']} fell), "
                      f"distance {v['distance_m']:.2f} m, {v['collisions']} overlaps, body contact "

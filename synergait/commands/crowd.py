@@ -16,7 +16,9 @@ Options: ``--seconds S`` (override the duration), ``--json``, ``--video out.mp4`
 rendering on the GL backend :func:`synergait.render.ensure_backend` finds: the kinematic skeletons,
 or the physics scene with ``--physics``), ``--viewer`` (interactive MuJoCo viewer; needs a display), ``--physics``,
 ``--list`` (shipped scenarios), ``--replay-alone K`` (physics: character K walked alone afterwards on the commands
-it was sent, :func:`synergait.controllers.crowd_physics.replay_alone`).
+it was sent, :func:`synergait.controllers.crowd_physics.replay_alone`), ``--limit NAME=VALUE ...`` (physics: any
+field of :class:`~synergait.controllers.crowd_physics.PhysicsLimits`, read by
+:func:`~synergait.controllers.crowd_physics.limits_from_text`; the metrics' ``physics_limits`` say what ran).
 Exit codes: 0 ok, 1 bad scenario file, 2 mode not available (no display for ``--viewer``, a kind
 without a physics mode, no offscreen GL / ffmpeg for ``--video``).
 """
@@ -50,7 +52,26 @@ def register(sub) -> None:
     p.add_argument("--replay-alone", type=ct.integer(0, 100000), default=None, metavar="K",
                    help="physics: afterwards walk character K alone on the commands it was sent (was its fall its "
                         "own gait's or the crowd's doing?); reported under replay_alone")
+    p.add_argument("--limit", type=ct.name_value(), nargs="+", default=None, metavar="NAME=VALUE",
+                   help="physics: set physics limits (controllers/crowd_physics.py PhysicsLimits, e.g. "
+                        "heading_limit=0.6 stop=on); reported under physics_limits")
     p.set_defaults(func=run, check=check_args)
+
+
+def limit_overrides(args, dedicated=("column_bodies",)) -> dict:
+    """The ``--limit NAME=VALUE`` pairs as a dict, checked before any run
+    (:func:`~synergait.controllers.crowd_physics.limit_pairs`); UsageError for what it refuses."""
+    from synergait.errors import UsageError
+
+    pairs = getattr(args, "limit", None) or []
+    if not pairs:
+        return {}
+    from synergait.controllers import crowd_physics as cp
+
+    try:
+        return cp.limit_pairs(pairs, dedicated)
+    except cp.PhysicsLimitsError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _scenario_path(name):
@@ -67,7 +88,7 @@ def check_args(args) -> None:
     if args.list:
         given = [f"--{n}" for n in ("seconds", "video", "fps", "size") if getattr(args, n) is not None]
         given += [f"--{n.replace('_', '-')}" for n in ("viewer", "physics", "column_bodies") if getattr(args, n)]
-        given += ["--replay-alone"] if getattr(args, "replay_alone", None) is not None else []
+        given += [f"--{n.replace('_', '-')}" for n in ("replay_alone", "limit") if getattr(args, n, None) is not None]
         if args.scenario or given:
             raise UsageError(f"--list takes no scenario or run options (got {', '.join(given) or args.scenario})")
         return
@@ -78,6 +99,9 @@ def check_args(args) -> None:
         raise UsageError("--column-bodies needs --physics (kinematic characters have no bodies)")
     if getattr(args, "replay_alone", None) is not None and not args.physics:
         raise UsageError("--replay-alone needs --physics (it replays a physics character's commands)")
+    if getattr(args, "limit", None) and not args.physics:
+        raise UsageError("--limit needs --physics (the limits are physics mode's)")
+    limit_overrides(args)
     for name in ("fps", "size"):
         if getattr(args, name) is not None and not args.video:
             raise UsageError(f"--{name} needs --video")
@@ -144,7 +168,8 @@ def run(args) -> int:
 
         from dataclasses import replace
 
-        limits = replace(cp.PhysicsLimits(), column_bodies=bool(getattr(args, "column_bodies", False)))
+        limits = cp.limits_from_text(limit_overrides(args), replace(
+            cp.PhysicsLimits(), column_bodies=bool(getattr(args, "column_bodies", False))))
         try:
             metrics = cp.run_crowd(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video,
                                    progress=True, fps=args.fps, size=parse_size(args.size), limits=limits,
