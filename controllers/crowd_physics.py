@@ -274,7 +274,7 @@ def limits_from_text(values: dict, base: PhysicsLimits | None = None, source: st
             hint = difflib.get_close_matches(name, kinds, 1)
             raise PhysicsLimitsError(f"{source} {name}: not a physics limit" + (f" (did you mean {hint[0]!r}?)" if hint
                                      else f"; the limits: {', '.join(kinds)}"))
-        out[name] = _limit_value(name, str(text).strip(), getattr(base, name), "None" in str(kinds[name].type),
+        out[name] = _limit_value(str(text).strip(), getattr(base, name), "None" in str(kinds[name].type),
                                  f"{source} {name}={text}")
     try:
         return replace(base, **out)
@@ -298,7 +298,7 @@ def limit_pairs(pairs, dedicated=(), source: str = "--limit") -> dict:
     return values
 
 
-def _limit_value(name: str, text: str, default, optional: bool, where: str):
+def _limit_value(text: str, default, optional: bool, where: str):
     """One field's value read from ``text`` by the kind of its ``default`` (see :func:`limits_from_text`)."""
     low = text.lower()
     if optional and low == "none":
