@@ -298,6 +298,18 @@ def limit_pairs(pairs, dedicated=(), source: str = "--limit") -> dict:
     return values
 
 
+def limit_options(args, dedicated=()) -> dict:
+    """A parsed command line's ``--limit NAME=VALUE ...`` (``args.limit``: pairs, or None) as a dict, checked by
+    :func:`limit_pairs` before any run; what it refuses is raised as a UsageError (exit 2)."""
+    from synergait.errors import UsageError
+
+    pairs = getattr(args, "limit", None) or []
+    try:
+        return limit_pairs(pairs, dedicated) if pairs else {}
+    except PhysicsLimitsError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def _limit_value(text: str, default, optional: bool, where: str):
     """One field's value read from ``text`` by the kind of its ``default`` (see :func:`limits_from_text`)."""
     low = text.lower()

@@ -39,6 +39,8 @@ NAME = "crowd_seeds"
 HELP = "a physics crowd scenario over several start seeds (one Ray task per seed): who stays standing"
 #: the causes run_crowd gives a fall (``fall_causes``), counted per seed and over the seeds
 FALL_CAUSES = ("touch", "fallen_body", "no_touch")
+#: physics limits with options of their own (refused in --limit)
+DEDICATED_LIMITS = ("stop", "column_bodies")
 TIMING_KEYS = ("wall_s", "realtime_factor", "cpu_realtime_factor", "controller_share", "navigation_share")
 
 
@@ -62,27 +64,16 @@ def _scenario_path(name):
 
 
 def check_args(args) -> None:
-    """--resume needs --out; duplicate seeds are refused (one row per seed)."""
+    """--resume needs --out; duplicate seeds are refused (one row per seed); --limit is checked."""
     from synergait.errors import UsageError
 
     sweeps.check_arguments(args)
     if len(set(args.seeds)) != len(args.seeds):
         raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
-    _limit_texts(args)
+    if getattr(args, "limit", None):
+        from synergait.controllers.crowd_physics import limit_options
 
-
-def _limit_texts(args) -> dict:
-    """--limit's NAME -> text, checked (UsageError); --stop and --column-bodies have their own options."""
-    from synergait.errors import UsageError
-
-    if not getattr(args, "limit", None):
-        return {}
-    from synergait.controllers import crowd_physics
-
-    try:
-        return crowd_physics.limit_pairs(args.limit, dedicated=("stop", "column_bodies"))
-    except crowd_physics.PhysicsLimitsError as exc:
-        raise UsageError(str(exc)) from None
+        limit_options(args, dedicated=DEDICATED_LIMITS)
 
 
 @dataclass(frozen=True)
@@ -128,7 +119,7 @@ def run(args) -> dict:
 
     cfg = sc.load_scenario(args.scenario)
     column_bodies = bool(getattr(args, "column_bodies", False))
-    texts = _limit_texts(args)
+    texts = crowd_physics.limit_options(args, dedicated=DEDICATED_LIMITS)
     params = {"scenario": cfg.name, "seconds": args.seconds, "stop": args.stop, "column_bodies": column_bodies}
     if texts:  # only then: rows of files written before --limit existed still resume
         params["limits"] = texts

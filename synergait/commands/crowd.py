@@ -58,22 +58,6 @@ def register(sub) -> None:
     p.set_defaults(func=run, check=check_args)
 
 
-def limit_overrides(args, dedicated=("column_bodies",)) -> dict:
-    """The ``--limit NAME=VALUE`` pairs as a dict, checked before any run
-    (:func:`~synergait.controllers.crowd_physics.limit_pairs`); UsageError for what it refuses."""
-    from synergait.errors import UsageError
-
-    pairs = getattr(args, "limit", None) or []
-    if not pairs:
-        return {}
-    from synergait.controllers import crowd_physics as cp
-
-    try:
-        return cp.limit_pairs(pairs, dedicated)
-    except cp.PhysicsLimitsError as exc:
-        raise UsageError(str(exc)) from None
-
-
 def _scenario_path(name):
     from synergait.paths import DATA_DIR, resolve_bundled
 
@@ -101,7 +85,10 @@ def check_args(args) -> None:
         raise UsageError("--replay-alone needs --physics (it replays a physics character's commands)")
     if getattr(args, "limit", None) and not args.physics:
         raise UsageError("--limit needs --physics (the limits are physics mode's)")
-    limit_overrides(args)
+    if getattr(args, "limit", None):  # checked before the run (the import brings MuJoCo: physics runs only)
+        from synergait.controllers.crowd_physics import limit_options
+
+        limit_options(args, dedicated=("column_bodies",))
     for name in ("fps", "size"):
         if getattr(args, name) is not None and not args.video:
             raise UsageError(f"--{name} needs --video")
@@ -168,7 +155,7 @@ def run(args) -> int:
 
         from dataclasses import replace
 
-        limits = cp.limits_from_text(limit_overrides(args), replace(
+        limits = cp.limits_from_text(cp.limit_options(args, dedicated=("column_bodies",)), replace(
             cp.PhysicsLimits(), column_bodies=bool(getattr(args, "column_bodies", False))))
         try:
             metrics = cp.run_crowd(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video,
