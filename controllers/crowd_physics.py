@@ -81,6 +81,7 @@ below was found by a run that fell without it (the numbers are the defaults):
   report the file graph's certificate and, under ``physics_coupling``, what acted.
 * ``personal_space_m`` 1.2 m: neighbours closer than this push the navigation heading away whatever
   their bearing (eq. 5.9 ignores side-by-side neighbours; physics partners drift into each other).
+  ``emotion_cadence_tau_s`` 0.5 s: the head-on groups' slow-down acts faster (1.5 s for the others).
   ``emotion_personal_space_m`` 2.0 m for the head-on groups (most of their falls came within a second of
   a body touch): with the stride below 0 / 0 / 4 of 12 fell over seeds 0-2 (1.2 m: 6 / 4 / 4; 1.6 and
   2.4 m: more). 2.0 m for every kind let 2-4 of the 16 folk dancers fall after 50 s (its hurry and
@@ -190,6 +191,10 @@ class PhysicsLimits:
     style_weight_quantum: float = 0.02  # emotion groups: contagion weights are sent in steps of this
     soldier_personal_space_m: float = 0.0  # soldiers: personal_space_m in the rank (0: off; slots 1.2 m apart)
     emotion_personal_space_m: float = 2.0  # emotion groups: personal_space_m of the head-on groups
+    # emotion groups: cadence_tau_s of the head-on groups, whose slow-down must act within the second before they
+    # meet: over seeds 0-15 (50 s) 18 fell / 55 overlaps against 23 / 69 with 1.5 s (0.75 s: 25 / 60), on seeds 16-31,
+    # never used for the choice, 23 / 69 against 36 / 96 (docs/tuning/physics-log.md entry 50)
+    emotion_cadence_tau_s: float = 0.5
     # an arrived character walking on keeps its personal space (emotion groups seed 2: two arrived walkers
     # walked into each other and fell; with it 2 of 12 fell there instead of 4)
     walk_on_avoid: bool = True
@@ -358,7 +363,8 @@ FALL_TOUCH_WINDOW_S = 2.5
 #: PhysicsLimits fields that must not be negative (checked on construction)
 NON_NEGATIVE_LIMITS = frozenset({"hold_s", "max_turn_rate", "heading_lowpass_cycles", "turn_blend_rad", "turn_blend_max",
                                  "heading_limit", "cadence_tau_s", "drive_gain_max", "personal_space_m", "personal_gain",
-                                 "arrive_behind_m", "walk_on_restore", "emotion_personal_space_m", "speed_rise_s",
+                                 "arrive_behind_m", "walk_on_restore", "emotion_personal_space_m", "emotion_cadence_tau_s",
+                                 "speed_rise_s",
                                  "stop_after_s", "restart_hold_s", "style_start_s", "style_start_ramp_s"})
 
 
@@ -604,6 +610,8 @@ class PhysicsCrowd:
             self.nav.personal_space = float(limits.soldier_personal_space_m)
         elif cfg.kind == "emotion_groups":
             self.nav.personal_space = float(limits.emotion_personal_space_m)
+        # [s] the low pass of the cadence and the walking speed factor
+        self.cadence_tau_s = float(limits.emotion_cadence_tau_s if cfg.kind == "emotion_groups" else limits.cadence_tau_s)
         self.dt = self.nav.dt
         self.rec = {"t": [], "pos": [], "yaw": [], "phase": [], "fell": [], "theta": [], "yaw_cmd": [], "speed_cmd": [],
                     "drift": [], "cadence": [], "styles_sent": [], "stopped": [], "speed_f": [], "touching": [],
@@ -831,8 +839,9 @@ class PhysicsCrowd:
             self.stopped = stop
             slow = np.ones(self.n)
         cad = np.clip(np.asarray(pace, dtype=float) * slow, cmin, lim.cadence_max)
-        if lim.cadence_tau_s > 0:  # the zones' pace steps too (hurry: 1 -> 1.3 at once fell walkers mid-turn)
-            cad = self.cadence_lp + min(1.0, self.nav.dt / lim.cadence_tau_s) * (cad - self.cadence_lp)
+        tau = self.cadence_tau_s
+        if tau > 0:  # the zones' pace steps too (hurry: 1 -> 1.3 at once fell walkers mid-turn)
+            cad = self.cadence_lp + min(1.0, self.nav.dt / tau) * (cad - self.cadence_lp)
         self.cadence_lp = cad
         self.cadence = cad
         if lim.drift_compensation:  # the styles' drifts, blended by weight, interpolated in cadence above 1
@@ -851,7 +860,7 @@ class PhysicsCrowd:
             if self.stops:  # walking: slower by the factor (low-passed over cadence_tau_s, as the cadence),
                 # not below the cadence floor's speed (unless kept); stopped: speed 0, the heading held
                 floor = self.v_ref * cmin ** 2 if lim.walk_speed_floor else 0.0
-                a = min(1.0, self.nav.dt / lim.cadence_tau_s) if lim.cadence_tau_s > 0 else 1.0
+                a = min(1.0, self.nav.dt / tau) if tau > 0 else 1.0
                 self._walk_f += a * (self.speed_f - self._walk_f)
                 self._walk_f = np.where(self.stopped, self.speed_f, self._walk_f)  # sets off again at its factor
                 speed = np.where(self.stopped, 0.0, np.maximum(speed * self._walk_f, floor))

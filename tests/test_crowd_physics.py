@@ -452,13 +452,17 @@ def test_speed_factor_reaches_the_speed_command_down_to_zero_when_the_walker_can
     far.step(start[::-1] + [[5.0, 0.0], [-5.0, 0.0]])
     assert not far.stopped.any()
     np.testing.assert_allclose(far.speed_f, (1.6 - nv.stop_radius) / (nv.slow_radius - nv.stop_radius))
-    floor = far.v_ref * far.limits.cadence_min ** 2  # walking never slower than the cadence floor's speed
-    a = far.nav.dt / far.limits.cadence_tau_s  # the walking factor is low-passed like the cadence
+    # walking never slower than the cadence floor's speed (the head-on groups' stride floor, per style)
+    floor = far.v_ref * (far.walker.straight_style_weights @ far.style_cadence_min) ** 2
+    assert far.cadence_tau_s == far.limits.emotion_cadence_tau_s  # the head-on groups' faster low pass
+    a = far.nav.dt / far.cadence_tau_s  # the walking factor is low-passed like the cadence
     np.testing.assert_allclose(far.walker.speed_cmd, np.maximum(far.v_ref * far.cadence ** 2 * (1 - a + a * far.speed_f),
                                                                floor))
-    for _ in range(200):  # 4 s of commands (no physics step): the walking speed settles at the floor
+    for _ in range(200):  # 4 s of commands (no physics step): the walking speed settles at the factor's speed
         far.step(start[::-1] + [[5.0, 0.0], [-5.0, 0.0]])
-    np.testing.assert_allclose(far.walker.speed_cmd, floor, rtol=0.01)
+    settled = np.maximum(far.v_ref * far.cadence ** 2 * far.speed_f, floor)
+    assert np.all(settled > floor)  # 0.8 v_ref: above the stride floor's 0.59 v_ref
+    np.testing.assert_allclose(far.walker.speed_cmd, settled, rtol=0.01)
     assert not far.stopped.any()
     # arrived: speed 0 (stands)
     far.nav.active[:] = False
