@@ -248,6 +248,11 @@ class PhysicsLimits:
         r = self.stance_ankle_roll_free
         if r is not None and not 0.0 <= r <= 1.0:
             raise PhysicsLimitsError(f"PhysicsLimits.stance_ankle_roll_free = {r!r}: expected a number in [0, 1]")
+        for name in ("stride_kinds", "lateral_drift_kinds"):  # a misspelt kind would switch its feature off unseen
+            unknown = [k for k in getattr(self, name) if k not in SUPPORTED_KINDS]
+            if unknown:
+                raise PhysicsLimitsError(f"PhysicsLimits.{name}: unknown scenario kind(s) {', '.join(map(repr, unknown))} "
+                                         f"(physics kinds: {', '.join(SUPPORTED_KINDS)})")
         if self.stop not in STOP_MODES:
             raise PhysicsLimitsError(f"PhysicsLimits.stop = {self.stop!r}: expected one of {', '.join(STOP_MODES)}")
         if isinstance(self.nav_every, bool) or not isinstance(self.nav_every, int) or self.nav_every < 1:

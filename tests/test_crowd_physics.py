@@ -600,6 +600,8 @@ def test_limits_from_text_reads_each_field_by_its_kind():
                         ({"body_contact": "maybe"}, "--limit body_contact=maybe: expected true or false"),
                         ({"stop": "sometimes"}, "PhysicsLimits.stop = 'sometimes': expected one of auto, on, off"),
                         ({"cadence_min_styles": "walk=0.9"}, "expected STYLE:NUMBER items"),
+                        ({"stride_kinds": "emotion_group"}, "PhysicsLimits.stride_kinds: unknown scenario kind(s) "
+                                                            "'emotion_group'"),
                         ({"stance_ankle_roll_free": "2"}, "expected a number in \\[0, 1\\]")]:
         with pytest.raises(cp.PhysicsLimitsError, match=re.escape(why) if "\\[" not in why else why):
             cp.limits_from_text(values)
