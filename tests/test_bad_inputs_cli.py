@@ -93,6 +93,8 @@ USAGE_CASES = [
     (["bench", "crowd_seeds", "--scenario", "nope"], "argument --scenario: scenario 'nope': no such file"),
     (["bench", "crowd_seeds", "--seconds", "0"], "argument --seconds: must be a finite number in [0.5, 86400]"),
     (["bench", "crowd_seeds", "--seeds", "1", "-2"], "argument --seeds: must be an integer in [0, 4294967295]"),
+    (["bench", "crowd_seeds", "--compare-to", "no_such.json"], "argument --compare-to: crowd_seeds result "
+                                                               "'no_such.json' does not exist"),
     (["bench", "tune_scaling", "--sigma", "0"], "argument --sigma: must be a finite number in (0, 10], got '0'"),
     (["bench", "push", "--workers", "x"], "argument --workers: must be an integer"),
     (["bench", "morph", "--styles", "walk", "punch"], "argument --styles: invalid choice: 'punch'"),

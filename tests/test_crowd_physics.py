@@ -642,3 +642,69 @@ def test_crowd_limit_option_sets_physics_limits_and_refuses_bad_ones(capsys, tmp
     row = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines() if '"metrics"' in line][0]
     assert row["params"]["limits"] == {"heading_limit": "0.7", "nav_every": "3"}
     assert row["metrics"]["physics_limits"]["heading_limit"] == 0.7 and row["metrics"]["physics_limits"]["nav_every"] == 3
+    # the same seed compared with the run above: its figures, totals and the run's own figures agree
+    (tmp_path / "earlier.json").write_text(json.dumps(r))
+    assert cli.main(["bench", "crowd_seeds", "--scenario", "soldiers", "--seeds", "0", "--seconds", "0.5",
+                     "--workers", "0", "--json", "--no-progress", "--compare-to", str(tmp_path / "earlier.json")]) == 0
+    r2 = json.loads(capsys.readouterr().out)
+    c = r2["comparison"]
+    assert c["seeds"] == [0] and c["limits"] == {"heading_limit": 0.7, "nav_every": 3}
+    assert r2["fallen_total"] == r2["per_seed"]["0"]["fallen"] and r2["collisions_total"] == r2["per_seed"]["0"]["collisions"]
+    for k in ("fallen", "collisions"):
+        assert c[k]["this"] == r2["per_seed"]["0"][k] and c[k]["earlier"] == r["per_seed"]["0"][k]
+        assert c[k]["fewer_seeds"] + c[k]["more_seeds"] == int(c[k]["this"] != c[k]["earlier"])
+
+
+def _seeds_result(fallen, collisions, scenario="emotion_groups", seconds=50.0):
+    return {"scenario": scenario, "seconds": seconds, "limits": {}, "stop": "auto", "column_bodies": False,
+            "per_seed": {str(s): {"fallen": f, "collisions": c, "column_collisions": None}
+                         for s, (f, c) in enumerate(zip(fallen, collisions))}}
+
+
+def test_crowd_seeds_comparison_counts_seeds_and_tests_the_differences():
+    """``compare``: totals over the shared seeds, seeds with fewer / more, a Wilcoxon p-value that is small only for a
+    consistent difference (10 seeds, each one fall fewer: exact two-sided p = 2 / 2^10) and 1 when every seed ties;
+    a figure one side lacks (no columns) is left out."""
+    from synergait.benchmarks.crowd_seeds import compare
+
+    base = _seeds_result([2] * 10, [5] * 10)
+    better = _seeds_result([1] * 10, [5, 4, 6, 5, 5, 4, 6, 5, 5, 5])
+    c = compare(better, base, "base.json")
+    assert c["seeds"] == list(range(10)) and "column_collisions" not in c
+    assert c["fallen"] == {"this": 10, "earlier": 20, "fewer_seeds": 10, "more_seeds": 0,
+                           "p_value": pytest.approx(2 / 2 ** 10)}
+    assert c["collisions"]["this"] == c["collisions"]["earlier"] == 50
+    assert (c["collisions"]["fewer_seeds"], c["collisions"]["more_seeds"]) == (2, 2) and c["collisions"]["p_value"] > 0.5
+    assert compare(base, base, "base.json")["fallen"]["p_value"] == 1.0
+    mixed = _seeds_result([0, 4, 1, 3, 2, 2, 0, 4, 2, 2], [5] * 10)  # the same total, both ways
+    assert compare(mixed, base, "base.json")["fallen"]["p_value"] > 0.5
+    partial = _seeds_result([1, 1], [5, 5])  # seeds 0 and 1 only
+    assert compare(partial, base, "base.json")["seeds"] == [0, 1]
+
+
+def test_crowd_seeds_compare_to_refuses_a_result_that_does_not_fit(tmp_path):
+    """--compare-to: a file that is not JSON, not a crowd_seeds result, of another scenario or duration, without a
+    shared seed, or with a figure that is not a count is refused before any run, naming the file and what is wrong."""
+    import json
+
+    from synergait import cli
+    from synergait.errors import UsageError
+    from synergait.benchmarks import crowd_seeds
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    crowd_seeds.add_arguments(sub.add_parser("crowd_seeds"))
+    cases = [("not json", "not JSON"), (json.dumps([1, 2]), "no per_seed figures"),
+             (json.dumps(_seeds_result([0], [0], scenario="folk_dance")), "scenario 'folk_dance', this run 'emotion_groups'"),
+             (json.dumps(_seeds_result([0], [0], seconds=10.0)), "ran 10.0 s, this run 50 s (--seconds)"),
+             (json.dumps({**_seeds_result([0], [0]), "per_seed": {"7": {"fallen": 0}}}), "seeds 7, none of this run's"),
+             (json.dumps(_seeds_result([-1], [0])), "seed 0: fallen = -1, expected a count")]
+    for k, (text, why) in enumerate(cases):
+        f = tmp_path / f"earlier{k}.json"
+        f.write_text(text)
+        args = parser.parse_args(["crowd_seeds", "--scenario", "emotion_groups", "--seeds", "0", "--seconds", "50",
+                                  "--compare-to", str(f)])
+        with pytest.raises(UsageError, match=re.escape(f"--compare-to {f}: {why}")):
+            crowd_seeds.check_args(args)
+    assert cli.main(["bench", "crowd_seeds", "--scenario", "emotion_groups", "--seeds", "0", "--seconds", "50",
+                     "--compare-to", str(tmp_path / "earlier0.json")]) == 2

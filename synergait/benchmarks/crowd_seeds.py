@@ -14,7 +14,13 @@ with columns, else None), ``min_separation_m`` (smallest over the seeds), ``body
 walking into a fallen one, or without any touch; per seed too), ``realtime_factor_min`` (worst seed; run
 ``--workers 0`` for timings that are not shared with other seeds' runs on the same cores) and ``passed`` (fallen 0,
 collisions 0, no walker through a column in scenarios with columns, body contact, real-time factor >= 1 on every
-seed); ``per_seed`` holds each seed's figures. ``--stop`` sets the physics limit
+seed); ``fallen_total``, ``collisions_total`` and ``column_collisions_total`` sum them over the seeds; ``per_seed``
+holds each seed's figures. ``--compare-to EARLIER.json`` (an earlier ``bench crowd_seeds --json`` of the same
+scenario and duration, other limits) adds ``comparison``: per figure, the totals of both over the seeds they share,
+on how many of those seeds this run had fewer / more, and a two-sided Wilcoxon signed-rank p-value of the
+per-seed differences (:func:`compare`). A crowd run is chaotic: changing any limit reshuffles which walkers meet, so
+per-seed figures vary widely, and a difference of a few falls over a few seeds is mostly noise; the p-value says how
+often a difference this size would come from changes that make no difference. ``--stop`` sets the physics limit
 ``PhysicsLimits.stop`` (``auto``: speed 0 where the kinematic characters wait when the walker can stand;
 ``on``: always; ``off``: never), reported as ``stop``; ``--column-bodies`` makes the scenario's columns
 bodies the characters collide with (``PhysicsLimits.column_bodies``; default: in the scene, seen but not
@@ -54,6 +60,9 @@ def add_arguments(p) -> None:
                    help="the scenario's columns are bodies the characters collide with (default: seen, not felt)")
     p.add_argument("--limit", type=ct.name_value(), nargs="+", default=None, metavar="NAME=VALUE",
                    help="set physics limits (PhysicsLimits fields, e.g. heading_limit=0.6); reported as limits")
+    p.add_argument("--compare-to", type=ct.input_file("crowd_seeds result", text=True), default=None,
+                   metavar="EARLIER.json", help="an earlier bench crowd_seeds --json result of the same scenario and "
+                   "--seconds: its figures compared seed by seed with this run's (reported as comparison)")
     sweeps.add_arguments(p, out_help="JSON-lines file of the per-seed runs")
 
 
@@ -64,7 +73,8 @@ def _scenario_path(name):
 
 
 def check_args(args) -> None:
-    """--resume needs --out; duplicate seeds are refused (one row per seed); --limit is checked."""
+    """--resume needs --out; duplicate seeds are refused (one row per seed); --limit is checked; --compare-to must
+    be an earlier result of the same scenario and duration sharing a seed with this run."""
     from synergait.errors import UsageError
 
     sweeps.check_arguments(args)
@@ -74,6 +84,68 @@ def check_args(args) -> None:
         from synergait.controllers.crowd_physics import limit_options
 
         limit_options(args, dedicated=DEDICATED_LIMITS)
+    if getattr(args, "compare_to", None):
+        from synergait.controllers import scenarios as sc
+
+        load_earlier(args.compare_to, sc.load_scenario(args.scenario).name, float(args.seconds), args.seeds)
+
+
+#: figures --compare-to compares seed by seed (fewer is better for each)
+COMPARED = ("fallen", "collisions", "column_collisions")
+
+
+def load_earlier(path, scenario: str, seconds: float, seeds) -> dict:
+    """The earlier result ``path`` (``bench crowd_seeds --json``), checked: the same scenario and duration, per-seed
+    figures, and at least one of ``seeds``. Raises UsageError naming the file and what does not fit."""
+    import json
+
+    from synergait.errors import UsageError
+
+    where = f"--compare-to {path}"
+    try:
+        with open(path, encoding="utf-8") as fh:
+            r = json.load(fh)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{where}: cannot read it ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{where}: not JSON ({exc}); expected the output of bench crowd_seeds --json") from None
+    per = r.get("per_seed") if isinstance(r, dict) else None
+    if not isinstance(per, dict) or not all(isinstance(v, dict) for v in per.values()):
+        raise UsageError(f"{where}: no per_seed figures; expected the output of bench crowd_seeds --json")
+    if r.get("scenario") != scenario:
+        raise UsageError(f"{where}: scenario {r.get('scenario')!r}, this run {scenario!r}")
+    if r.get("seconds") != seconds:
+        raise UsageError(f"{where}: ran {r.get('seconds')!r} s, this run {seconds:g} s (--seconds)")
+    shared = [s for s in seeds if str(s) in per]
+    if not shared:
+        raise UsageError(f"{where}: seeds {', '.join(per)}, none of this run's --seeds {' '.join(map(str, seeds))}")
+    for s in shared:
+        for k in COMPARED:
+            v = per[str(s)].get(k)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
+                raise UsageError(f"{where}: seed {s}: {k} = {v!r}, expected a count")
+    return r
+
+
+def compare(this: dict, earlier: dict, path: str) -> dict:
+    """This run's per-seed figures against ``earlier``'s on the seeds both ran: per figure of :data:`COMPARED`
+    (both had it) the totals (``this``, ``earlier``), the seeds where this run had fewer / more, and ``p_value``: two-sided
+    Wilcoxon signed-rank test of the per-seed differences (scipy; 1.0 when every seed ties)."""
+    from scipy.stats import wilcoxon
+
+    seeds = [s for s in this["per_seed"] if s in earlier["per_seed"]]
+    out = {"file": str(path), "seeds": [int(s) for s in seeds], "limits": earlier.get("limits", {}),
+           "stop": earlier.get("stop"), "column_bodies": earlier.get("column_bodies")}
+    for k in COMPARED:
+        a = [this["per_seed"][s].get(k) for s in seeds]
+        b = [earlier["per_seed"][s].get(k) for s in seeds]
+        if any(v is None for v in a + b):
+            continue
+        d = np.subtract(a, b)
+        p = 1.0 if not d.any() else float(wilcoxon(a, b, zero_method="zsplit").pvalue)
+        out[k] = {"this": int(sum(a)), "earlier": int(sum(b)), "fewer_seeds": int((d < 0).sum()),
+                  "more_seeds": int((d > 0).sum()), "p_value": p}
+    return out
 
 
 @dataclass(frozen=True)
@@ -161,10 +233,15 @@ def run(args) -> dict:
            "fall_causes": {k: sum(p["fall_causes"].get(k, 0) for p in P) for k in FALL_CAUSES},
            "realtime_factor_min": worst("realtime_factor", min),
            "cpu_realtime_factor_min": worst("cpu_realtime_factor", min),
+           "fallen_total": int(sum(p["fallen"] for p in P)),
+           "collisions_total": worst("collisions", sum), "column_collisions_total": worst("column_collisions", sum),
            "per_seed": per_seed, "sweep": info}
     rtf = out["realtime_factor_min"]
     out["passed"] = bool(out["fallen_max"] == 0 and not out["collisions_max"] and not out["column_collisions_max"]
                          and out["body_contact_all"] and rtf is not None and rtf >= 1.0)
+    if getattr(args, "compare_to", None):
+        out["comparison"] = compare(out, load_earlier(args.compare_to, cfg.name, float(args.seconds), args.seeds),
+                                    args.compare_to)
     return out
 
 
@@ -187,4 +264,17 @@ def format_text(r: dict) -> str:
     c = r.get("fall_causes") or {}
     if any(c.values()):
         lines.append("  falls: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in c.items()))
+    cols = r.get("column_collisions_total")
+    lines.append(f"  over the seeds: {r.get('fallen_total')} fell, {r.get('collisions_total')} overlaps"
+                 + (f", {cols} walkers through a column" if cols is not None else ""))
+    cmp = r.get("comparison")
+    if cmp:
+        lim = ", ".join(f"{k}={v}" for k, v in (cmp.get("limits") or {}).items()) or "default limits"
+        lines.append(f"  against {cmp['file']} ({lim}; stop {cmp.get('stop')}) on seeds "
+                     f"{' '.join(map(str, cmp['seeds']))}:")
+        for k in COMPARED:
+            if k in cmp:
+                v = cmp[k]
+                lines.append(f"    {k.replace('_', ' ')}: {v['this']} against {v['earlier']} (fewer on {v['fewer_seeds']} "
+                             f"seeds, more on {v['more_seeds']}; Wilcoxon p = {v['p_value']:.2f})")
     return "\n".join(lines)
