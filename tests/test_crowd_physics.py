@@ -708,3 +708,24 @@ def test_crowd_seeds_compare_to_refuses_a_result_that_does_not_fit(tmp_path):
             crowd_seeds.check_args(args)
     assert cli.main(["bench", "crowd_seeds", "--scenario", "emotion_groups", "--seeds", "0", "--seconds", "50",
                      "--compare-to", str(tmp_path / "earlier0.json")]) == 2
+
+
+def test_crowd_seeds_keeps_its_figures_when_the_earlier_result_goes_bad_during_the_runs(tmp_path):
+    """--compare-to is checked before the runs; a file that no longer fits once they are done is reported under
+    ``comparison`` (its error), and the runs' own figures are all there."""
+    import json
+
+    from synergait.benchmarks import crowd_seeds
+
+    f = tmp_path / "earlier.json"
+    f.write_text(json.dumps(_seeds_result([0], [0], scenario="soldiers", seconds=0.5)))
+    parser = argparse.ArgumentParser()
+    crowd_seeds.add_arguments(parser.add_subparsers().add_parser("crowd_seeds"))
+    args = parser.parse_args(["crowd_seeds", "--scenario", "soldiers", "--seeds", "0", "--seconds", "0.5",
+                              "--workers", "0", "--no-progress", "--compare-to", str(f)])
+    crowd_seeds.check_args(args)
+    f.write_text("{")  # overwritten while the bench ran
+    r = crowd_seeds.run(args)
+    assert r["comparison"]["file"] == str(f) and "not JSON" in r["comparison"]["error"]
+    assert r["per_seed"]["0"]["fallen"] == r["fallen_total"] and r["collisions_total"] is not None
+    assert "no comparison: --compare-to" in crowd_seeds.format_text(r)

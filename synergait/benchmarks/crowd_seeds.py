@@ -18,7 +18,8 @@ seed); ``fallen_total``, ``collisions_total`` and ``column_collisions_total`` su
 holds each seed's figures. ``--compare-to EARLIER.json`` (an earlier ``bench crowd_seeds --json`` of the same
 scenario and duration, other limits) adds ``comparison``: per figure, the totals of both over the seeds they share,
 on how many of those seeds this run had fewer / more, and a two-sided Wilcoxon signed-rank p-value of the
-per-seed differences (:func:`compare`). A crowd run is chaotic: changing any limit reshuffles which walkers meet, so
+per-seed differences (:func:`compare`); the file is checked before the runs, and one that no longer fits once they
+are done gives ``comparison`` ``{file, error}``, the runs' figures kept. A crowd run is chaotic: changing any limit reshuffles which walkers meet, so
 per-seed figures vary widely, and a difference of a few falls over a few seeds is mostly noise; the p-value says how
 often a difference this size would come from changes that make no difference. ``--stop`` sets the physics limit
 ``PhysicsLimits.stop`` (``auto``: speed 0 where the kinematic characters wait when the walker can stand;
@@ -240,8 +241,14 @@ def run(args) -> dict:
     out["passed"] = bool(out["fallen_max"] == 0 and not out["collisions_max"] and not out["column_collisions_max"]
                          and out["body_contact_all"] and rtf is not None and rtf >= 1.0)
     if getattr(args, "compare_to", None):
-        out["comparison"] = compare(out, load_earlier(args.compare_to, cfg.name, float(args.seconds), args.seeds),
-                                    args.compare_to)
+        from synergait.errors import UsageError
+
+        try:  # checked before the runs; a file changed or gone since then must not lose the runs' summary
+            earlier = load_earlier(args.compare_to, cfg.name, float(args.seconds), args.seeds)
+        except UsageError as exc:
+            out["comparison"] = {"file": str(args.compare_to), "error": str(exc)}
+        else:
+            out["comparison"] = compare(out, earlier, args.compare_to)
     return out
 
 
@@ -268,7 +275,9 @@ def format_text(r: dict) -> str:
     lines.append(f"  over the seeds: {r.get('fallen_total')} fell, {r.get('collisions_total')} overlaps"
                  + (f", {cols} walkers through a column" if cols is not None else ""))
     cmp = r.get("comparison")
-    if cmp:
+    if cmp and "error" in cmp:
+        lines.append(f"  no comparison: {cmp['error']}")
+    elif cmp:
         lim = ", ".join(f"{k}={v}" for k, v in (cmp.get("limits") or {}).items()) or "default limits"
         lines.append(f"  against {cmp['file']} ({lim}; stop {cmp.get('stop')}) on seeds "
                      f"{' '.join(map(str, cmp['seeds']))}:")
