@@ -695,6 +695,7 @@ def test_crowd_seeds_compare_to_refuses_a_result_that_does_not_fit(tmp_path):
     sub = parser.add_subparsers()
     crowd_seeds.add_arguments(sub.add_parser("crowd_seeds"))
     cases = [("not json", "not JSON"), (json.dumps([1, 2]), "no per_seed figures"),
+             (json.dumps({**_seeds_result([0], [0]), "per_seed": {}}), "no per_seed figures"),
              (json.dumps(_seeds_result([0], [0], scenario="folk_dance")), "scenario 'folk_dance', this run 'emotion_groups'"),
              (json.dumps(_seeds_result([0], [0], seconds=10.0)), "ran 10.0 s, this run 50 s (--seconds)"),
              (json.dumps({**_seeds_result([0], [0]), "per_seed": {"7": {"fallen": 0}}}), "seeds 7, none of this run's"),

@@ -111,7 +111,7 @@ def load_earlier(path, scenario: str, seconds: float, seeds) -> dict:
     except json.JSONDecodeError as exc:
         raise UsageError(f"{where}: not JSON ({exc}); expected the output of bench crowd_seeds --json") from None
     per = r.get("per_seed") if isinstance(r, dict) else None
-    if not isinstance(per, dict) or not all(isinstance(v, dict) for v in per.values()):
+    if not isinstance(per, dict) or not per or not all(isinstance(v, dict) for v in per.values()):
         raise UsageError(f"{where}: no per_seed figures; expected the output of bench crowd_seeds --json")
     if r.get("scenario") != scenario:
         raise UsageError(f"{where}: scenario {r.get('scenario')!r}, this run {scenario!r}")
