@@ -193,7 +193,8 @@ class PhysicsLimits:
     emotion_personal_space_m: float = 2.0  # emotion groups: personal_space_m of the head-on groups
     # emotion groups: cadence_tau_s of the head-on groups, whose slow-down must act within the second before they
     # meet: over seeds 0-15 (50 s) 18 fell / 55 overlaps against 23 / 69 with 1.5 s (0.75 s: 25 / 60), on seeds 16-31,
-    # never used for the choice, 23 / 69 against 36 / 96 (docs/tuning/physics-log.md entry 50)
+    # never used for the choice, 23 / 69 against 36 / 96; paired over the 32 seeds Wilcoxon p 0.15 / 0.19, so the
+    # better guess, not a shown gain (docs/tuning/physics-log.md entries 50, 51)
     emotion_cadence_tau_s: float = 0.5
     # an arrived character walking on keeps its personal space (emotion groups seed 2: two arrived walkers
     # walked into each other and fell; with it 2 of 12 fell there instead of 4)

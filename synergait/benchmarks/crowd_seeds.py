@@ -217,7 +217,7 @@ def run(args) -> dict:
     scores = np.array([r["score"] for r in rows.values()], dtype=float)
     P = list(per_seed.values())
 
-    def worst(key, f):
+    def over_seeds(key, f):  # f of the seeds' values of key (None: no seed has it)
         v = [p[key] for p in P if p[key] is not None]
         return f(v) if v else None
 
@@ -226,16 +226,16 @@ def run(args) -> dict:
            "characters": next(iter(rows.values()))["metrics"]["characters"],
            "all_standing_runs": int(sum(r["metrics"]["all_standing"] for r in rows.values())),
            "standing_fraction_mean": float(scores.mean()), "standing_fraction_min": float(scores.min()),
-           "fallen_max": worst("fallen", max), "collisions_max": worst("collisions", max),
-           "column_collisions_max": worst("column_collisions", max),
-           "min_separation_m": worst("min_separation_m", min),
+           "fallen_max": over_seeds("fallen", max), "collisions_max": over_seeds("collisions", max),
+           "column_collisions_max": over_seeds("column_collisions", max),
+           "min_separation_m": over_seeds("min_separation_m", min),
            "body_contact_all": bool(all(p["body_contact"] for p in P)),
-           "body_pairs_touched_max": worst("body_pairs_touched", max),
+           "body_pairs_touched_max": over_seeds("body_pairs_touched", max),
            "fall_causes": {k: sum(p["fall_causes"].get(k, 0) for p in P) for k in FALL_CAUSES},
-           "realtime_factor_min": worst("realtime_factor", min),
-           "cpu_realtime_factor_min": worst("cpu_realtime_factor", min),
+           "realtime_factor_min": over_seeds("realtime_factor", min),
+           "cpu_realtime_factor_min": over_seeds("cpu_realtime_factor", min),
            "fallen_total": int(sum(p["fallen"] for p in P)),
-           "collisions_total": worst("collisions", sum), "column_collisions_total": worst("column_collisions", sum),
+           "collisions_total": over_seeds("collisions", sum), "column_collisions_total": over_seeds("column_collisions", sum),
            "per_seed": per_seed, "sweep": info}
     rtf = out["realtime_factor_min"]
     out["passed"] = bool(out["fallen_max"] == 0 and not out["collisions_max"] and not out["column_collisions_max"]

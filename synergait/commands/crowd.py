@@ -29,6 +29,9 @@ import sys
 
 from synergait.output import to_json
 
+#: physics limits with options of their own (refused in --limit)
+DEDICATED_LIMITS = ("column_bodies",)
+
 
 def register(sub) -> None:
     from synergait import cli_types as ct
@@ -88,7 +91,7 @@ def check_args(args) -> None:
     if getattr(args, "limit", None):  # checked before the run (the import brings MuJoCo: physics runs only)
         from synergait.controllers.crowd_physics import limit_options
 
-        limit_options(args, dedicated=("column_bodies",))
+        limit_options(args, dedicated=DEDICATED_LIMITS)
     for name in ("fps", "size"):
         if getattr(args, name) is not None and not args.video:
             raise UsageError(f"--{name} needs --video")
@@ -155,7 +158,7 @@ def run(args) -> int:
 
         from dataclasses import replace
 
-        limits = cp.limits_from_text(cp.limit_options(args, dedicated=("column_bodies",)), replace(
+        limits = cp.limits_from_text(cp.limit_options(args, dedicated=DEDICATED_LIMITS), replace(
             cp.PhysicsLimits(), column_bodies=bool(getattr(args, "column_bodies", False))))
         try:
             metrics = cp.run_crowd(cfg, seconds=args.seconds, viewer=args.viewer, video=args.video,
